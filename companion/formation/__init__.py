@@ -1,0 +1,1 @@
+"""Distributed leader-follower formation control (the paper's AIFTSMC)."""
