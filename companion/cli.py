@@ -1,0 +1,99 @@
+"""`companion` command line: sim, check, fly, bench.
+
+Library code raises; only this module turns errors into messages and exit codes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from companion.errors import CompanionError
+
+EXIT_OK = 0
+EXIT_REQUIREMENTS_FAILED = 1
+EXIT_USAGE = 2
+EXIT_MISSION_ERROR = 3
+
+
+def _add_sim(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sim", help="fly a mission in-process (no MAVLink) and report metrics")
+    p.add_argument("mission", type=Path)
+    p.add_argument("--out", type=Path, default=None,
+                   help="output directory (default runs/<mission name>-sim)")
+    p.add_argument("--control-rate-hz", type=float, default=None,
+                   help="override control.rate_hz of the mission")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--quiet", action="store_true", help="no progress display")
+
+
+def _add_check(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("check", help="validate a mission and print what it would fly")
+    p.add_argument("mission", type=Path)
+
+
+def _add_fly(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("fly", help="fly a mission through MAVLink (PX4, PX4 SITL or --sitl)")
+    p.add_argument("mission", type=Path)
+    p.add_argument("--sitl", action="store_true",
+                   help="start the built-in sim_bridge plant for the mission's vehicles")
+    p.add_argument("--connect", action="append", default=None, metavar="URL",
+                   help="connection string per vehicle, in mission order "
+                        "(e.g. udpin:0.0.0.0:14540); overrides vehicles[].mavlink.url")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="with --sitl: simulated-time factor of the plant (default 1)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output directory (default runs/<mission name>-fly)")
+    p.add_argument("--setpoint-rate-hz", type=float, default=None)
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--quiet", action="store_true")
+
+
+def _add_bench(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bench", help="print speed benchmarks (medians of several runs)")
+    p.add_argument("mission", type=Path, nargs="?", default=Path("missions/field160.yaml"))
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--only", choices=["sim", "scaling", "bridge", "fly", "control"],
+                   action="append", default=None, help="run only these parts")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="companion",
+        description="Offboard formation-flight companion: APF guidance + AIFTSMC control, "
+                    "streamed to PX4 as SET_ATTITUDE_TARGET.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_sim(sub)
+    _add_check(sub)
+    _add_fly(sub)
+    _add_bench(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "check":
+            from companion.commands import check_command
+            return check_command(args)
+        if args.command == "sim":
+            from companion.commands import sim_command
+            return sim_command(args)
+        if args.command == "fly":
+            from companion.commands import fly_command
+            return fly_command(args)
+        if args.command == "bench":
+            from companion.bench import bench_command
+            return bench_command(args)
+    except CompanionError as exc:
+        print(f"companion {args.command}: error: {exc}", file=sys.stderr)
+        return getattr(exc, "exit_code", EXIT_MISSION_ERROR)
+    except FileNotFoundError as exc:
+        print(f"companion {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())
