@@ -1,0 +1,24 @@
+"""Run report: per-tick log schema and recorder, metrics from the log, paper-style plots.
+
+Public API::
+
+    TickLog, COLUMNS, COL, GROUPS, PHASES, PHASE_CODE          (companion.report.log)
+    MissionInfo, ObstacleInfo                                  (companion.report.info)
+    compute_metrics, check_requirements, compare_runs, ...     (companion.report.metrics)
+    write_all_plots                                            (companion.report.plots)
+    SimProgress, print_metrics_table                           (companion.report.console)
+
+``plots`` and ``console`` import matplotlib / rich lazily (import them explicitly).
+"""
+
+from companion.report.info import MissionInfo, ObstacleInfo
+from companion.report.log import COL, COLUMN_NAMES, COLUMNS, GROUPS, PHASE_CODE, PHASES, TickLog
+from companion.report.metrics import (Check, Comparison, Metrics, Thresholds, check_requirements,
+                                      compare_runs, compute_metrics)
+
+__all__ = [
+    "COL", "COLUMN_NAMES", "COLUMNS", "GROUPS", "PHASE_CODE", "PHASES", "TickLog",
+    "MissionInfo", "ObstacleInfo",
+    "Check", "Comparison", "Metrics", "Thresholds", "check_requirements", "compare_runs",
+    "compute_metrics",
+]

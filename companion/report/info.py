@@ -1,0 +1,79 @@
+"""What the report needs to know about a mission, independent of the mission loader.
+
+The CLI builds a :class:`MissionInfo` from the loaded ``Mission``; the metrics and plots
+read only this and the log, so the report can be tested (and re-run on an old CSV)
+without the rest of the stack.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True)
+class ObstacleInfo:
+    """Vertical cylinder obstacle ``[m; ENU]``: centre (x, y), radius, height above ground."""
+
+    center_enu_m: tuple[float, float]
+    radius_m: float
+    height_m: float = math.inf
+
+
+@dataclass(frozen=True, slots=True)
+class MissionInfo:
+    """Mission facts used by metrics and plots (SI units, ENU world frame).
+
+    Attributes
+    ----------
+    field_boundary_enu_m
+        Field polygon vertices ``(K, 2)`` [m; ENU x, y], not closed (first != last).
+    obstacles
+        Cylinder obstacles.
+    vehicle_ids, leader_id
+        Vehicle ids (log ``vehicle`` column values) and which one is the leader.
+    swath_width_m
+        Spray swath width of one vehicle [m] (full width, centred on its track).
+    max_thrust_per_motor_n
+        Motor thrust limit T_max [N]; the collective limit is ``4 * T_max``.
+    takeoff_end_s, landing_start_s
+        Planned phase times [s] (optional; only drawn in the plots).
+    """
+
+    field_boundary_enu_m: tuple[tuple[float, float], ...]
+    obstacles: tuple[ObstacleInfo, ...]
+    vehicle_ids: tuple[str, ...]
+    leader_id: str
+    swath_width_m: float
+    max_thrust_per_motor_n: float
+    takeoff_end_s: float | None = None
+    landing_start_s: float | None = None
+    name: str = ""
+    extra: dict = field(default_factory=dict, compare=False)  # free-form, e.g. control rate
+
+    def __post_init__(self) -> None:
+        b = tuple((float(x), float(y)) for x, y in np.asarray(self.field_boundary_enu_m, float))
+        if len(b) >= 2 and b[0] == b[-1]:
+            b = b[:-1]
+        if len(b) < 3:
+            raise ValueError(f"field_boundary_enu_m needs >= 3 vertices, got {len(b)}")
+        object.__setattr__(self, "field_boundary_enu_m", b)
+        object.__setattr__(self, "vehicle_ids", tuple(str(v) for v in self.vehicle_ids))
+        obs = tuple(o if isinstance(o, ObstacleInfo) else ObstacleInfo(*o) for o in self.obstacles)
+        object.__setattr__(self, "obstacles", obs)
+        if self.leader_id not in self.vehicle_ids:
+            raise ValueError(f"leader_id {self.leader_id!r} not in vehicle_ids {self.vehicle_ids}")
+        if not self.swath_width_m > 0 or not self.max_thrust_per_motor_n > 0:
+            raise ValueError("swath_width_m and max_thrust_per_motor_n must be > 0")
+
+    @property
+    def boundary_array(self) -> np.ndarray:
+        """Field polygon as a ``(K, 2)`` float array [m; ENU]."""
+        return np.asarray(self.field_boundary_enu_m, dtype=float)
+
+    @property
+    def follower_ids(self) -> tuple[str, ...]:
+        """All vehicle ids except the leader, in order."""
+        return tuple(v for v in self.vehicle_ids if v != self.leader_id)
