@@ -1,0 +1,345 @@
+"""Mission schema, version 1: frozen dataclasses built by :mod:`companion.mission.load`.
+
+Every physical field carries its unit (and frame, where it has one) in its name, exactly as
+the YAML key does; ``docs/mission-schema.md`` documents each key with unit, range and
+default.  All containers are tuples, all dataclasses are frozen with slots, so a loaded
+mission cannot be changed by the code that flies it.  Mappings from the YAML (formation
+offsets, graph weights) are stored as tuples of records, with lookup methods.
+
+Frames: mission ENU (x East, y North, z Up) with its origin at ``field.geodetic_origin``;
+angles in degrees in the file (``*_deg``), yaw from East counter-clockwise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Any
+
+SCHEMA_VERSION = 1
+
+Vec2 = tuple[float, float]
+Vec3 = tuple[float, float, float]
+
+# Allowed values of the enum-like keys (the loader checks against these).
+ROLES = ("leader", "follower")
+SIG_MODES = ("smooth", "literal")
+SIGN_MODES = ("tanh", "literal")
+ADAPTIVE_MODES = ("bounded", "paper")
+INNER_LOOPS = ("aiftsmc", "px4_pid")
+WIND_MODELS = ("paper", "none", "constant", "gusts", "dryden_like")
+LINK_LOSS_ACTIONS = ("hold", "land")
+
+
+@dataclass(frozen=True, slots=True)
+class GeodeticOrigin:
+    """WGS-84 position of the mission ENU origin (PX4 SITL home by default)."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class Field:
+    """The crop field: a simple polygon in mission ENU plus spraying geometry."""
+
+    boundary_enu_m: tuple[Vec2, ...]   # (K, 2) vertices, implicitly closed, either orientation
+    working_height_m: float            # flight/spray height above ground [m; ENU z]
+    swath_width_m: float               # spray swath of one vehicle [m]
+    lane_overlap_m: float              # overlap between neighbouring swaths [m]
+    geodetic_origin: GeodeticOrigin
+
+    @property
+    def signed_area_m2(self) -> float:
+        """Shoelace area [m^2]; > 0 when the boundary is counter-clockwise."""
+        pts = self.boundary_enu_m
+        acc = 0.0
+        for (x0, y0), (x1, y1) in zip(pts, pts[1:] + pts[:1]):
+            acc += x0 * y1 - x1 * y0
+        return 0.5 * acc
+
+    @property
+    def area_m2(self) -> float:
+        """Enclosed area [m^2]."""
+        return abs(self.signed_area_m2)
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleModel:
+    """Rigid-body and rotor parameters of the airframe (same field names as
+    ``sim_bridge.dynamics.params.QuadrotorParams``; see ``Mission.vehicle_params()``)."""
+
+    mass_kg: float
+    inertia_kg_m2: Vec3                # diag(Jx, Jy, Jz) [kg m^2; body FLU]
+    arm_length_m: float
+    gravity_m_s2: float
+    drag_trans_n_s_m: Vec3             # translational drag [N s/m]
+    drag_rot_n_m_s2: Vec3              # rotational drag on rate*|rate| [N m s^2]
+    rotor_inertia_kg_m2: float
+    thrust_coeff_n_s2: float           # T = k_f * Omega^2 [N s^2]
+    yaw_moment_coeff_m: float          # yaw torque per N of rotor thrust [m]
+    max_thrust_per_motor_n: float
+    motor_time_constant_s: float
+
+    def as_dict(self) -> dict[str, Any]:
+        """Field name -> value (tuples kept), e.g. for ``QuadrotorParams(**d)``."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True, slots=True)
+class MavlinkEndpoint:
+    """How to reach one vehicle's autopilot."""
+
+    url: str | None                    # pymavlink connection string; None: given on the CLI / --sitl
+    system_id: int                     # 1..255, unique in the mission
+    component_id: int                  # 1..255 (autopilot component, normally 1)
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleSpec:
+    """One vehicle of the fleet."""
+
+    id: str
+    role: str                          # "leader" | "follower"
+    start_enu_m: Vec3                  # take-off position [m; mission ENU]
+    start_yaw_deg: float               # initial yaw [deg; ENU, from East CCW]
+    mavlink: MavlinkEndpoint
+    origin_enu_m: Vec3                 # where its PX4 local-NED origin is [m; mission ENU]
+    origin_from_start: bool            # True when origin_enu_m was defaulted to start_enu_m
+
+    @property
+    def is_leader(self) -> bool:
+        return self.role == "leader"
+
+
+@dataclass(frozen=True, slots=True)
+class FormationOffset:
+    """Desired position of a vehicle relative to the leader [m; mission ENU]."""
+
+    vehicle_id: str
+    offset_enu_m: Vec3
+
+
+@dataclass(frozen=True, slots=True)
+class GraphEdge:
+    """``receive_from`` entry: ``follower_id`` uses ``source_id``'s state with ``weight``.
+
+    A source equal to the leader gives the paper's leader access b_i = weight; a follower
+    source gives the adjacency a_ij = weight (paper eq. 35).
+    """
+
+    follower_id: str
+    source_id: str
+    weight: float
+
+
+@dataclass(frozen=True, slots=True)
+class Formation:
+    offsets: tuple[FormationOffset, ...]   # one per vehicle, in vehicles order
+    edges: tuple[GraphEdge, ...]
+
+    def offset_enu_m(self, vehicle_id: str) -> Vec3:
+        for o in self.offsets:
+            if o.vehicle_id == vehicle_id:
+                return o.offset_enu_m
+        raise KeyError(vehicle_id)
+
+    def sources_of(self, follower_id: str) -> tuple[GraphEdge, ...]:
+        """Edges into ``follower_id`` (its graph neighbours, incl. the leader if b_i > 0)."""
+        return tuple(e for e in self.edges if e.follower_id == follower_id)
+
+    def offsets_dict(self) -> dict[str, Vec3]:
+        """A fresh ``{vehicle_id: offset_enu_m}`` dict."""
+        return {o.vehicle_id: o.offset_enu_m for o in self.offsets}
+
+
+@dataclass(frozen=True, slots=True)
+class Obstacle:
+    """A vertical cylinder (tree, pole) standing on the ground."""
+
+    id: str
+    center_enu_m: Vec2
+    radius_m: float
+    height_m: float
+    influence_distance_m: float        # APF influence distance Pi_obs, from the surface [m]
+
+
+@dataclass(frozen=True, slots=True)
+class GuidanceConfig:
+    """APF and coverage-path parameters (owned by the guidance module)."""
+
+    k_attraction: float                # k_a, Table I
+    k_repulsion: float                 # k_r, Table I
+    cruise_speed_m_s: float
+    vertical_speed_m_s: float
+    max_accel_m_s2: float
+    max_jerk_m_s3: float
+    vortex_gain: float                 # tangential APF term against local minima (0 = off)
+    max_apf_accel_m_s2: float          # bound on the APF deflection acceleration
+    max_apf_speed_m_s: float           # bound on the APF deflection speed
+    lane_heading_deg: float | None     # lane direction [deg; ENU]; None = longest boundary edge
+    turn_radius_m: float               # corner rounding of the lawnmower polyline (0 = sharp)
+
+
+@dataclass(frozen=True, slots=True)
+class SlidingModeGains:
+    """AIFTSMC gains for one loop, per axis (x, y, z) or (phi, theta, psi)."""
+
+    c1: Vec3
+    c2: Vec3
+    c3: Vec3
+    alpha: Vec3
+    rho1: Vec3
+    rho2: Vec3
+    lambda_: Vec3                      # YAML key ``lambda``; text requires 0 < lambda < 1
+    k1_init: Vec3
+    k2_init: Vec3
+    sig_mode: str                      # "smooth" | "literal" (|e|^alpha sgn e)
+    sig_eps: float
+    sign_mode: str                     # "tanh" | "literal" (sign s)
+    sign_eps: float
+    adaptive: str                      # "bounded" (leak + projection) | "paper" (eq. 17/29)
+    leak_per_s: float
+    k_min: float
+    k_max: float
+
+
+@dataclass(frozen=True, slots=True)
+class ControlConfig:
+    rate_hz: float                     # companion control rate
+    position: SlidingModeGains
+    attitude: SlidingModeGains
+    max_tilt_deg: float                # tilt saturation of the desired attitude (eq. 4)
+    yaw_deg: float                     # desired yaw [deg; ENU, from East CCW]
+    max_thrust_fraction: float         # collective thrust limit as a fraction of 4*T_max
+
+
+@dataclass(frozen=True, slots=True)
+class AutopilotConfig:
+    inner_loop: str                    # "aiftsmc" | "px4_pid"
+    physics_rate_hz: float
+    hover_thrust: float | None         # MPC_THR_HOVER in (0, 1); None: read it / derive it
+    command_filter_omega_rad_s: float  # 2nd-order filter giving desired-angle derivatives
+    command_filter_zeta: float
+
+
+@dataclass(frozen=True, slots=True)
+class WindConfig:
+    """Disturbance model.  Key names are the keyword arguments of the builders in
+    ``sim_bridge.dynamics.wind`` (``paper_wind``, ``constant_wind``, ``gust_wind``,
+    ``dryden_like_wind``); only the keys of the selected model may appear in the file, the
+    others keep the builders' defaults here.  ``as_config()`` feeds ``wind_from_config``."""
+
+    model: str                         # see WIND_MODELS
+    force_scale: Vec3                  # paper: per-axis factors on the paper's force
+    torque_scale: Vec3                 # paper: per-axis factors on the paper's torque
+    force_enu_n: Vec3                  # constant: force [N; ENU]
+    torque_body_n_m: Vec3              # constant: torque [N m; body FLU]
+    mean_force_enu_n: Vec3             # gusts, dryden_like: mean force [N; ENU]
+    force_amplitude_n: Vec3            # gusts: max |1-cos peak| per axis [N; ENU]
+    torque_amplitude_n_m: Vec3         # gusts: max |peak| per axis [N m; body FLU]
+    mean_interval_s: float             # gusts: mean (exponential) gap between gusts
+    duration_s: Vec2                   # gusts: [min, max] gust duration
+    sigma_force_n: Vec3                # dryden_like: std-dev of the force [N; ENU]
+    sigma_torque_n_m: Vec3             # dryden_like: std-dev of the torque [N m; body FLU]
+    correlation_time_s: float          # dryden_like: first-order correlation time
+    horizon_s: float                   # gusts, dryden_like: length of the precomputed table
+    table_dt_s: float                  # gusts, dryden_like: table step
+    seed: int                          # gusts, dryden_like
+
+    def as_config(self) -> dict[str, Any]:
+        """``{"model": ..., <the selected model's keys>}`` for ``wind_from_config``
+        (vectors as lists)."""
+        out: dict[str, Any] = {"model": self.model}
+        for key in WIND_MODEL_KEYS[self.model]:
+            val = getattr(self, key)
+            out[key] = list(val) if isinstance(val, tuple) else val
+        return out
+
+
+# Keys each wind model accepts besides ``model`` (= the builder's keyword arguments).
+WIND_MODEL_KEYS: dict[str, tuple[str, ...]] = {
+    "none": (),
+    "paper": ("force_scale", "torque_scale"),
+    "constant": ("force_enu_n", "torque_body_n_m"),
+    "gusts": ("seed", "mean_force_enu_n", "force_amplitude_n", "torque_amplitude_n_m",
+              "mean_interval_s", "duration_s", "horizon_s", "table_dt_s"),
+    "dryden_like": ("seed", "mean_force_enu_n", "sigma_force_n", "sigma_torque_n_m",
+                    "correlation_time_s", "horizon_s", "table_dt_s"),
+}
+
+
+@dataclass(frozen=True, slots=True)
+class TimingConfig:
+    hover_after_takeoff_s: float       # hold at working height before coverage
+    hover_before_landing_s: float
+    transient_s: float                 # metrics ignore the first transient_s of flight
+    land_timeout_s: float              # give up waiting for touchdown/disarm after this
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyConfig:
+    min_separation_m: float
+    min_obstacle_clearance_m: float
+    max_tilt_deg: float                # land if exceeded
+    geofence_margin_m: float           # geofence = field polygon grown by this margin
+    max_altitude_m: float
+    link_loss_action: str              # "hold" | "land"
+    link_timeout_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class SimConfig:
+    duration_limit_s: float
+    seed: int
+
+
+@dataclass(frozen=True, slots=True)
+class TransportConfig:
+    setpoint_rate_hz: float
+    heartbeat_rate_hz: float
+    command_ack_timeout_s: float
+    command_retries: int
+
+
+@dataclass(frozen=True, slots=True)
+class Mission:
+    """A validated mission (``load_mission`` is the only intended constructor)."""
+
+    schema_version: int
+    name: str
+    description: str
+    field: Field
+    vehicle_model: VehicleModel
+    vehicles: tuple[VehicleSpec, ...]
+    formation: Formation
+    obstacles: tuple[Obstacle, ...]
+    guidance: GuidanceConfig
+    control: ControlConfig
+    autopilot: AutopilotConfig
+    wind: WindConfig
+    timing: TimingConfig
+    safety: SafetyConfig
+    sim: SimConfig
+    transport: TransportConfig
+    source: str | None = None          # file it was loaded from, if any
+
+    @property
+    def leader(self) -> VehicleSpec:
+        return next(v for v in self.vehicles if v.is_leader)
+
+    @property
+    def vehicle_ids(self) -> tuple[str, ...]:
+        return tuple(v.id for v in self.vehicles)
+
+    def vehicle(self, vehicle_id: str) -> VehicleSpec:
+        for v in self.vehicles:
+            if v.id == vehicle_id:
+                return v
+        raise KeyError(vehicle_id)
+
+    def vehicle_params(self):
+        """The airframe as ``sim_bridge.dynamics.params.QuadrotorParams``."""
+        from sim_bridge.dynamics.params import QuadrotorParams  # lazy: companion core stays plant-free
+
+        return QuadrotorParams(**self.vehicle_model.as_dict())

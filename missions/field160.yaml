@@ -1,0 +1,147 @@
+# The paper's agricultural scenario (section V): a 160 m^2 field, a leader and two followers
+# in a straight line 1 m apart, three obstacles (the leader meets the first, each follower one
+# of the others), the paper's wind d_ext(t), take-off to the working height, full coverage,
+# landing.  Every key is documented (unit, range, default) in docs/mission-schema.md.
+# Frame: mission ENU (x East, y North, z Up) in metres, origin at field.geodetic_origin.
+schema_version: 1
+name: field160
+description: >-
+  Paper scenario: 3 F450 quadrotors (leader + 2 followers, straight line, 1 m spacing)
+  cover a 16 m x 10 m (160 m^2) field with three trees under the paper's wind.
+
+field:
+  # 16 m (East) x 10 m (North) = 160 m^2. The paper gives only the area; this rectangle
+  # contains the paper's leader start [0.5, 0.5]; the followers start 1 m west of it.
+  boundary_enu_m: [[0.0, -5.0], [16.0, -5.0], [16.0, 5.0], [0.0, 5.0]]
+  working_height_m: 2.0        # spray height [m]
+  swath_width_m: 1.0           # per vehicle; = the 1 m formation spacing, so 3 m per pass
+  lane_overlap_m: 0.2          # overlap between neighbouring passes [m]
+  geodetic_origin: {lat_deg: 47.397742, lon_deg: 8.545594, alt_amsl_m: 488.0}  # PX4 SITL home
+
+vehicle_model:                 # DJI F450, paper section V; the rest defaults to QuadrotorParams
+  mass_kg: 1.6
+  inertia_kg_m2: [0.0232, 0.0249, 0.0342]
+  arm_length_m: 0.2
+  gravity_m_s2: 9.8
+  max_thrust_per_motor_n: 8.0  # 2212/920kV + 10x4.5 on 3S
+
+vehicles:                      # paper: xi_1(0), xi_2(0), xi_3(0)
+  - id: uav1
+    role: leader
+    start_enu_m: [0.5, 0.5, 0.01]
+    start_yaw_deg: 0.0
+    mavlink: {url: "udpin:0.0.0.0:14540", system_id: 1}
+  - id: uav2
+    role: follower
+    start_enu_m: [-1.0, -2.0, 0.01]
+    start_yaw_deg: 0.0
+    mavlink: {url: "udpin:0.0.0.0:14541", system_id: 2}
+  - id: uav3
+    role: follower
+    start_enu_m: [-1.0, 2.0, 0.01]
+    start_yaw_deg: 0.0
+    mavlink: {url: "udpin:0.0.0.0:14542", system_id: 3}
+
+formation:
+  offsets_enu_m:               # straight line across the lanes, 1 m between neighbours (Fig. 3)
+    uav1: [0.0, 0.0, 0.0]
+    uav2: [0.0, -1.0, 0.0]
+    uav3: [0.0, 1.0, 0.0]
+  receive_from:                # eq. (35): b_2 = 1 (uav2 hears the leader), a_32 = 1
+    uav2: {uav1: 1.0}
+    uav3: {uav2: 1.0}
+
+obstacles:                     # trees; provisional placements (guidance may refine them)
+  - {id: tree1, center_enu_m: [4.0, -3.6], radius_m: 0.25, height_m: 4.0, influence_distance_m: 1.5}
+  - {id: tree2, center_enu_m: [9.0, -1.0], radius_m: 0.25, height_m: 4.0, influence_distance_m: 1.5}
+  - {id: tree3, center_enu_m: [12.0, 2.6], radius_m: 0.25, height_m: 4.0, influence_distance_m: 1.5}
+
+guidance:
+  k_attraction: 3.0            # k_a, Table I
+  k_repulsion: 0.5             # k_r, Table I
+  cruise_speed_m_s: 1.0
+  vertical_speed_m_s: 0.5
+  max_accel_m_s2: 1.0
+  max_jerk_m_s3: 2.0
+  vortex_gain: 0.5
+  max_apf_accel_m_s2: 2.0
+  max_apf_speed_m_s: 1.0
+  lane_heading_deg: 0.0        # lanes run East-West (along the 16 m side)
+  turn_radius_m: 0.0
+
+control:
+  rate_hz: 100
+  max_tilt_deg: 25.0
+  yaw_deg: 0.0
+  max_thrust_fraction: 0.9
+  position:                    # Table I, x/y/z
+    c1: 1.0
+    c2: 2.031
+    c3: 0.051
+    alpha: 0.25
+    rho1: 1.2
+    rho2: 3.0
+    lambda: 0.8                # Table I says 1.2, outside the required 0 < lambda < 1
+    k1_init: 1.0
+    k2_init: 0.5
+    sig_mode: smooth
+    sig_eps: 0.01
+    sign_mode: tanh
+    sign_eps: 0.02
+    adaptive: bounded
+    leak_per_s: 0.05
+    k_min: 0.0
+    k_max: 20.0
+  attitude:                    # Table I, phi/theta/psi
+    c1: 1.5
+    c2: 12.0
+    c3: 0.2
+    alpha: 0.2
+    rho1: 2.0
+    rho2: 4.0
+    lambda: 0.8                # Table I says 1.2 (see above)
+    k1_init: 5.0
+    k2_init: 1.0
+    sig_mode: smooth
+    sig_eps: 0.005
+    sign_mode: tanh
+    sign_eps: 0.01
+    adaptive: bounded
+    leak_per_s: 0.05
+    k_min: 0.0
+    k_max: 50.0
+
+autopilot:
+  inner_loop: aiftsmc          # the paper's attitude AIFTSMC (eqs 24-31)
+  physics_rate_hz: 1000
+
+wind:
+  model: paper                 # section V d_ext(t), exact
+  force_scale: [1.0, 1.0, 1.0]
+  # TODO(dynamics notes): the paper's 0.5 N m yaw torque exceeds an F450's yaw authority at
+  # hover (QuadrotorParams.max_yaw_torque_at_hover_n_m ~ 0.25 N m); scale kept at 1 until
+  # docs/notes/dynamics.md settles what field160 does about it.
+  torque_scale: [1.0, 1.0, 1.0]
+
+timing:
+  hover_after_takeoff_s: 3.0
+  hover_before_landing_s: 2.0
+  transient_s: 10.0            # metrics: "after the initial 10 s"
+  land_timeout_s: 60.0
+
+safety:
+  min_separation_m: 0.7
+  min_obstacle_clearance_m: 0.3
+  max_tilt_deg: 35.0
+  geofence_margin_m: 3.0
+  max_altitude_m: 6.0
+  link_loss_action: hold
+  link_timeout_s: 1.0
+
+sim:
+  duration_limit_s: 900.0
+  seed: 0
+
+transport:
+  setpoint_rate_hz: 100
+  heartbeat_rate_hz: 1
