@@ -228,11 +228,17 @@ def spray_tracks(arrays: LogArrays, info: MissionInfo) -> list[np.ndarray]:
         starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
         for s, e in zip(starts, stops):
             rr = r[s:e]
-            tracks.append(np.column_stack([x[rr], y[rr]]))
+            tr = np.column_stack([x[rr], y[rr]])
+            tracks.append(tr[np.all(np.isfinite(tr), axis=1)])
     return tracks
 
 
 def _resample(track: np.ndarray, spacing_m: float) -> np.ndarray:
+    if track.shape[0] < 2:
+        return track
+    # drop repeated points (hover) so the arclength is strictly increasing
+    keep = np.concatenate([[True], np.any(np.diff(track, axis=0) != 0, axis=1)])
+    track = track[keep]
     if track.shape[0] < 2:
         return track
     seg = np.hypot(*np.diff(track, axis=0).T)

@@ -1,0 +1,164 @@
+"""Metrics on synthetic logs with known answers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from companion.report.info import MissionInfo, ObstacleInfo
+from companion.report.log import TickLog
+from companion.report.metrics import (Thresholds, check_requirements, compare_runs,
+                                      compute_metrics, coverage_raster)
+
+DT = 0.1
+T_END = 40.0
+IDS = ("uav1", "uav2", "uav3")
+
+
+def _info(**kw) -> MissionInfo:
+    base = dict(field_boundary_enu_m=((-2, -3), (40, -3), (40, 3), (-2, 3)),
+                obstacles=(ObstacleInfo((20.0, 3.0), 0.5),), vehicle_ids=IDS, leader_id="uav1",
+                swath_width_m=1.0, max_thrust_per_motor_n=8.0)
+    base.update(kw)
+    return MissionInfo(**base)
+
+
+def _synthetic(time_scale: float = 1.0) -> dict[str, np.ndarray]:
+    """Leader along +x at 1 m/s, followers 1 m behind at y = +-1.5; take-off 0-5 s
+    (z = 0.4 t), coverage to 30 s, landing to 35 s, landed after.
+
+    Known answers: uav2 form_err_x = 0.1 (never settles), uav3 form_err_x = 0.2 exp(-t)
+    (settles at the first tick after ln 4 s), leader slot error (0.03, 0.04, 0) (norm 0.05),
+    roll 0.1 after take-off (0.5 before), uav2 motor 1 at T_max for 1 s, uav3 thrust
+    alternating +-0.1 N every tick (TV 2 N/s)."""
+    log = TickLog(IDS, capacity_ticks=64)
+    n = int(round(T_END / DT))
+    for k in range(n):
+        t = round(k * DT, 10)
+        tt = t * time_scale
+        z = min(0.4 * tt, 2.0) if tt < 30 else max(2.0 - 0.4 * (tt - 30), 0.0)
+        phase = "takeoff" if tt < 5 else "coverage" if tt < 30 else "landing" if tt < 35 else "landed"
+        x = np.array([tt, tt - 1, tt - 1])
+        y = np.array([0.0, 1.5, -1.5])
+        pos = np.column_stack([x, y, np.full(3, z)])
+        form = np.zeros((3, 3))
+        form[0] = np.nan
+        form[1, 0] = 0.1
+        form[2, 0] = 0.2 * math.exp(-t)
+        slot = np.zeros((3, 3))
+        slot[0] = (0.03, 0.04, 0.0)
+        roll = 0.5 if z < 0.5 and tt < 5 else 0.1
+        motors = np.full((3, 4), 4.0)
+        if 20.0 <= t < 21.0 - 1e-9:
+            motors[1, 0] = 8.0
+        thrust = np.array([15.7, 15.7, 15.7 + (0.1 if k % 2 else -0.1)])
+        log.append_tick(t, phase, pos_enu_m=pos, vel_enu_m_s=np.zeros((3, 3)),
+                        euler_rad=np.column_stack([np.full(3, roll), np.zeros(3), np.zeros(3)]),
+                        ref_enu_m=pos - slot, form_err_m=form, slot_err_m=slot,
+                        thrust_cmd_n=thrust, euler_cmd_rad=np.zeros((3, 3)),
+                        motor_thrust_n=motors, spraying=1.0 if phase == "coverage" else 0.0)
+    return log.to_arrays()
+
+
+@pytest.fixture(scope="module")
+def metrics():
+    return compute_metrics(_synthetic(), _info())
+
+
+def test_that_constant_formation_error_gives_that_rms_and_never_settles(metrics):
+    st = metrics.formation["uav2"]["x"]
+    assert st.rms_m == pytest.approx(0.1)
+    assert st.max_m == pytest.approx(0.1)
+    assert st.settling_time_s == math.inf
+    assert metrics.formation["uav2"]["y"].rms_m == 0.0
+    assert math.isnan(metrics.formation["uav1"]["x"].rms_m)  # leader: no eq. (11) error
+
+
+def test_that_decaying_error_settles_at_the_first_tick_inside_the_band(metrics):
+    assert metrics.formation["uav3"]["x"].settling_time_s == pytest.approx(1.4)
+
+
+def test_that_leader_tracking_rms_is_the_norm_of_the_slot_error(metrics):
+    assert metrics.leader_tracking_rms_m == pytest.approx(0.05)
+    assert metrics.leader_tracking_rms_axis_m["y"] == pytest.approx(0.04)
+
+
+def test_that_distances_and_clearance_match_the_geometry(metrics):
+    assert metrics.t_airborne_s == pytest.approx(1.3)
+    assert metrics.min_separation_m == pytest.approx(math.hypot(1.0, 1.5))
+    assert set(metrics.min_separation_pair) in ({"uav1", "uav2"}, {"uav1", "uav3"})
+    assert metrics.min_obstacle_clearance_m["uav2"] == pytest.approx(1.0)
+    assert metrics.min_obstacle_clearance_m["uav1"] == pytest.approx(2.5)
+
+
+def test_that_tilt_saturation_chattering_and_mission_time_are_measured(metrics):
+    assert metrics.max_tilt_rad["uav1"] == pytest.approx(0.1)  # 0.5 rad before take-off ignored
+    assert metrics.thrust_saturation_time_s["uav2"] == pytest.approx(1.0)
+    assert metrics.thrust_saturation_time_s["uav1"] == 0.0
+    assert metrics.chattering_per_s["uav3"]["thrust_cmd_n"] == pytest.approx(2.0)
+    assert metrics.chattering_per_s["uav1"]["thrust_cmd_n"] == 0.0
+    assert metrics.mission_completed
+    assert metrics.mission_time_s == pytest.approx(35.0)
+    assert metrics.nan_columns == ()
+
+
+def test_that_requirements_report_the_failing_follower_axis(metrics):
+    checks = {c.name: c for c in check_requirements(metrics, Thresholds())}
+    assert not checks["formation_rms[uav2.x]"].passed
+    assert checks["formation_rms[uav3.x]"].passed
+    assert checks["leader_tracking_rms"].passed
+    assert checks["max_motor_thrust"].passed  # exactly at T_max is within limits
+    assert checks["nan_columns"].passed
+    assert checks["min_separation"].passed and checks["obstacle_clearance[uav2]"].passed
+    assert not checks["coverage"].passed  # the field is wider than the three swaths
+
+
+def test_that_a_nan_appearing_mid_run_is_flagged():
+    arr = _synthetic()
+    arr["pos_enu_y_m"] = arr["pos_enu_y_m"].copy()
+    arr["pos_enu_y_m"][np.flatnonzero(arr["vehicle"] == "uav2")[100]] = np.nan
+    arr["torque_cmd_x_n_m"][np.flatnonzero(arr["vehicle"] == "uav3")[5]] = 0.0
+    m = compute_metrics(arr, _info())
+    assert "uav2:pos_enu_y_m" in m.nan_columns and "uav3:torque_cmd_x_n_m" in m.nan_columns
+    assert not {c.name: c for c in check_requirements(m)}["nan_columns"].passed
+
+
+def _straight_pass(x_end: float) -> dict[str, np.ndarray]:
+    log = TickLog(["a"])
+    for k, x in enumerate(np.arange(-1.0, x_end + 1e-9, 0.07)):
+        log.append_tick(k * 0.1, "coverage", pos_enu_m=[[x, 0.5, 2.0]], spraying=1.0)
+    return log.to_arrays()
+
+
+def test_that_a_straight_pass_covers_its_swath_capsule():
+    info = MissionInfo(((0, 0), (10, 0), (10, 1), (0, 1)), (), ("a",), "a", 1.0, 8.0)
+    assert coverage_raster(_straight_pass(11.0), info).fraction == pytest.approx(1.0)
+    half = coverage_raster(_straight_pass(5.0), info).fraction
+    assert half == pytest.approx((5.0 + math.pi * 0.25 / 2) / 10.0, abs=0.005)
+
+
+def test_that_obstacle_footprints_are_not_part_of_the_field():
+    info = MissionInfo(((0, 0), (10, 0), (10, 1), (0, 1)), (ObstacleInfo((5.0, 0.5), 0.3),),
+                       ("a",), "a", 1.0, 8.0)
+    r = coverage_raster(_straight_pass(11.0), info)
+    assert r.fraction == pytest.approx(1.0)
+    assert r.eligible.sum() == pytest.approx((10.0 - math.pi * 0.09) / r.resolution_m**2, rel=0.01)
+
+
+def test_that_identical_runs_compare_equal_and_a_slower_run_does_not():
+    a = _synthetic()
+    same = compare_runs(a, a, _info())
+    assert same.passed and all(i.rel_diff == 0.0 for i in same.items)
+    slow = compare_runs(a, _synthetic(time_scale=0.8), _info())
+    assert not slow.passed
+    assert not {i.name: i for i in slow.items}["mission_time_s"].passed
+
+
+def test_that_metrics_serialise_to_json(metrics):
+    import json
+
+    d = json.loads(json.dumps(metrics.to_dict(), allow_nan=False))
+    assert d["formation"]["uav2"]["x"]["settling_time_s"] is None
+    assert d["min_separation_pair"][0] == "uav1"
