@@ -1,0 +1,280 @@
+"""Per-vehicle distributed formation controller: own state + graph neighbours' messages only.
+
+One :class:`FormationAgent` runs on (or for) one vehicle.  Each control tick::
+
+    cmd, msg = agent.update(t_s, own_state, own_reference, messages)
+
+``messages`` maps a vehicle id to the latest :class:`NeighbourMessage` of that vehicle and
+must hold exactly the agent's graph neighbours (its row of eq. 35); a message from any other
+vehicle is rejected with :class:`NonNeighbourMessageError`, a missing one with
+:class:`MissingNeighbourMessageError`.  That is what makes the law distributed: the agent never
+sees the graph beyond its own row, and never sees any other vehicle's data.  ``msg`` is what
+this vehicle broadcasts to the vehicles that receive from it.
+
+Message content (see ``docs/notes/formation.md``):
+
+* ``pos_enu_m``, ``vel_enu_m_s``: the sender's own telemetry at ``t_s``.
+* ``acc_enu_m_s2``: the sender's *commanded* acceleration, i.e. what it expects its
+  acceleration to be: the saturated virtual input minus the modelled drag,
+  ``f_sat - (k/m) v`` (the wind and the attitude loop lag are not in it).  This is the
+  neighbour acceleration ``xi_j''`` of (15)/(19).
+* ``offset_enu_m``, ``offset_vel``, ``offset_acc``: the sender's formation offset
+  ``o_j = delta_j + Delta_j(t)`` [m; m/s; m/s^2, ENU] and its derivatives: nominal slot relative
+  to the leader's nominal path plus its own APF deflection.  The leader sends ``Delta_0``
+  (``delta_0 = 0``), so followers do *not* copy the leader's obstacle detour; to make them copy
+  it, give the leader a zero deflection and put the detour in its reference ``r_0`` only.
+
+``own_reference`` is ``(r, r_dot, r_ddot, Delta, Delta_dot, Delta_ddot, yaw_d)``
+(:class:`AgentReference`): the leader tracks ``r`` (``e_0 = xi_0 - r_0``); a follower's error
+is built from neighbour messages and its own offset ``delta_i + Delta_i``, its ``r`` is used
+only for the tracking-error diagnostic ``xi_i - r_i``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+import math
+from types import MappingProxyType
+from typing import NamedTuple
+
+from companion.formation.graph import FormationGraph
+from companion.formation.position import (
+    PositionSmcMemory, PositionSmcParams, Vec3, consensus_error, position_control,
+    thrust_attitude_from_accel, vec3,
+)
+
+_ZERO3: Vec3 = (0.0, 0.0, 0.0)
+
+
+class AgentMessageError(ValueError):
+    """A message set that the agent cannot use; ``vehicle_id`` names the receiving agent."""
+
+    def __init__(self, message: str, vehicle_id: str):
+        super().__init__(message)
+        self.vehicle_id = vehicle_id
+
+
+class NonNeighbourMessageError(AgentMessageError):
+    """A message from a vehicle that is not this agent's graph neighbour (or mislabelled)."""
+
+
+class MissingNeighbourMessageError(AgentMessageError):
+    """A graph neighbour's message is missing."""
+
+
+class StaleMessageError(AgentMessageError):
+    """A neighbour message is older than ``max_message_age_s`` (or from the future)."""
+
+
+@dataclass(frozen=True, slots=True)
+class AgentState:
+    """What telemetry gives the agent about its own vehicle.
+
+    ``t_s`` [s]; ``pos_enu_m`` [m; ENU]; ``vel_enu_m_s`` [m/s; ENU]; ``euler_rad`` (roll,
+    pitch, yaw) [rad; FLU body in ENU, Z-Y-X].  Any length-3 sequences.
+    """
+
+    t_s: float
+    pos_enu_m: Sequence[float]
+    vel_enu_m_s: Sequence[float]
+    euler_rad: Sequence[float]
+
+
+class AgentReference(NamedTuple):
+    """Own reference from guidance: ``(r, r_dot, r_ddot, Delta, Delta_dot, Delta_ddot, yaw_d)``.
+
+    ``pos/vel/acc`` [m, m/s, m/s^2; ENU] = r_i and derivatives (APF-shaped, absolute);
+    ``deflection_*`` = Delta_i = r_i - nominal_i and derivatives (APF layer); ``yaw_d_rad``.
+    A plain 7-tuple in this order works too.
+    """
+
+    pos_enu_m: Sequence[float]
+    vel_enu_m_s: Sequence[float]
+    acc_enu_m_s2: Sequence[float]
+    deflection_enu_m: Sequence[float]
+    deflection_vel_enu_m_s: Sequence[float]
+    deflection_acc_enu_m_s2: Sequence[float]
+    yaw_d_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class NeighbourMessage:
+    """What a vehicle broadcasts each tick (module docstring: meaning of each field).
+
+    ``offset_vel`` [m/s; ENU] and ``offset_acc`` [m/s^2; ENU] are the derivatives of
+    ``offset_enu_m`` (names as in docs/contracts.md).
+    """
+
+    vehicle_id: str
+    t_s: float
+    pos_enu_m: Vec3
+    vel_enu_m_s: Vec3
+    acc_enu_m_s2: Vec3
+    offset_enu_m: Vec3
+    offset_vel: Vec3
+    offset_acc: Vec3
+
+
+@dataclass(frozen=True, slots=True)
+class AttitudeThrustCommand:
+    """Setpoint for the attitude loop plus the law's internals for logging.
+
+    ``thrust_n`` [N] collective thrust; ``euler_d_rad`` (roll_d, pitch_d, yaw_d) [rad];
+    ``acc_cmd_enu_m_s2`` saturated virtual input f [m/s^2; ENU]; ``saturated``: tilt/thrust
+    limit active; ``sliding_s`` [m/s] per axis; ``adaptive_gains`` ((k1, k2) per axis);
+    ``formation_error_enu_m`` e of (11) [m]; ``formation_error_rate_enu_m_s`` e' [m/s];
+    ``tracking_error_enu_m`` xi - r against the own reference [m].
+    """
+
+    t_s: float
+    thrust_n: float
+    euler_d_rad: Vec3
+    acc_cmd_enu_m_s2: Vec3
+    saturated: bool
+    sliding_s: Vec3
+    adaptive_gains: tuple[tuple[float, float], tuple[float, float], tuple[float, float]]
+    formation_error_enu_m: Vec3
+    formation_error_rate_enu_m_s: Vec3
+    tracking_error_enu_m: Vec3
+
+
+class FormationAgent:
+    """Distributed AIFTSMC position controller of one vehicle (owns its law memory).
+
+    Parameters
+    ----------
+    vehicle_id : str
+        This vehicle.
+    neighbour_weights : Mapping[str, float]
+        Its row of the graph: ``{source_id: a_ij or b_i}``; empty for the leader.
+    is_leader : bool
+        The leader tracks ``own_reference`` (b = 1) and must have no neighbours.
+    nominal_offset_enu_m : (3,) [m; ENU]
+        delta_i, slot relative to the leader's nominal path (must be 0 for the leader).
+    params : PositionSmcParams
+    max_message_age_s : float or None
+        If set, messages older than this (or newer than ``t_s``) raise :class:`StaleMessageError`.
+    """
+
+    def __init__(self, vehicle_id: str, neighbour_weights: Mapping[str, float], *,
+                 is_leader: bool, nominal_offset_enu_m: Sequence[float] = _ZERO3,
+                 params: PositionSmcParams | None = None,
+                 max_message_age_s: float | None = None):
+        self.vehicle_id = vehicle_id
+        self.is_leader = bool(is_leader)
+        self.neighbour_weights: Mapping[str, float] = MappingProxyType(
+            {str(k): float(w) for k, w in neighbour_weights.items()})
+        self.nominal_offset_enu_m = vec3(nominal_offset_enu_m)
+        self.params = params if params is not None else PositionSmcParams()
+        self.max_message_age_s = max_message_age_s
+        if self.is_leader:
+            if self.neighbour_weights:
+                raise ValueError(f"{vehicle_id}: the leader must have no neighbours, got "
+                                 f"{sorted(self.neighbour_weights)}")
+            if any(c != 0.0 for c in self.nominal_offset_enu_m):
+                raise ValueError(f"{vehicle_id}: the leader's nominal offset must be 0 "
+                                 f"(delta_0 = 0), got {self.nominal_offset_enu_m}")
+        else:
+            if not self.neighbour_weights:
+                raise ValueError(f"{vehicle_id}: a follower needs at least one neighbour")
+            if vehicle_id in self.neighbour_weights:
+                raise ValueError(f"{vehicle_id}: a vehicle cannot be its own neighbour")
+            if any(not (math.isfinite(w) and w > 0.0) for w in self.neighbour_weights.values()):
+                raise ValueError(f"{vehicle_id}: neighbour weights must be finite and > 0")
+        self._memory = PositionSmcMemory.initial(self.params)
+        self._last_t_s: float | None = None
+
+    @classmethod
+    def from_graph(cls, graph: FormationGraph, vehicle_id: str,
+                   nominal_offset_enu_m: Sequence[float] = _ZERO3,
+                   params: PositionSmcParams | None = None,
+                   max_message_age_s: float | None = None) -> FormationAgent:
+        """The agent of *vehicle_id*: takes only that vehicle's row of *graph*."""
+        return cls(vehicle_id, graph.neighbours(vehicle_id),
+                   is_leader=vehicle_id == graph.leader_id,
+                   nominal_offset_enu_m=nominal_offset_enu_m, params=params,
+                   max_message_age_s=max_message_age_s)
+
+    @property
+    def memory(self) -> PositionSmcMemory:
+        """Current law memory (integrals, adaptive gains)."""
+        return self._memory
+
+    def reset(self, memory: PositionSmcMemory | None = None) -> None:
+        """Restart the law (new flight): initial or given memory, no previous tick."""
+        self._memory = memory if memory is not None else PositionSmcMemory.initial(self.params)
+        self._last_t_s = None
+
+    def _offset(self, ref: Sequence) -> tuple[Vec3, Vec3, Vec3]:
+        d = vec3(ref[3])
+        n = self.nominal_offset_enu_m
+        return (n[0] + d[0], n[1] + d[1], n[2] + d[2]), vec3(ref[4]), vec3(ref[5])
+
+    def initial_message(self, t_s: float, own_state: AgentState,
+                        own_reference: Sequence) -> NeighbourMessage:
+        """The message to seed neighbours with before the first tick (zero commanded acceleration)."""
+        o, ov, oa = self._offset(own_reference)
+        return NeighbourMessage(self.vehicle_id, float(t_s), vec3(own_state.pos_enu_m),
+                                vec3(own_state.vel_enu_m_s), _ZERO3, o, ov, oa)
+
+    def update(self, t_s: float, own_state: AgentState, own_reference: Sequence,
+               messages: Mapping[str, NeighbourMessage]
+               ) -> tuple[AttitudeThrustCommand, NeighbourMessage]:
+        """One control tick: attitude/thrust setpoint and this vehicle's outgoing message."""
+        vid = self.vehicle_id
+        weights = self.neighbour_weights
+        terms = []
+        for src, msg in messages.items():
+            w = weights.get(src)
+            if w is None:
+                raise NonNeighbourMessageError(
+                    f"{vid}: got a message from {src!r}, which is not a graph neighbour "
+                    f"(neighbours: {sorted(weights) or 'none, leader'})", vid)
+            if msg.vehicle_id != src:
+                raise NonNeighbourMessageError(
+                    f"{vid}: message filed under {src!r} was sent by {msg.vehicle_id!r}", vid)
+            if self.max_message_age_s is not None:
+                age = t_s - msg.t_s
+                if not 0.0 <= age <= self.max_message_age_s:
+                    raise StaleMessageError(
+                        f"{vid}: message from {src!r} has age {age:.4f} s outside "
+                        f"[0, {self.max_message_age_s}] s", vid)
+            terms.append((w, vec3(msg.pos_enu_m), vec3(msg.vel_enu_m_s),
+                          vec3(msg.acc_enu_m_s2), vec3(msg.offset_enu_m),
+                          vec3(msg.offset_vel), vec3(msg.offset_acc)))
+        if len(terms) != len(weights):
+            missing = sorted(set(weights) - set(messages))
+            raise MissingNeighbourMessageError(
+                f"{vid}: no message from neighbour(s) {missing}", vid)
+
+        pos = vec3(own_state.pos_enu_m)
+        vel = vec3(own_state.vel_enu_m_s)
+        r, r_dot, r_ddot = vec3(own_reference[0]), vec3(own_reference[1]), vec3(own_reference[2])
+        yaw_d = float(own_reference[6])
+        o, ov, oa = self._offset(own_reference)
+        if self.is_leader:
+            err = consensus_error(pos, vel, _ZERO3, _ZERO3, _ZERO3,
+                                  ((1.0, r, r_dot, r_ddot, _ZERO3, _ZERO3, _ZERO3),))
+        else:
+            err = consensus_error(pos, vel, o, ov, oa, terms)
+
+        last = self._last_t_s
+        dt_s = 0.0 if last is None else t_s - last
+        if dt_s < 0.0:
+            raise ValueError(f"{vid}: time went backwards ({last} -> {t_s} s)")
+        p = self.params
+        f, mem, diag = position_control(t_s, dt_s, err, self._memory, p)
+        thrust_n, roll_d, pitch_d = thrust_attitude_from_accel(f, yaw_d, p.mass_kg,
+                                                               p.gravity_m_s2)
+        dm = p._drag_over_m
+        acc = (f[0] - dm[0] * vel[0], f[1] - dm[1] * vel[1], f[2] - dm[2] * vel[2])
+        old = self._memory
+        self._memory = mem
+        self._last_t_s = t_s
+        k1, k2 = old.k1_hat, old.k2_hat
+        cmd = AttitudeThrustCommand(
+            t_s, thrust_n, (roll_d, pitch_d, yaw_d), f, diag.saturated, diag.s,
+            ((k1[0], k2[0]), (k1[1], k2[1]), (k1[2], k2[2])), err.e_enu_m, err.e_dot_enu_m_s,
+            (pos[0] - r[0], pos[1] - r[1], pos[2] - r[2]))
+        return cmd, NeighbourMessage(vid, t_s, pos, vel, acc, o, ov, oa)
