@@ -79,8 +79,8 @@ def polygon_problem(pts: Sequence[Pt]) -> str | None:
                         f"leave the last point out (got {_fmt_pt(pts[i])} twice)")
             return f"points {i} and {j} are the same, giving a zero-length edge (got {_fmt_pt(pts[i])})"
     area = signed_area(pts)
-    if abs(area) <= 1e-9 * scale * scale:
-        return f"the boundary encloses no area (got area {area:g} m^2)"
+    if all(_orient(pts[0], pts[1], p, eps) == 0 for p in pts[2:]):
+        return "all points lie on one line: the boundary encloses no area"
     for i in range(n):
         a, b = pts[i], pts[(i + 1) % n]
         for j in range(i + 1, n):
@@ -98,6 +98,8 @@ def polygon_problem(pts: Sequence[Pt]) -> str | None:
                 continue
             if segments_intersect(a, b, c, d, eps):
                 return f"self-intersecting: {_edge(pts, i)} crosses {_edge(pts, j)}"
+    if abs(area) <= 1e-9 * scale * scale:  # pragma: no cover - a simple polygon has area > 0
+        return f"the boundary encloses no area (got area {area:g} m^2)"
     return None
 
 

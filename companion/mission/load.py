@@ -66,7 +66,10 @@ def _fmt(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, float):
-        return f"{value:g}" if math.isfinite(value) else str(value)
+        if not math.isfinite(value):
+            return str(value)
+        out = f"{value:g}"
+        return out if any(c in out for c in ".e") else out + ".0"   # 1.0 stays a float
     if isinstance(value, str):
         return repr(value)
     if isinstance(value, (list, tuple)):
@@ -539,9 +542,9 @@ def _read_formation(value: Any, path: str, vehicles: tuple[VehicleSpec, ...]) ->
                 changed = True
     for vid in ids:
         if vid not in reach:
-            has = any(e.follower_id == vid for e in edges)
-            why = ("its sources do not lead back to the leader " + leader
-                   if has else "it receives from no vehicle")
+            srcs = [e.source_id for e in edges if e.follower_id == vid]
+            why = (f"its sources ({', '.join(srcs)}) do not lead back to the leader"
+                   if srcs else "it receives from no vehicle")
             raise MissionError(_join(rpath, vid),
                                f"follower {vid} cannot reach the leader {leader}: {why}")
     ordered = tuple(FormationOffset(vehicle_id=vid, offset_enu_m=offsets[vid]) for vid in ids)
@@ -595,15 +598,15 @@ def _read_gains(value: Any, path: str, defaults: Mapping[str, Any]) -> SlidingMo
     d = defaults
     pos3 = per_axis(_POS)
     allow_big_lambda = s.get("allow_paper_lambda", boolean, False)
-    lam_conv = per_axis(num(gt=0.0, le=2.0) if allow_big_lambda else num(gt=0.0, lt=1.0))
-    try:
-        lam = s.get("lambda", lam_conv, per_axis(_POS)(d["lambda"], s.sub("lambda")))
-    except MissionError as exc:
-        if allow_big_lambda:
-            raise
-        raise MissionError(exc.path, exc.problem + "; 0 < lambda < 1 is what finite-time "
-                           "convergence needs (Table I's 1.2 is outside it: set "
-                           "allow_paper_lambda: true to fly it anyway)") from None
+    def lam_elem(value: Any, p: str) -> float:
+        v = num(gt=0.0, le=2.0)(value, p)
+        if v >= 1.0 and not allow_big_lambda:
+            raise _fail(p, "must be < 1: finite-time convergence needs 0 < lambda < 1 "
+                           "(Table I's 1.2 is outside it; set allow_paper_lambda: true in this "
+                           "block to fly it anyway)", value)
+        return v
+
+    lam = s.get("lambda", per_axis(lam_elem), (d["lambda"],) * 3)
     kwargs = dict(
         c1=s.get("c1", pos3, pos3(d["c1"], "")),
         c2=s.get("c2", pos3, pos3(d["c2"], "")),
