@@ -1,0 +1,347 @@
+"""The eq. (1) quadrotor plant for N vehicles, integrated with fixed-step RK4 in one numba call.
+
+Per physics step (default 1 kHz) and vehicle, ``_fleet_kernel`` runs the inner loop
+(``sim_bridge.autopilot.inner_loop``) on the held setpoint, holds the motor commands over the
+step, and integrates the 16-state row (eq. (1) + first-order motor lag) with RK4, the wind
+evaluated at t, t + dt/2 and t + dt.  Then ground contact: the vehicle cannot sink below
+z = 0; on the ground with net upward force <= 0 it is ``landed`` (velocity, roll, pitch and
+rates are held at zero: no sliding, no tipping; yaw keeps its value).
+
+Eq. (1) is integrated as printed except for the rotational drag, which acts on
+``rate*|rate|`` (the printed ``-k rate^2`` would push the vehicle faster when the rate is
+negative) -- see docs/notes/dynamics.md.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from enum import IntEnum
+
+import numpy as np
+from numba import njit
+
+from sim_bridge.autopilot.inner_loop import (MEM_WIDTH, MODE_ATTITUDE, MODE_DISARMED, MODE_RATES,
+                                             InnerLoopConfig, inner_loop_step, reset_memory,
+                                             wrap_pi)
+from sim_bridge.dynamics.params import (P_ARM, P_G, P_JR, P_JX, P_JY, P_JZ, P_KAPPA, P_KF,
+                                        P_KPHI, P_KPSI, P_KTHETA, P_KX, P_KY, P_KZ, P_MASS,
+                                        P_TAU_M, P_TMAX, QuadrotorParams)
+from sim_bridge.dynamics.state import STATE_WIDTH, VehicleState, pack, unpack
+from sim_bridge.dynamics.wind import KernelWind, WindModel, no_wind, wind_eval
+
+__all__ = ["Fleet", "SetpointMode", "ATTITUDE", "RATES", "DISARMED", "eq1_rhs", "bench_fleet"]
+
+
+class SetpointMode(IntEnum):
+    """Inner-loop setpoint modes (values are the kernel's ``MODE_*``)."""
+
+    DISARMED = MODE_DISARMED
+    ATTITUDE = MODE_ATTITUDE
+    RATES = MODE_RATES
+
+
+ATTITUDE = SetpointMode.ATTITUDE
+RATES = SetpointMode.RATES
+DISARMED = SetpointMode.DISARMED
+
+SP_WIDTH = 8          # setpoint row: [mode, thrust_n, a0, a1, a2, 0, 0, 0]
+_LANDED_EPS_M = 1e-9
+
+
+@njit(cache=True)
+def eq1_rhs(x: np.ndarray, motor_cmd: np.ndarray, w: np.ndarray, par: np.ndarray,
+            dx: np.ndarray) -> None:
+    """Time derivative of the 16-state row: eq. (1) with eq. (2) inputs + motor lag.
+
+    ``w`` = [F_enu (3) N, tau_body (3) N m] is d_ext.  Writes into ``dx``.
+    """
+    m = par[P_MASS]
+    jx, jy, jz = par[P_JX], par[P_JY], par[P_JZ]
+    l = par[P_ARM]
+    t1, t2, t3, t4 = x[12], x[13], x[14], x[15]
+    uz = t1 + t2 + t3 + t4
+    u_phi = l * (-t1 + t2 + t3 - t4)
+    u_theta = l * (t1 - t2 + t3 - t4)
+    u_psi = par[P_KAPPA] * (-t1 - t2 + t3 + t4)
+    kf = par[P_KF]
+    wb = 0.0
+    if t1 > 0.0:
+        wb += math.sqrt(t1 / kf)
+    if t2 > 0.0:
+        wb += math.sqrt(t2 / kf)
+    if t3 > 0.0:
+        wb -= math.sqrt(t3 / kf)
+    if t4 > 0.0:
+        wb -= math.sqrt(t4 / kf)
+    phi, theta, psi = x[6], x[7], x[8]
+    p, q, r = x[9], x[10], x[11]
+    cph, sph = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cps, sps = math.cos(psi), math.sin(psi)
+    dx[0] = x[3]
+    dx[1] = x[4]
+    dx[2] = x[5]
+    dx[3] = ((cph * sth * cps + sph * sps) * uz - par[P_KX] * x[3] + w[0]) / m
+    dx[4] = ((cph * sth * sps - sph * cps) * uz - par[P_KY] * x[4] + w[1]) / m
+    dx[5] = ((cph * cth) * uz - par[P_KZ] * x[5] + w[2]) / m - par[P_G]
+    dx[6] = p
+    dx[7] = q
+    dx[8] = r
+    jr = par[P_JR]
+    dx[9] = ((jy - jz) * q * r - jr * q * wb - par[P_KPHI] * p * abs(p) + u_phi + w[3]) / jx
+    dx[10] = ((jz - jx) * p * r + jr * p * wb - par[P_KTHETA] * q * abs(q) + u_theta + w[4]) / jy
+    dx[11] = ((jx - jy) * p * q - par[P_KPSI] * r * abs(r) + u_psi + w[5]) / jz
+    inv_tau = 1.0 / par[P_TAU_M]
+    for i in range(4):
+        dx[12 + i] = (motor_cmd[i] - x[12 + i]) * inv_tau
+
+
+@njit(cache=True)
+def _fleet_kernel(states, mem, setpoints, landed, accel, motor_cmd, par, cfg, wind_kind,
+                  wind_par, wind_table, k0, dt, n_steps):
+    """Advance every vehicle ``n_steps`` physics steps (see module docstring)."""
+    n_veh = states.shape[0]
+    k1 = np.empty(16)
+    k2 = np.empty(16)
+    k3 = np.empty(16)
+    k4 = np.empty(16)
+    xt = np.empty(16)
+    w0 = np.empty(6)
+    wh = np.empty(6)
+    w1 = np.empty(6)
+    cmd = np.empty(4)
+    scratch = np.empty(16)
+    m = par[P_MASS]
+    g = par[P_G]
+    for step in range(n_steps):
+        t = (k0 + step) * dt
+        wind_eval(wind_kind, wind_par, wind_table, t, w0)
+        wind_eval(wind_kind, wind_par, wind_table, t + 0.5 * dt, wh)
+        wind_eval(wind_kind, wind_par, wind_table, t + dt, w1)
+        for i in range(n_veh):
+            x = states[i]
+            inner_loop_step(int(setpoints[i, 0]), setpoints[i], x, landed[i] > 0.5, par, cfg,
+                            mem[i], dt, scratch, cmd)
+            for j in range(4):
+                motor_cmd[i, j] = cmd[j]
+            eq1_rhs(x, cmd, w0, par, k1)
+            for j in range(16):
+                xt[j] = x[j] + 0.5 * dt * k1[j]
+            eq1_rhs(xt, cmd, wh, par, k2)
+            for j in range(16):
+                xt[j] = x[j] + 0.5 * dt * k2[j]
+            eq1_rhs(xt, cmd, wh, par, k3)
+            for j in range(16):
+                xt[j] = x[j] + dt * k3[j]
+            eq1_rhs(xt, cmd, w1, par, k4)
+            for j in range(16):
+                x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            for j in range(3):
+                accel[i, j] = (k1[3 + j] + 2.0 * k2[3 + j] + 2.0 * k3[3 + j] + k4[3 + j]) / 6.0
+            x[8] = wrap_pi(x[8])
+            # ground contact
+            if x[2] <= _LANDED_EPS_M:
+                uz = x[12] + x[13] + x[14] + x[15]
+                f_up = uz * math.cos(x[6]) * math.cos(x[7]) + w1[2] - m * g
+                if f_up <= 0.0:
+                    landed[i] = 1.0
+                    x[2] = 0.0
+                    for j in (3, 4, 5, 6, 7, 9, 10, 11):
+                        x[j] = 0.0
+                    accel[i, 0] = 0.0
+                    accel[i, 1] = 0.0
+                    accel[i, 2] = 0.0
+                else:
+                    landed[i] = 0.0
+                    if x[2] < 0.0:
+                        x[2] = 0.0
+                        if x[5] < 0.0:
+                            x[5] = 0.0
+            else:
+                landed[i] = 0.0
+
+
+class Fleet:
+    """N quadrotors with their simulated inner loops, wind, ground; stepped in one numba call.
+
+    Parameters
+    ----------
+    params : QuadrotorParams
+        Vehicle model (the same for every vehicle).
+    wind : WindModel
+        Disturbance model (spatially uniform).
+    start_pos_enu_m : array (N, 3)
+        Initial positions [m; ENU].  Vehicles start at rest, level, motors off, DISARMED.
+    start_yaw_rad : array (N,)
+        Initial yaw [rad; from East CCW].
+    inner_loop : InnerLoopConfig, optional
+        Inner-loop selection and gains (default: attitude AIFTSMC).
+    physics_rate_hz : float
+        RK4 and inner-loop rate (default 1000).
+    """
+
+    def __init__(self, params: QuadrotorParams, wind: WindModel | None,
+                 start_pos_enu_m: np.ndarray, start_yaw_rad: np.ndarray,
+                 inner_loop: InnerLoopConfig | None = None,
+                 physics_rate_hz: float = 1000.0) -> None:
+        pos = np.atleast_2d(np.asarray(start_pos_enu_m, dtype=float))
+        yaw = np.atleast_1d(np.asarray(start_yaw_rad, dtype=float))
+        if pos.ndim != 2 or pos.shape[1] != 3:
+            raise ValueError(f"start_pos_enu_m: must have shape (N, 3), got {pos.shape}")
+        if yaw.shape != (pos.shape[0],):
+            raise ValueError(f"start_yaw_rad: must have shape ({pos.shape[0]},), got {yaw.shape}")
+        if not (math.isfinite(physics_rate_hz) and physics_rate_hz > 0.0):
+            raise ValueError(f"physics_rate_hz: must be > 0 (got {physics_rate_hz})")
+        self.params = params
+        self.wind = wind if wind is not None else no_wind()
+        self.inner_loop = inner_loop if inner_loop is not None else InnerLoopConfig()
+        self.physics_rate_hz = float(physics_rate_hz)
+        self.dt_s = 1.0 / self.physics_rate_hz
+        self.n_vehicles = pos.shape[0]
+        self._par = params.to_array()
+        self._cfg = self.inner_loop.to_array(params)
+        self._wind_kind = int(self.wind.kind_code)
+        self._wind_par = np.ascontiguousarray(self.wind.params, dtype=np.float64)
+        table = getattr(self.wind, "table", None)
+        self._wind_table = np.ascontiguousarray(np.zeros((0, 6)) if table is None else table,
+                                                dtype=np.float64)
+        n = self.n_vehicles
+        self._states = np.zeros((n, STATE_WIDTH))
+        self._states[:, 0:3] = pos
+        self._states[:, 8] = [wrap_pi(float(a)) for a in yaw]
+        self._mem = np.zeros((n, MEM_WIDTH))
+        for i in range(n):
+            reset_memory(self._mem[i], self._states[i], self._cfg)
+        self._setpoints = np.zeros((n, SP_WIDTH))
+        self._landed = (pos[:, 2] <= _LANDED_EPS_M).astype(float)
+        self._accel = np.zeros((n, 3))
+        self._motor_cmd = np.zeros((n, 4))
+        self._k = 0
+        self._states_ro = self._states.view()
+        self._states_ro.flags.writeable = False
+
+    # --- time and state -------------------------------------------------------------------
+    @property
+    def t_s(self) -> float:
+        """Simulation time [s] (step count times dt, so it does not drift)."""
+        return self._k * self.dt_s
+
+    @property
+    def states(self) -> np.ndarray:
+        """(N, 16) live packed rows (read-only view; layout in ``state.py``)."""
+        return self._states_ro
+
+    def state(self, i: int) -> VehicleState:
+        """Snapshot of vehicle ``i``."""
+        return unpack(self._states[i], self.t_s, self._landed[i] > 0.5)
+
+    def set_state(self, i: int, state: VehicleState) -> None:
+        """Overwrite vehicle ``i``'s plant state (tests, resets); controller memory is reset."""
+        self._states[i] = pack(state)
+        self._states[i, 8] = wrap_pi(float(self._states[i, 8]))
+        self._landed[i] = 1.0 if (state.landed and state.pos_enu_m[2] <= _LANDED_EPS_M) else 0.0
+        reset_memory(self._mem[i], self._states[i], self._cfg)
+        self._mem[i, 27] = -1.0
+
+    def landed(self, i: int) -> bool:
+        """Vehicle ``i`` is on the ground with thrust below weight."""
+        return bool(self._landed[i] > 0.5)
+
+    # --- commands ---------------------------------------------------------------------------
+    def set_setpoint(self, i: int, thrust_n: float, euler_d_rad: np.ndarray,
+                     mode: SetpointMode | int = ATTITUDE) -> None:
+        """Hold a setpoint for vehicle ``i`` until replaced (zero-order hold).
+
+        ATTITUDE: collective thrust [N] + Euler angles [rad] (what PX4 gets from
+        SET_ATTITUDE_TARGET).  RATES: collective thrust + Euler-rate setpoint [rad/s] in
+        ``euler_d_rad``.  DISARMED: motors commanded to 0 (arguments ignored).
+        """
+        mode = SetpointMode(int(mode))
+        v = np.asarray(euler_d_rad, dtype=float)
+        if v.shape != (3,) or not np.all(np.isfinite(v)) or not math.isfinite(thrust_n):
+            raise ValueError(f"setpoint: thrust must be finite and euler_d_rad (3,) finite "
+                             f"(got {thrust_n!r}, {euler_d_rad!r})")
+        row = self._setpoints[i]
+        row[0] = float(mode)
+        row[1] = min(max(float(thrust_n), 0.0), 4.0 * self.params.max_thrust_per_motor_n)
+        row[2:5] = v
+
+    def set_rates_setpoint(self, i: int, thrust_n: float, rates_rad_s: np.ndarray) -> None:
+        """Shorthand for ``set_setpoint(i, thrust_n, rates_rad_s, RATES)``."""
+        self.set_setpoint(i, thrust_n, rates_rad_s, RATES)
+
+    def disarm(self, i: int) -> None:
+        """Shorthand for a DISARMED setpoint."""
+        self.set_setpoint(i, 0.0, np.zeros(3), DISARMED)
+
+    # --- stepping ---------------------------------------------------------------------------
+    def step(self, n_steps: int = 1) -> None:
+        """Advance all vehicles ``n_steps`` physics steps (one numba call)."""
+        n = int(n_steps)
+        if n < 0:
+            raise ValueError(f"n_steps: must be >= 0 (got {n_steps})")
+        if n == 0:
+            return
+        _fleet_kernel(self._states, self._mem, self._setpoints, self._landed, self._accel,
+                      self._motor_cmd, self._par, self._cfg, self._wind_kind, self._wind_par,
+                      self._wind_table, self._k, self.dt_s, n)
+        self._k += n
+
+    # --- telemetry --------------------------------------------------------------------------
+    def accel_enu_m_s2(self, i: int) -> np.ndarray:
+        """Specific force of vehicle ``i`` over the last step [m/s^2; ENU]: kinematic
+        acceleration minus gravity (what an accelerometer measures, ~ +g up in hover)."""
+        a = self._accel[i].copy()
+        a[2] += self.params.gravity_m_s2
+        return a
+
+    def kinematic_accel_enu_m_s2(self, i: int) -> np.ndarray:
+        """Kinematic acceleration dv/dt of vehicle ``i`` over the last step [m/s^2; ENU]."""
+        return self._accel[i].copy()
+
+    def motor_command_n(self, i: int) -> np.ndarray:
+        """Last motor thrust commands of vehicle ``i`` after allocation/saturation [N]."""
+        return self._motor_cmd[i].copy()
+
+    def inner_loop_diagnostics(self, i: int) -> dict[str, np.ndarray]:
+        """Attitude-loop internals of vehicle ``i``: sliding surface, adaptive gains,
+        filtered desired angles/rates and the torque demand before allocation."""
+        m = self._mem[i]
+        return {"s_att": m[21:24].copy(), "k1_hat": m[9:12].copy(), "k2_hat": m[12:15].copy(),
+                "euler_d_filt_rad": m[0:3].copy(), "euler_rate_d_filt_rad_s": m[3:6].copy(),
+                "torque_demand_n_m": m[24:27].copy()}
+
+    def wind_force_torque(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """d_ext at ``t_s``: (force_enu_n (3,), torque_body_n_m (3,)) (for logs)."""
+        return self.wind.force_torque(t_s, None)
+
+
+def bench_fleet(n_vehicles: int = 3, sim_seconds: float = 20.0, repeats: int = 5,
+                inner_loop: InnerLoopConfig | None = None, verbose: bool = True) -> float:
+    """Median vehicle-physics-steps per second of ``Fleet.step`` for hovering vehicles under
+    the paper's wind (compile excluded).  Prints and returns the number."""
+    from sim_bridge.dynamics.wind import paper_wind
+
+    params = QuadrotorParams()
+    rates = []
+    n_steps = int(round(sim_seconds * 1000.0))
+    for _ in range(repeats + 1):
+        pos = np.zeros((n_vehicles, 3))
+        pos[:, 0] = np.arange(n_vehicles) * 2.0
+        pos[:, 2] = 5.0
+        fleet = Fleet(params, paper_wind(), pos, np.zeros(n_vehicles), inner_loop)
+        for i in range(n_vehicles):
+            st = fleet.state(i)
+            fleet.set_state(i, VehicleState(0.0, st.pos_enu_m, st.vel_enu_m_s, st.euler_rad,
+                                            st.euler_rate_rad_s,
+                                            np.full(4, params.hover_thrust_per_motor_n)))
+            fleet.set_setpoint(i, params.mass_kg * params.gravity_m_s2, np.zeros(3))
+        t0 = time.perf_counter()
+        fleet.step(n_steps)
+        rates.append(n_vehicles * n_steps / (time.perf_counter() - t0))
+    med = float(np.median(rates[1:]))   # the first run includes JIT load/compile
+    if verbose:
+        print(f"Fleet.step: {n_vehicles} vehicles, {sim_seconds:g} s at 1 kHz, median of "
+              f"{repeats}: {med:,.0f} vehicle-steps/s ({med / n_vehicles / 1000.0:,.0f}x real time)")
+    return med
