@@ -1,0 +1,1 @@
+"""Offboard control of PX4 vehicles: lifecycle state machine, state estimate, flight runner."""

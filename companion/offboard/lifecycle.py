@@ -1,0 +1,786 @@
+"""Per-vehicle offboard lifecycle: an explicit state machine that encodes PX4's rules.
+
+::
+
+    CONNECTING -> CHECKING -> WAIT_POSITION -> STREAMING -(proceed)-> OFFBOARD_REQUESTED
+        -> ARMING -> FLYING -> LANDING -> LANDED
+    any pre-flight failure            -> ABORTED   (nothing armed; out of Offboard)
+    refusal in OFFBOARD_REQUESTED/ARMING, abort on the ground -> SAFING -> ABORTED
+    PX4 leaves Offboard in flight     -> FAILSAFE -> LANDED (failure recorded)
+    hold request (other vehicle lost) -> HOLDING (PX4 Hold) -> LANDING on request
+
+Rules (``docs/notes/offboard.md``; px4-protocol-facts.md sections 2.1-2.8, px4-sitl-observed.md):
+
+* the vehicle must report ``autopilot`` PX4 (12) and ``type`` quadrotor (2), not be armed, and
+  have ``MPC_THR_HOVER`` in (0, 1) (INT32 parameters are decoded byte-wise);
+* setpoints stream for at least ``stream_before_offboard_s`` *and* ``min_setpoints`` messages
+  before DO_SET_MODE(OFFBOARD) is sent; the lifecycle then waits in STREAMING until the caller
+  says :meth:`proceed` (so a fleet arms only when every vehicle passed its checks);
+* every command is retried until its COMMAND_ACK (``ack_timeout_s`` x ``command_retries``) and is
+  then confirmed by the state the vehicle reports in its HEARTBEAT (mode / armed flag);
+  a refusal becomes :class:`OffboardRejectedError` with PX4's STATUSTEXT reason;
+* a failed mode switch or arm never carries on: disarm if on the ground, Land if airborne, and
+  the stream continues until a HEARTBEAT shows the vehicle out of Offboard.
+
+The class does no I/O of its own: it sends through an injected :class:`Sender`, reads time from
+an injected :class:`Clock`, and is fed messages with :meth:`on_message` and ticks with
+:meth:`step` / :meth:`stream`.  Errors are *recorded* (:attr:`failure`) so that one vehicle's
+refusal does not stop the loop that keeps the others safe; :meth:`raise_if_failed` raises them.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from companion import frames
+from companion.errors import CompanionError, LinkTimeoutError, OffboardRejectedError, VehicleCheckError
+from companion.transport import mavlink_codec as codec
+from companion.transport.clock import Clock
+from companion.transport.link import Sender
+from companion.transport.mavlink_codec import (
+    MODE_HOLD, MODE_LAND, MODE_OFFBOARD, MavAutopilot, MavCmd, MavLandedState, MavModeFlag,
+    MavResult, MavSeverity, MavState, MavType, MessageSpec, Px4Mode, StatusText)
+
+MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
+
+
+class Phase(enum.Enum):
+    """Lifecycle states."""
+
+    CONNECTING = "connecting"
+    CHECKING = "checking"
+    WAIT_POSITION = "wait_position"
+    STREAMING = "streaming"
+    OFFBOARD_REQUESTED = "offboard_requested"
+    ARMING = "arming"
+    FLYING = "flying"
+    HOLDING = "holding"
+    LANDING = "landing"
+    FAILSAFE = "failsafe"
+    SAFING = "safing"
+    LANDED = "landed"
+    ABORTED = "aborted"
+
+
+TERMINAL_PHASES = frozenset({Phase.LANDED, Phase.ABORTED})
+PREFLIGHT_PHASES = frozenset({Phase.CONNECTING, Phase.CHECKING, Phase.WAIT_POSITION,
+                              Phase.STREAMING})
+
+#: Parameters read in CHECKING, with PX4 defaults used (with a warning) if one is not answered.
+PARAMS_READ: dict[str, float | None] = {
+    "MPC_THR_HOVER": None,         # required
+    "COM_OF_LOSS_T": 1.0,
+    "COM_OBL_RC_ACT": 0,
+    "NAV_RCL_ACT": 2,
+    "COM_DISARM_LAND": 2.0,
+}
+
+
+@dataclass(frozen=True, slots=True)
+class LifecycleConfig:
+    """Timing and behaviour of one vehicle's lifecycle [s are clock seconds]."""
+
+    mass_kg: float
+    gravity_m_s2: float = 9.8
+    setpoint_rate_hz: float = 100.0
+    connect_timeout_s: float = 10.0
+    param_timeout_s: float = 1.0
+    param_retries: int = 5
+    position_timeout_s: float = 30.0
+    home_request_after_s: float = 2.5
+    require_ready: bool = True            # wait for STANDBY / PREARM_CHECK before Offboard
+    stream_before_offboard_s: float = 1.0
+    min_setpoints: int = 0                # 0: one second's worth at setpoint_rate_hz
+    ack_timeout_s: float = 1.0
+    command_retries: int = 3
+    confirm_timeout_s: float = 3.0        # HEARTBEAT is 1 Hz; observed mode echo 0.6 s
+    reason_grace_s: float = 0.3           # wait this long after a refusal for its STATUSTEXT
+    link_timeout_s: float = 1.5           # no message for this long: link silent
+    land_timeout_s: float = 90.0
+    hover_thrust_override: float | None = None
+    land_on_px4_failsafe: bool = True     # Land rather than PX4's Return (RTL crosses formations)
+
+    def __post_init__(self) -> None:
+        if not (self.mass_kg > 0 and self.gravity_m_s2 > 0):
+            raise ValueError("mass_kg and gravity_m_s2 must be > 0")
+        if not 2.0 <= self.setpoint_rate_hz <= 250.0:
+            raise ValueError(f"setpoint_rate_hz {self.setpoint_rate_hz} outside [2, 250] Hz "
+                             "(PX4 needs >= 2 Hz; the companion supports up to 250 Hz)")
+
+    @property
+    def required_setpoints(self) -> int:
+        """Setpoints to stream before the Offboard request."""
+        if self.min_setpoints > 0:
+            return self.min_setpoints
+        return max(1, math.ceil(self.stream_before_offboard_s * self.setpoint_rate_hz))
+
+
+@dataclass(slots=True)
+class VehicleStatus:
+    """What the vehicle last reported (updated by :meth:`VehicleLifecycle.on_message`)."""
+
+    autopilot: int | None = None
+    mav_type: int | None = None
+    base_mode: int = 0
+    custom_mode: int = 0
+    system_status: int = 0
+    heartbeat_count: int = 0
+    last_heartbeat_s: float = -math.inf
+    last_message_s: float = -math.inf
+    landed_state: int = int(MavLandedState.UNDEFINED)
+    sensors_health: int | None = None
+    local_ned_m: np.ndarray | None = None
+    last_local_s: float = -math.inf
+    global_seen: bool = False
+    last_global_s: float = -math.inf
+    home_seen: bool = False
+    yaw_enu_rad: float = 0.0
+    statustexts: list[StatusText] = field(default_factory=list)
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.base_mode & MavModeFlag.SAFETY_ARMED)
+
+    @property
+    def mode(self) -> Px4Mode:
+        return Px4Mode.from_custom_mode(self.custom_mode)
+
+
+class _Cmd:
+    """One command in flight: retried until ACK, then confirmed by reported state."""
+
+    def __init__(self, origin: str, command: MavCmd, make_spec: Callable[[int], MessageSpec],
+                 confirm: Callable[[], bool], now_s: float) -> None:
+        self.origin = origin
+        self.command = int(command)
+        self.make_spec = make_spec
+        self.confirm = confirm
+        self.started_s = now_s
+        self.sent_s = -math.inf
+        self.attempts = 0
+        self.acked_s: float | None = None
+        self.rejected: tuple[int, float] | None = None    # (result, t)
+        self.done = False
+        self.error: OffboardRejectedError | None = None
+
+
+class VehicleLifecycle:
+    """State machine of one vehicle (see module docstring).
+
+    Parameters
+    ----------
+    vehicle_id : mission id ("uav1"), used in messages.
+    sysid, compid : the vehicle's MAVLink ids (autopilot component, normally 1).
+    sender : where to send (a :class:`~companion.transport.link.MavLink` or a fake).
+    clock : time source.
+    config : :class:`LifecycleConfig`.
+    """
+
+    def __init__(self, vehicle_id: str, sysid: int, compid: int, sender: Sender, clock: Clock,
+                 config: LifecycleConfig) -> None:
+        self.vehicle_id = vehicle_id
+        self.sysid = int(sysid)
+        self.compid = int(compid)
+        self._sender = sender
+        self._clock = clock
+        self.config = config
+        self.phase = Phase.CONNECTING
+        self.status = VehicleStatus()
+        self.params: dict[str, float | int] = {}
+        self.hover_thrust: float | None = None
+        self.warnings: list[str] = []
+        self.failure: CompanionError | None = None
+        self.end_reason: str | None = None
+        self.history: list[tuple[float, Phase]] = []
+        self.setpoints_sent = 0
+        self._statustext = codec.StatusTextAssembler()
+        self._t_start: float | None = None
+        self._t_phase = 0.0
+        self._t_stream_start: float | None = None
+        self._stream_count_at_start = 0
+        self._proceed = False
+        self._cmd: _Cmd | None = None
+        self._param_sent: dict[str, tuple[float, int]] = {}
+        self._home_requested_s = -math.inf
+        self._offboard_requested = False
+        self._left_offboard_after_s: float | None = None   # stream until a HB newer than this
+        self._out_of_offboard = False
+        self._on_ground_since_s: float | None = None
+        self._disarm_sent_s = -math.inf
+        self._land_started_s: float | None = None
+        self._arm_local_z: float | None = None
+        self._arm_sent = False
+        self._disarm_done = False
+        self._hold_sent_s = -math.inf
+        self._safing_action_s = -math.inf
+
+    # ----------------------------------------------------------------------------------------
+    # public interface
+    @property
+    def terminal(self) -> bool:
+        """True in LANDED / ABORTED."""
+        return self.phase in TERMINAL_PHASES
+
+    @property
+    def ready(self) -> bool:
+        """In STREAMING with the required stream, waiting for :meth:`proceed`."""
+        return self.phase is Phase.STREAMING and self._stream_ok(self._clock.now_s())
+
+    @property
+    def in_offboard(self) -> bool:
+        """The last HEARTBEAT shows Offboard."""
+        return self.status.heartbeat_count > 0 and self.status.mode == MODE_OFFBOARD
+
+    @property
+    def wants_setpoints(self) -> bool:
+        """Setpoints must be sent this tick (before the request, and until out of Offboard)."""
+        if self.phase in (Phase.STREAMING, Phase.OFFBOARD_REQUESTED, Phase.ARMING, Phase.FLYING):
+            return True
+        if self.phase in (Phase.LANDING, Phase.FAILSAFE, Phase.SAFING, Phase.HOLDING):
+            return self._offboard_requested and not self._out_of_offboard
+        if self.phase is Phase.ABORTED and self._offboard_requested:
+            return not self._out_of_offboard
+        return False
+
+    @property
+    def airborne(self) -> bool:
+        """Best knowledge of whether the vehicle is off the ground."""
+        ls = self.status.landed_state
+        if ls in (MavLandedState.IN_AIR, MavLandedState.TAKEOFF, MavLandedState.LANDING):
+            return True
+        if ls == MavLandedState.ON_GROUND:
+            return False
+        if not self.status.armed or self.status.local_ned_m is None:
+            return False
+        z0 = self._arm_local_z if self._arm_local_z is not None else 0.0
+        return (z0 - float(self.status.local_ned_m[2])) > 0.3
+
+    def proceed(self) -> None:
+        """Allow the Offboard request once the stream has run long enough."""
+        self._proceed = True
+
+    def raise_if_failed(self) -> None:
+        """Raise the recorded failure, if any."""
+        if self.failure is not None:
+            raise self.failure
+
+    def request_land(self, reason: str) -> None:
+        """End the flight safely: Land if airborne, disarm + leave Offboard if on the ground."""
+        if self.end_reason is None:
+            self.end_reason = reason
+        now = self._clock.now_s()
+        if self.phase in PREFLIGHT_PHASES:
+            self._set_phase(Phase.ABORTED, now)
+        elif self.phase in (Phase.OFFBOARD_REQUESTED, Phase.ARMING):
+            self._enter_safing(now)
+        elif self.phase in (Phase.FLYING, Phase.HOLDING):
+            if self.airborne:
+                self._enter_landing(now)
+            else:
+                self._enter_safing(now)
+        elif self.phase is Phase.FAILSAFE and not self._cmd:
+            self._enter_landing(now)
+
+    def request_hold(self, reason: str) -> None:
+        """Switch a flying vehicle to PX4 Hold (hover in place under PX4 position control)."""
+        if self.phase is not Phase.FLYING:
+            if self.phase not in (Phase.HOLDING, Phase.LANDING, Phase.FAILSAFE, Phase.SAFING,
+                                  *TERMINAL_PHASES):
+                self.request_land(reason)
+            return
+        if self.end_reason is None:
+            self.end_reason = reason
+        now = self._clock.now_s()
+        self._set_phase(Phase.HOLDING, now)
+        self._start_cmd("set_mode HOLD", MavCmd.DO_SET_MODE,
+                        lambda c: codec.encode_set_mode(self.sysid, self.compid, MODE_HOLD, c),
+                        lambda: self._hb_after_ack() and self.status.mode == MODE_HOLD, now)
+
+    def link_silent(self, now_s: float) -> bool:
+        """No message from this vehicle for ``link_timeout_s`` (after it was heard)."""
+        return (self.status.heartbeat_count > 0
+                and now_s - self.status.last_message_s > self.config.link_timeout_s)
+
+    # ----------------------------------------------------------------------------------------
+    # input
+    def on_message(self, msg: Any) -> None:
+        """Feed one received message (messages of other systems are ignored)."""
+        if msg.get_srcSystem() != self.sysid:
+            return
+        now = self._clock.now_s()
+        st = self.status
+        st.last_message_s = now
+        mtype = msg.get_type()
+        if mtype == "HEARTBEAT":
+            if msg.get_srcComponent() != self.compid:
+                return
+            st.autopilot, st.mav_type = msg.autopilot, msg.type
+            st.base_mode, st.custom_mode = msg.base_mode, msg.custom_mode
+            st.system_status = msg.system_status
+            st.heartbeat_count += 1
+            st.last_heartbeat_s = now
+            if self._left_offboard_after_s is not None and now > self._left_offboard_after_s \
+                    and st.mode != MODE_OFFBOARD:
+                self._out_of_offboard = True
+        elif mtype == "COMMAND_ACK":
+            self._on_ack(msg, now)
+        elif mtype == "STATUSTEXT":
+            for text in self._statustext.feed(now, msg.get_srcSystem(), msg.get_srcComponent(),
+                                              msg.severity, msg.text, getattr(msg, "id", 0),
+                                              getattr(msg, "chunk_seq", 0)):
+                st.statustexts.append(text)
+                del st.statustexts[:-50]
+        elif mtype == "PARAM_VALUE":
+            name = codec.param_name(msg.param_id)
+            if name in PARAMS_READ:
+                self.params[name] = codec.decode_param_value(msg.param_value, msg.param_type)
+        elif mtype == "LOCAL_POSITION_NED":
+            p = np.array([msg.x, msg.y, msg.z], dtype=float)
+            if np.all(np.isfinite(p)):
+                st.local_ned_m = p
+                st.last_local_s = now
+        elif mtype == "GLOBAL_POSITION_INT":
+            if msg.lat != 0 or msg.lon != 0:
+                st.global_seen = True
+                st.last_global_s = now
+        elif mtype == "HOME_POSITION":
+            st.home_seen = True
+        elif mtype == "EXTENDED_SYS_STATE":
+            st.landed_state = msg.landed_state
+        elif mtype == "SYS_STATUS":
+            st.sensors_health = msg.onboard_control_sensors_health
+        elif mtype == "ATTITUDE_QUATERNION":
+            q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
+            if np.all(np.isfinite(q)) and np.linalg.norm(q) > 0.5:
+                st.yaw_enu_rad = frames.quat_to_euler_zyx(frames.q_frd2ned_to_q_flu2enu(q))[2]
+
+    # ----------------------------------------------------------------------------------------
+    # output
+    def stream(self, thrust_n: float | None = None, euler_d_rad: Any = None) -> MessageSpec | None:
+        """Send this tick's SET_ATTITUDE_TARGET if one is due; return it (or None).
+
+        In FLYING the caller's command (collective thrust [N], desired (roll, pitch, yaw)
+        [rad; body FLU in ENU]) is sent.  Otherwise (before take-off, or while PX4 is taking over)
+        the lifecycle streams its own safe setpoint: level attitude at the current yaw with
+        hover thrust if airborne, zero thrust on the ground.
+        """
+        if not self.wants_setpoints:
+            return None
+        now = self._clock.now_s()
+        hover = self.hover_thrust if self.hover_thrust is not None else 0.5
+        if self.phase is Phase.FLYING and thrust_n is not None and euler_d_rad is not None:
+            thrust_norm = codec.normalize_thrust(thrust_n, hover, self.config.mass_kg,
+                                                 self.config.gravity_m_s2)
+            euler = tuple(float(a) for a in euler_d_rad)
+        else:
+            thrust_norm = hover if self.airborne else 0.0
+            euler = (0.0, 0.0, self.status.yaw_enu_rad)
+        spec = codec.encode_attitude_target(int(now * 1000.0), self.sysid, self.compid,
+                                            thrust_norm, euler_enu_flu_rad=euler)
+        self._sender.send(spec)
+        if self._t_stream_start is None:
+            self._t_stream_start = now
+            self._stream_count_at_start = self.setpoints_sent
+        self.setpoints_sent += 1
+        return spec
+
+    def step(self) -> None:
+        """Advance timers and the state machine (call every tick)."""
+        now = self._clock.now_s()
+        if self._t_start is None:
+            self._t_start = now
+            self._t_phase = now
+            self.history.append((now, self.phase))
+        handler = getattr(self, f"_step_{self.phase.name.lower()}")
+        handler(now)
+        if self._cmd is not None and not self._cmd.done:
+            self._service_cmd(now)
+
+    # ----------------------------------------------------------------------------------------
+    # phase handlers
+    def _step_connecting(self, now: float) -> None:
+        if self.status.heartbeat_count > 0:
+            self._set_phase(Phase.CHECKING, now)
+            self._step_checking(now)
+        elif now - self._t_phase > self.config.connect_timeout_s:
+            self._fail(LinkTimeoutError(f"HEARTBEAT from component {self.compid}",
+                                        self.config.connect_timeout_s, system_id=self.sysid), now)
+
+    def _step_checking(self, now: float) -> None:
+        st = self.status
+        if not self._param_sent:     # first tick in CHECKING: identity checks
+            if st.autopilot != MavAutopilot.PX4:
+                return self._fail(VehicleCheckError(
+                    self.vehicle_id, "autopilot",
+                    f"system {self.sysid} reports autopilot {_enum_name(MavAutopilot, st.autopilot)}"
+                    f", expected PX4 ({int(MavAutopilot.PX4)})"), now)
+            if st.mav_type != MavType.QUADROTOR:
+                return self._fail(VehicleCheckError(
+                    self.vehicle_id, "vehicle type",
+                    f"system {self.sysid} reports MAV_TYPE {_enum_name(MavType, st.mav_type)}, "
+                    f"expected QUADROTOR ({int(MavType.QUADROTOR)})"), now)
+            if st.armed:
+                return self._fail(VehicleCheckError(
+                    self.vehicle_id, "armed", f"system {self.sysid} is already armed "
+                    f"(mode {st.mode}); the companion only takes over disarmed vehicles"), now)
+        for name in PARAMS_READ:
+            if name in self.params:
+                continue
+            sent_s, n = self._param_sent.get(name, (-math.inf, 0))
+            if now - sent_s >= self.config.param_timeout_s:
+                if n >= self.config.param_retries:
+                    default = PARAMS_READ[name]
+                    if default is None:
+                        return self._fail(VehicleCheckError(
+                            self.vehicle_id, name, f"no PARAM_VALUE for {name} from system "
+                            f"{self.sysid} after {n} requests"), now)
+                    self.params[name] = default
+                    self.warnings.append(f"{name} not answered; assuming PX4 default {default}")
+                    continue
+                self._sender.send(codec.encode_param_request_read(self.sysid, self.compid, name))
+                self._param_sent[name] = (now, n + 1)
+        if any(name not in self.params for name in PARAMS_READ):
+            return
+        hover = self.config.hover_thrust_override
+        source = "hover_thrust (mission)"
+        if hover is None:
+            hover, source = self.params["MPC_THR_HOVER"], "MPC_THR_HOVER"
+        try:
+            self.hover_thrust = codec.check_hover_thrust(float(hover), source)
+        except ValueError as exc:
+            return self._fail(VehicleCheckError(self.vehicle_id, "MPC_THR_HOVER", str(exc)), now)
+        loss_t = float(self.params["COM_OF_LOSS_T"])
+        if not loss_t > 2.0 / self.config.setpoint_rate_hz:
+            return self._fail(VehicleCheckError(
+                self.vehicle_id, "COM_OF_LOSS_T",
+                f"COM_OF_LOSS_T = {loss_t:g} s is not longer than two setpoint periods "
+                f"({2.0 / self.config.setpoint_rate_hz:g} s)"), now)
+        if float(self.params["COM_DISARM_LAND"]) <= 0.0:
+            self.warnings.append("COM_DISARM_LAND <= 0: PX4 will not auto-disarm after landing; "
+                                 "the companion disarms once landed")
+        self._set_phase(Phase.WAIT_POSITION, now)
+
+    def _step_wait_position(self, now: float) -> None:
+        st = self.status
+        fresh = self.config.link_timeout_s
+        local_ok = now - st.last_local_s <= fresh
+        global_ok = now - st.last_global_s <= fresh
+        if not st.home_seen and now - self._t_phase >= self.config.home_request_after_s \
+                and now - self._home_requested_s >= self.config.home_request_after_s:
+            self._sender.send(codec.encode_request_message(self.sysid, self.compid, 242))
+            self._home_requested_s = now
+        ready = (not self.config.require_ready or st.system_status == MavState.STANDBY
+                 or (st.sensors_health is not None
+                     and bool(st.sensors_health & MAV_SYS_STATUS_PREARM_CHECK)))
+        if local_ok and global_ok and st.home_seen and ready:
+            self._set_phase(Phase.STREAMING, now)
+            return
+        if now - self._t_phase > self.config.position_timeout_s:
+            missing = [n for n, ok in (("LOCAL_POSITION_NED", local_ok),
+                                       ("GLOBAL_POSITION_INT", global_ok),
+                                       ("HOME_POSITION", st.home_seen),
+                                       ("pre-arm checks passed (STANDBY)", ready)) if not ok]
+            last = self._last_reason(-math.inf)
+            hint = f" (last PX4 message: {last})" if last else ""
+            self._fail(VehicleCheckError(
+                self.vehicle_id, "position",
+                f"after {self.config.position_timeout_s:g} s still missing "
+                f"{', '.join(missing)}{hint}"), now)
+
+    def _stream_ok(self, now: float) -> bool:
+        if self._t_stream_start is None:
+            return False
+        return (now - self._t_stream_start >= self.config.stream_before_offboard_s
+                and self.setpoints_sent - self._stream_count_at_start
+                >= self.config.required_setpoints)
+
+    def _step_streaming(self, now: float) -> None:
+        if self._proceed and self._stream_ok(now):
+            self._set_phase(Phase.OFFBOARD_REQUESTED, now)
+            self._offboard_requested = True
+            self._start_cmd("set_mode OFFBOARD", MavCmd.DO_SET_MODE,
+                            lambda c: codec.encode_set_mode(self.sysid, self.compid,
+                                                            MODE_OFFBOARD, c),
+                            lambda: self._hb_after_ack() and self.in_offboard, now)
+
+    def _step_offboard_requested(self, now: float) -> None:
+        cmd = self._cmd
+        if cmd is None:
+            return
+        if cmd.error is not None:
+            self._fail_and_safe(cmd.error, now)
+        elif cmd.done:
+            self._set_phase(Phase.ARMING, now)
+            if self.status.local_ned_m is not None:
+                self._arm_local_z = float(self.status.local_ned_m[2])
+            self._arm_sent = True
+            self._start_cmd("arm", MavCmd.COMPONENT_ARM_DISARM,
+                            lambda c: codec.encode_arm(self.sysid, self.compid, True, c),
+                            lambda: self._hb_after_ack() and self.status.armed, now)
+
+    def _step_arming(self, now: float) -> None:
+        cmd = self._cmd
+        if cmd is None:
+            return
+        if cmd.error is not None:
+            self._fail_and_safe(cmd.error, now)
+        elif cmd.done:
+            self._cmd = None
+            self._set_phase(Phase.FLYING, now)
+
+    def _step_flying(self, now: float) -> None:
+        st = self.status
+        if not self._hb_after(self._t_phase):
+            return
+        if not st.armed:
+            self._record(OffboardRejectedError(
+                "STATE_NOT_REACHED", "flight",
+                f"system {self.sysid} disarmed in flight (mode {st.mode})"
+                + self._reason_suffix(self._t_phase)), now)
+            self._out_of_offboard = st.mode != MODE_OFFBOARD
+            self._set_phase(Phase.FAILSAFE, now)
+            return
+        if st.mode != MODE_OFFBOARD:
+            self._out_of_offboard = True
+            reason = self._last_reason(now - 3.0)
+            self._record(OffboardRejectedError(
+                "PX4_FAILSAFE", "offboard flight",
+                f"PX4 switched system {self.sysid} out of Offboard to {st.mode}"
+                + (f" ({reason})" if reason else "")), now)
+            self._set_phase(Phase.FAILSAFE, now)
+            if self.config.land_on_px4_failsafe and st.mode != MODE_LAND:
+                self._start_land_cmd(now)
+
+    def _step_holding(self, now: float) -> None:
+        cmd = self._cmd
+        if cmd is not None and cmd.error is not None:
+            self._record(cmd.error, now)
+            self._enter_landing(now)
+        self._watch_disarm(now)
+
+    def _step_landing(self, now: float) -> None:
+        cmd = self._cmd
+        if cmd is not None and cmd.error is not None:
+            # NAV_LAND is always allowed by PX4; keep trying rather than give up.
+            self._record(cmd.error, now)
+            self._start_land_cmd(now)
+        self._watch_disarm(now)
+
+    def _step_failsafe(self, now: float) -> None:
+        cmd = self._cmd
+        if cmd is not None and cmd.error is not None:
+            self._start_land_cmd(now)
+        self._watch_disarm(now)
+
+    def _step_safing(self, now: float) -> None:
+        """Undo what was started on the ground: disarm (if an arm was sent), leave Offboard."""
+        st = self.status
+        cmd = self._cmd
+        if cmd is not None and not cmd.done:
+            return
+        if cmd is not None and cmd.error is not None:
+            self.warnings.append(str(cmd.error))
+        self._cmd = None
+        if self.airborne:
+            self._enter_landing(now)
+            return
+        if now - self._t_phase > self.config.land_timeout_s:
+            self._record(LinkTimeoutError("confirmation of disarmed and out of Offboard",
+                                          self.config.land_timeout_s, system_id=self.sysid), now)
+            self._set_phase(Phase.ABORTED, now)
+            return
+        settled = self._hb_after(max(self._safing_action_s, self._t_phase))
+        if settled and not st.armed and (self._out_of_offboard or not self._offboard_requested
+                                         or st.mode != MODE_OFFBOARD):
+            self._out_of_offboard = True
+            self._set_phase(Phase.ABORTED, now)
+            return
+        if (self._arm_sent and (st.armed or not self._disarm_done)) and \
+                now - self._disarm_sent_s > self.config.confirm_timeout_s:
+            self._disarm_sent_s = now
+            self._safing_action_s = now
+            self._disarm_done = True
+            self._start_cmd("disarm", MavCmd.COMPONENT_ARM_DISARM,
+                            lambda c: codec.encode_arm(self.sysid, self.compid, False, c),
+                            lambda: self._hb_after_ack() and not self.status.armed, now)
+            return
+        if self._offboard_requested and not self._out_of_offboard and not st.armed and \
+                now - self._hold_sent_s > self.config.confirm_timeout_s:
+            self._hold_sent_s = now
+            self._safing_action_s = now
+            self._left_offboard_after_s = now
+            self._start_cmd("set_mode HOLD", MavCmd.DO_SET_MODE,
+                            lambda c: codec.encode_set_mode(self.sysid, self.compid, MODE_HOLD, c),
+                            lambda: self._hb_after_ack() and self.status.mode != MODE_OFFBOARD,
+                            now)
+            return
+
+    def _step_landed(self, now: float) -> None:
+        pass
+
+    def _step_aborted(self, now: float) -> None:
+        pass
+
+    # ----------------------------------------------------------------------------------------
+    # transitions and helpers
+    def _set_phase(self, phase: Phase, now: float) -> None:
+        if phase is self.phase:
+            return
+        self.phase = phase
+        self._t_phase = now
+        self.history.append((now, phase))
+
+    def _record(self, err: CompanionError, now: float) -> None:
+        if self.failure is None:
+            self.failure = err
+        else:
+            self.warnings.append(str(err))
+
+    def _fail(self, err: CompanionError, now: float) -> None:
+        """Pre-flight failure: nothing was armed, nothing to undo."""
+        self._record(err, now)
+        self._set_phase(Phase.ABORTED, now)
+
+    def _fail_and_safe(self, err: CompanionError, now: float) -> None:
+        self._record(err, now)
+        self._enter_safing(now)
+
+    def _enter_safing(self, now: float) -> None:
+        self._cmd = None
+        self._set_phase(Phase.SAFING, now)
+        self._left_offboard_after_s = now
+        self._step_safing(now)
+
+    def _enter_landing(self, now: float) -> None:
+        self._set_phase(Phase.LANDING, now)
+        self._land_started_s = now
+        self._start_land_cmd(now)
+
+    def _start_land_cmd(self, now: float) -> None:
+        self._left_offboard_after_s = now
+        if self._land_started_s is None:
+            self._land_started_s = now
+        self._start_cmd("land", MavCmd.NAV_LAND,
+                        lambda c: codec.encode_land(self.sysid, self.compid, c),
+                        lambda: self._hb_after_ack() and (self.status.mode == MODE_LAND
+                                                          or not self.status.armed), now)
+
+    def _watch_disarm(self, now: float) -> None:
+        st = self.status
+        if self._hb_after(self._t_phase) and not st.armed:
+            # Disarmed: done.  PX4 may show Offboard again (it returns to the user-intended mode
+            # after an auto-disarm); that is harmless while disarmed, so the stream stops.
+            self._out_of_offboard = True
+            self._set_phase(Phase.LANDED, now)
+            return
+        if st.landed_state == MavLandedState.ON_GROUND and st.armed:
+            if self._on_ground_since_s is None:
+                self._on_ground_since_s = now
+            disarm_after = max(0.0, float(self.params.get("COM_DISARM_LAND", 2.0))) + 3.0
+            if now - self._on_ground_since_s > disarm_after and \
+                    now - self._disarm_sent_s > self.config.confirm_timeout_s * 2 and \
+                    self.phase in (Phase.LANDING, Phase.FAILSAFE):
+                self._disarm_sent_s = now
+                self._sender.send(codec.encode_arm(self.sysid, self.compid, False))
+        else:
+            self._on_ground_since_s = None
+        t0 = self._land_started_s if self._land_started_s is not None else self._t_phase
+        if now - t0 > self.config.land_timeout_s:
+            self._record(LinkTimeoutError("disarm after landing", self.config.land_timeout_s,
+                                          system_id=self.sysid), now)
+            self._set_phase(Phase.ABORTED, now)
+
+    def _hb_after(self, t_s: float) -> bool:
+        return self.status.last_heartbeat_s > t_s
+
+    def _hb_after_ack(self) -> bool:
+        cmd = self._cmd
+        return cmd is not None and cmd.acked_s is not None and \
+            self.status.last_heartbeat_s >= cmd.acked_s
+
+    def _start_cmd(self, origin: str, command: MavCmd, make_spec: Callable[[int], MessageSpec],
+                   confirm: Callable[[], bool], now: float) -> None:
+        self._cmd = _Cmd(origin, command, make_spec, confirm, now)
+        self._service_cmd(now)
+
+    def _on_ack(self, msg: Any, now: float) -> None:
+        cmd = self._cmd
+        if cmd is None or cmd.done or msg.command != cmd.command or cmd.acked_s is not None:
+            return                              # PX4 may ACK twice; late ACKs are ignored
+        tgt = (getattr(msg, "target_system", 0), getattr(msg, "target_component", 0))
+        own = getattr(self._sender, "source_system", None)
+        if own is not None and tgt[0] not in (0, own):
+            return                              # an ACK for another client
+        if msg.result == MavResult.ACCEPTED:
+            cmd.acked_s = now
+        elif msg.result == MavResult.IN_PROGRESS:
+            cmd.sent_s = now + 2.0              # give the autopilot more time
+        else:
+            cmd.rejected = (int(msg.result), now)
+
+    def _service_cmd(self, now: float) -> None:
+        cmd = self._cmd
+        assert cmd is not None
+        cfg = self.config
+        if cmd.rejected is not None:
+            result, t_rej = cmd.rejected
+            reason = self._last_reason(cmd.sent_s - 0.5)
+            if reason is None and now - t_rej < cfg.reason_grace_s:
+                return                          # PX4's STATUSTEXT may follow the ACK
+            try:
+                result_name = f"MAV_RESULT_{MavResult(result).name}"
+            except ValueError:
+                result_name = f"MAV_RESULT_{result}"
+            cmd.error = OffboardRejectedError(result_name,
+                                              f"{cmd.origin} (system {self.sysid})", reason)
+            cmd.done = True
+            return
+        if cmd.acked_s is None:
+            if now - cmd.sent_s >= cfg.ack_timeout_s:
+                if cmd.attempts >= cfg.command_retries:
+                    cmd.error = OffboardRejectedError(
+                        "NO_ACK", f"{cmd.origin} (system {self.sysid})",
+                        f"no COMMAND_ACK after {cmd.attempts} attempts "
+                        f"{cfg.ack_timeout_s:g} s apart")
+                    cmd.done = True
+                    return
+                self._sender.send(cmd.make_spec(min(cmd.attempts, 255)))
+                cmd.sent_s = now
+                cmd.attempts += 1
+            return
+        if cmd.confirm():
+            cmd.done = True
+        elif now - cmd.acked_s > cfg.confirm_timeout_s:
+            reason = self._last_reason(cmd.sent_s - 0.5)
+            cmd.error = OffboardRejectedError(
+                "STATE_NOT_REACHED", f"{cmd.origin} (system {self.sysid})",
+                f"accepted, but the HEARTBEAT did not confirm it within "
+                f"{cfg.confirm_timeout_s:g} s (mode {self.status.mode}, "
+                f"armed {self.status.armed})" + (f"; {reason}" if reason else ""))
+            cmd.done = True
+
+    def _last_reason(self, since_s: float) -> str | None:
+        for text in reversed(self.status.statustexts):
+            if text.t_s < since_s:
+                break
+            if text.severity <= MavSeverity.WARNING:
+                return text.text
+        return None
+
+    def _reason_suffix(self, since_s: float) -> str:
+        r = self._last_reason(since_s)
+        return f" ({r})" if r else ""
+
+
+def _enum_name(enum_cls: type[enum.IntEnum], value: int | None) -> str:
+    if value is None:
+        return "none"
+    try:
+        return f"{enum_cls(value).name} ({int(value)})"
+    except ValueError:
+        return str(value)

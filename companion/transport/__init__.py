@@ -1,0 +1,1 @@
+"""MAVLink transport: codec (the only pymavlink encoder user), links, clocks."""

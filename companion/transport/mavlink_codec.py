@@ -1,0 +1,494 @@
+"""MAVLink 2 codec: named enums, message specifications as data, and the pymavlink boundary.
+
+This is the only module that calls pymavlink's encoders.  Every encoder here returns a
+``MessageSpec = (name, fields)`` tuple (pymavlink message name in lower case, keyword fields),
+so the content of every message the companion sends can be unit-tested without a socket;
+:class:`Codec` turns a spec into bytes and bytes into pymavlink message objects.
+
+Frames at this boundary: MAVLink's ``q`` of SET_ATTITUDE_TARGET / ATTITUDE_QUATERNION is the
+rotation *from* local NED *to* body FRD in MAVLink's words, i.e. it maps FRD body vectors into
+NED (named ``q_frd2ned_wxyz`` in :mod:`companion.frames`).  The companion's core works in
+ENU/FLU; the conversion is done here with :mod:`companion.frames` and nowhere else.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+from enum import IntEnum, IntFlag
+from typing import Any, Iterable, TypeAlias
+
+import numpy as np
+from pymavlink.dialects.v20 import common as _mavlink2
+
+from companion import frames
+
+MessageSpec: TypeAlias = tuple[str, dict[str, Any]]
+"""(pymavlink message name in lower case, keyword fields) -- a message as data."""
+
+STATUSTEXT_CHUNK_LEN = 50  # characters in one STATUSTEXT.text
+
+
+# --- enums (values from mavlink common.xml / minimal.xml and PX4 px4_custom_mode.h) ----------
+
+class AttitudeTargetMask(IntFlag):
+    """ATTITUDE_TARGET_TYPEMASK: bits say which SET_ATTITUDE_TARGET fields to *ignore*."""
+
+    BODY_ROLL_RATE_IGNORE = 1
+    BODY_PITCH_RATE_IGNORE = 2
+    BODY_YAW_RATE_IGNORE = 4
+    THRUST_BODY_SET = 32
+    THROTTLE_IGNORE = 64
+    ATTITUDE_IGNORE = 128
+    #: attitude + collective thrust, body rates ignored (0x07, what MAVSDK sends; PX4 then
+    #: runs its attitude controller only -- see px4-protocol-facts.md section 1.4).
+    ATTITUDE_AND_THRUST = BODY_ROLL_RATE_IGNORE | BODY_PITCH_RATE_IGNORE | BODY_YAW_RATE_IGNORE
+
+
+class MavCmd(IntEnum):
+    """MAV_CMD values used by the companion."""
+
+    NAV_LAND = 21
+    NAV_TAKEOFF = 22
+    DO_SET_MODE = 176
+    COMPONENT_ARM_DISARM = 400
+    SET_MESSAGE_INTERVAL = 511
+    REQUEST_MESSAGE = 512
+
+
+class MavResult(IntEnum):
+    """MAV_RESULT of COMMAND_ACK."""
+
+    ACCEPTED = 0
+    TEMPORARILY_REJECTED = 1
+    DENIED = 2
+    UNSUPPORTED = 3
+    FAILED = 4
+    IN_PROGRESS = 5
+    CANCELLED = 6
+
+
+class MavModeFlag(IntFlag):
+    """MAV_MODE_FLAG bits of HEARTBEAT.base_mode."""
+
+    CUSTOM_MODE_ENABLED = 1
+    TEST_ENABLED = 2
+    AUTO_ENABLED = 4
+    GUIDED_ENABLED = 8
+    STABILIZE_ENABLED = 16
+    HIL_ENABLED = 32
+    MANUAL_INPUT_ENABLED = 64
+    SAFETY_ARMED = 128
+
+
+class MavType(IntEnum):
+    """MAV_TYPE values the companion sends or checks."""
+
+    GENERIC = 0
+    FIXED_WING = 1
+    QUADROTOR = 2
+    HEXAROTOR = 13
+    GCS = 6
+    ONBOARD_CONTROLLER = 18
+
+
+class MavAutopilot(IntEnum):
+    """MAV_AUTOPILOT values."""
+
+    GENERIC = 0
+    ARDUPILOTMEGA = 3
+    INVALID = 8
+    PX4 = 12
+
+
+class MavComponent(IntEnum):
+    """MAV_COMPONENT ids."""
+
+    AUTOPILOT1 = 1
+    ONBOARD_COMPUTER = 191
+
+
+class MavState(IntEnum):
+    """MAV_STATE of HEARTBEAT.system_status."""
+
+    UNINIT = 0
+    BOOT = 1
+    CALIBRATING = 2
+    STANDBY = 3
+    ACTIVE = 4
+    CRITICAL = 5
+    EMERGENCY = 6
+    POWEROFF = 7
+    FLIGHT_TERMINATION = 8
+
+
+class MavLandedState(IntEnum):
+    """MAV_LANDED_STATE of EXTENDED_SYS_STATE."""
+
+    UNDEFINED = 0
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+class MavParamType(IntEnum):
+    """MAV_PARAM_TYPE (PX4 uses INT32 and REAL32)."""
+
+    UINT8 = 1
+    INT8 = 2
+    UINT16 = 3
+    INT16 = 4
+    UINT32 = 5
+    INT32 = 6
+    REAL32 = 9
+
+
+class MavSeverity(IntEnum):
+    """MAV_SEVERITY of STATUSTEXT (lower is more severe)."""
+
+    EMERGENCY = 0
+    ALERT = 1
+    CRITICAL = 2
+    ERROR = 3
+    WARNING = 4
+    NOTICE = 5
+    INFO = 6
+    DEBUG = 7
+
+
+class Px4MainMode(IntEnum):
+    """PX4 main mode (px4_custom_mode.h)."""
+
+    MANUAL = 1
+    ALTCTL = 2
+    POSCTL = 3
+    AUTO = 4
+    ACRO = 5
+    OFFBOARD = 6
+    STABILIZED = 7
+    RATTITUDE_LEGACY = 8
+    SIMPLE = 9
+    TERMINATION = 10
+    ALTITUDE_CRUISE = 11
+
+
+class Px4AutoSubMode(IntEnum):
+    """PX4 sub mode of main mode AUTO."""
+
+    READY = 1
+    TAKEOFF = 2
+    LOITER = 3
+    MISSION = 4
+    RTL = 5
+    LAND = 6
+    FOLLOW_TARGET = 8
+    PRECLAND = 9
+    VTOL_TAKEOFF = 10
+
+
+@dataclass(frozen=True, slots=True)
+class Px4Mode:
+    """A PX4 flight mode as (main mode, sub mode).
+
+    ``custom_mode = main_mode << 16 | sub_mode << 24`` (PX4's ``union px4_custom_mode`` read as a
+    little-endian uint32: bytes reserved, reserved, main, sub).
+    """
+
+    main: int
+    sub: int = 0
+
+    @property
+    def custom_mode(self) -> int:
+        """HEARTBEAT.custom_mode of this mode."""
+        return (int(self.main) & 0xFF) << 16 | (int(self.sub) & 0xFF) << 24
+
+    @classmethod
+    def from_custom_mode(cls, custom_mode: int) -> "Px4Mode":
+        """Decode HEARTBEAT.custom_mode."""
+        return cls((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
+
+    @property
+    def name(self) -> str:
+        """PX4-style name, e.g. ``OFFBOARD``, ``AUTO.LAND``, or ``UNKNOWN(main,sub)``."""
+        try:
+            main = Px4MainMode(self.main)
+        except ValueError:
+            return f"UNKNOWN({self.main},{self.sub})"
+        if main is Px4MainMode.AUTO:
+            try:
+                return f"AUTO.{Px4AutoSubMode(self.sub).name}"
+            except ValueError:
+                return f"AUTO.UNKNOWN({self.sub})"
+        return main.name
+
+    def __str__(self) -> str:
+        return self.name
+
+
+MODE_OFFBOARD = Px4Mode(Px4MainMode.OFFBOARD, 0)
+MODE_HOLD = Px4Mode(Px4MainMode.AUTO, Px4AutoSubMode.LOITER)
+MODE_LAND = Px4Mode(Px4MainMode.AUTO, Px4AutoSubMode.LAND)
+MODE_RTL = Px4Mode(Px4MainMode.AUTO, Px4AutoSubMode.RTL)
+
+
+# --- thrust normalisation ----------------------------------------------------------------------
+
+def check_hover_thrust(hover_thrust: float, source: str = "MPC_THR_HOVER") -> float:
+    """Return ``hover_thrust`` if it lies strictly inside (0, 1); raise ``ValueError`` otherwise."""
+    h = float(hover_thrust)
+    if not (math.isfinite(h) and 0.0 < h < 1.0):
+        raise ValueError(
+            f"{source} = {hover_thrust!r} is outside (0, 1): normalized hover thrust must be a "
+            "fraction of full thrust; check the vehicle's MPC_THR_HOVER parameter")
+    return h
+
+
+def normalize_thrust(thrust_n: float, hover_thrust: float, mass_kg: float,
+                     gravity_m_s2: float) -> float:
+    """Collective thrust [N] -> PX4 normalized thrust, ``F * hover / (m g)`` clamped to [0, 1].
+
+    PX4's own position controller uses this linear model (normalized thrust proportional to
+    specific force, ``hover`` <-> 1 g; PositionControl.cpp ``_accelerationControl``).
+    A non-finite force maps to 0 (motors idle) rather than to a NaN on the wire.
+    """
+    h = check_hover_thrust(hover_thrust)
+    if not (mass_kg > 0.0 and gravity_m_s2 > 0.0):
+        raise ValueError(f"mass_kg ({mass_kg}) and gravity_m_s2 ({gravity_m_s2}) must be > 0")
+    f = float(thrust_n)
+    if not math.isfinite(f):
+        return 0.0
+    return min(1.0, max(0.0, f * h / (mass_kg * gravity_m_s2)))
+
+
+# --- encoders (all return MessageSpec) -------------------------------------------------------
+
+def encode_attitude_target(t_boot_ms: int, target_system: int, target_component: int,
+                           thrust_norm: float, *, euler_enu_flu_rad: Iterable[float] | None = None,
+                           q_flu2enu_wxyz: np.ndarray | None = None) -> MessageSpec:
+    """SET_ATTITUDE_TARGET (attitude + collective thrust, type_mask 0x07).
+
+    Parameters
+    ----------
+    t_boot_ms : companion time since boot [ms] (PX4 ignores it; kept monotonic for logs).
+    target_system, target_component : the vehicle's ids.
+    thrust_norm : normalized collective thrust, must already be in [0, 1]
+        (see :func:`normalize_thrust`).
+    euler_enu_flu_rad : desired (roll, pitch, yaw) [rad; body FLU in ENU, Z-Y-X, yaw from East
+        counter-clockwise, positive pitch nose-down] -- or --
+    q_flu2enu_wxyz : desired attitude quaternion [body FLU -> ENU; w x y z].
+    """
+    if (euler_enu_flu_rad is None) == (q_flu2enu_wxyz is None):
+        raise ValueError("give exactly one of euler_enu_flu_rad and q_flu2enu_wxyz")
+    if q_flu2enu_wxyz is None:
+        roll, pitch, yaw = (float(a) for a in euler_enu_flu_rad)  # type: ignore[union-attr]
+        if not all(math.isfinite(a) for a in (roll, pitch, yaw)):
+            raise ValueError(f"non-finite desired attitude {(roll, pitch, yaw)}")
+        q_flu2enu_wxyz = frames.euler_zyx_to_quat(roll, pitch, yaw)
+    q_frd2ned = frames.q_flu2enu_to_q_frd2ned(np.asarray(q_flu2enu_wxyz, dtype=float))
+    thrust = float(thrust_norm)
+    if not (math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
+        raise ValueError(f"thrust_norm {thrust_norm!r} outside [0, 1]")
+    return ("set_attitude_target", dict(
+        time_boot_ms=int(t_boot_ms) & 0xFFFFFFFF,
+        target_system=int(target_system), target_component=int(target_component),
+        type_mask=int(AttitudeTargetMask.ATTITUDE_AND_THRUST),
+        q=[float(c) for c in q_frd2ned],
+        body_roll_rate=0.0, body_pitch_rate=0.0, body_yaw_rate=0.0,
+        thrust=thrust))
+
+
+def encode_heartbeat_companion() -> MessageSpec:
+    """The companion's own HEARTBEAT: onboard controller, no autopilot, active."""
+    return ("heartbeat", dict(
+        type=int(MavType.ONBOARD_CONTROLLER), autopilot=int(MavAutopilot.INVALID),
+        base_mode=0, custom_mode=0, system_status=int(MavState.ACTIVE), mavlink_version=3))
+
+
+def encode_command_long(target_system: int, target_component: int, command: MavCmd,
+                        params: Iterable[float] = (), confirmation: int = 0) -> MessageSpec:
+    """COMMAND_LONG; missing params are sent as NaN (PX4's "unset", as MAVSDK does)."""
+    p = [float(x) for x in params]
+    if len(p) > 7:
+        raise ValueError(f"COMMAND_LONG has 7 params, got {len(p)}")
+    p += [math.nan] * (7 - len(p))
+    return ("command_long", dict(
+        target_system=int(target_system), target_component=int(target_component),
+        command=int(command), confirmation=int(confirmation) & 0xFF,
+        param1=p[0], param2=p[1], param3=p[2], param4=p[3], param5=p[4], param6=p[5],
+        param7=p[6]))
+
+
+def encode_set_mode(target_system: int, target_component: int, mode: Px4Mode,
+                    confirmation: int = 0) -> MessageSpec:
+    """DO_SET_MODE (176): param1 base mode CUSTOM_MODE_ENABLED, param2 main, param3 sub mode."""
+    return encode_command_long(target_system, target_component, MavCmd.DO_SET_MODE,
+                               (float(MavModeFlag.CUSTOM_MODE_ENABLED), float(mode.main),
+                                float(mode.sub)), confirmation)
+
+
+def encode_arm(target_system: int, target_component: int, arm: bool,
+               confirmation: int = 0) -> MessageSpec:
+    """COMPONENT_ARM_DISARM (400): param1 1 arm / 0 disarm, param2 0 (never forced)."""
+    return encode_command_long(target_system, target_component, MavCmd.COMPONENT_ARM_DISARM,
+                               (1.0 if arm else 0.0, 0.0), confirmation)
+
+
+def encode_land(target_system: int, target_component: int, confirmation: int = 0) -> MessageSpec:
+    """NAV_LAND (21) at the current position (all params NaN)."""
+    return encode_command_long(target_system, target_component, MavCmd.NAV_LAND, (),
+                               confirmation)
+
+
+def encode_request_message(target_system: int, target_component: int, message_id: int,
+                           confirmation: int = 0) -> MessageSpec:
+    """REQUEST_MESSAGE (512) for one message id (params 2-7 zero)."""
+    return encode_command_long(target_system, target_component, MavCmd.REQUEST_MESSAGE,
+                               (float(message_id), 0, 0, 0, 0, 0, 0), confirmation)
+
+
+def encode_param_request_read(target_system: int, target_component: int,
+                              param_id: str) -> MessageSpec:
+    """PARAM_REQUEST_READ by name (param_index -1)."""
+    if not 0 < len(param_id) <= 16:
+        raise ValueError(f"parameter name {param_id!r} must be 1-16 characters")
+    return ("param_request_read", dict(
+        target_system=int(target_system), target_component=int(target_component),
+        param_id=param_id.encode("ascii"), param_index=-1))
+
+
+# --- decoders ---------------------------------------------------------------------------------
+
+def decode_param_value(param_value: float, param_type: int) -> float | int:
+    """Value of a PARAM_VALUE, with PX4's byte-wise encoding of integer types.
+
+    PX4 (PARAM_ENCODE_BYTEWISE) puts the integer's bytes into the float field: 10040 arrives
+    as about 1.4e-41, which a plain float read would show as 0.
+    """
+    t = int(param_type)
+    if t == MavParamType.REAL32:
+        return float(param_value)
+    raw = struct.pack("<f", float(param_value))
+    fmt = {MavParamType.UINT8: "<B3x", MavParamType.INT8: "<b3x",
+           MavParamType.UINT16: "<H2x", MavParamType.INT16: "<h2x",
+           MavParamType.UINT32: "<I", MavParamType.INT32: "<i"}.get(t)
+    if fmt is None:
+        raise ValueError(f"unsupported MAV_PARAM_TYPE {param_type}")
+    return struct.unpack(fmt, raw)[0]
+
+
+def encode_param_value_bytewise(value: int, param_type: MavParamType) -> float:
+    """Inverse of :func:`decode_param_value` for integer types (used by test peers)."""
+    fmt = {MavParamType.INT32: "<i", MavParamType.UINT32: "<I"}[param_type]
+    return struct.unpack("<f", struct.pack(fmt, int(value)))[0]
+
+
+def param_name(raw: str | bytes) -> str:
+    """PARAM_VALUE.param_id as a clean string (pymavlink may give str or bytes)."""
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", errors="replace")
+    return raw.split("\x00", 1)[0]
+
+
+@dataclass(frozen=True, slots=True)
+class StatusText:
+    """A complete (reassembled) STATUSTEXT."""
+
+    t_s: float
+    sysid: int
+    compid: int
+    severity: int
+    text: str
+
+
+class StatusTextAssembler:
+    """Reassembles chunked STATUSTEXT (MAVLink 2 ``id`` / ``chunk_seq``).
+
+    A message with id 0 is complete.  With id != 0 the chunks are joined in chunk_seq order; the
+    text is complete at the first chunk shorter than 50 characters (or containing NUL).  Partial
+    texts older than ``stale_s`` are flushed as they are.  PX4 ends texts with a tab, which is
+    stripped.
+    """
+
+    def __init__(self, stale_s: float = 2.0) -> None:
+        self._stale_s = stale_s
+        self._parts: dict[tuple[int, int, int], tuple[float, int, dict[int, str]]] = {}
+
+    def feed(self, t_s: float, sysid: int, compid: int, severity: int, text: str | bytes,
+             msg_id: int = 0, chunk_seq: int = 0) -> list[StatusText]:
+        """Add one STATUSTEXT; return the texts completed by it (and any stale ones)."""
+        if isinstance(text, bytes):
+            text = text.decode("utf-8", errors="replace")
+        done: list[StatusText] = []
+        for key, (t0, sev, parts) in list(self._parts.items()):
+            if t_s - t0 > self._stale_s:
+                del self._parts[key]
+                done.append(self._join(t0, key, sev, parts))
+        final = "\x00" in text or len(text) < STATUSTEXT_CHUNK_LEN
+        text = text.split("\x00", 1)[0]
+        if msg_id == 0:
+            done.append(StatusText(t_s, sysid, compid, int(severity), text.rstrip("\t\r\n ")))
+            return done
+        key = (sysid, compid, int(msg_id))
+        t0, sev, parts = self._parts.get(key, (t_s, int(severity), {}))
+        parts[int(chunk_seq)] = text
+        if final:
+            self._parts.pop(key, None)
+            done.append(self._join(t0, key, sev, parts))
+        else:
+            self._parts[key] = (t0, sev, parts)
+        return done
+
+    @staticmethod
+    def _join(t0: float, key: tuple[int, int, int], sev: int, parts: dict[int, str]) -> StatusText:
+        text = "".join(parts[i] for i in sorted(parts))
+        return StatusText(t0, key[0], key[1], sev, text.rstrip("\t\r\n "))
+
+
+# --- the pymavlink boundary -------------------------------------------------------------------
+
+class Codec:
+    """Encodes :data:`MessageSpec` s to MAVLink 2 bytes and parses bytes into messages.
+
+    One instance per connection (pymavlink keeps the sequence number and the parser state).
+    No I/O: bytes in, bytes out.
+    """
+
+    def __init__(self, source_system: int, source_component: int) -> None:
+        self._mav = _mavlink2.MAVLink(None, srcSystem=int(source_system),
+                                      srcComponent=int(source_component))
+        self._mav.robust_parsing = True
+        self.source_system = int(source_system)
+        self.source_component = int(source_component)
+
+    def encode(self, spec: MessageSpec) -> bytes:
+        """Pack a spec into one MAVLink 2 frame."""
+        name, fields = spec
+        try:
+            encoder = getattr(self._mav, f"{name}_encode")
+        except AttributeError:
+            raise ValueError(f"unknown MAVLink message {name!r}") from None
+        return bytes(encoder(**fields).pack(self._mav))
+
+    def parse(self, data: bytes) -> list[Any]:
+        """Parse bytes (any framing boundary) into messages; corrupt frames are dropped."""
+        out = []
+        try:
+            msgs = self._mav.parse_buffer(data) or []
+        except _mavlink2.MAVError:
+            msgs = []
+        for m in msgs:
+            if m.get_type() != "BAD_DATA":
+                out.append(m)
+        return out
+
+
+def spec_message_id(spec: MessageSpec) -> int:
+    """MAVLink message id of a spec (e.g. 82 for set_attitude_target)."""
+    return int(getattr(_mavlink2, f"MAVLINK_MSG_ID_{spec[0].upper()}"))
+
+
+def message_from_bytes(data: bytes) -> list[Any]:
+    """Parse frames with a throw-away parser (tests, tlog tools)."""
+    return Codec(0, 0).parse(data)
