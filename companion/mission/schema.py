@@ -148,6 +148,14 @@ class Formation:
         """Edges into ``follower_id`` (its graph neighbours, incl. the leader if b_i > 0)."""
         return tuple(e for e in self.edges if e.follower_id == follower_id)
 
+    def receive_map(self) -> dict[str, dict[str, float]]:
+        """A fresh ``{follower_id: {source_id: weight}}`` dict, the input of
+        ``companion.formation.graph.FormationGraph.from_receive_map``."""
+        out: dict[str, dict[str, float]] = {}
+        for e in self.edges:
+            out.setdefault(e.follower_id, {})[e.source_id] = e.weight
+        return out
+
     def offsets_dict(self) -> dict[str, Vec3]:
         """A fresh ``{vehicle_id: offset_enu_m}`` dict."""
         return {o.vehicle_id: o.offset_enu_m for o in self.offsets}
