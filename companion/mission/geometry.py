@@ -77,7 +77,8 @@ def polygon_problem(pts: Sequence[Pt]) -> str | None:
             if j == 0:
                 return ("the last point repeats the first; the boundary closes by itself, "
                         f"leave the last point out (got {_fmt_pt(pts[i])} twice)")
-            return f"points {i} and {j} are the same, giving a zero-length edge (got {_fmt_pt(pts[i])})"
+            return (f"points {i} and {j} are the same, giving a zero-length edge "
+                    f"(got {_fmt_pt(pts[i])})")
     area = signed_area(pts)
     if all(_orient(pts[0], pts[1], p, eps) == 0 for p in pts[2:]):
         return "all points lie on one line: the boundary encloses no area"

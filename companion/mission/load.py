@@ -431,8 +431,8 @@ def _read_vehicles(value: Any, path: str) -> tuple[VehicleSpec, ...]:
         s = _Section(item, p)
         vid = s.get("id", text(ident=True))
         if vid in seen_ids:
-            raise _fail(s.sub("id"), f"duplicate vehicle id, already used by {path}[{seen_ids[vid]}]",
-                        vid)
+            raise _fail(s.sub("id"),
+                        f"duplicate vehicle id, already used by {path}[{seen_ids[vid]}]", vid)
         seen_ids[vid] = i
         role = s.get("role", choice(ROLES))
         start = s.get("start_enu_m", vector(3, _ANY))
@@ -786,7 +786,8 @@ def _cross_check(m: Mission) -> None:
                         f"safety.geofence_margin_m ({safety.geofence_margin_m:g})",
                         list(v.start_enu_m))
         for ob in m.obstacles:
-            if math.dist(v.start_enu_m[:2], ob.center_enu_m) < ob.radius_m + safety.min_separation_m / 2:
+            gap_m = math.dist(v.start_enu_m[:2], ob.center_enu_m) - ob.radius_m
+            if gap_m < safety.min_separation_m / 2:
                 raise _fail(f"vehicles[{j}].start_enu_m",
                             f"{v.id} starts on obstacle {ob.id}", list(v.start_enu_m))
     # obstacles inside the field

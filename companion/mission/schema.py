@@ -90,7 +90,7 @@ class VehicleModel:
 class MavlinkEndpoint:
     """How to reach one vehicle's autopilot."""
 
-    url: str | None                    # pymavlink connection string; None: given on the CLI / --sitl
+    url: str | None                    # pymavlink connection string; None: from CLI / --sitl
     system_id: int                     # 1..255, unique in the mission
     component_id: int                  # 1..255 (autopilot component, normally 1)
 
@@ -348,6 +348,7 @@ class Mission:
 
     def vehicle_params(self):
         """The airframe as ``sim_bridge.dynamics.params.QuadrotorParams``."""
-        from sim_bridge.dynamics.params import QuadrotorParams  # lazy: companion core stays plant-free
+        # lazy import: the companion core does not need the plant to load a mission
+        from sim_bridge.dynamics.params import QuadrotorParams
 
         return QuadrotorParams(**self.vehicle_model.as_dict())

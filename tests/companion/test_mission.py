@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import pickle
+import re
 from pathlib import Path
 
 import pytest
@@ -268,7 +269,7 @@ def test_that_a_duplicate_yaml_key_is_rejected_with_its_line(tmp_path):
 
 
 def test_that_exponent_floats_without_a_dot_are_numbers(tmp_path):
-    text = FIELD160.read_text().replace("  max_thrust_per_motor_n: 8.0", "  max_thrust_per_motor_n: 8e0")
+    text = FIELD160.read_text().replace("max_thrust_per_motor_n: 8.0", "max_thrust_per_motor_n: 8e0")
     p = tmp_path / "exp.yaml"
     p.write_text(text)
     assert load_mission(p).vehicle_model.max_thrust_per_motor_n == 8.0
@@ -313,3 +314,50 @@ def test_that_point_in_polygon_works_on_a_non_convex_field():
     assert not geometry.point_in_polygon((14, 14), L)
     assert geometry.point_in_polygon((20, 4), L)                  # on the boundary
     assert geometry.distance_outside_polygon((14, 10), L) == pytest.approx(2.0)
+
+
+SECTIONS = ["field", "field.geodetic_origin", "vehicle_model", "vehicles.0", "vehicles.0.mavlink",
+            "formation", "obstacles.0", "guidance", "control", "control.position",
+            "control.attitude", "autopilot", "timing", "safety", "sim", "transport"]
+
+
+def _allowed_keys(data: dict, section: str) -> list[str]:
+    d = copy.deepcopy(data)
+    node = d
+    for p in section.split("."):
+        node = node[int(p)] if isinstance(node, list) else node.setdefault(p, {})
+    node["zz_not_a_key"] = 1
+    with pytest.raises(MissionError) as info:
+        mission_from_dict(d)
+    msg = str(info.value)
+    assert "unknown key" in msg, msg
+    return msg.split("(allowed: ")[1].rstrip(")").split(", ")
+
+
+@pytest.mark.parametrize("section", SECTIONS)
+def test_that_every_accepted_key_is_documented(raw160, section):
+    doc = (ROOT / "docs" / "mission-schema.md").read_text()
+    for key in _allowed_keys(raw160, section):
+        # `key`, `parent.key` or `key.<id>` in a table row
+        assert re.search(rf"`(?:[\w.]+\.)?{key}[`.]", doc), \
+            f"{section}.{key} missing from docs/mission-schema.md"
+
+
+@pytest.mark.parametrize("model", ["none", "paper", "constant", "gusts", "dryden_like"])
+def test_that_every_wind_key_is_documented_and_accepted(raw160, model):
+    from companion.mission.schema import WIND_MODEL_KEYS
+
+    doc = (ROOT / "docs" / "mission-schema.md").read_text()
+    d = copy.deepcopy(raw160)
+    d["wind"] = {"model": model}
+    cfg = mission_from_dict(d).wind.as_config()
+    assert tuple(cfg) == ("model",) + WIND_MODEL_KEYS[model]
+    for key in WIND_MODEL_KEYS[model]:
+        assert f"`{key}`" in doc, key
+
+
+def test_that_the_receive_map_builds_the_formation_graph():
+    graph = pytest.importorskip("companion.formation.graph")
+    m = load_mission(FIELD160)
+    g = graph.FormationGraph.from_receive_map(m.leader.id, m.formation.receive_map())
+    assert g.leader_id == "uav1" and set(g.follower_ids) == {"uav2", "uav3"}
