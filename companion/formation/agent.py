@@ -155,13 +155,17 @@ class FormationAgent:
     params : PositionSmcParams
     max_message_age_s : float or None
         If set, messages older than this (or newer than ``t_s``) raise :class:`StaleMessageError`.
+    extrapolate_messages : bool
+        Predict each neighbour message from its ``t_s`` to this tick with its own velocity and
+        commanded acceleration (constant-acceleration model) before using it.
     """
 
     def __init__(self, vehicle_id: str, neighbour_weights: Mapping[str, float], *,
                  is_leader: bool, nominal_offset_enu_m: Sequence[float] = _ZERO3,
                  params: PositionSmcParams | None = None,
-                 max_message_age_s: float | None = None):
+                 max_message_age_s: float | None = None, extrapolate_messages: bool = True):
         self.vehicle_id = vehicle_id
+        self.extrapolate_messages = bool(extrapolate_messages)
         self.is_leader = bool(is_leader)
         self.neighbour_weights: Mapping[str, float] = MappingProxyType(
             {str(k): float(w) for k, w in neighbour_weights.items()})
@@ -189,12 +193,14 @@ class FormationAgent:
     def from_graph(cls, graph: FormationGraph, vehicle_id: str,
                    nominal_offset_enu_m: Sequence[float] = _ZERO3,
                    params: PositionSmcParams | None = None,
-                   max_message_age_s: float | None = None) -> FormationAgent:
+                   max_message_age_s: float | None = None,
+                   extrapolate_messages: bool = True) -> FormationAgent:
         """The agent of *vehicle_id*: takes only that vehicle's row of *graph*."""
         return cls(vehicle_id, graph.neighbours(vehicle_id),
                    is_leader=vehicle_id == graph.leader_id,
                    nominal_offset_enu_m=nominal_offset_enu_m, params=params,
-                   max_message_age_s=max_message_age_s)
+                   max_message_age_s=max_message_age_s,
+                   extrapolate_messages=extrapolate_messages)
 
     @property
     def memory(self) -> PositionSmcMemory:
@@ -240,9 +246,20 @@ class FormationAgent:
                     raise StaleMessageError(
                         f"{vid}: message from {src!r} has age {age:.4f} s outside "
                         f"[0, {self.max_message_age_s}] s", vid)
-            terms.append((w, vec3(msg.pos_enu_m), vec3(msg.vel_enu_m_s),
-                          vec3(msg.acc_enu_m_s2), vec3(msg.offset_enu_m),
-                          vec3(msg.offset_vel), vec3(msg.offset_acc)))
+            pj, vj, aj = vec3(msg.pos_enu_m), vec3(msg.vel_enu_m_s), vec3(msg.acc_enu_m_s2)
+            oj, ovj, oaj = vec3(msg.offset_enu_m), vec3(msg.offset_vel), vec3(msg.offset_acc)
+            age = t_s - msg.t_s
+            if age > 0.0 and self.extrapolate_messages:
+                # constant-acceleration prediction to this tick (messages are one tick old
+                # when agents run in parallel): removes the v*dt lag of the formation
+                h = 0.5 * age * age
+                pj = (pj[0] + vj[0] * age + aj[0] * h, pj[1] + vj[1] * age + aj[1] * h,
+                      pj[2] + vj[2] * age + aj[2] * h)
+                vj = (vj[0] + aj[0] * age, vj[1] + aj[1] * age, vj[2] + aj[2] * age)
+                oj = (oj[0] + ovj[0] * age + oaj[0] * h, oj[1] + ovj[1] * age + oaj[1] * h,
+                      oj[2] + ovj[2] * age + oaj[2] * h)
+                ovj = (ovj[0] + oaj[0] * age, ovj[1] + oaj[1] * age, ovj[2] + oaj[2] * age)
+            terms.append((w, pj, vj, aj, oj, ovj, oaj))
         if len(terms) != len(weights):
             missing = sorted(set(weights) - set(messages))
             raise MissingNeighbourMessageError(
