@@ -3,7 +3,7 @@
 Public API::
 
     TickLog, COLUMNS, COL, GROUPS, PHASES, PHASE_CODE          (companion.report.log)
-    MissionInfo, ObstacleInfo                                  (companion.report.info)
+    MissionInfo, ObstacleInfo, mission_info_from_mission       (companion.report.info)
     compute_metrics, check_requirements, compare_runs, ...     (companion.report.metrics)
     write_all_plots                                            (companion.report.plots)
     SimProgress, print_metrics_table                           (companion.report.console)
@@ -11,14 +11,14 @@ Public API::
 ``plots`` and ``console`` import matplotlib / rich lazily (import them explicitly).
 """
 
-from companion.report.info import MissionInfo, ObstacleInfo
+from companion.report.info import MissionInfo, ObstacleInfo, mission_info_from_mission
 from companion.report.log import COL, COLUMN_NAMES, COLUMNS, GROUPS, PHASE_CODE, PHASES, TickLog
 from companion.report.metrics import (Check, Comparison, Metrics, Thresholds, check_requirements,
                                       compare_runs, compute_metrics)
 
 __all__ = [
     "COL", "COLUMN_NAMES", "COLUMNS", "GROUPS", "PHASE_CODE", "PHASES", "TickLog",
-    "MissionInfo", "ObstacleInfo",
+    "MissionInfo", "ObstacleInfo", "mission_info_from_mission",
     "Check", "Comparison", "Metrics", "Thresholds", "check_requirements", "compare_runs",
     "compute_metrics",
 ]

@@ -40,6 +40,8 @@ class MissionInfo:
         Motor thrust limit T_max [N]; the collective limit is ``4 * T_max``.
     takeoff_end_s, landing_start_s
         Planned phase times [s] (optional; only drawn in the plots).
+    transient_s
+        Initial transient excluded from formation/tracking RMS, max and chattering [s].
     """
 
     field_boundary_enu_m: tuple[tuple[float, float], ...]
@@ -51,6 +53,7 @@ class MissionInfo:
     takeoff_end_s: float | None = None
     landing_start_s: float | None = None
     name: str = ""
+    transient_s: float = 10.0
     extra: dict = field(default_factory=dict, compare=False)  # free-form, e.g. control rate
 
     def __post_init__(self) -> None:
@@ -77,3 +80,27 @@ class MissionInfo:
     def follower_ids(self) -> tuple[str, ...]:
         """All vehicle ids except the leader, in order."""
         return tuple(v for v in self.vehicle_ids if v != self.leader_id)
+
+
+def mission_info_from_mission(mission, *, takeoff_end_s: float | None = None,
+                              landing_start_s: float | None = None) -> MissionInfo:
+    """Build a :class:`MissionInfo` from a loaded ``companion.mission`` ``Mission``.
+
+    Duck-typed (reads ``field``, ``obstacles``, ``vehicles``, ``vehicle_model``, ``timing``)
+    so that the report does not import the mission package.
+    """
+    leader = next(v.id for v in mission.vehicles if v.role == "leader")
+    return MissionInfo(
+        field_boundary_enu_m=tuple(tuple(p) for p in mission.field.boundary_enu_m),
+        obstacles=tuple(ObstacleInfo((float(o.center_enu_m[0]), float(o.center_enu_m[1])),
+                                     float(o.radius_m), float(o.height_m))
+                        for o in mission.obstacles),
+        vehicle_ids=tuple(v.id for v in mission.vehicles),
+        leader_id=leader,
+        swath_width_m=float(mission.field.swath_width_m),
+        max_thrust_per_motor_n=float(mission.vehicle_model.max_thrust_per_motor_n),
+        takeoff_end_s=takeoff_end_s,
+        landing_start_s=landing_start_s,
+        name=str(mission.name),
+        transient_s=float(getattr(mission.timing, "transient_s", 10.0)),
+    )

@@ -17,7 +17,7 @@ from companion.report.info import MissionInfo
 from companion.report.log import COLUMN_NAMES, REQUIRED_COLUMNS, LogArrays
 
 TRANSIENT_S = 10.0
-"""Initial transient excluded from formation / tracking RMS, max and chattering [s]."""
+"""Default initial transient (MissionInfo.transient_s overrides it) excluded from formation / tracking RMS, max and chattering [s]."""
 SETTLE_BAND_M = 0.05
 """Settling band for the formation error [m]."""
 AIRBORNE_Z_M = 0.5
@@ -289,6 +289,7 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
     if missing:
         raise ValueError(f"log arrays lack columns {missing}")
     ids = info.vehicle_ids
+    transient = float(info.transient_s)
     rows = _vehicle_rows(a, ids)
     t_all = np.asarray(a["t_s"], dtype=float)
     phase_all = np.asarray(a["phase"])
@@ -310,7 +311,7 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
     for vid, r in rows.items():
         t = t_all[r]
         flying = phase_all[r] != _LANDED
-        win = (t >= t0 + TRANSIENT_S) & flying
+        win = (t >= t0 + transient) & flying
         # statistics and settling over flying rows only: the landed tail is no control error
         tf, wf = t[flying], win[flying]
         formation[vid] = {ax: _axis_stats(tf, col(f"form_err_{ax}_m", r)[flying], wf, t0)
@@ -340,7 +341,7 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
     # leader tracking
     lr = rows[info.leader_id]
     lt = t_all[lr]
-    lwin = (lt >= t0 + TRANSIENT_S) & (phase_all[lr] != _LANDED)
+    lwin = (lt >= t0 + transient) & (phase_all[lr] != _LANDED)
     lerr = np.column_stack([col(f"slot_err_{ax}_m", lr) for ax in AXES])[lwin]
     lerr = lerr[np.all(np.isfinite(lerr), axis=1)]
     if lerr.size:
@@ -367,7 +368,7 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
     return Metrics(
         n_rows=int(t_all.size), t_start_s=t0, t_end_s=t_end, t_airborne_s=t_air,
         mission_time_s=float(mission_time), mission_completed=completed,
-        transient_s=TRANSIENT_S, formation=formation, slot=slot,
+        transient_s=transient, formation=formation, slot=slot,
         leader_tracking_rms_m=l_rms, leader_tracking_max_m=l_max,
         leader_tracking_rms_axis_m=l_axis, min_obstacle_clearance_m=clearance,
         min_separation_m=sep, min_separation_pair=pair, min_separation_t_s=sep_t,

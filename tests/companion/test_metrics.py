@@ -115,3 +115,15 @@ def test_that_metrics_serialise_to_json(metrics):
     d = json.loads(json.dumps(metrics.to_dict(), allow_nan=False))
     assert d["formation"]["uav2"]["x"]["settling_time_s"] is None
     assert d["min_separation_pair"][0] == "uav1"
+
+
+def test_that_mission_info_is_built_from_the_field160_mission():
+    from pathlib import Path
+
+    from companion.mission import load_mission
+    from companion.report.info import mission_info_from_mission
+
+    root = Path(__file__).resolve().parents[2]
+    info = mission_info_from_mission(load_mission(root / "missions" / "field160.yaml"))
+    assert info.leader_id == "uav1" and info.follower_ids == ("uav2", "uav3")
+    assert len(info.obstacles) == 3 and info.max_thrust_per_motor_n > 0
