@@ -259,8 +259,8 @@ class TickLog:
         d = self._buf[: self._n]
         out: LogArrays = {name: d[:, i].copy() for i, name in enumerate(COLUMN_NAMES)}
         out["vehicle"] = np.asarray(self.vehicle_ids)[d[:, _I_VEH].astype(np.intp)]
-        codes = np.nan_to_num(d[:, _I_PHASE], nan=0.0).astype(np.intp)
-        out["phase"] = np.asarray(PHASES)[codes]
+        codes = np.nan_to_num(d[:, _I_PHASE], nan=len(PHASES)).astype(np.intp)
+        out["phase"] = np.asarray(PHASES + ("unset",))[codes]  # "unset": phase never written
         return out
 
     def to_csv(self, path: str | Path) -> Path:
@@ -277,7 +277,7 @@ class TickLog:
                 for r in rows:
                     r[_I_VEH] = ids[int(r[_I_VEH])]
                     p = r[_I_PHASE]
-                    r[_I_PHASE] = PHASES[int(p)] if p == p else PHASES[0]
+                    r[_I_PHASE] = PHASES[int(p)] if p == p else "unset"
                     lines.append(fmt % tuple(r))
                 fh.write("\n".join(lines) + "\n")
         return path
@@ -307,7 +307,7 @@ class TickLog:
         index = {v: k for k, v in enumerate(ids)}
         rows[:, _I_VEH] = [index[v] for v in veh]
         if ip >= 0:
-            rows[:, _I_PHASE] = [PHASE_CODE[p] for p in strs[:, sorted(str_cols).index(ip)]]
+            rows[:, _I_PHASE] = [PHASE_CODE.get(p, math.nan) for p in strs[:, sorted(str_cols).index(ip)]]
         log.append_rows(rows)
         return log
 

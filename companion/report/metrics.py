@@ -14,7 +14,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from companion.report.info import MissionInfo
-from companion.report.log import COLUMN_NAMES, REQUIRED_COLUMNS, LogArrays
+from companion.report.log import COLUMN_NAMES, PHASES, REQUIRED_COLUMNS, LogArrays
 
 TRANSIENT_S = 10.0
 """Default initial transient (MissionInfo.transient_s overrides it) excluded from formation / tracking RMS, max and chattering [s]."""
@@ -407,6 +407,10 @@ def nan_check(arrays: LogArrays, ids: tuple[str, ...]) -> list[str]:
     column with an infinity, and every optional column that is NaN only part of the time."""
     rows = _vehicle_rows(arrays, ids)
     bad = []
+    phase = np.asarray(arrays["phase"])
+    for vid, r in rows.items():
+        if not np.isin(phase[r], PHASES).all():
+            bad.append(f"{vid}:phase")
     for name in COLUMN_NAMES:
         if name in ("vehicle", "phase") or name not in arrays:
             if name in REQUIRED_COLUMNS and name not in arrays:

@@ -127,3 +127,15 @@ def test_that_mission_info_is_built_from_the_field160_mission():
     info = mission_info_from_mission(load_mission(root / "missions" / "field160.yaml"))
     assert info.leader_id == "uav1" and info.follower_ids == ("uav2", "uav3")
     assert len(info.obstacles) == 3 and info.max_thrust_per_motor_n > 0
+
+
+def test_that_a_log_without_phases_fails_the_nan_check():
+    log = TickLog(["a"])
+    for k in range(3):
+        blk = log.new_tick(0.1 * k)
+        blk[:, 3:6] = 1.0
+    arr = log.to_arrays()
+    assert list(arr["phase"]) == ["unset"] * 3
+    from companion.report.metrics import nan_check
+
+    assert "a:phase" in nan_check(arr, ("a",))
