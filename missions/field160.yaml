@@ -56,18 +56,19 @@ obstacles:                     # trees; provisional placements (guidance may ref
   - {id: tree2, center_enu_m: [9.0, -1.0], radius_m: 0.25, height_m: 4.0, influence_distance_m: 1.5}
   - {id: tree3, center_enu_m: [12.0, 2.6], radius_m: 0.25, height_m: 4.0, influence_distance_m: 1.5}
 
-guidance:
+guidance:                      # see docs/mission-schema.md#guidance
   k_attraction: 3.0            # k_a, Table I
   k_repulsion: 0.5             # k_r, Table I
   cruise_speed_m_s: 1.0
   vertical_speed_m_s: 0.5
   max_accel_m_s2: 1.0
   max_jerk_m_s3: 2.0
-  vortex_gain: 0.5
-  max_apf_accel_m_s2: 2.0
-  max_apf_speed_m_s: 1.0
+  vortex_gain: 1.0             # tangential term against APF local minima
+  max_repulsive_accel_m_s2: 8.0
+  max_deflection_accel_m_s2: 1.5
+  max_deflection_speed_m_s: 1.0
+  planning_margin_m: 0.3
   lane_heading_deg: 0.0        # lanes run East-West (along the 16 m side)
-  turn_radius_m: 0.0
 
 control:
   rate_hz: 100

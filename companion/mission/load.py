@@ -583,11 +583,17 @@ def _read_guidance(value: Any, path: str) -> GuidanceConfig:
         vertical_speed_m_s=s.get("vertical_speed_m_s", num(gt=0.0, le=5.0), 0.5),
         max_accel_m_s2=s.get("max_accel_m_s2", num(gt=0.0, le=10.0), 1.0),
         max_jerk_m_s3=s.get("max_jerk_m_s3", num(gt=0.0, le=100.0), 2.0),
-        vortex_gain=s.get("vortex_gain", num(ge=0.0, le=10.0), 0.5),
-        max_apf_accel_m_s2=s.get("max_apf_accel_m_s2", num(gt=0.0, le=10.0), 2.0),
-        max_apf_speed_m_s=s.get("max_apf_speed_m_s", num(gt=0.0, le=15.0), 1.0),
+        vortex_gain=s.get("vortex_gain", num(ge=0.0, le=10.0), 1.0),
+        max_repulsive_accel_m_s2=s.get("max_repulsive_accel_m_s2", num(gt=0.0, le=50.0), 8.0),
+        deflection_damping_ratio=s.get("deflection_damping_ratio", num(gt=0.0, le=5.0), 1.0),
+        max_deflection_accel_m_s2=s.get("max_deflection_accel_m_s2", num(gt=0.0, le=10.0), 1.5),
+        max_deflection_speed_m_s=s.get("max_deflection_speed_m_s", num(gt=0.0, le=15.0), 1.0),
+        vortex_lookahead_s=s.get("vortex_lookahead_s", num(ge=0.0, le=10.0), 1.0),
+        planning_margin_m=s.get("planning_margin_m", num(ge=0.0, le=10.0), 0.3),
+        prediction_s=s.get("prediction_s", num(ge=0.0, le=10.0), 0.4),
         lane_heading_deg=s.get("lane_heading_deg", optional(num(gt=-360.0, le=360.0)), None),
-        turn_radius_m=s.get("turn_radius_m", num(ge=0.0, le=50.0), 0.0),
+        edge_overlap_m=s.get("edge_overlap_m", num(ge=0.0, le=10.0), 0.1),
+        end_overshoot_m=s.get("end_overshoot_m", num(ge=0.0, le=10.0), 0.3),
     )
     s.close()
     return g

@@ -174,19 +174,50 @@ class Obstacle:
 
 @dataclass(frozen=True, slots=True)
 class GuidanceConfig:
-    """APF and coverage-path parameters (owned by the guidance module)."""
+    """APF shaping and coverage-path parameters (owned by ``companion.guidance``).
+
+    ``apf_kwargs()`` / ``coverage_kwargs()`` map them onto ``guidance.apf.ApfParams`` and
+    ``guidance.coverage.plan_coverage``."""
 
     k_attraction: float                # k_a, Table I
     k_repulsion: float                 # k_r, Table I
-    cruise_speed_m_s: float
-    vertical_speed_m_s: float
-    max_accel_m_s2: float
-    max_jerk_m_s3: float
-    vortex_gain: float                 # tangential APF term against local minima (0 = off)
-    max_apf_accel_m_s2: float          # bound on the APF deflection acceleration
-    max_apf_speed_m_s: float           # bound on the APF deflection speed
+    cruise_speed_m_s: float            # leader speed along the lanes
+    vertical_speed_m_s: float          # climb / descent speed
+    max_accel_m_s2: float              # reference-path acceleration limit
+    max_jerk_m_s3: float               # reference-path jerk limit
+    vortex_gain: float                 # tangential APF term vs local minima (0 = off)
+    max_repulsive_accel_m_s2: float    # cap on |F_r| per obstacle [m/s^2]
+    deflection_damping_ratio: float    # of the APF shaper's deflection dynamics
+    max_deflection_accel_m_s2: float   # bound on |Delta''|
+    max_deflection_speed_m_s: float    # bound on |Delta'|
+    vortex_lookahead_s: float          # vortex gated by nominal + lookahead * nominal velocity
+    planning_margin_m: float           # obstacles inflated by this in the shaper
+    prediction_s: float                # shaper evaluates the field at r + prediction_s * r'
     lane_heading_deg: float | None     # lane direction [deg; ENU]; None = longest boundary edge
-    turn_radius_m: float               # corner rounding of the lawnmower polyline (0 = sharp)
+    edge_overlap_m: float              # outer passes overhang the boundary by this
+    end_overshoot_m: float             # lanes extend this far past the field at both ends
+
+    def apf_kwargs(self) -> dict[str, float]:
+        """Keyword arguments of ``companion.guidance.apf.ApfParams``."""
+        return {
+            "k_a": self.k_attraction, "k_r": self.k_repulsion,
+            "max_repulsive_force": self.max_repulsive_accel_m_s2,
+            "k_vortex": self.vortex_gain, "damping_ratio": self.deflection_damping_ratio,
+            "max_deflection_accel_m_s2": self.max_deflection_accel_m_s2,
+            "max_deflection_speed_m_s": self.max_deflection_speed_m_s,
+            "lookahead_s": self.vortex_lookahead_s,
+            "planning_margin_m": self.planning_margin_m, "prediction_s": self.prediction_s,
+        }
+
+    def coverage_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of ``companion.guidance.coverage.plan_coverage`` taken from here
+        (``lane_direction`` in radians or ``"longest_edge"``)."""
+        import math
+
+        heading = ("longest_edge" if self.lane_heading_deg is None
+                   else math.radians(self.lane_heading_deg))
+        return {"lane_direction": heading, "edge_overlap_m": self.edge_overlap_m,
+                "end_overshoot_m": self.end_overshoot_m}
 
 
 @dataclass(frozen=True, slots=True)

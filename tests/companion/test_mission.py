@@ -361,3 +361,19 @@ def test_that_the_receive_map_builds_the_formation_graph():
     m = load_mission(FIELD160)
     g = graph.FormationGraph.from_receive_map(m.leader.id, m.formation.receive_map())
     assert g.leader_id == "uav1" and set(g.follower_ids) == {"uav2", "uav3"}
+
+
+@pytest.mark.parametrize("path", ALL_MISSIONS, ids=lambda p: p.name)
+def test_that_the_guidance_block_feeds_apf_params_and_the_coverage_planner(path):
+    apf = pytest.importorskip("companion.guidance.apf")
+    cov = pytest.importorskip("companion.guidance.coverage")
+    m = load_mission(path)
+    apf.ApfParams(**m.guidance.apf_kwargs())
+    kw = m.guidance.coverage_kwargs()
+    offsets_xy = [o.offset_enu_m[:2] for o in m.formation.offsets]
+    theta = cov.lane_direction_rad(kw["lane_direction"], m.field.boundary_enu_m)
+    band = cov.formation_band(offsets_xy, m.field.swath_width_m, theta)
+    spacing = cov.lane_spacing_for(band, m.field.lane_overlap_m)
+    plan = cov.plan_coverage(m.field.boundary_enu_m, spacing, band_m=band,
+                             start_xy_enu_m=m.leader.start_enu_m[:2], **kw)
+    assert plan is not None
