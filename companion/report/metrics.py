@@ -199,6 +199,7 @@ class CoverageRaster:
     x0_m: float
     y0_m: float
     resolution_m: float
+    method: str = "report.raster"
 
     @property
     def fraction(self) -> float:
@@ -248,15 +249,40 @@ def _resample(track: np.ndarray, spacing_m: float) -> np.ndarray:
     return np.column_stack([np.interp(si, s, track[:, 0]), np.interp(si, s, track[:, 1])])
 
 
-def coverage_raster(arrays: LogArrays, info: MissionInfo,
-                    resolution_m: float | None = None) -> CoverageRaster:
-    """Rasterize the sprayed area: every cell whose centre lies within ``swath/2`` of a
-    spraying track (tracks resampled at ``resolution/2``, so the capsule is exact to
-    ``resolution^2 / (16 swath)``), over the field polygon minus obstacle footprints."""
+def coverage_raster(arrays: LogArrays, info: MissionInfo, resolution_m: float | None = None,
+                    method: str = "auto") -> CoverageRaster:
+    """Rasterize the sprayed area over the field polygon minus obstacle footprints.
+
+    A cell is sprayed when its centre lies within ``swath/2`` of a spraying track (a
+    capsule around each contiguous spraying stretch).  ``method``: ``"guidance"`` uses
+    ``companion.guidance.coverage.swath_coverage_map`` (exact segment distance, numba),
+    ``"report"`` this module's KD-tree rasterizer (tracks resampled at half a cell, so the
+    capsule is exact to ``resolution^2 / (16 swath)``), ``"auto"`` the former if importable.
+    Both use the same definition; a test checks that they agree.
+    """
+    res = resolution_m if resolution_m else min(0.05, info.swath_width_m / 10.0)
+    tracks = spray_tracks(arrays, info)
+    if method in ("auto", "guidance"):
+        try:
+            from companion.guidance.coverage import swath_coverage_map
+        except ImportError:
+            if method == "guidance":
+                raise
+        else:
+            discs = [(o.center_enu_m[0], o.center_enu_m[1], o.radius_m) for o in info.obstacles]
+            cm = swath_coverage_map(info.boundary_array, tracks, info.swath_width_m,
+                                    exclude_discs=discs or None, cell_m=res)
+            return CoverageRaster(cm.covered, cm.field, cm.x0_m, cm.y0_m, cm.cell_m,
+                                  "guidance.swath_coverage_map")
+    elif method != "report":
+        raise ValueError(f"method must be 'auto', 'guidance' or 'report', got {method!r}")
+    return _report_raster(tracks, info, res)
+
+
+def _report_raster(tracks: list[np.ndarray], info: MissionInfo, res: float) -> CoverageRaster:
     from matplotlib.path import Path as MplPath
     from scipy.spatial import cKDTree
 
-    res = resolution_m if resolution_m else min(0.05, info.swath_width_m / 10.0)
     poly = info.boundary_array
     x0, y0 = poly.min(axis=0)
     x1, y1 = poly.max(axis=0)
@@ -270,13 +296,13 @@ def coverage_raster(arrays: LogArrays, info: MissionInfo,
         eligible &= np.hypot(pts[:, 0] - ob.center_enu_m[0],
                              pts[:, 1] - ob.center_enu_m[1]) > ob.radius_m
     covered = np.zeros(pts.shape[0], dtype=bool)
-    tracks = [_resample(tr, res / 2.0) for tr in spray_tracks(arrays, info)]
+    tracks = [_resample(tr, res / 2.0) for tr in tracks if tr.shape[0]]
     if tracks:
         tree = cKDTree(np.concatenate(tracks))
         d, _ = tree.query(pts, k=1, distance_upper_bound=info.swath_width_m / 2.0)
         covered = np.isfinite(d)
     return CoverageRaster(covered.reshape(ny, nx), eligible.reshape(ny, nx),
-                          float(x0), float(y0), float(res))
+                          float(x0), float(y0), float(res), "report.raster")
 
 
 # ---------------------------------------------------------------------------------------
@@ -381,7 +407,8 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
 
 
 def _coverage(arrays: LogArrays, info: MissionInfo) -> tuple[float, str]:
-    return coverage_raster(arrays, info).fraction, "report.raster"
+    r = coverage_raster(arrays, info)
+    return r.fraction, r.method
 
 
 def _chattering(t: np.ndarray, channels: dict[str, np.ndarray], win: np.ndarray) -> dict[str, float]:

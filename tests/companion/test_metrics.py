@@ -85,17 +85,27 @@ def _straight_pass(x_end: float) -> dict[str, np.ndarray]:
     return log.to_arrays()
 
 
-def test_that_a_straight_pass_covers_its_swath_capsule():
+@pytest.mark.parametrize("method", ["report", "guidance"])
+def test_that_a_straight_pass_covers_its_swath_capsule(method):
     info = MissionInfo(((0, 0), (10, 0), (10, 1), (0, 1)), (), ("a",), "a", 1.0, 8.0)
-    assert coverage_raster(_straight_pass(11.0), info).fraction == pytest.approx(1.0)
-    half = coverage_raster(_straight_pass(5.0), info).fraction
+    assert coverage_raster(_straight_pass(11.0), info, method=method).fraction == pytest.approx(1.0)
+    half = coverage_raster(_straight_pass(5.0), info, method=method).fraction
     assert half == pytest.approx((5.0 + math.pi * 0.25 / 2) / 10.0, abs=0.005)
 
 
-def test_that_obstacle_footprints_are_not_part_of_the_field():
+def test_that_report_and_guidance_rasterizers_agree_on_a_fleet_log():
+    arr, info = _synthetic(), _info()
+    a = coverage_raster(arr, info, method="report")
+    b = coverage_raster(arr, info, method="guidance")
+    assert a.fraction == pytest.approx(b.fraction, abs=0.002)
+    assert np.array_equal(a.eligible, b.eligible)
+
+
+@pytest.mark.parametrize("method", ["report", "guidance"])
+def test_that_obstacle_footprints_are_not_part_of_the_field(method):
     info = MissionInfo(((0, 0), (10, 0), (10, 1), (0, 1)), (ObstacleInfo((5.0, 0.5), 0.3),),
                        ("a",), "a", 1.0, 8.0)
-    r = coverage_raster(_straight_pass(11.0), info)
+    r = coverage_raster(_straight_pass(11.0), info, method=method)
     assert r.fraction == pytest.approx(1.0)
     assert r.eligible.sum() == pytest.approx((10.0 - math.pi * 0.09) / r.resolution_m**2, rel=0.01)
 
