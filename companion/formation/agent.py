@@ -24,6 +24,10 @@ Message content (see ``docs/notes/formation.md``):
   (``delta_0 = 0``), so followers do *not* copy the leader's obstacle detour; to make them copy
   it, give the leader a zero deflection and put the detour in its reference ``r_0`` only.
 
+Messages may be older than the tick (agents running in parallel see last tick's messages):
+by default each is predicted to ``t_s`` with the sender's velocity and commanded acceleration,
+which removes the ``v * dt`` lag that would otherwise add up along the graph.
+
 ``own_reference`` is ``(r, r_dot, r_ddot, Delta, Delta_dot, Delta_ddot, yaw_d)``
 (:class:`AgentReference`): the leader tracks ``r`` (``e_0 = xi_0 - r_0``); a follower's error
 is built from neighbour messages and its own offset ``delta_i + Delta_i``, its ``r`` is used
@@ -219,7 +223,7 @@ class FormationAgent:
 
     def initial_message(self, t_s: float, own_state: AgentState,
                         own_reference: Sequence) -> NeighbourMessage:
-        """The message to seed neighbours with before the first tick (zero commanded acceleration)."""
+        """Message to seed the neighbours with before the first tick (zero commanded accel)."""
         o, ov, oa = self._offset(own_reference)
         return NeighbourMessage(self.vehicle_id, float(t_s), vec3(own_state.pos_enu_m),
                                 vec3(own_state.vel_enu_m_s), _ZERO3, o, ov, oa)

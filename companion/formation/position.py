@@ -170,7 +170,7 @@ class PositionSmcParams:
 
 @dataclass(frozen=True, slots=True)
 class PositionSmcMemory:
-    """State of the law between calls: integral of sig(e) [m^alpha s] and adaptive gains per axis."""
+    """Law state between calls: integral of sig(e) [m^alpha s], adaptive gains, per axis."""
 
     integral: Vec3
     k1_hat: Vec3
@@ -382,7 +382,7 @@ def thrust_attitude_from_accel(f_enu_m_s2: Vec3, yaw_d_rad: float, mass_kg: floa
 
 def accel_from_thrust_attitude(thrust_n: float, euler_rad: Sequence[float], mass_kg: float,
                                gravity_m_s2: float) -> Vec3:
-    """Eq. (3): virtual input f [m/s^2; ENU] produced by thrust [N] at attitude (roll, pitch, yaw)."""
+    """Eq. (3): virtual input f [m/s^2; ENU] of thrust [N] at attitude (roll, pitch, yaw)."""
     roll, pitch, yaw = euler_rad
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)

@@ -20,7 +20,8 @@ PARAMS = PositionSmcParams(drag_n_s_m=(0.3, 0.3, 0.45))
 
 
 def _agents(**kw):
-    return {v: FormationAgent.from_graph(GRAPH, v, OFFSETS[v], PARAMS, **kw) for v in GRAPH.vehicle_ids}
+    return {v: FormationAgent.from_graph(GRAPH, v, OFFSETS[v], PARAMS, **kw)
+            for v in GRAPH.vehicle_ids}
 
 
 def _hover_ref(pos=(0.0, 0.0, 2.0), yaw=0.4):
@@ -49,7 +50,8 @@ def test_that_an_agent_refuses_to_run_without_its_neighbours_message():
 
 
 def test_that_a_stale_message_is_rejected_when_an_age_limit_is_set():
-    agent = FormationAgent.from_graph(GRAPH, "uav2", OFFSETS["uav2"], PARAMS, max_message_age_s=0.05)
+    agent = FormationAgent.from_graph(GRAPH, "uav2", OFFSETS["uav2"], PARAMS,
+                                      max_message_age_s=0.05)
     with pytest.raises(StaleMessageError, match="uav2: message from 'uav1' has age 0.1"):
         agent.update(1.0, AgentState(1.0, Z3, Z3, Z3), _hover_ref(), {"uav1": _msg("uav1", 0.9)})
 
@@ -111,7 +113,8 @@ def test_that_three_double_integrator_agents_reach_consensus_with_time_varying_o
     x = {v: list(START[v]) for v in agents}
     vel = {v: [0.0, 0.0, 0.0] for v in agents}
     dt, sub = 0.01, 4
-    inbox = {v: agents[v].initial_message(0.0, AgentState(0.0, START[v], Z3, Z3), _reference(v, 0.0))
+    inbox = {v: agents[v].initial_message(0.0, AgentState(0.0, START[v], Z3, Z3),
+                                          _reference(v, 0.0))
              for v in agents}
     t = 0.0
     for _ in range(int(25.0 / dt)):

@@ -79,7 +79,8 @@ def test_that_eq_4_refuses_a_command_without_upward_thrust():
 
 def test_that_hover_with_zero_error_gives_weight_thrust_and_level_attitude():
     p = PositionSmcParams(drag_n_s_m=DRAG)
-    f, mem, diag = position_control(0.0, 0.01, _tracking_error(Z3, Z3), PositionSmcMemory.initial(p), p)
+    mem0 = PositionSmcMemory.initial(p)
+    f, mem, diag = position_control(0.0, 0.01, _tracking_error(Z3, Z3), mem0, p)
     thrust, roll, pitch = thrust_attitude_from_accel(f, 0.3, p.mass_kg, p.gravity_m_s2)
     assert f == (0.0, 0.0, 0.0) and not diag.saturated
     assert thrust == pytest.approx(1.6 * 9.8, abs=1e-12)
@@ -97,7 +98,8 @@ def test_that_saturation_respects_tilt_and_thrust_limits_and_keeps_the_vertical(
     tilt = math.acos(math.cos(roll) * math.cos(pitch))
     assert tilt <= p.max_tilt_rad + 1e-12
     assert p.thrust_min_n - 1e-9 <= thrust <= p.thrust_max_n + 1e-9
-    az_wanted = min(max(f[2] + p.gravity_m_s2, p.thrust_min_n / p.mass_kg), p.thrust_max_n / p.mass_kg)
+    az_wanted = min(max(f[2] + p.gravity_m_s2, p.thrust_min_n / p.mass_kg),
+                    p.thrust_max_n / p.mass_kg)
     assert fz + p.gravity_m_s2 == pytest.approx(az_wanted)  # vertical kept, horizontal cut first
     if math.hypot(fx, fy) > 0:  # direction of the horizontal command is kept
         assert math.atan2(fy, fx) == pytest.approx(math.atan2(f[1], f[0]))
@@ -183,7 +185,8 @@ def test_that_smooth_sig_and_tanh_sign_chatter_less_than_the_literal_law():
 
 
 def _paperish_disturbance_n(t):
-    return (1.0 + 0.5 * math.cos(0.5 * t), 0.8 + 0.6 * math.sin(0.2 * t), -0.5 + 0.5 * math.cos(0.5 * t))
+    return (1.0 + 0.5 * math.cos(0.5 * t), 0.8 + 0.6 * math.sin(0.2 * t),
+            -0.5 + 0.5 * math.cos(0.5 * t))
 
 
 def test_that_bounded_adaptive_gains_stay_bounded_while_the_paper_law_keeps_growing():
@@ -198,7 +201,8 @@ def test_that_bounded_adaptive_gains_stay_bounded_while_the_paper_law_keeps_grow
     half = len(hist["paper"]) // 2
     kp, kb = hist["paper"], hist["bounded"]
     assert np.all(np.diff(kp, axis=0) >= 0)  # (17) can only increase ...
-    assert np.all(kp[-1] - kp[half] > 0.03) and np.all(kp[-1, 3:] - kp[half, 3:] > 0.5)  # ... and does
+    assert np.all(kp[-1] - kp[half] > 0.03)  # ... and does,
+    assert np.all(kp[-1, 3:] - kp[half, 3:] > 0.5)  # k2 by a lot
     assert np.all(kb[:, :3] <= bounded.k1_max) and np.all(kb[:, 3:] <= bounded.k2_max)
     assert np.all(kb >= [bounded.k1_init] * 3 + [bounded.k2_init] * 3)
     # no growth trend: over 60-120 s the peak is that of 0-60 s (periodic disturbance)
