@@ -1,0 +1,449 @@
+"""Emulated PX4 Commander + Navigator: arming, modes, offboard proof-of-life and failsafe,
+auto modes (Hold, Takeoff, Land, Return), land detection and auto-disarm.
+
+Pure logic on simulated time ``t_s``: the caller feeds plant kinematics in ``update`` and gets
+back the ``PlantCommand`` to apply.  STATUSTEXTs go out through the injected ``text`` callback
+with PX4's wording (trailing tab included, as PX4 sends them).
+
+Behaviour follows PX4 ``Commander.cpp``, ``UserModeIntention.cpp``, ``failsafe.cpp`` and the
+SITL captures; every simplification is listed in ``docs/notes/sim_bridge.md``.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Callable
+
+from sim_bridge.autopilot.modes import (MavState, NavState, base_mode, control_flags)
+from sim_bridge.autopilot.params import ParamStore
+from sim_bridge.autopilot.position_ctrl import PositionGains, position_control
+from sim_bridge.autopilot.types import (PLANT_DISARMED, LandedState, MavResult, OffboardSetpoint,
+                                        PlantCommand, PlantMode, Severity, VehicleKinematics)
+
+ARM_DENIED_TEXT = "Arming denied: Resolve system health failures first\t"
+FORCE_MAGIC = 21196
+
+# Land detector thresholds (PX4 MulticopterLandDetector uses similar orders of magnitude).
+_LAND_AGL_M = 0.05
+_LAND_VZ_M_S = 0.15
+_LAND_HYST_S = 0.5
+_TAKEOFF_AGL_M = 0.05
+_TAKEOFF_VZ_M_S = 0.2
+_IDLE_THRUST_FRACTION = 0.1     # of the weight: motors idling on the ground while armed
+
+
+class _RtlPhase(enum.Enum):
+    CLIMB = 1
+    RETURN = 2
+    LAND = 3
+
+
+class Commander:
+    """One vehicle's flight-mode and arming state machine."""
+
+    def __init__(self, params: ParamStore, mass_kg: float, gravity_m_s2: float,
+                 start_pos_enu_m, start_yaw_rad: float, amsl_of_world_z0_m: float,
+                 boot_ready_s: float, text: Callable[[int, str], None]) -> None:
+        self.params = params
+        self.mass_kg = mass_kg
+        self.g = gravity_m_s2
+        self.ground_z_m = float(start_pos_enu_m[2])
+        self.amsl_z0_m = amsl_of_world_z0_m
+        self.boot_ready_s = boot_ready_s
+        self._text = text
+        self.armed = False
+        self.nav = NavState.HOLD                 # what HEARTBEAT shows
+        self.intended = NavState.HOLD            # user intention (PX4 UserModeIntention)
+        self.nav_after_disarm = NavState.HOLD
+        self.failsafe = False
+        self.terminated = False
+        self.landed = True
+        self.have_taken_off = False
+        self.armed_t_s = 0.0
+        self._landed_candidate_t: float | None = None
+        self._landed_t_s = 0.0
+        self.home_enu_m = [float(v) for v in start_pos_enu_m]
+        self.home_yaw_rad = start_yaw_rad
+        self.last_offboard: OffboardSetpoint | None = None
+        self.offboard_attitude_flag = False      # latched offboard_control_mode.attitude
+        self.last_gcs_heartbeat_t: float | None = None
+        self._gains = PositionGains()
+        self._hold_pos: list[float] | None = None
+        self._hold_yaw = start_yaw_rad
+        self._takeoff_alt_agl: float | None = None
+        self._takeoff_requested_alt_agl: float | None = None
+        self._takeoff_started = False
+        self._rtl_phase = _RtlPhase.CLIMB
+        self._rtl_alt_z: float = 0.0
+        self._land_xy: tuple[float, float] | None = None
+        self._last_cmd = PLANT_DISARMED
+        self._last_update_t = 0.0
+        self._dt_s = 0.0
+        self._takeoff_ref_z = 0.0
+        # Attitude setpoint of the last tick, for the ATTITUDE_TARGET echo.
+        self.att_sp_t_s = 0.0
+        self.att_sp_euler_enu: tuple[float, float, float] = (0.0, 0.0, start_yaw_rad)
+        self.att_sp_thrust_norm = 0.0
+        self.att_sp_q_frd2ned: tuple[float, float, float, float] | None = None
+        self.rates_sp_frd: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    # --- derived state --------------------------------------------------------------------
+
+    def booted(self, t_s: float) -> bool:
+        return t_s >= self.boot_ready_s
+
+    def offboard_signal_ok(self, t_s: float) -> bool:
+        sp = self.last_offboard
+        return sp is not None and t_s < sp.t_s + self.params.f("COM_OF_LOSS_T")
+
+    def arming_denials(self, t_s: float, nav: NavState | None = None) -> list[str]:
+        """Reasons PX4's arming checks would fail in ``nav`` (empty: can arm)."""
+        nav = self.nav if nav is None else nav
+        reasons = []
+        if not self.booted(t_s):
+            reasons.append("Preflight Fail: system not ready")
+        if nav.needs_manual:
+            reasons.append("No manual control input")
+        if nav in (NavState.LAND, NavState.RTL):
+            reasons.append("Mode prevents arming")
+        if nav is NavState.OFFBOARD and not self.offboard_signal_ok(t_s):
+            reasons.append("No offboard signal")
+        if int(self.params.get("NAV_DLL_ACT")) > 0:
+            hb = self.last_gcs_heartbeat_t
+            if hb is None or t_s > hb + self.params.f("COM_DL_LOSS_T"):
+                reasons.append("No connection to the ground control station")
+        return reasons
+
+    def can_run(self, nav: NavState, t_s: float) -> bool:
+        """Mode requirements while armed (``UserModeIntention::change`` uses ``canRun``)."""
+        if nav.needs_manual:
+            return False
+        if nav is NavState.OFFBOARD:
+            return self.offboard_signal_ok(t_s)
+        return True
+
+    def base_mode(self) -> int:
+        return base_mode(control_flags(self.nav, self.offboard_attitude_flag), self.armed)
+
+    def custom_mode(self) -> int:
+        return self.nav.custom_mode
+
+    def system_status(self, t_s: float) -> int:
+        if self.terminated:
+            return MavState.FLIGHT_TERMINATION
+        if self.armed:
+            return MavState.CRITICAL if self.failsafe else MavState.ACTIVE
+        if not self.arming_denials(t_s):
+            return MavState.STANDBY
+        return MavState.UNINIT
+
+    def landed_state(self) -> LandedState:
+        if self.landed:
+            return LandedState.ON_GROUND
+        if self.nav is NavState.TAKEOFF:
+            return LandedState.TAKEOFF
+        if self.nav is NavState.LAND or (self.nav is NavState.RTL and self._rtl_phase is _RtlPhase.LAND):
+            return LandedState.LANDING
+        return LandedState.IN_AIR
+
+    # --- inputs ---------------------------------------------------------------------------
+
+    def on_gcs_heartbeat(self, t_s: float) -> None:
+        self.last_gcs_heartbeat_t = t_s
+
+    def on_offboard_setpoint(self, sp: OffboardSetpoint) -> None:
+        """Proof of life (``offboard_control_mode``) plus the setpoint itself."""
+        self.last_offboard = sp
+        self.offboard_attitude_flag = sp.attitude
+
+    # --- commands -------------------------------------------------------------------------
+
+    def arm(self, t_s: float, kin: VehicleKinematics) -> MavResult:
+        if self.armed:
+            return MavResult.ACCEPTED
+        if self.arming_denials(t_s):
+            # MAVLink arming always runs the checks, even with 21196 (Commander::arm).
+            self._text(Severity.CRITICAL, ARM_DENIED_TEXT)
+            return MavResult.TEMPORARILY_REJECTED
+        self.armed = True
+        self.terminated = False
+        self.armed_t_s = t_s
+        self.have_taken_off = False
+        self.failsafe = False
+        self.home_enu_m = [float(v) for v in kin.pos_enu_m]   # COM_HOME_EN: home on arming
+        self.home_yaw_rad = float(kin.euler_rad[2])
+        self._hold_pos = None
+        self._text(Severity.INFO, "Armed by external command\t")
+        if self.nav is NavState.TAKEOFF:
+            self._begin_takeoff(t_s, kin)
+        return MavResult.ACCEPTED
+
+    def disarm(self, t_s: float, forced: bool) -> MavResult:
+        if not self.armed:
+            return MavResult.ACCEPTED
+        if not self.landed and not forced:
+            self._text(Severity.CRITICAL, "Disarming denied: not landed\t")
+            return MavResult.TEMPORARILY_REJECTED
+        self._disarm("external command")
+        return MavResult.ACCEPTED
+
+    def terminate(self, t_s: float) -> MavResult:
+        if not self.armed:
+            return MavResult.DENIED
+        self._disarm("flight termination")
+        self.terminated = True
+        return MavResult.ACCEPTED
+
+    def set_mode(self, t_s: float, nav: NavState, kin: VehicleKinematics, force: bool = False) -> MavResult:
+        """User mode change (DO_SET_MODE / SET_MODE / NAV_* commands)."""
+        if self.armed and not force and not self.can_run(nav, t_s):
+            return MavResult.TEMPORARILY_REJECTED
+        self.failsafe = False                      # clearOn(OnModeChangeOrDisarm)
+        self.intended = nav
+        if nav not in (NavState.LAND, NavState.RTL, NavState.TAKEOFF):
+            self.nav_after_disarm = nav
+        self._enter(nav, t_s, kin)
+        return MavResult.ACCEPTED
+
+    def takeoff(self, t_s: float, alt_amsl_m: float, kin: VehicleKinematics) -> MavResult:
+        if math.isfinite(alt_amsl_m):
+            self._takeoff_requested_alt_agl = alt_amsl_m - (self.amsl_z0_m + self.ground_z_m)
+        else:
+            self._takeoff_requested_alt_agl = None
+        return self.set_mode(t_s, NavState.TAKEOFF, kin)
+
+    def land(self, t_s: float, kin: VehicleKinematics) -> MavResult:
+        result = self.set_mode(t_s, NavState.LAND, kin, force=True)
+        self._text(Severity.INFO, "Landing at current position\t")
+        return result
+
+    # --- mode entry -----------------------------------------------------------------------
+
+    def _enter(self, nav: NavState, t_s: float, kin: VehicleKinematics) -> None:
+        self.nav = nav
+        pos = kin.pos_enu_m
+        if nav is NavState.HOLD:
+            self._hold_pos = None if self.landed else [float(pos[0]), float(pos[1]), float(pos[2])]
+            self._hold_yaw = float(kin.euler_rad[2])
+        elif nav is NavState.TAKEOFF:
+            self._takeoff_started = False
+            if self.armed:
+                self._begin_takeoff(t_s, kin)
+        elif nav is NavState.LAND:
+            self._land_xy = (float(pos[0]), float(pos[1]))
+            self._hold_yaw = float(kin.euler_rad[2])
+        elif nav is NavState.RTL:
+            self._begin_rtl(kin)
+
+    def _begin_takeoff(self, t_s: float, kin: VehicleKinematics) -> None:
+        if self._takeoff_requested_alt_agl is None:
+            alt = self.params.f("MIS_TAKEOFF_ALT")
+            self._text(Severity.INFO, f"Using default takeoff altitude: {alt:.1f} m\t")
+        else:
+            alt = self._takeoff_requested_alt_agl
+        self._takeoff_alt_agl = alt
+        self._takeoff_started = True
+        pos = kin.pos_enu_m
+        self._hold_pos = [float(pos[0]), float(pos[1]), self.ground_z_m + alt]
+        self._hold_yaw = float(kin.euler_rad[2])
+        self._takeoff_ref_z = float(pos[2])
+
+    def _begin_rtl(self, kin: VehicleKinematics) -> None:
+        pos = kin.pos_enu_m
+        home = self.home_enu_m
+        if self.landed:
+            self._rtl_phase = _RtlPhase.LAND
+            self._land_xy = (float(pos[0]), float(pos[1]))
+            return
+        dist = math.hypot(pos[0] - home[0], pos[1] - home[1])
+        cone = math.radians(float(self.params.get("RTL_CONE_ANG")))
+        cone_alt = dist / math.tan(cone) if cone > 0 else math.inf
+        rel = max(self.params.f("RTL_DESCEND_ALT"), cone_alt)
+        rel = min(rel, self.params.f("RTL_RETURN_ALT"))
+        self._rtl_alt_z = max(float(pos[2]), home[2] + rel)
+        self._rtl_phase = _RtlPhase.CLIMB
+        self._hold_yaw = float(kin.euler_rad[2])
+        amsl = self.amsl_z0_m + self._rtl_alt_z
+        self._text(Severity.INFO, f"RTL: start return at {amsl:.0f} m "
+                                  f"({self._rtl_alt_z - home[2]:.0f} m above destination)\t")
+
+    def _disarm(self, reason: str) -> None:
+        self.armed = False
+        self.failsafe = False
+        self._takeoff_started = False
+        self._text(Severity.INFO, f"Disarmed by {reason}\t")
+        # PX4 returns to the last user mode that does not prevent arming and is not takeoff.
+        self.nav = self.intended = self.nav_after_disarm
+        self._hold_pos = None
+
+    # --- periodic update ------------------------------------------------------------------
+
+    def update(self, t_s: float, kin: VehicleKinematics) -> PlantCommand:
+        """Advance the state machine to ``t_s`` and return the plant setpoint."""
+        self._dt_s = max(0.0, t_s - self._last_update_t)
+        self._last_update_t = t_s
+        self._land_detector(t_s, kin)
+        if self.armed:
+            self._failsafe_checks(t_s, kin)
+        if self.armed:
+            self._auto_disarm(t_s)
+        if not self.armed:
+            cmd = PLANT_DISARMED
+            self._record_sp(t_s, (0.0, 0.0, float(kin.euler_rad[2])), 0.0)
+        elif self.nav is NavState.OFFBOARD:
+            cmd = self._offboard_command(t_s)
+        else:
+            cmd = self._auto_command(t_s, kin)
+        self._last_cmd = cmd
+        return cmd
+
+    def _land_detector(self, t_s: float, kin: VehicleKinematics) -> None:
+        agl = float(kin.pos_enu_m[2]) - self.ground_z_m
+        vz = float(kin.vel_enu_m_s[2])
+        weight = self.mass_kg * self.g
+        if self.landed:
+            if agl > _TAKEOFF_AGL_M or vz > _TAKEOFF_VZ_M_S:
+                self.landed = False
+                self._landed_candidate_t = None
+                if self.armed:
+                    self.have_taken_off = True
+                    self._text(Severity.INFO, "Takeoff detected\t")
+            return
+        low_thrust = (self._last_cmd.mode is PlantMode.DISARMED
+                      or self._last_cmd.thrust_n < 0.95 * weight)
+        if agl < _LAND_AGL_M and abs(vz) < _LAND_VZ_M_S and low_thrust:
+            if self._landed_candidate_t is None:
+                self._landed_candidate_t = t_s
+            elif t_s - self._landed_candidate_t >= _LAND_HYST_S:
+                self.landed = True
+                self._landed_t_s = t_s
+                if self.armed:
+                    self._text(Severity.INFO, "Landing detected\t")
+        else:
+            self._landed_candidate_t = None
+
+    def _failsafe_checks(self, t_s: float, kin: VehicleKinematics) -> None:
+        if self.failsafe or self.intended is not NavState.OFFBOARD:
+            return
+        if self.offboard_signal_ok(t_s):
+            return
+        action = int(self.params.get("COM_OBL_RC_ACT"))
+        if action in (0, 1, 2):      # Position / Altitude / Stabilized need RC -> NAV_RCL_ACT
+            action = {1: 5, 2: 3, 3: 4, 5: 6, 6: 7}.get(int(self.params.get("NAV_RCL_ACT")), 5)
+        self.failsafe = True
+        self._text(Severity.CRITICAL, "Failsafe activated\t")
+        if action == 6:
+            self.terminate(t_s)
+        elif action == 7:
+            self._disarm("failsafe")
+        else:
+            target = {3: NavState.RTL, 4: NavState.LAND}.get(action, NavState.HOLD)
+            self._enter(target, t_s, kin)
+
+    def _auto_disarm(self, t_s: float) -> None:
+        if self.have_taken_off:
+            delay = self.params.f("COM_DISARM_LAND")
+            if delay > 0 and self.landed and t_s - self._landed_t_s >= delay:
+                self._disarm("landing")
+        else:
+            delay = self.params.f("COM_DISARM_PRFLT")
+            if delay > 0 and self.landed and \
+                    t_s - self.armed_t_s >= delay + self.params.f("COM_SPOOLUP_TIME"):
+                self._disarm("auto preflight disarming")
+
+    def _offboard_command(self, t_s: float) -> PlantCommand:
+        sp = self.last_offboard
+        if sp is None:
+            return self._idle(t_s, self.att_sp_euler_enu[2])
+        if sp.attitude:
+            self.att_sp_t_s = sp.t_s
+            self.att_sp_q_frd2ned = sp.q_frd2ned_wxyz
+            self.att_sp_thrust_norm = sp.thrust_norm
+            self.att_sp_euler_enu = sp.euler_enu_rad
+            if sp.body_rates:
+                self.rates_sp_frd = sp.body_rates_frd_rad_s
+            return PlantCommand(PlantMode.ATTITUDE, sp.thrust_n, sp.euler_enu_rad)
+        self.rates_sp_frd = sp.body_rates_frd_rad_s
+        return PlantCommand(PlantMode.RATES, sp.thrust_n, sp.body_rates_flu_rad_s)
+
+    def _idle(self, t_s: float, yaw: float) -> PlantCommand:
+        thrust = _IDLE_THRUST_FRACTION * self.mass_kg * self.g
+        euler = (0.0, 0.0, yaw)
+        self._record_sp(t_s, euler, thrust)
+        return PlantCommand(PlantMode.ATTITUDE, thrust, euler)
+
+    def _record_sp(self, t_s: float, euler, thrust_n: float) -> None:
+        self.att_sp_t_s = t_s
+        self.att_sp_euler_enu = euler
+        self.att_sp_q_frd2ned = None
+        self.att_sp_thrust_norm = thrust_n * self.params.f("MPC_THR_HOVER") / (self.mass_kg * self.g)
+
+    def _track(self, t_s: float, kin: VehicleKinematics, pos_ref, vel_ff) -> PlantCommand:
+        gains = self._gains
+        thrust, euler = position_control(kin.pos_enu_m, kin.vel_enu_m_s, pos_ref, vel_ff,
+                                         self._hold_yaw, self.mass_kg, self.g, gains)
+        self._record_sp(t_s, euler, thrust)
+        return PlantCommand(PlantMode.ATTITUDE, thrust, euler)
+
+    def _land_speed(self, agl: float) -> float:
+        slow = self.params.f("MPC_LAND_SPEED")
+        fast = max(slow, self.params.f("MPC_Z_VEL_MAX_DN")) if "MPC_Z_VEL_MAX_DN" in self.params else slow
+        alt1, alt2 = self.params.f("MPC_LAND_ALT1"), self.params.f("MPC_LAND_ALT2")
+        if agl >= alt1:
+            return fast
+        if agl <= alt2:
+            return slow
+        return slow + (fast - slow) * (agl - alt2) / max(alt1 - alt2, 1e-6)
+
+    def _auto_command(self, t_s: float, kin: VehicleKinematics) -> PlantCommand:
+        pos = kin.pos_enu_m
+        yaw = self._hold_yaw
+        self._gains = PositionGains(max_vel_xy_m_s=self.params.f("MPC_XY_CRUISE"),
+                                    max_vel_up_m_s=self.params.f("MPC_Z_VEL_MAX_UP"))
+        nav = self.nav
+        if nav is NavState.TAKEOFF:
+            if not self._takeoff_started:
+                self._begin_takeoff(t_s, kin)
+            if t_s - self.armed_t_s < self.params.f("COM_SPOOLUP_TIME"):
+                return self._idle(t_s, yaw)
+            speed = self.params.f("MPC_TKO_SPEED")
+            target = self._hold_pos
+            self._takeoff_ref_z = min(target[2], self._takeoff_ref_z + speed * self._dt_s)
+            agl = float(pos[2]) - self.ground_z_m
+            if agl >= self._takeoff_alt_agl - self.params.f("NAV_MC_ALT_RAD"):
+                # Takeoff complete: Commander switches to Hold (COM_TAKEOFF_ACT=0).
+                self.nav = self.intended = self.nav_after_disarm = NavState.HOLD
+                return self._track(t_s, kin, target, (0.0, 0.0, 0.0))
+            ff = speed if self._takeoff_ref_z < target[2] else 0.0
+            return self._track(t_s, kin, (target[0], target[1], self._takeoff_ref_z), (0.0, 0.0, ff))
+        if nav is NavState.HOLD:
+            if self._hold_pos is None:
+                if self.landed:
+                    return self._idle(t_s, yaw)
+                self._hold_pos = [float(pos[0]), float(pos[1]), float(pos[2])]
+            return self._track(t_s, kin, self._hold_pos, (0.0, 0.0, 0.0))
+        if nav is NavState.RTL:
+            home = self.home_enu_m
+            if self._rtl_phase is _RtlPhase.CLIMB:
+                if float(pos[2]) >= self._rtl_alt_z - 0.5:
+                    self._rtl_phase = _RtlPhase.RETURN
+                return self._track(t_s, kin, (float(pos[0]), float(pos[1]), self._rtl_alt_z), (0.0, 0.0, 0.0))
+            if self._rtl_phase is _RtlPhase.RETURN:
+                if math.hypot(pos[0] - home[0], pos[1] - home[1]) < 1.0 and \
+                        math.hypot(kin.vel_enu_m_s[0], kin.vel_enu_m_s[1]) < 0.5:
+                    self._rtl_phase = _RtlPhase.LAND
+                    self._land_xy = (home[0], home[1])
+                    self._text(Severity.INFO, "RTL: land at destination\t")
+                return self._track(t_s, kin, (home[0], home[1], self._rtl_alt_z), (0.0, 0.0, 0.0))
+            return self._descend(t_s, kin)
+        if nav is NavState.LAND:
+            return self._descend(t_s, kin)
+        return self._idle(t_s, yaw)
+
+    def _descend(self, t_s: float, kin: VehicleKinematics) -> PlantCommand:
+        if self.landed:
+            return self._idle(t_s, self._hold_yaw)
+        agl = float(kin.pos_enu_m[2]) - self.ground_z_m
+        xy = self._land_xy or (float(kin.pos_enu_m[0]), float(kin.pos_enu_m[1]))
+        return self._track(t_s, kin, (xy[0], xy[1], math.nan), (0.0, 0.0, -self._land_speed(agl)))

@@ -1,0 +1,167 @@
+"""PX4 flight modes as they appear on the wire (HEARTBEAT custom_mode / base_mode).
+
+Sources: PX4 ``px4_custom_mode.h`` (``custom_mode = main_mode << 16 | sub_mode << 24``),
+``streams/HEARTBEAT.hpp`` (base_mode flags) and the SITL captures in
+``docs/notes/sim_bridge.md`` (disarmed Hold 0x1d, armed 0x9d, Offboard 0x01 / 0x11 / 0x91).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+
+class MainMode(enum.IntEnum):
+    """PX4 main modes (``PX4_CUSTOM_MAIN_MODE_*``)."""
+
+    MANUAL = 1
+    ALTCTL = 2
+    POSCTL = 3
+    AUTO = 4
+    ACRO = 5
+    OFFBOARD = 6
+    STABILIZED = 7
+
+
+class AutoSubMode(enum.IntEnum):
+    """PX4 AUTO sub modes (``PX4_CUSTOM_SUB_MODE_AUTO_*``)."""
+
+    READY = 1
+    TAKEOFF = 2
+    LOITER = 3
+    MISSION = 4
+    RTL = 5
+    LAND = 6
+
+
+class BaseModeFlag(enum.IntFlag):
+    """``MAV_MODE_FLAG``."""
+
+    CUSTOM_MODE_ENABLED = 1
+    TEST_ENABLED = 2
+    AUTO_ENABLED = 4
+    GUIDED_ENABLED = 8
+    STABILIZE_ENABLED = 16
+    HIL_ENABLED = 32
+    MANUAL_INPUT_ENABLED = 64
+    SAFETY_ARMED = 128
+
+
+class MavState(enum.IntEnum):
+    """``MAV_STATE`` (HEARTBEAT.system_status)."""
+
+    UNINIT = 0
+    BOOT = 1
+    CALIBRATING = 2
+    STANDBY = 3
+    ACTIVE = 4
+    CRITICAL = 5
+    EMERGENCY = 6
+    POWEROFF = 7
+    FLIGHT_TERMINATION = 8
+
+
+class NavState(enum.Enum):
+    """Navigation states the emulated commander can be in.
+
+    ``needs_manual`` modes can be selected while disarmed (PX4 always allows a mode change
+    while disarmed) but never armed or entered in flight: the plant has no RC / manual
+    control input, exactly like an offboard-only SITL set-up.
+    """
+
+    MANUAL = (MainMode.MANUAL, 0)
+    ALTCTL = (MainMode.ALTCTL, 0)
+    POSCTL = (MainMode.POSCTL, 0)
+    ACRO = (MainMode.ACRO, 0)
+    STABILIZED = (MainMode.STABILIZED, 0)
+    OFFBOARD = (MainMode.OFFBOARD, 0)
+    HOLD = (MainMode.AUTO, AutoSubMode.LOITER)
+    TAKEOFF = (MainMode.AUTO, AutoSubMode.TAKEOFF)
+    LAND = (MainMode.AUTO, AutoSubMode.LAND)
+    RTL = (MainMode.AUTO, AutoSubMode.RTL)
+
+    @property
+    def custom_mode(self) -> int:
+        """PX4 ``custom_mode`` word: main mode in byte 2, sub mode in byte 3."""
+        main, sub = self.value
+        return (int(main) << 16) | (int(sub) << 24)
+
+    @property
+    def is_auto(self) -> bool:
+        return self.value[0] == MainMode.AUTO
+
+    @property
+    def needs_manual(self) -> bool:
+        return self in _MANUAL_MODES
+
+
+_MANUAL_MODES = frozenset({NavState.MANUAL, NavState.ALTCTL, NavState.POSCTL, NavState.ACRO,
+                           NavState.STABILIZED})
+
+
+class ModeLookupError(ValueError):
+    """A (main, sub) pair that PX4 does not know or this plant does not implement."""
+
+
+def nav_state_from_px4_mode(main_mode: int, sub_mode: int) -> NavState:
+    """NavState of a DO_SET_MODE / SET_MODE (main, sub) pair, as Commander decodes it.
+
+    Raises ``ModeLookupError`` for AUTO.MISSION (no mission support: PX4 rejects it without a
+    valid mission) and for everything PX4 rejects ("Unsupported auto mode").
+    """
+    if main_mode == MainMode.AUTO:
+        table = {AutoSubMode.LOITER: NavState.HOLD, AutoSubMode.TAKEOFF: NavState.TAKEOFF,
+                 AutoSubMode.LAND: NavState.LAND, AutoSubMode.RTL: NavState.RTL}
+        try:
+            return table[AutoSubMode(sub_mode)]
+        except (ValueError, KeyError):
+            raise ModeLookupError(f"unsupported auto sub mode {sub_mode}") from None
+    for nav in NavState:
+        if nav.value[0] == main_mode and not nav.is_auto:
+            # POSCTL sub modes (orbit, slow) collapse onto POSCTL.
+            return nav
+    raise ModeLookupError(f"unknown main mode {main_mode}")
+
+
+def nav_state_from_custom_mode(custom_mode: int) -> NavState:
+    """NavState of a ``custom_mode`` word (SET_MODE message)."""
+    return nav_state_from_px4_mode((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
+
+
+@dataclass(frozen=True, slots=True)
+class ControlFlags:
+    """The ``vehicle_control_mode`` flags HEARTBEAT.base_mode is built from."""
+
+    manual: bool = False
+    attitude: bool = False
+    auto: bool = False
+
+
+def control_flags(nav: NavState, offboard_attitude: bool) -> ControlFlags:
+    """Control flags of a nav state.
+
+    In OFFBOARD the attitude flag follows the last ``offboard_control_mode`` (attitude bit of
+    the last SET_ATTITUDE_TARGET, latched; never received -> False), which is why PX4 shows
+    base_mode 0x01 in Offboard before any setpoint and 0x11 once one arrived.
+    """
+    if nav.is_auto:
+        return ControlFlags(auto=True, attitude=True)
+    if nav is NavState.OFFBOARD:
+        return ControlFlags(attitude=offboard_attitude)
+    if nav is NavState.ACRO:
+        return ControlFlags(manual=True)
+    return ControlFlags(manual=True, attitude=True)
+
+
+def base_mode(flags: ControlFlags, armed: bool) -> int:
+    """HEARTBEAT.base_mode as ``streams/HEARTBEAT.hpp`` builds it."""
+    bm = BaseModeFlag.CUSTOM_MODE_ENABLED
+    if armed:
+        bm |= BaseModeFlag.SAFETY_ARMED
+    if flags.manual:
+        bm |= BaseModeFlag.MANUAL_INPUT_ENABLED
+    if flags.attitude:
+        bm |= BaseModeFlag.STABILIZE_ENABLED
+    if flags.auto:
+        bm |= BaseModeFlag.AUTO_ENABLED | BaseModeFlag.STABILIZE_ENABLED | BaseModeFlag.GUIDED_ENABLED
+    return int(bm)

@@ -1,0 +1,284 @@
+"""``SimBridge``: N emulated PX4 vehicles on the F450 ``Fleet`` plant, served over UDP.
+
+One thread runs one loop for all vehicles.  Each tick (``tick_s``, default 4 ms simulated):
+
+1. receive and handle every pending datagram (commands, setpoints, params ...);
+2. the commander of each vehicle turns its mode + setpoint into a plant setpoint;
+3. ``Fleet.step`` advances the physics (``tick_s * physics_rate_hz`` RK4 steps, one numba call);
+4. telemetry due at the new time is built and sent.
+
+Pacing: simulated time runs ``speed`` times faster than wall time (``math.inf``: as fast as
+the machine allows).  Lockstep: at every ``lockstep_period_s`` boundary the loop waits until
+every *streaming* vehicle (one whose offboard client sent a setpoint within COM_OF_LOSS_T)
+has received a new SET_ATTITUDE_TARGET since the boundary, or ``lockstep_timeout_s`` of wall
+time has passed.  With a deterministic client the run is then reproducible for a seed.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import selectors
+import threading
+import time
+from collections import Counter
+
+import numpy as np
+
+from companion import frames
+from sim_bridge.autopilot.inner_loop import InnerLoopConfig
+from sim_bridge.autopilot.telemetry import GCS_RATES_HZ, ONBOARD_RATES_HZ, GeodeticOrigin
+from sim_bridge.autopilot.types import PlantMode
+from sim_bridge.autopilot.vehicle import EmulatedVehicle, VehicleLink
+from sim_bridge.config import BridgeConfig
+from sim_bridge.dynamics import QuadrotorParams, wind_from_config
+from sim_bridge.dynamics.quadrotor import ATTITUDE, DISARMED, RATES, Fleet
+from sim_bridge.endpoint import UdpEndpoint
+
+log = logging.getLogger("sim_bridge")
+
+
+class SimBridge:
+    """Library entry point (``--sitl`` uses it).  ``start()`` opens sockets and runs a thread.
+
+    Usage::
+
+        with SimBridge(BridgeConfig(n_vehicles=3, speed=5.0)) as bridge:
+            ...  # clients connect to udpin:0.0.0.0:14540+i
+    """
+
+    def __init__(self, config: BridgeConfig, vehicle_params: QuadrotorParams | None = None) -> None:
+        self.config = config
+        self.vehicle_params = vehicle_params or QuadrotorParams()
+        cfg = config
+        wind_cfg = dict(cfg.wind) if cfg.wind else None
+        if wind_cfg and wind_cfg.get("model") in ("gusts", "dryden_like") and "seed" not in wind_cfg:
+            wind_cfg["seed"] = cfg.seed
+        starts = np.array(cfg.start_positions(), dtype=float)
+        yaws = np.array(cfg.start_yaws(), dtype=float)
+        self.fleet = Fleet(self.vehicle_params, wind_from_config(wind_cfg), starts, yaws,
+                           InnerLoopConfig(kind=cfg.inner_loop), cfg.physics_rate_hz)
+        self.origin = GeodeticOrigin(cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_amsl_m)
+        self._steps_per_tick = int(round(cfg.tick_s * cfg.physics_rate_hz))
+        self.vehicles: list[EmulatedVehicle] = []
+        self.endpoints: list[list[tuple[UdpEndpoint, VehicleLink]]] = []
+        rng = np.random.default_rng(cfg.seed)
+        for i in range(cfg.n_vehicles):
+            sysid = cfg.sysid_base + i
+            links = [VehicleLink("offboard", ONBOARD_RATES_HZ)]
+            eps = [UdpEndpoint(f"vehicle{i}/offboard", cfg.local_base_port + i, cfg.remote_host,
+                               cfg.remote_base_port + i, sysid, bind_host=cfg.bind_host)]
+            if cfg.gcs_remote_port is not None:
+                links.append(VehicleLink("gcs", GCS_RATES_HZ))
+                local = cfg.gcs_local_base_port + i if cfg.gcs_local_base_port else 0
+                eps.append(UdpEndpoint(f"vehicle{i}/gcs", local, cfg.remote_host,
+                                       cfg.gcs_remote_port, sysid, bind_host=cfg.bind_host))
+            v = EmulatedVehicle(i, sysid, self.vehicle_params.mass_kg,
+                                self.vehicle_params.gravity_m_s2, starts[i], float(yaws[i]),
+                                self.origin, cfg.boot_ready_s, links, cfg.params,
+                                uid=int(rng.integers(1, 2**63 - 1)))
+            self.vehicles.append(v)
+            self.endpoints.append(list(zip(eps, links)))
+        self._plant_cmd: list = [None] * cfg.n_vehicles
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._opened = False
+        self._selector: selectors.BaseSelector | None = None
+        self.error: BaseException | None = None
+        # lockstep bookkeeping
+        self._ticks_per_period = max(1, int(round(cfg.lockstep_period_s / cfg.tick_s)))
+        self._tick_count = 0
+        self._sp_count_at_boundary = [0] * cfg.n_vehicles
+        self.lockstep_timeouts = 0
+        self.wall_start_s = 0.0
+        self.ticks_behind = 0
+        self._lock = threading.Lock()
+        self._update_states()
+
+    # --- lifecycle --------------------------------------------------------------------------
+
+    @property
+    def t_s(self) -> float:
+        """Simulated time [s] (time_boot_ms / 1000 on the wire)."""
+        return self.fleet.t_s
+
+    def open(self) -> None:
+        """Bind all sockets (no thread)."""
+        if self._opened:
+            return
+        self._selector = selectors.DefaultSelector()
+        try:
+            for eps in self.endpoints:
+                for ep, link in eps:
+                    ep.open()
+                    self._selector.register(ep.fileno(), selectors.EVENT_READ)
+        except OSError:
+            self.close()
+            raise
+        self._opened = True
+
+    def close(self) -> None:
+        for eps in self.endpoints:
+            for ep, _ in eps:
+                ep.close()
+        if self._selector is not None:
+            self._selector.close()
+            self._selector = None
+        self._opened = False
+
+    def start(self) -> SimBridge:
+        """Open the sockets and run the loop in a background thread."""
+        self.open()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._thread_main, name="sim_bridge", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Stop the loop thread and close the sockets."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            self._thread = None
+        self.close()
+
+    def __enter__(self) -> SimBridge:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def _thread_main(self) -> None:
+        try:
+            self.run(stop_event=self._stop)
+        except BaseException as err:                    # noqa: BLE001 - surfaced via .error
+            self.error = err
+            log.exception("sim_bridge loop died")
+
+    # --- main loop --------------------------------------------------------------------------
+
+    def run(self, duration_s: float | None = None, stop_event: threading.Event | None = None) -> None:
+        """Run the loop in the calling thread until ``duration_s`` of simulated time passed or
+        ``stop_event`` is set."""
+        self.open()
+        cfg = self.config
+        speed = cfg.speed
+        t_end = None if duration_s is None else self.t_s + duration_s
+        wall0 = time.perf_counter()
+        sim0 = self.t_s
+        self.wall_start_s = wall0
+        stop = stop_event or threading.Event()
+        while not stop.is_set():
+            if t_end is not None and self.t_s >= t_end - 1e-9:
+                break
+            self._receive()
+            if cfg.lockstep and self._tick_count % self._ticks_per_period == 0:
+                self._lockstep_wait(stop)
+            with self._lock:
+                self.tick()
+            if math.isfinite(speed):
+                target = wall0 + (self.t_s - sim0) / speed
+                while True:
+                    now = time.perf_counter()
+                    if now >= target:
+                        if now - target > 0.1:
+                            self.ticks_behind += 1
+                        break
+                    self._wait_readable(min(target - now, 0.05))
+                    self._receive()
+
+    def _wait_readable(self, timeout_s: float) -> None:
+        sel = self._selector
+        if sel is not None and timeout_s > 0:
+            sel.select(timeout_s)
+
+    def _receive(self) -> None:
+        for v, eps in zip(self.vehicles, self.endpoints):
+            for ep, link in eps:
+                for msg in ep.poll():
+                    try:
+                        v.handle(msg, link)
+                    except Exception:                   # noqa: BLE001 - bad input never kills the loop
+                        v.stats["rx_handler_error"] += 1
+                        log.exception("handler error on %s", ep.name)
+
+    def _streaming(self, i: int) -> bool:
+        c = self.vehicles[i].commander
+        return c.offboard_signal_ok(self.t_s)
+
+    def _lockstep_wait(self, stop: threading.Event) -> None:
+        counts = [v.stats["setpoints_accepted"] for v in self.vehicles]
+        waiting = [i for i in range(len(self.vehicles))
+                   if self._streaming(i) and counts[i] <= self._sp_count_at_boundary[i]]
+        if waiting:
+            deadline = time.perf_counter() + self.config.lockstep_timeout_s
+            while waiting and not stop.is_set():
+                now = time.perf_counter()
+                if now >= deadline:
+                    self.lockstep_timeouts += 1
+                    break
+                self._wait_readable(min(deadline - now, 0.01))
+                self._receive()
+                waiting = [i for i in waiting
+                           if self.vehicles[i].stats["setpoints_accepted"] <= self._sp_count_at_boundary[i]]
+        self._sp_count_at_boundary = [v.stats["setpoints_accepted"] for v in self.vehicles]
+
+    def tick(self) -> None:
+        """One autopilot tick for every vehicle (no I/O besides sending telemetry)."""
+        fleet = self.fleet
+        t_s = self.t_s
+        for i, v in enumerate(self.vehicles):
+            cmd = v.commander.update(t_s, v.kin)
+            self._apply(i, v, cmd)
+        fleet.step(self._steps_per_tick)
+        self._tick_count += 1
+        self._update_states()
+        t_s = self.t_s
+        dt = self.config.tick_s
+        for v, eps in zip(self.vehicles, self.endpoints):
+            v.emit_telemetry(t_s, dt)
+            for ep, link in eps:
+                if link.outbox:
+                    box = link.outbox
+                    link.outbox = []
+                    for msg in box:
+                        ep.send(msg)
+
+    def _apply(self, i: int, v: EmulatedVehicle, cmd) -> None:
+        fleet = self.fleet
+        if cmd.mode is PlantMode.RATES:
+            # The plant's RATES mode tracks Euler rates; PX4 rates are body rates (FLU here).
+            rates = frames.body_rates_to_euler_rates(v.kin.euler_rad, np.asarray(cmd.vec))
+            fleet.set_setpoint(i, cmd.thrust_n, rates, RATES)
+        elif cmd is not self._plant_cmd[i]:
+            if cmd.mode is PlantMode.DISARMED:
+                fleet.set_setpoint(i, 0.0, np.zeros(3), DISARMED)
+            else:
+                fleet.set_setpoint(i, cmd.thrust_n, np.asarray(cmd.vec), ATTITUDE)
+        self._plant_cmd[i] = cmd
+
+    def _update_states(self) -> None:
+        states = self.fleet.states
+        t_s = self.t_s
+        fleet = self.fleet
+        for i, v in enumerate(self.vehicles):
+            v.set_state(t_s, states[i], (lambda k=i: fleet.accel_enu_m_s2(k)))
+
+    # --- reporting --------------------------------------------------------------------------
+
+    def stats(self) -> dict[str, dict[str, int]]:
+        """Per-vehicle counters (rx/tx per reason, setpoints, commands) merged over links."""
+        out = {}
+        for v, eps in zip(self.vehicles, self.endpoints):
+            c = Counter(v.stats)
+            for ep, _ in eps:
+                for k, n in ep.stats.items():
+                    c[f"{ep.name.split('/')[-1]}.{k}"] += n
+            out[f"sysid{v.sysid}"] = dict(c)
+        return out
+
+    def ports(self) -> list[dict[str, int]]:
+        """Bound/target ports per vehicle (after ``open``)."""
+        return [{ep.name.split('/')[-1] + "_local": ep.local_port for ep, _ in eps}
+                | {ep.name.split('/')[-1] + "_remote": ep.remote[1] for ep, _ in eps}
+                for eps in self.endpoints]

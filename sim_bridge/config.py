@@ -1,0 +1,123 @@
+"""Configuration of a ``SimBridge`` run (frozen, validated)."""
+
+from __future__ import annotations
+
+import math
+import socket
+from dataclasses import dataclass, field
+
+# PX4 SIH default home (SIH_LOC_LAT0 / LON0 / H0).
+PX4_SIH_HOME = (47.397742, 8.545594, 489.4)
+
+
+@dataclass(frozen=True)
+class BridgeConfig:
+    """Everything a bridge run needs; defaults reproduce PX4 SITL's port layout.
+
+    Vehicle i has sysid ``sysid_base + i``, compid 1, binds ``local_base_port + i`` and sends to
+    ``remote_host:remote_base_port + i`` (clients: ``udpin:0.0.0.0:14540+i``).  With
+    ``gcs_remote_port`` set, each vehicle also has a GCS link bound to
+    ``gcs_local_base_port + i`` (0: any free port) sending to that port (QGC listens on 14550).
+    """
+
+    n_vehicles: int = 1
+    speed: float = 1.0                 # simulated seconds per wall second; math.inf: unpaced
+    lockstep: bool = False
+    lockstep_period_s: float = 0.01    # control period the lockstep waits on [s; sim]
+    lockstep_timeout_s: float = 0.25   # wall time to wait for a period's setpoints [s]
+    local_base_port: int = 14580
+    remote_base_port: int = 14540
+    remote_host: str = "127.0.0.1"
+    bind_host: str = "0.0.0.0"
+    gcs_remote_port: int | None = 14550
+    gcs_local_base_port: int = 18570
+    sysid_base: int = 1
+    start_pos_enu_m: tuple[tuple[float, float, float], ...] | None = None
+    start_yaw_rad: tuple[float, ...] | None = None
+    start_spacing_m: float = 3.0       # default starts: a line along North, 3 m apart
+    home_lat_deg: float = PX4_SIH_HOME[0]
+    home_lon_deg: float = PX4_SIH_HOME[1]
+    home_alt_amsl_m: float = PX4_SIH_HOME[2]
+    physics_rate_hz: float = 1000.0
+    tick_s: float = 0.004              # autopilot / telemetry tick (SIH runs at 250 Hz)
+    boot_ready_s: float = 3.0          # PX4 SITL reaches STANDBY ~3 s after its first heartbeat
+    seed: int = 0
+    wind: dict | None = None           # ``sim_bridge.dynamics.wind_from_config`` mapping
+    inner_loop: str = "aiftsmc"        # or "px4_pid"
+    params: dict = field(default_factory=dict)   # PX4 parameter overrides for every vehicle
+
+    def __post_init__(self) -> None:
+        def bad(key: str, problem: str) -> ValueError:
+            return ValueError(f"{key}: {problem}")
+        if self.n_vehicles < 1:
+            raise bad("n_vehicles", f"must be >= 1 (got {self.n_vehicles})")
+        if not self.speed > 0:
+            raise bad("speed", f"must be > 0 (got {self.speed})")
+        if not (math.isfinite(self.tick_s) and self.tick_s > 0):
+            raise bad("tick_s", f"must be > 0 (got {self.tick_s})")
+        steps = self.tick_s * self.physics_rate_hz
+        if abs(steps - round(steps)) > 1e-6 or round(steps) < 1:
+            raise bad("tick_s", f"must be a whole number of physics steps (got {steps:g})")
+        if self.lockstep:
+            ticks = self.lockstep_period_s / self.tick_s
+            if abs(ticks - round(ticks)) > 1e-6 or round(ticks) < 1:
+                raise bad("lockstep_period_s", f"must be a whole number of ticks (got {ticks:g})")
+        if self.start_pos_enu_m is not None and len(self.start_pos_enu_m) != self.n_vehicles:
+            raise bad("start_pos_enu_m", f"needs {self.n_vehicles} entries")
+        if self.start_yaw_rad is not None and len(self.start_yaw_rad) != self.n_vehicles:
+            raise bad("start_yaw_rad", f"needs {self.n_vehicles} entries")
+        if self.sysid_base < 1 or self.sysid_base + self.n_vehicles - 1 > 254:
+            raise bad("sysid_base", "sysids must stay within 1..254")
+
+    def start_positions(self) -> list[tuple[float, float, float]]:
+        if self.start_pos_enu_m is not None:
+            return [tuple(float(v) for v in p) for p in self.start_pos_enu_m]
+        return [(0.0, i * self.start_spacing_m, 0.0) for i in range(self.n_vehicles)]
+
+    def start_yaws(self) -> list[float]:
+        if self.start_yaw_rad is not None:
+            return [float(v) for v in self.start_yaw_rad]
+        return [math.pi / 2] * self.n_vehicles     # facing North, like PX4 at boot
+
+    def offboard_port(self, i: int) -> int:
+        """Port a client binds for vehicle i (``udpin:0.0.0.0:<port>``)."""
+        return self.remote_base_port + i
+
+
+def free_udp_port_block(n: int, start: int = 20000, stop: int = 60000, host: str = "127.0.0.1") -> int:
+    """First port p such that UDP ports p .. p+n-1 can all be bound right now.
+
+    Meant for tests running in parallel with each other; there is an unavoidable race between
+    this check and the later bind.
+    """
+    p = start
+    while p + n <= stop:
+        socks = []
+        try:
+            for k in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind((host, p + k))
+                # Also check the wildcard address, which the bridge binds.
+            for s in socks:
+                s.close()
+            socks = []
+            probe = []
+            try:
+                for k in range(n):
+                    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                    probe.append(s)
+                    s.bind(("0.0.0.0", p + k))
+                return p
+            except OSError:
+                pass
+            finally:
+                for s in probe:
+                    s.close()
+        except OSError:
+            pass
+        finally:
+            for s in socks:
+                s.close()
+        p += n
+    raise OSError(f"no block of {n} free UDP ports in [{start}, {stop})")
