@@ -75,25 +75,26 @@ control:
   max_tilt_deg: 25.0
   yaw_deg: 0.0
   max_thrust_fraction: 0.9
-  position:                    # Table I, x/y/z
+  min_thrust_fraction: 0.1
+  position:                    # Table I, same on x/y/z (see docs/notes/mission.md for the rest)
     c1: 1.0
     c2: 2.031
     c3: 0.051
     alpha: 0.25
     rho1: 1.2
     rho2: 3.0
-    lambda: 0.8                # Table I says 1.2, outside the required 0 < lambda < 1
-    k1_init: 1.0
+    lambda: 0.5                # Table I says 1.2, outside the required 0 < lambda < 1
+    k1_init: 2.0               # not in the paper (formation notes)
     k2_init: 0.5
     sig_mode: smooth
-    sig_eps: 0.01
+    sig_eps: 0.02
     sign_mode: tanh
     sign_eps: 0.02
     adaptive: bounded
     leak_per_s: 0.05
-    k_min: 0.0
-    k_max: 20.0
-  attitude:                    # Table I, phi/theta/psi
+    k1_max: 8.0
+    k2_max: 5.0
+  attitude:                    # Table I, phi/theta/psi (run by the autopilot's inner loop)
     c1: 1.5
     c2: 12.0
     c3: 0.2
@@ -101,20 +102,21 @@ control:
     rho1: 2.0
     rho2: 4.0
     lambda: 0.8                # Table I says 1.2 (see above)
-    k1_init: 5.0
-    k2_init: 1.0
+    k1_init: 15.0              # not in the paper (dynamics notes)
+    k2_init: 5.0
     sig_mode: smooth
     sig_eps: 0.005
     sign_mode: tanh
     sign_eps: 0.01
     adaptive: bounded
-    leak_per_s: 0.05
-    k_min: 0.0
-    k_max: 50.0
+    leak_per_s: 0.1
+    k1_max: 40.0
+    k2_max: 20.0
 
 autopilot:
   inner_loop: aiftsmc          # the paper's attitude AIFTSMC (eqs 24-31)
   physics_rate_hz: 1000
+  command_filter_omega_rad_s: 25.0   # desired-angle derivatives for eq. (27)
 
 wind:
   model: paper                 # section V d_ext(t), exact

@@ -357,17 +357,19 @@ def vehicle_model_defaults() -> dict[str, Any]:
     return out
 
 
-_POSITION_DEFAULTS: dict[str, Any] = {   # Table I (lambda: see docs/notes/mission.md)
+# Table I gains; lambda and the non-paper values are those of PositionSmcParams and
+# InnerLoopConfig (docs/notes/formation.md, docs/notes/dynamics.md, docs/notes/mission.md).
+_POSITION_DEFAULTS: dict[str, Any] = {
     "c1": 1.0, "c2": 2.031, "c3": 0.051, "alpha": 0.25, "rho1": 1.2, "rho2": 3.0,
-    "lambda": 0.8, "k1_init": 1.0, "k2_init": 0.5,
-    "sig_mode": "smooth", "sig_eps": 0.01, "sign_mode": "tanh", "sign_eps": 0.02,
-    "adaptive": "bounded", "leak_per_s": 0.05, "k_min": 0.0, "k_max": 20.0,
+    "lambda": 0.5, "k1_init": 2.0, "k2_init": 0.5,
+    "sig_mode": "smooth", "sig_eps": 0.02, "sign_mode": "tanh", "sign_eps": 0.02,
+    "adaptive": "bounded", "leak_per_s": 0.05, "k1_max": 8.0, "k2_max": 5.0,
 }
-_ATTITUDE_DEFAULTS: dict[str, Any] = {   # Table I
+_ATTITUDE_DEFAULTS: dict[str, Any] = {
     "c1": 1.5, "c2": 12.0, "c3": 0.2, "alpha": 0.2, "rho1": 2.0, "rho2": 4.0,
-    "lambda": 0.8, "k1_init": 5.0, "k2_init": 1.0,
+    "lambda": 0.8, "k1_init": 15.0, "k2_init": 5.0,
     "sig_mode": "smooth", "sig_eps": 0.005, "sign_mode": "tanh", "sign_eps": 0.01,
-    "adaptive": "bounded", "leak_per_s": 0.05, "k_min": 0.0, "k_max": 50.0,
+    "adaptive": "bounded", "leak_per_s": 0.1, "k1_max": 40.0, "k2_max": 20.0,
 }
 
 _SITL_HOME = {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_amsl_m": 488.0}
@@ -617,7 +619,7 @@ def _read_gains(value: Any, path: str, defaults: Mapping[str, Any]) -> SlidingMo
         c1=s.get("c1", pos3, pos3(d["c1"], "")),
         c2=s.get("c2", pos3, pos3(d["c2"], "")),
         c3=s.get("c3", pos3, pos3(d["c3"], "")),
-        alpha=s.get("alpha", per_axis(num(gt=0.0, le=1.0)), pos3(d["alpha"], "")),
+        alpha=s.get("alpha", per_axis(num(gt=0.0, lt=1.0)), pos3(d["alpha"], "")),
         rho1=s.get("rho1", per_axis(_NONNEG), pos3(d["rho1"], "")),
         rho2=s.get("rho2", per_axis(_NONNEG), pos3(d["rho2"], "")),
         lambda_=lam,
@@ -629,19 +631,15 @@ def _read_gains(value: Any, path: str, defaults: Mapping[str, Any]) -> SlidingMo
         sign_eps=s.get("sign_eps", _POS, d["sign_eps"]),
         adaptive=s.get("adaptive", choice(ADAPTIVE_MODES), d["adaptive"]),
         leak_per_s=s.get("leak_per_s", _NONNEG, d["leak_per_s"]),
-        k_min=s.get("k_min", _NONNEG, d["k_min"]),
-        k_max=s.get("k_max", _POS, d["k_max"]),
+        k1_max=s.get("k1_max", _POS, d["k1_max"]),
+        k2_max=s.get("k2_max", _POS, d["k2_max"]),
     )
     s.close()
-    if kwargs["k_max"] <= kwargs["k_min"]:
-        raise _fail(s.sub("k_max"), f"must be > k_min ({kwargs['k_min']:g})", kwargs["k_max"])
     if kwargs["adaptive"] == "bounded":
-        for key in ("k1_init", "k2_init"):
-            for ax, k in enumerate(kwargs[key]):
-                if not kwargs["k_min"] <= k <= kwargs["k_max"]:
-                    raise _fail(s.sub(key), f"axis {ax} must lie in [k_min, k_max] = "
-                                            f"[{kwargs['k_min']:g}, {kwargs['k_max']:g}]",
-                                kwargs[key])
+        for key, kmax in (("k1_init", "k1_max"), ("k2_init", "k2_max")):
+            if max(kwargs[key]) > kwargs[kmax]:
+                raise _fail(s.sub(key), f"must be <= {kmax} ({kwargs[kmax]:g}) with "
+                                        "adaptive: bounded", list(kwargs[key]))
     return SlidingModeGains(**kwargs)
 
 
@@ -654,8 +652,18 @@ def _read_control(value: Any, path: str) -> ControlConfig:
         max_tilt_deg=s.get("max_tilt_deg", num(gt=0.0, le=60.0), 25.0),
         yaw_deg=s.get("yaw_deg", num(gt=-360.0, le=360.0), 0.0),
         max_thrust_fraction=s.get("max_thrust_fraction", num(gt=0.0, le=1.0), 0.9),
+        min_thrust_fraction=s.get("min_thrust_fraction", num(ge=0.0, lt=1.0), 0.1),
     )
     s.close()
+    if c.min_thrust_fraction >= c.max_thrust_fraction:
+        raise _fail(s.sub("min_thrust_fraction"),
+                    f"must be < max_thrust_fraction ({c.max_thrust_fraction:g})",
+                    c.min_thrust_fraction)
+    att = c.attitude
+    if (att.sig_mode == "smooth") != (att.sign_mode == "tanh"):
+        raise _fail(s.sub("attitude.sign_mode"),
+                    "the attitude inner loop smooths both terms or neither: use sig_mode: "
+                    "smooth with sign_mode: tanh, or literal with literal", att.sign_mode)
     return c
 
 
@@ -666,8 +674,7 @@ def _read_autopilot(value: Any, path: str) -> AutopilotConfig:
         physics_rate_hz=s.get("physics_rate_hz", num(ge=100.0, le=20000.0), 1000.0),
         hover_thrust=s.get("hover_thrust", optional(num(gt=0.0, lt=1.0)), None),
         command_filter_omega_rad_s=s.get("command_filter_omega_rad_s", num(gt=0.0, le=1000.0),
-                                         30.0),
-        command_filter_zeta=s.get("command_filter_zeta", num(gt=0.0, le=5.0), 1.0),
+                                         25.0),
     )
     s.close()
     return a
@@ -821,6 +828,8 @@ def _cross_check(m: Mission) -> None:
         raise _fail("wind.horizon_s", f"must be >= sim.duration_limit_s "
                                       f"({m.sim.duration_limit_s:g}) so the table lasts the run",
                     m.wind.horizon_s)
+    # the position law takes one value per gain for x, y, z
+    m.position_smc_kwargs()
     # hover must be possible with the thrust limit
     vm = m.vehicle_model
     t_avail = 4.0 * vm.max_thrust_per_motor_n * m.control.max_thrust_fraction

@@ -12,6 +12,7 @@ angles in degrees in the file (``*_deg``), yaw from East counter-clockwise.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -212,8 +213,6 @@ class GuidanceConfig:
     def coverage_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of ``companion.guidance.coverage.plan_coverage`` taken from here
         (``lane_direction`` in radians or ``"longest_edge"``)."""
-        import math
-
         heading = ("longest_edge" if self.lane_heading_deg is None
                    else math.radians(self.lane_heading_deg))
         return {"lane_direction": heading, "edge_overlap_m": self.edge_overlap_m,
@@ -239,8 +238,8 @@ class SlidingModeGains:
     sign_eps: float
     adaptive: str                      # "bounded" (leak + projection) | "paper" (eq. 17/29)
     leak_per_s: float
-    k_min: float
-    k_max: float
+    k1_max: float                      # projection ceiling of k1_hat (bounded only)
+    k2_max: float                      # projection ceiling of k2_hat (bounded only)
 
 
 @dataclass(frozen=True, slots=True)
@@ -251,6 +250,7 @@ class ControlConfig:
     max_tilt_deg: float                # tilt saturation of the desired attitude (eq. 4)
     yaw_deg: float                     # desired yaw [deg; ENU, from East CCW]
     max_thrust_fraction: float         # collective thrust limit as a fraction of 4*T_max
+    min_thrust_fraction: float         # collective thrust floor as a fraction of 4*T_max
 
 
 @dataclass(frozen=True, slots=True)
@@ -258,8 +258,7 @@ class AutopilotConfig:
     inner_loop: str                    # "aiftsmc" | "px4_pid"
     physics_rate_hz: float
     hover_thrust: float | None         # MPC_THR_HOVER in (0, 1); None: read it / derive it
-    command_filter_omega_rad_s: float  # 2nd-order filter giving desired-angle derivatives
-    command_filter_zeta: float
+    command_filter_omega_rad_s: float  # critically damped filter -> desired-angle derivatives
 
 
 @dataclass(frozen=True, slots=True)
@@ -376,6 +375,49 @@ class Mission:
             if v.id == vehicle_id:
                 return v
         raise KeyError(vehicle_id)
+
+    def position_smc_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of ``companion.formation.position.PositionSmcParams``.
+
+        That law uses one value per gain for x, y and z; per-axis values that differ raise
+        :class:`MissionError` (the loader calls this, so a mission never gets that far)."""
+        from companion.errors import MissionError
+
+        g, vm, c = self.control.position, self.vehicle_model, self.control
+        out: dict[str, Any] = {}
+        for key, name in (("c1", "c1"), ("c2", "c2"), ("c3", "c3"), ("alpha", "alpha"),
+                          ("lambda", "lambda_"), ("rho1", "rho1"), ("rho2", "rho2"),
+                          ("k1_init", "k1_init"), ("k2_init", "k2_init")):
+            vals = getattr(g, name)
+            if len(set(vals)) != 1:
+                raise MissionError(f"control.position.{key}",
+                                   "the position law uses one value for x, y and z; give a "
+                                   f"single number (got {list(vals)})")
+            out["lam" if key == "lambda" else key] = vals[0]
+        t_all = 4.0 * vm.max_thrust_per_motor_n
+        out.update(
+            sig_mode=g.sig_mode, sig_eps_m=g.sig_eps, sign_mode=g.sign_mode,
+            sign_eps_m_s=g.sign_eps, adaptive_mode=g.adaptive, leak_per_s=g.leak_per_s,
+            k1_max=g.k1_max, k2_max=g.k2_max, mass_kg=vm.mass_kg,
+            gravity_m_s2=vm.gravity_m_s2, drag_n_s_m=vm.drag_trans_n_s_m,
+            max_tilt_rad=math.radians(c.max_tilt_deg),
+            thrust_max_n=t_all * c.max_thrust_fraction,
+            thrust_min_n=t_all * c.min_thrust_fraction)
+        return out
+
+    def inner_loop_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of ``sim_bridge.autopilot.inner_loop.InnerLoopConfig`` (the
+        attitude gains and the autopilot block)."""
+        g, a = self.control.attitude, self.autopilot
+        return {
+            "kind": a.inner_loop, "c1": g.c1, "c2": g.c2, "c3": g.c3, "alpha": g.alpha,
+            "lam": g.lambda_, "rho1": g.rho1, "rho2": g.rho2, "k1_init": g.k1_init,
+            "k2_init": g.k2_init, "smooth_sig": g.sig_mode == "smooth",
+            "sig_eps_e_rad": g.sig_eps, "sig_eps_s": g.sign_eps,
+            "bounded_gains": g.adaptive == "bounded", "gain_leak_per_s": g.leak_per_s,
+            "k1_max": g.k1_max, "k2_max": g.k2_max,
+            "cmd_filter_omega_rad_s": a.command_filter_omega_rad_s,
+        }
 
     def vehicle_params(self):
         """The airframe as ``sim_bridge.dynamics.params.QuadrotorParams``."""

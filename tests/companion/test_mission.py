@@ -66,7 +66,7 @@ def test_that_field160_loads_with_the_paper_values():
         (1.0,) * 3, (2.031,) * 3, (0.051,) * 3, (0.25,) * 3, (1.2,) * 3, (3.0,) * 3)
     assert (a.c1, a.c2, a.c3, a.alpha, a.rho1, a.rho2) == (
         (1.5,) * 3, (12.0,) * 3, (0.2,) * 3, (0.2,) * 3, (2.0,) * 3, (4.0,) * 3)
-    assert p.lambda_ == a.lambda_ == (0.8,) * 3
+    assert p.lambda_ == (0.5,) * 3 and a.lambda_ == (0.8,) * 3   # Table I's 1.2 is not < 1
     assert m.wind.model == "paper"
     assert m.safety.min_separation_m == 0.7 and m.safety.min_obstacle_clearance_m == 0.3
     assert m.field.geodetic_origin.lat_deg == 47.397742
@@ -123,10 +123,10 @@ def test_that_dict_and_file_loading_agree(raw160):
 
 def test_that_scalar_and_list_gains_are_both_accepted(raw160):
     d = copy.deepcopy(raw160)
-    d["control"]["position"]["c2"] = [2.0, 2.5, 3]
+    d["control"]["attitude"]["c2"] = [12.0, 12.5, 13]
     d["control"]["attitude"]["c1"] = 2
     m = mission_from_dict(d)
-    assert m.control.position.c2 == (2.0, 2.5, 3.0)
+    assert m.control.attitude.c2 == (12.0, 12.5, 13.0)
     assert m.control.attitude.c1 == (2.0, 2.0, 2.0)
 
 
@@ -212,6 +212,14 @@ BAD = [
     ("schema_version", 2, "schema_version", ["unsupported schema version", "(got 2)"]),
     ("control.position.lambda", 1.2, "control.position.lambda", ["< 1", "allow_paper_lambda"]),
     ("control.position.sig_mode", "exact", "control.position.sig_mode", ["smooth, literal"]),
+    ("control.position.c2", [2.0, 2.5, 3.0], "control.position.c2",
+     ["one value for x, y and z"]),
+    ("control.position.k1_init", 9.0, "control.position.k1_init", ["k1_max"]),
+    ("control.position.alpha", 1.0, "control.position.alpha", ["< 1"]),
+    ("control.attitude.sign_mode", "literal", "control.attitude.sign_mode",
+     ["smooths both terms or neither"]),
+    ("control.min_thrust_fraction", 0.95, "control.min_thrust_fraction",
+     ["max_thrust_fraction"]),
     ("control.rate_hz", 300, "control.rate_hz", ["whole number of physics steps"]),
     ("control.rate_hz", 5, "control.rate_hz", [">= 10"]),
     ("control.max_tilt_deg", 40, "control.max_tilt_deg", ["safety.max_tilt_deg"]),
@@ -377,3 +385,26 @@ def test_that_the_guidance_block_feeds_apf_params_and_the_coverage_planner(path)
     plan = cov.plan_coverage(m.field.boundary_enu_m, spacing, band_m=band,
                              start_xy_enu_m=m.leader.start_enu_m[:2], **kw)
     assert plan is not None
+
+
+def test_that_the_control_blocks_build_the_position_law_and_the_inner_loop():
+    position = pytest.importorskip("companion.formation.position")
+    inner = pytest.importorskip("sim_bridge.autopilot.inner_loop")
+    for path in ALL_MISSIONS:
+        m = load_mission(path)
+        p = position.PositionSmcParams(**m.position_smc_kwargs())
+        assert p.mass_kg == m.vehicle_model.mass_kg
+        cfg = inner.InnerLoopConfig(**m.inner_loop_kwargs())
+        assert cfg.kind == m.autopilot.inner_loop
+
+
+def test_that_the_mission_defaults_match_the_implementations_defaults(raw160):
+    position = pytest.importorskip("companion.formation.position")
+    inner = pytest.importorskip("sim_bridge.autopilot.inner_loop")
+    d = copy.deepcopy(raw160)
+    d.pop("control"), d.pop("autopilot")
+    m = mission_from_dict(d)
+    ours = position.PositionSmcParams(**m.position_smc_kwargs())
+    theirs = position.PositionSmcParams(mass_kg=1.6, drag_n_s_m=m.vehicle_model.drag_trans_n_s_m)
+    assert ours == theirs
+    assert inner.InnerLoopConfig(**m.inner_loop_kwargs()) == inner.InnerLoopConfig()
