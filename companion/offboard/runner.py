@@ -1,0 +1,547 @@
+"""Multi-vehicle flight driver: runs every vehicle's lifecycle, streams setpoints, keeps it safe.
+
+:func:`fly` is the loop behind ``companion fly``.  Per tick (``setpoint_rate_hz`` on the injected
+clock): read every link, feed lifecycles and state estimators, step the lifecycles, call the
+formation controller for the flying vehicles, check the safety limits, send one
+SET_ATTITUDE_TARGET per vehicle that needs one, and the companion HEARTBEAT at 1 Hz per link.
+
+Fleet rules (``docs/notes/offboard.md``):
+
+* nobody is asked to enter Offboard until *every* vehicle passed its checks and streamed for
+  the required time (so a missing vehicle or a bad parameter leaves nothing armed);
+* the mission clock (``t_s`` of ``controller_step``) starts when all vehicles are armed;
+* Ctrl-C / SIGTERM: every airborne vehicle is switched to Land at once, vehicles on the ground
+  are disarmed, the stream runs until each vehicle is seen out of Offboard, and the loop waits
+  for touchdown and disarm;
+* a vehicle whose link goes silent, that PX4 takes out of Offboard (failsafe), or that breaks a
+  safety limit is landed; the others are held in place (PX4 Hold) for ``hold_before_land_s``
+  and then landed -- or landed at once, with ``LinkLossAction.LAND``.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import signal
+import threading
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from companion.errors import CompanionError, LinkTimeoutError, OffboardRejectedError
+from companion.offboard.lifecycle import LifecycleConfig, Phase, VehicleLifecycle
+from companion.offboard.state_estimate import StateEstimator, VehicleStateEstimate
+from companion.transport.clock import Clock
+from companion.transport.link import LinkOpenError, MavLink
+
+ControllerStep = Callable[[float, Mapping[str, VehicleStateEstimate]],
+                          Mapping[str, tuple[float, Any]]]
+"""``controller_step(t_s, states) -> {vehicle_id: (thrust_n, euler_d_rad (3,))}``.
+
+``t_s`` is mission time [s] (0 when all vehicles are armed); ``states`` holds every vehicle with
+an estimate; commands are collective thrust [N] and desired (roll, pitch, yaw) [rad; body FLU in
+ENU].  Vehicles missing from the returned mapping get a level hover setpoint."""
+
+
+class ExitStatus(enum.Enum):
+    """How a flight ended; ``exit_code`` is the process exit status of ``companion fly``."""
+
+    COMPLETED = 0
+    INTERRUPTED = 10
+    PREFLIGHT_FAILED = 11
+    REJECTED = 12
+    LINK_LOST = 13
+    PX4_FAILSAFE = 14
+    SAFETY_LANDED = 15
+    LAND_TIMEOUT = 16
+    INTERNAL_ERROR = 17
+
+    @property
+    def exit_code(self) -> int:
+        """Process exit status."""
+        return int(self.value)
+
+
+class LinkLossAction(enum.Enum):
+    """What the other vehicles do when one is lost (link silent, failsafe, safety landing)."""
+
+    HOLD = "hold"
+    LAND = "land"
+
+
+@dataclass(frozen=True, slots=True)
+class Cylinder:
+    """Vertical cylinder obstacle [m; mission ENU], standing on z = 0."""
+
+    center_enu_m: tuple[float, float]
+    radius_m: float
+    height_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyLimits:
+    """Limits checked every tick for airborne vehicles; a violation lands the vehicle."""
+
+    geofence_enu_m: tuple[tuple[float, float], ...] | None = None   # polygon, either orientation
+    geofence_margin_m: float = 0.0
+    max_altitude_m: float = math.inf
+    max_tilt_rad: float = math.radians(60.0)
+    min_separation_m: float = 0.0
+    obstacles: tuple[Cylinder, ...] = ()
+    min_obstacle_clearance_m: float = 0.0
+    persist_s: float = 0.2          # a violation must last this long (filters telemetry spikes)
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleEndpoint:
+    """One vehicle: mission id, MAVLink ids, and the link it is on (links may be shared)."""
+
+    vehicle_id: str
+    sysid: int
+    link: MavLink
+    compid: int = 1
+
+
+@dataclass(frozen=True, slots=True)
+class RunnerConfig:
+    """Fleet-level settings."""
+
+    lifecycle: LifecycleConfig
+    safety: SafetyLimits = SafetyLimits()
+    link_loss_action: LinkLossAction = LinkLossAction.HOLD
+    hold_before_land_s: float = 10.0
+    mission_duration_s: float | None = None
+    preflight_timeout_s: float = 60.0
+
+    @property
+    def setpoint_rate_hz(self) -> float:
+        """Stream and tick rate [Hz] (from the lifecycle config)."""
+        return self.lifecycle.setpoint_rate_hz
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleOutcome:
+    """How one vehicle's flight ended."""
+
+    vehicle_id: str
+    sysid: int
+    phase: Phase
+    failure: str | None
+    end_reason: str | None
+    setpoints_sent: int
+    warnings: tuple[str, ...]
+    history: tuple[tuple[float, str], ...]
+
+
+@dataclass(frozen=True, slots=True)
+class FlightResult:
+    """Result of :func:`fly`; ``message`` describes the check that set ``status``."""
+
+    status: ExitStatus
+    message: str
+    vehicles: Mapping[str, VehicleOutcome]
+    mission_time_s: float
+    armed_any: bool
+    error: CompanionError | None = None
+
+    @property
+    def exit_code(self) -> int:
+        """Process exit status for this result."""
+        return self.status.exit_code
+
+
+@dataclass(frozen=True, slots=True)
+class TickInfo:
+    """What :func:`fly` passes to ``on_tick`` every tick (for logs and live progress)."""
+
+    t_s: float                                  # companion clock
+    mission_t_s: float | None                   # None before all vehicles are armed
+    phases: Mapping[str, Phase]
+    states: Mapping[str, VehicleStateEstimate]
+    commands: Mapping[str, tuple[float, Any]]
+
+
+# --- geometry of the safety checks -------------------------------------------------------------
+
+def _point_in_polygon(p: np.ndarray, poly: np.ndarray) -> bool:
+    x, y = p
+    inside = False
+    n = len(poly)
+    for i in range(n):
+        x1, y1 = poly[i]
+        x2, y2 = poly[(i + 1) % n]
+        if (y1 > y) != (y2 > y) and x < (x2 - x1) * (y - y1) / (y2 - y1) + x1:
+            inside = not inside
+    return inside
+
+
+def _distance_to_polygon_edges(p: np.ndarray, poly: np.ndarray) -> float:
+    best = math.inf
+    n = len(poly)
+    for i in range(n):
+        a, b = poly[i], poly[(i + 1) % n]
+        ab = b - a
+        t = float(np.clip(np.dot(p - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
+        best = min(best, float(np.linalg.norm(p - (a + t * ab))))
+    return best
+
+
+def check_safety(limits: SafetyLimits, vehicle_id: str, state: VehicleStateEstimate,
+                 others: Sequence[VehicleStateEstimate]) -> str | None:
+    """The first violated limit of one airborne vehicle as a message, or None."""
+    p = state.pos_enu_m
+    if limits.geofence_enu_m is not None:
+        poly = np.asarray(limits.geofence_enu_m, dtype=float)
+        xy = p[:2]
+        if not _point_in_polygon(xy, poly):
+            d = _distance_to_polygon_edges(xy, poly)
+            if d > limits.geofence_margin_m:
+                return (f"{vehicle_id} left the geofence: {d:.2f} m outside the field polygon "
+                        f"(margin {limits.geofence_margin_m:g} m) at "
+                        f"({p[0]:.1f}, {p[1]:.1f}) m ENU")
+    if p[2] > limits.max_altitude_m:
+        return f"{vehicle_id} above the maximum altitude: {p[2]:.2f} m > {limits.max_altitude_m:g} m"
+    roll, pitch = float(state.euler_rad[0]), float(state.euler_rad[1])
+    tilt = math.acos(max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch))))
+    if tilt > limits.max_tilt_rad:
+        return (f"{vehicle_id} over the maximum tilt: {math.degrees(tilt):.1f} deg > "
+                f"{math.degrees(limits.max_tilt_rad):g} deg")
+    for other in others:
+        d = float(np.linalg.norm(p - other.pos_enu_m))
+        if d < limits.min_separation_m:
+            return (f"{vehicle_id} below the minimum separation: {d:.2f} m from "
+                    f"{other.vehicle_id} < {limits.min_separation_m:g} m")
+    for obs in limits.obstacles:
+        dxy = float(np.hypot(p[0] - obs.center_enu_m[0], p[1] - obs.center_enu_m[1])) - obs.radius_m
+        dz = p[2] - obs.height_m
+        clearance = math.hypot(max(dxy, 0.0), max(dz, 0.0)) if (dxy > 0 or dz > 0) else \
+            -min(-dxy, -dz)
+        if clearance < limits.min_obstacle_clearance_m:
+            return (f"{vehicle_id} below the minimum obstacle clearance: {clearance:.2f} m from "
+                    f"obstacle at ({obs.center_enu_m[0]:g}, {obs.center_enu_m[1]:g}) < "
+                    f"{limits.min_obstacle_clearance_m:g} m")
+    return None
+
+
+# --- the loop -----------------------------------------------------------------------------------
+
+class _StopFlag:
+    """Set by SIGINT / SIGTERM (or by the caller's event)."""
+
+    def __init__(self, event: threading.Event | None) -> None:
+        self.event = event
+        self.signal_name: str | None = None
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        self.signal_name = signal.Signals(signum).name
+
+    @property
+    def is_set(self) -> bool:
+        return self.signal_name is not None or (self.event is not None and self.event.is_set())
+
+
+def fly(endpoints: Sequence[VehicleEndpoint], controller_step: ControllerStep,
+        estimators: Mapping[str, StateEstimator], config: RunnerConfig, clock: Clock, *,
+        is_complete: Callable[[float, Mapping[str, VehicleStateEstimate]], bool] | None = None,
+        on_tick: Callable[[TickInfo], None] | None = None,
+        stop_event: threading.Event | None = None,
+        handle_signals: bool = True) -> FlightResult:
+    """Fly the fleet; return how it ended (never raises for flight outcomes).
+
+    Parameters
+    ----------
+    endpoints : one per vehicle, mission order; links are connected here (if not already) and
+        closed at the end.
+    controller_step : see :data:`ControllerStep`.
+    estimators : ``{vehicle_id: StateEstimator}`` (frame set-up per vehicle).
+    config : :class:`RunnerConfig`.
+    clock : a :class:`~companion.transport.clock.Clock`; a ``VehicleClock`` is fed with the
+        vehicles' ``time_boot_ms`` and TIMESYNC here.
+    is_complete : optional ``(mission_t_s, states) -> bool``; True lands everyone (COMPLETED).
+    on_tick : optional callback with a :class:`TickInfo` per tick.
+    stop_event : optional event with the same effect as Ctrl-C.
+    handle_signals : install SIGINT/SIGTERM handlers (only possible in the main thread).
+    """
+    return _Flight(endpoints, controller_step, estimators, config, clock, is_complete, on_tick,
+                   stop_event, handle_signals).run()
+
+
+class _Flight:
+    def __init__(self, endpoints: Sequence[VehicleEndpoint], controller_step: ControllerStep,
+                 estimators: Mapping[str, StateEstimator], config: RunnerConfig, clock: Clock,
+                 is_complete: Any, on_tick: Any, stop_event: threading.Event | None,
+                 handle_signals: bool) -> None:
+        ids = [e.vehicle_id for e in endpoints]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"duplicate vehicle ids in {ids}")
+        keys = [(id(e.link), e.sysid) for e in endpoints]
+        if len(set(keys)) != len(keys):
+            raise ValueError("two vehicles share a link and a system id")
+        missing = [i for i in ids if i not in estimators]
+        if missing:
+            raise ValueError(f"no StateEstimator for {missing}")
+        self.endpoints = list(endpoints)
+        self.controller_step = controller_step
+        self.estimators = estimators
+        self.config = config
+        self.clock = clock
+        self.is_complete = is_complete
+        self.on_tick = on_tick
+        self.stop = _StopFlag(stop_event)
+        self.handle_signals = handle_signals
+        self.links: list[MavLink] = []
+        for e in endpoints:
+            if all(e.link is not lk for lk in self.links):
+                self.links.append(e.link)
+        self.lcs: dict[str, VehicleLifecycle] = {}
+        self.cause: tuple[ExitStatus, str, CompanionError | None] | None = None
+        self.mission_t0: float | None = None
+        self.lost: set[str] = set()
+        self.hold_started_s: float | None = None
+        self.violation_since: dict[str, float] = {}
+        self.interrupted = False
+        self.armed_any = False
+        self.t_end_mission = 0.0
+
+    def _set_cause(self, status: ExitStatus, message: str,
+                   error: CompanionError | None = None) -> None:
+        if self.cause is None:
+            self.cause = (status, message, error)
+
+    def run(self) -> FlightResult:
+        old_handlers: dict[int, Any] = {}
+        if self.handle_signals and threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                old_handlers[sig] = signal.signal(sig, self.stop)
+        opened: list[MavLink] = []
+        try:
+            for lk in self.links:
+                if not lk.is_open:
+                    try:
+                        lk.connect()
+                    except LinkOpenError as exc:
+                        return self._result_before_start(exc)
+                    opened.append(lk)
+            for e in self.endpoints:
+                self.lcs[e.vehicle_id] = VehicleLifecycle(e.vehicle_id, e.sysid, e.compid, e.link,
+                                                          self.clock, self.config.lifecycle)
+            self._loop()
+        finally:
+            for lk in opened:
+                lk.close()
+            for sig, h in old_handlers.items():
+                signal.signal(sig, h)
+        return self._result()
+
+    def _result_before_start(self, exc: CompanionError) -> FlightResult:
+        return FlightResult(ExitStatus.PREFLIGHT_FAILED, f"pre-flight failed: {exc}", {}, 0.0,
+                            False, exc)
+
+    # ------------------------------------------------------------------------------------------
+    def _loop(self) -> None:
+        period = 1.0 / self.config.setpoint_rate_hz
+        t_next = self.clock.now_s()
+        t_begin = t_next
+        by_sysid: dict[tuple[int, int], VehicleLifecycle] = {
+            (id(e.link), e.sysid): self.lcs[e.vehicle_id] for e in self.endpoints}
+        est_by_key = {(id(e.link), e.sysid): self.estimators[e.vehicle_id] for e in self.endpoints}
+        observe = getattr(self.clock, "observe_boot_ms", None)
+        observe_s = getattr(self.clock, "observe_boot_s", None)
+        while True:
+            now = self.clock.now_s()
+            # 1. receive
+            for lk in self.links:
+                for msg in lk.poll():
+                    key = (id(lk), msg.get_srcSystem())
+                    lc = by_sysid.get(key)
+                    if lc is None:
+                        continue
+                    if observe is not None:
+                        tb = getattr(msg, "time_boot_ms", None)
+                        if tb is not None and msg.get_type() != "SET_ATTITUDE_TARGET":
+                            observe(msg.get_srcSystem(), tb)
+                        elif msg.get_type() == "TIMESYNC" and msg.tc1 == 0 and observe_s:
+                            observe_s(msg.get_srcSystem(), msg.ts1 * 1e-9)
+                    lc.on_message(msg)
+                    est_by_key[key].on_message(msg, now)
+            # 2. stop request
+            if self.stop.is_set and not self.interrupted:
+                self.interrupted = True
+                why = self.stop.signal_name or "stop requested"
+                self._set_cause(ExitStatus.INTERRUPTED,
+                                f"interrupted ({why}): every vehicle landed or disarmed")
+                for lc in self.lcs.values():
+                    lc.request_land(f"interrupted ({why})")
+            # 3. lifecycles
+            for lc in self.lcs.values():
+                lc.step()
+                if lc.status.armed:
+                    self.armed_any = True
+            self._fleet_rules(now, t_begin)
+            # 4. states, controller, safety, stream
+            states = self._states()
+            commands: Mapping[str, tuple[float, Any]] = {}
+            flying = [v for v, lc in self.lcs.items() if lc.phase is Phase.FLYING]
+            if self.mission_t0 is not None and flying:
+                mission_t = now - self.mission_t0
+                self.t_end_mission = mission_t
+                try:
+                    commands = self.controller_step(mission_t, states)
+                except Exception as exc:  # noqa: BLE001 - any controller bug must land the fleet
+                    self._set_cause(ExitStatus.INTERNAL_ERROR,
+                                    f"controller_step raised {type(exc).__name__}: {exc}")
+                    self._land_all("controller error")
+                    commands = {}
+                self._check_limits(now, states)
+                if self.cause is None and (
+                        (self.config.mission_duration_s is not None
+                         and mission_t >= self.config.mission_duration_s)
+                        or (self.is_complete is not None and self.is_complete(mission_t, states))):
+                    self._set_cause(ExitStatus.COMPLETED,
+                                    f"mission completed after {mission_t:.1f} s")
+                    self._land_all("mission complete")
+            for vid, lc in self.lcs.items():
+                cmd = commands.get(vid)
+                if cmd is not None:
+                    lc.stream(cmd[0], cmd[1])
+                else:
+                    lc.stream()
+            for lk in self.links:
+                lk.service(now)
+            if self.on_tick is not None:
+                self.on_tick(TickInfo(now, None if self.mission_t0 is None else now - self.mission_t0,
+                                      {v: lc.phase for v, lc in self.lcs.items()}, states,
+                                      commands))
+            if all(lc.terminal for lc in self.lcs.values()):
+                return
+            t_next += period
+            now2 = self.clock.now_s()
+            if t_next < now2 - period:      # overrun: do not try to catch up with a burst
+                t_next = now2
+            self.clock.sleep_until(t_next)
+
+    def _states(self) -> dict[str, VehicleStateEstimate]:
+        out = {}
+        for vid, est in self.estimators.items():
+            if vid in self.lcs and est.has_data and (est.aligned or self.mission_t0 is not None):
+                out[vid] = est.estimate()
+        return out
+
+    def _land_all(self, reason: str) -> None:
+        for lc in self.lcs.values():
+            lc.request_land(reason)
+
+    def _lose(self, vid: str, status: ExitStatus, message: str, now: float,
+              error: CompanionError | None = None) -> None:
+        """Vehicle ``vid`` is out of the formation: land it, hold or land the others."""
+        if vid in self.lost:
+            return
+        self.lost.add(vid)
+        self._set_cause(status, message, error)
+        self.lcs[vid].request_land(message)
+        for other, lc in self.lcs.items():
+            if other == vid:
+                continue
+            if self.config.link_loss_action is LinkLossAction.HOLD:
+                lc.request_hold(f"holding: {message}")
+            else:
+                lc.request_land(f"landing: {message}")
+        if self.hold_started_s is None:
+            self.hold_started_s = now
+
+    def _fleet_rules(self, now: float, t_begin: float) -> None:
+        lcs = self.lcs
+        # pre-flight failures: nobody goes on
+        for vid, lc in lcs.items():
+            if lc.phase is Phase.ABORTED and lc.failure is not None and self.mission_t0 is None \
+                    and vid not in self.lost:
+                self.lost.add(vid)
+                err = lc.failure
+                if isinstance(err, OffboardRejectedError):
+                    status = ExitStatus.REJECTED
+                else:
+                    status = ExitStatus.PREFLIGHT_FAILED
+                    if isinstance(err, LinkTimeoutError):
+                        heard = sorted(lc_sys for lk in self.links for lc_sys in lk.seen_systems)
+                        urls = sorted({e.link.url for e in self.endpoints if e.vehicle_id == vid})
+                        err = LinkTimeoutError(
+                            f"{err.what} on {', '.join(urls)} (systems heard: {heard or 'none'})",
+                            err.timeout_s, system_id=err.system_id)
+                self._set_cause(status, f"{vid}: {err}", err)
+                self._land_all(f"{vid} failed: {err}")
+            elif lc.phase is Phase.SAFING and lc.failure is not None and self.mission_t0 is None \
+                    and vid not in self.lost:
+                self.lost.add(vid)
+                self._set_cause(ExitStatus.REJECTED, f"{vid}: {lc.failure}", lc.failure)
+                self._land_all(f"{vid} refused: {lc.failure}")
+        if self.mission_t0 is None and self.cause is None:
+            if now - t_begin > self.config.preflight_timeout_s:
+                slow = [f"{v} ({lc.phase.value})" for v, lc in lcs.items() if not lc.ready]
+                self._set_cause(ExitStatus.PREFLIGHT_FAILED,
+                                f"pre-flight not complete after {self.config.preflight_timeout_s:g}"
+                                f" s: {', '.join(slow)}")
+                self._land_all("pre-flight timeout")
+            elif all(lc.ready for lc in lcs.values()):
+                for vid, lc in lcs.items():
+                    try:
+                        self.estimators[vid].align()
+                    except ValueError as exc:
+                        self._set_cause(ExitStatus.PREFLIGHT_FAILED, f"pre-flight failed: {exc}")
+                        self._land_all(str(exc))
+                        return
+                    lc.proceed()
+        if self.mission_t0 is None and self.cause is None and \
+                all(lc.phase is Phase.FLYING for lc in lcs.values()):
+            self.mission_t0 = now
+        # in flight: failsafes and silent links
+        for vid, lc in lcs.items():
+            if vid in self.lost or lc.terminal:
+                continue
+            if lc.phase is Phase.FAILSAFE:
+                self._lose(vid, ExitStatus.PX4_FAILSAFE, f"{vid}: {lc.failure}", now, lc.failure)
+            elif lc.phase in (Phase.FLYING, Phase.HOLDING, Phase.LANDING) and lc.link_silent(now):
+                err = LinkTimeoutError(f"message from {vid}", self.config.lifecycle.link_timeout_s,
+                                       system_id=lc.sysid)
+                self._lose(vid, ExitStatus.LINK_LOST, f"{vid}: link silent: {err}", now, err)
+        if self.hold_started_s is not None and \
+                now - self.hold_started_s >= self.config.hold_before_land_s:
+            for lc in lcs.values():
+                if lc.phase is Phase.HOLDING:
+                    lc.request_land("hold time over")
+
+    def _check_limits(self, now: float, states: Mapping[str, VehicleStateEstimate]) -> None:
+        limits = self.config.safety
+        for vid, lc in self.lcs.items():
+            if lc.phase is not Phase.FLYING or vid not in states or not lc.airborne:
+                self.violation_since.pop(vid, None)
+                continue
+            others = [s for o, s in states.items() if o != vid and self.lcs[o].airborne]
+            msg = check_safety(limits, vid, states[vid], others)
+            if msg is None:
+                self.violation_since.pop(vid, None)
+                continue
+            t0 = self.violation_since.setdefault(vid, now)
+            if now - t0 >= limits.persist_s:
+                self._lose(vid, ExitStatus.SAFETY_LANDED, f"safety landing: {msg}", now)
+
+    # ------------------------------------------------------------------------------------------
+    def _result(self) -> FlightResult:
+        outcomes = {}
+        for vid, lc in self.lcs.items():
+            outcomes[vid] = VehicleOutcome(
+                vid, lc.sysid, lc.phase, None if lc.failure is None else str(lc.failure),
+                lc.end_reason, lc.setpoints_sent, tuple(lc.warnings),
+                tuple((t, p.value) for t, p in lc.history))
+        if self.cause is None:
+            status, message, error = (ExitStatus.INTERNAL_ERROR,
+                                      "flight loop ended without a recorded cause", None)
+        else:
+            status, message, error = self.cause
+        not_down = [v for v, lc in self.lcs.items()
+                    if lc.phase is Phase.ABORTED and isinstance(lc.failure, LinkTimeoutError)
+                    and self.mission_t0 is not None and v not in self.lost]
+        if status is ExitStatus.COMPLETED and not_down:
+            status = ExitStatus.LAND_TIMEOUT
+            message = f"mission completed but no disarm confirmed for {', '.join(not_down)}"
+        return FlightResult(status, message, outcomes, self.t_end_mission, self.armed_any, error)
