@@ -24,6 +24,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numba import njit
 
+# LLVM fast-math subset without nnan/ninf (the paper variant uses k_max = inf).
+_FASTMATH = {"contract", "nsz", "arcp", "reassoc", "afn"}
+
 from companion.formation.sliding import adapt_gain, sig_smooth
 from sim_bridge.dynamics.params import (P_ARM, P_JR, P_JX, P_JY, P_JZ, P_KAPPA, P_KF, P_KPHI,
                                         P_KPSI, P_KTHETA, P_TMAX, QuadrotorParams)
@@ -172,13 +175,15 @@ class InnerLoopConfig:
 
 # --- kernel functions ------------------------------------------------------------------------
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FASTMATH)
 def wrap_pi(a: float) -> float:
-    """Wrap to [-pi, pi)."""
+    """Wrap to [-pi, pi) (fast path for angles already inside)."""
+    if -math.pi <= a < math.pi:
+        return a
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FASTMATH)
 def reset_memory(mem: np.ndarray, x: np.ndarray, cfg: np.ndarray) -> None:
     """Controller memory for a vehicle at rest in plant state ``x``."""
     for k in range(3):
@@ -194,7 +199,7 @@ def reset_memory(mem: np.ndarray, x: np.ndarray, cfg: np.ndarray) -> None:
     mem[M_MODE] = MODE_DISARMED
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FASTMATH)
 def command_filter_step(mem: np.ndarray, ref: np.ndarray, omega: float, dt: float,
                         dd_out: np.ndarray) -> None:
     """Critically damped 2nd-order filter ``f'' = w^2 (r - f) - 2 w f'`` (semi-implicit Euler).
@@ -217,7 +222,7 @@ def command_filter_step(mem: np.ndarray, ref: np.ndarray, omega: float, dt: floa
         dd_out[k] = w2 * e - 2.0 * omega * mem[M_FILTD + k]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FASTMATH)
 def rotor_omega_bar(x: np.ndarray, par: np.ndarray) -> float:
     """Omega_bar = Omega1 + Omega2 - Omega3 - Omega4 from the rotor thrusts in row ``x``."""
     kf = par[P_KF]
@@ -229,7 +234,7 @@ def rotor_omega_bar(x: np.ndarray, par: np.ndarray) -> float:
     return w
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FASTMATH)
 def aiftsmc_torque(x: np.ndarray, eta_d: np.ndarray, deta_d: np.ndarray, ddeta_d: np.ndarray,
                    par: np.ndarray, cfg: np.ndarray, mem: np.ndarray, dt: float, adapt: bool,
                    tau_out: np.ndarray) -> None:
@@ -274,19 +279,21 @@ def aiftsmc_torque(x: np.ndarray, eta_d: np.ndarray, deta_d: np.ndarray, ddeta_d
         s = c1 * de + c2 * e + c3 * mem[M_INTE + k]
         k1 = mem[M_K1 + k]
         k2 = mem[M_K2 + k]
+        sig_s = sig_smooth(s, lam, eps_s)
         tau_out[k] = jk / c1 * (-c1 * nk - c2 * de - c3 * sig_e + c1 * ddeta_d[k]
-                                - k1 * s - k2 * sig_smooth(s, lam, eps_s))
+                                - k1 * s - k2 * sig_s)
         mem[M_S + k] = s
         if adapt:
             mem[M_INTE + k] += sig_e * dt
-            abs_s = abs(s)
-            mem[M_K1 + k] = adapt_gain(k1, abs_s * abs_s, cfg[C_RHO1 + k], dt, leak,
+            # |s|^(lam+1) = s * sig(s, lam) exactly for the literal sig (and its C1 version
+            # for the smooth variant); saves a pow() per axis.
+            mem[M_K1 + k] = adapt_gain(k1, s * s, cfg[C_RHO1 + k], dt, leak,
                                        cfg[C_K1I + k], 0.0, cfg[C_K1MAX])
-            mem[M_K2 + k] = adapt_gain(k2, abs_s ** (lam + 1.0), cfg[C_RHO2 + k], dt, leak,
+            mem[M_K2 + k] = adapt_gain(k2, s * sig_s, cfg[C_RHO2 + k], dt, leak,
                                        cfg[C_K2I + k], 0.0, cfg[C_K2MAX])
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FASTMATH)
 def rate_pid_torque(x: np.ndarray, rate_sp: np.ndarray, cfg: np.ndarray, mem: np.ndarray,
                     dt: float, integrate: bool, tau_out: np.ndarray) -> None:
     """PX4 mc_rate_control-style PID on the rates, D on the measurement, clamped integrator;
@@ -304,7 +311,7 @@ def rate_pid_torque(x: np.ndarray, rate_sp: np.ndarray, cfg: np.ndarray, mem: np
             mem[M_PIDI + k] = min(max(i_new, -lim), lim)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FASTMATH)
 def allocate(thrust_n: float, tau: np.ndarray, par: np.ndarray, out: np.ndarray) -> None:
     """Invert eq. (2) with PX4-like (airmode-off) desaturation to per-motor [0, T_max].
 
@@ -357,7 +364,7 @@ def allocate(thrust_n: float, tau: np.ndarray, par: np.ndarray, out: np.ndarray)
     out[3] = min(max(b3 + sy * y, 0.0), tmax)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FASTMATH)
 def inner_loop_step(mode: int, setpoint: np.ndarray, x: np.ndarray, landed: bool,
                     par: np.ndarray, cfg: np.ndarray, mem: np.ndarray, dt: float,
                     scratch: np.ndarray, motor_cmd_out: np.ndarray) -> None:

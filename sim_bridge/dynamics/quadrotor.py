@@ -21,6 +21,9 @@ from enum import IntEnum
 import numpy as np
 from numba import njit
 
+# LLVM fast-math subset without nnan/ninf (the paper variant uses k_max = inf).
+_FASTMATH = {"contract", "nsz", "arcp", "reassoc", "afn"}
+
 from sim_bridge.autopilot.inner_loop import (MEM_WIDTH, MODE_ATTITUDE, MODE_DISARMED, MODE_RATES,
                                              InnerLoopConfig, inner_loop_step, reset_memory,
                                              wrap_pi)
@@ -49,7 +52,7 @@ SP_WIDTH = 8          # setpoint row: [mode, thrust_n, a0, a1, a2, 0, 0, 0]
 _LANDED_EPS_M = 1e-9
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FASTMATH)
 def eq1_rhs(x: np.ndarray, motor_cmd: np.ndarray, w: np.ndarray, par: np.ndarray,
             dx: np.ndarray) -> None:
     """Time derivative of the 16-state row: eq. (1) with eq. (2) inputs + motor lag.
@@ -97,7 +100,7 @@ def eq1_rhs(x: np.ndarray, motor_cmd: np.ndarray, w: np.ndarray, par: np.ndarray
         dx[12 + i] = (motor_cmd[i] - x[12 + i]) * inv_tau
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FASTMATH)
 def _fleet_kernel(states, mem, setpoints, landed, accel, motor_cmd, par, cfg, wind_kind,
                   wind_par, wind_table, k0, dt, n_steps):
     """Advance every vehicle ``n_steps`` physics steps (see module docstring)."""
