@@ -121,10 +121,13 @@ autopilot:
 wind:
   model: paper                 # section V d_ext(t), exact
   force_scale: [1.0, 1.0, 1.0]
-  # TODO(dynamics notes): the paper's 0.5 N m yaw torque exceeds an F450's yaw authority at
-  # hover (QuadrotorParams.max_yaw_torque_at_hover_n_m ~ 0.25 N m); scale kept at 1 until
-  # docs/notes/dynamics.md settles what field160 does about it.
-  torque_scale: [1.0, 1.0, 1.0]
+  # The paper's yaw torque 0.5cos(0.5t) N m is twice what an F450's rotors can counter at
+  # hover (QuadrotorParams.max_yaw_torque_at_hover_n_m = 4 * 0.016 m * 3.92 N = 0.25 N m):
+  # with scale 1 the yaw motors pin at 0 N and yaw is lost (> 90 deg), see
+  # tests/sim_bridge/test_wind.py::test_that_the_paper_yaw_torque_saturates_the_f450_rotors...
+  # field160 scales the yaw torque to 0.15 N m (inside the authority, yaw held within 5 deg).
+  # Set the last factor to 1.0 to fly the paper-literal disturbance.
+  torque_scale: [1.0, 1.0, 0.3]
 
 timing:
   hover_after_takeoff_s: 3.0
