@@ -171,7 +171,13 @@ def _non_monotone_vertices(uv: np.ndarray) -> list[int]:
         return []
     bad = []
     for a, b in turns:
-        if d[a, 0] * d[b, 1] - d[a, 1] * d[b, 0] < 0.0:   # clockwise turn: reflex
+        flat = [k % n for k in range(a + 1, a + 1 + (b - a - 1) % n)]
+        if flat:   # a flat run: reflex if it runs the "wrong" way for a CCW min / max
+            du = float(sum(d[k, 0] for k in flat))
+            reflex = du < 0.0 if sgn[a] < 0 else du > 0.0
+        else:      # a sharp vertex: reflex if the turn is clockwise
+            reflex = d[a, 0] * d[b, 1] - d[a, 1] * d[b, 0] < 0.0
+        if reflex:
             k = (a + 1) % n
             while True:
                 bad.append(k)
