@@ -1,0 +1,218 @@
+"""Tier 1/2: the per-vehicle offboard lifecycle against a scripted PX4 (FakeClock, no sockets)."""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import pytest
+
+from _px4_fake import FakePx4, PipeLink, Px4Script
+from companion.errors import LinkTimeoutError, OffboardRejectedError, VehicleCheckError
+from companion.offboard.lifecycle import LifecycleConfig, Phase, VehicleLifecycle
+from companion.transport.clock import FakeClock
+from companion.transport.mavlink_codec import MODE_LAND, MODE_OFFBOARD, MavResult
+
+MASS_KG, G = 1.6, 9.8
+DT_S = 0.01
+
+
+class Rig:
+    """One lifecycle + one fake PX4 on an in-memory link, stepped at 100 Hz of fake time."""
+
+    def __init__(self, script: Px4Script | None = None, **cfg) -> None:
+        self.clock = FakeClock()
+        self.px4 = FakePx4(1, script)
+        self.link = PipeLink([self.px4], self.clock).connect()
+        cfg.setdefault("mass_kg", MASS_KG)
+        cfg.setdefault("gravity_m_s2", G)
+        self.lc = VehicleLifecycle("uav1", 1, 1, self.link, self.clock, LifecycleConfig(**cfg))
+        self.thrust_n = MASS_KG * G * 1.3       # climb when flying
+        self.px4_modes: list[tuple[float, int, bool]] = []   # (t, custom_mode, armed)
+
+    def tick(self, proceed: bool = True) -> None:
+        for m in self.link.poll():
+            self.lc.on_message(m)
+        self.lc.step()
+        if proceed and self.lc.phase is Phase.STREAMING:
+            self.lc.proceed()
+        self.lc.stream(self.thrust_n, (0.0, 0.0, math.pi / 2))
+        self.link.service(self.clock.now_s())
+        self.px4_modes.append((self.clock.now_s(), self.px4.mode.custom_mode, self.px4.armed))
+        self.clock.advance(DT_S)
+
+    def run_until(self, cond: Callable[[VehicleLifecycle], bool], max_s: float = 40.0,
+                  proceed: bool = True) -> None:
+        while not cond(self.lc):
+            if self.clock.now_s() > max_s:
+                raise AssertionError(f"timed out in {self.lc.phase} (failure {self.lc.failure})")
+            self.tick(proceed)
+
+    def sent(self, name: str, command: int | None = None) -> list[tuple[float, dict]]:
+        return [(t, f) for t, (n, f) in self.link.sent
+                if n == name and (command is None or f.get("command") == command)]
+
+
+def _terminal(lc: VehicleLifecycle) -> bool:
+    return lc.terminal
+
+
+def test_that_offboard_is_not_requested_before_setpoints_stream():
+    # Fixture
+    rig = Rig()
+    # Test
+    rig.run_until(lambda lc: lc.phase is Phase.FLYING)
+    # Assert
+    sp = rig.sent("set_attitude_target")
+    (t_mode, _), *_ = rig.sent("command_long", 176)
+    before = [t for t, _ in sp if t < t_mode]
+    assert len(before) >= 100
+    assert t_mode - sp[0][0] >= 1.0
+    (t_arm, f_arm), *_ = rig.sent("command_long", 400)
+    assert f_arm["param1"] == 1.0 and t_arm > t_mode
+    # arm only after the HEARTBEAT showed Offboard
+    assert any(t < t_arm and cm == MODE_OFFBOARD.custom_mode for t, cm, _ in rig.px4_modes)
+    assert rig.lc.hover_thrust == 0.5
+    assert rig.px4.armed
+
+
+def test_that_parameters_are_read_and_int32_decoded_bytewise():
+    rig = Rig()
+    rig.run_until(lambda lc: lc.phase is Phase.STREAMING)
+    assert rig.lc.params["COM_OBL_RC_ACT"] == 0
+    assert rig.lc.params["NAV_RCL_ACT"] == 2
+    assert isinstance(rig.lc.params["NAV_RCL_ACT"], int)
+    assert rig.lc.params["COM_OF_LOSS_T"] == pytest.approx(1.0)
+
+
+def test_that_no_setpoint_is_streamed_before_checks_pass():
+    rig = Rig()
+    rig.run_until(lambda lc: lc.phase is Phase.STREAMING)
+    t_stream = rig.lc.history[-1][0]
+    assert all(t >= t_stream for t, _ in rig.sent("set_attitude_target"))
+
+
+def test_that_the_lifecycle_waits_for_proceed():
+    rig = Rig()
+    rig.run_until(lambda lc: lc.ready, proceed=False)
+    for _ in range(300):
+        rig.tick(proceed=False)
+    assert rig.lc.phase is Phase.STREAMING
+    assert rig.sent("command_long", 176) == []
+
+
+def test_that_denied_arming_raises_with_px4_reason_and_leaves_nothing_armed():
+    rig = Rig(Px4Script(arm_result=MavResult.TEMPORARILY_REJECTED))
+    rig.run_until(_terminal)
+    lc = rig.lc
+    assert lc.phase is Phase.ABORTED
+    with pytest.raises(OffboardRejectedError) as exc:
+        lc.raise_if_failed()
+    err = exc.value
+    assert err.result == "MAV_RESULT_TEMPORARILY_REJECTED"
+    assert err.origin.startswith("arm")
+    assert err.statustext == "Arming denied: Resolve system health failures first"
+    assert not any(armed for _, _, armed in rig.px4_modes)
+    # the vehicle was taken out of Offboard, and setpoints kept coming until then
+    assert rig.px4.mode != MODE_OFFBOARD
+    t_left = next(t for t, cm, _ in reversed(rig.px4_modes) if cm == MODE_OFFBOARD.custom_mode)
+    assert rig.sent("set_attitude_target")[-1][0] >= t_left
+    assert not lc.wants_setpoints
+
+
+def test_that_a_denied_mode_change_aborts_before_arming():
+    rig = Rig(Px4Script(mode_result=MavResult.TEMPORARILY_REJECTED))
+    rig.run_until(_terminal)
+    err = rig.lc.failure
+    assert isinstance(err, OffboardRejectedError)
+    assert err.origin.startswith("set_mode OFFBOARD")
+    assert err.statustext == "Switching to Offboard is currently not available"
+    assert rig.sent("command_long", 400) == []
+    assert rig.px4.arm_requests == 0 and not rig.px4.armed
+
+
+def test_that_a_missing_ack_is_retried_then_reported():
+    rig = Rig(Px4Script(answer_commands=False), command_retries=3, ack_timeout_s=0.5)
+    rig.run_until(_terminal)
+    err = rig.lc.failure
+    assert isinstance(err, OffboardRejectedError) and err.result == "NO_ACK"
+    offboard_requests = [f for _, f in rig.sent("command_long", 176) if f["param2"] == 6.0]
+    assert len(offboard_requests) == 3
+    assert [f["confirmation"] for f in offboard_requests] == [0, 1, 2]
+    assert rig.sent("command_long", 400) == [] or not rig.px4.armed
+    assert not rig.px4.armed
+
+
+def test_that_a_vehicle_that_is_not_px4_is_refused_before_anything_is_sent():
+    rig = Rig(Px4Script(autopilot=3))
+    rig.run_until(_terminal)
+    err = rig.lc.failure
+    assert isinstance(err, VehicleCheckError) and err.check == "autopilot"
+    assert "ARDUPILOTMEGA" in str(err) and "PX4 (12)" in str(err)
+    assert rig.sent("set_attitude_target") == [] and rig.sent("command_long") == []
+
+
+def test_that_a_vehicle_that_is_not_a_quadrotor_is_refused():
+    rig = Rig(Px4Script(mav_type=1))
+    rig.run_until(_terminal)
+    assert isinstance(rig.lc.failure, VehicleCheckError)
+    assert rig.lc.failure.check == "vehicle type"
+
+
+@pytest.mark.parametrize("hover", [0.0, 1.0, 1.3])
+def test_that_hover_thrust_outside_open_unit_interval_stops_before_arming(hover):
+    rig = Rig(Px4Script(hover_thrust=hover))
+    rig.run_until(_terminal)
+    err = rig.lc.failure
+    assert isinstance(err, VehicleCheckError) and err.check == "MPC_THR_HOVER"
+    assert "outside (0, 1)" in str(err)
+    assert rig.sent("set_attitude_target") == [] and rig.sent("command_long") == []
+
+
+def test_that_a_silent_vehicle_gives_a_heartbeat_timeout():
+    rig = Rig(Px4Script(silent_after_s=0.0), connect_timeout_s=2.0)
+    rig.run_until(_terminal)
+    err = rig.lc.failure
+    assert isinstance(err, LinkTimeoutError) and err.system_id == 1
+    assert "HEARTBEAT" in str(err)
+
+
+def test_that_landing_streams_until_out_of_offboard_and_confirms_disarm():
+    rig = Rig()
+    rig.run_until(lambda lc: lc.phase is Phase.FLYING)
+    rig.run_until(lambda lc: rig.px4.z_up_m > 3.0)
+    rig.lc.request_land("test")
+    t_land = rig.clock.now_s()
+    rig.run_until(_terminal, max_s=80)
+    assert rig.lc.phase is Phase.LANDED and rig.lc.failure is None
+    assert not rig.px4.armed
+    (t_cmd, _), *_ = rig.sent("command_long", 21)
+    assert t_cmd == pytest.approx(t_land, abs=0.02)
+    # first heartbeat-visible AUTO.LAND: setpoints must run at least until then
+    t_land_mode = next(t for t, cm, _ in rig.px4_modes if cm == MODE_LAND.custom_mode)
+    last_sp = rig.sent("set_attitude_target")[-1][0]
+    assert last_sp >= t_land_mode
+    assert last_sp <= t_land_mode + 1.1        # ...and stopped once a HEARTBEAT showed it
+
+
+def test_that_a_px4_failsafe_out_of_offboard_is_reported_and_landed():
+    rig = Rig(Px4Script(failsafe_at_s=8.0))
+    rig.run_until(_terminal, max_s=80)
+    err = rig.lc.failure
+    assert isinstance(err, OffboardRejectedError) and err.result == "PX4_FAILSAFE"
+    assert "AUTO.RTL" in str(err) and "Failsafe activated" in str(err)
+    assert Phase.FAILSAFE in [p for _, p in rig.lc.history]
+    assert rig.sent("command_long", 21), "Land was not commanded after the failsafe"
+    assert rig.lc.phase is Phase.LANDED and not rig.px4.armed
+
+
+def test_that_ground_abort_after_arming_disarms_and_leaves_offboard():
+    rig = Rig()
+    rig.thrust_n = 0.0                       # stays on the ground
+    rig.run_until(lambda lc: lc.phase is Phase.FLYING)
+    rig.run_until(lambda lc: rig.px4.armed)
+    rig.lc.request_land("abort on ground")
+    rig.run_until(_terminal)
+    assert rig.lc.phase is Phase.ABORTED
+    assert [f["param1"] for _, f in rig.sent("command_long", 400)][-1] == 0.0
+    assert not rig.px4.armed and rig.px4.mode != MODE_OFFBOARD

@@ -1,0 +1,174 @@
+"""Tier 2: the fleet runner against scripted PX4s on an in-memory link (FakeClock)."""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+import pytest
+
+from _px4_fake import FakePx4, PipeLink, Px4Script
+from companion.offboard.lifecycle import LifecycleConfig, Phase
+from companion.offboard.runner import (ExitStatus, LinkLossAction, RunnerConfig, SafetyLimits,
+                                       VehicleEndpoint, check_safety, fly)
+from companion.offboard.state_estimate import (FrameMode, GeodeticOrigin, StateEstimator,
+                                               VehicleStateEstimate)
+from companion.transport.clock import FakeClock
+
+MASS_KG, G = 1.6, 9.8
+ORIGIN = GeodeticOrigin(47.397742, 8.545594, 489.4)
+IDS = ("uav1", "uav2", "uav3")
+
+
+def hover_controller(z_ref_m: float = 3.0, log: list | None = None):
+    def step(t_s, states):
+        if log is not None:
+            log.append((t_s, dict(states)))
+        out = {}
+        for vid, s in states.items():
+            acc = 2.0 * (z_ref_m - s.pos_enu_m[2]) - 2.5 * s.vel_enu_m_s[2]
+            out[vid] = (MASS_KG * (G + acc), np.array([0.0, 0.0, math.pi / 2]))
+        return out
+    return step
+
+
+def make_fleet(scripts=None, n=3, sysids=None, **cfg):
+    clock = FakeClock()
+    scripts = scripts or {}
+    px4s = [FakePx4(i + 1, scripts.get(i + 1, Px4Script(east_offset_m=5.0 * i)))
+            for i in range(n)]
+    link = PipeLink(px4s, clock)
+    sysids = sysids or [i + 1 for i in range(n)]
+    eps = [VehicleEndpoint(IDS[i], sysids[i], link) for i in range(len(sysids))]
+    ests = {e.vehicle_id: StateEstimator(e.vehicle_id, e.sysid, mode=FrameMode.GEODETIC,
+                                         origin=ORIGIN) for e in eps}
+    lc_cfg = LifecycleConfig(mass_kg=MASS_KG, gravity_m_s2=G,
+                             connect_timeout_s=cfg.pop("connect_timeout_s", 5.0),
+                             land_timeout_s=cfg.pop("land_timeout_s", 60.0))
+    cfg.setdefault("mission_duration_s", 6.0)
+    config = RunnerConfig(lifecycle=lc_cfg, **cfg)
+    return clock, px4s, link, eps, ests, config
+
+
+def test_that_three_vehicles_on_one_link_fly_and_land():
+    clock, px4s, link, eps, ests, config = make_fleet()
+    log: list = []
+    res = fly(eps, hover_controller(log=log), ests, config, clock, handle_signals=False)
+    assert res.status is ExitStatus.COMPLETED and res.exit_code == 0, res.message
+    assert "mission completed" in res.message
+    assert all(o.phase is Phase.LANDED for o in res.vehicles.values())
+    assert all(not p.armed for p in px4s)
+    assert log[0][0] == pytest.approx(0.0, abs=0.011)
+    # the mission frame: vehicles 5 m apart East, from GLOBAL_POSITION_INT vs the origin
+    first_states = log[0][1]
+    xs = [first_states[v].pos_enu_m[0] for v in IDS]
+    np.testing.assert_allclose(xs, [0.0, 5.0, 10.0], atol=0.05)
+    assert max(p.z_up_m for p in px4s) == 0.0
+    # every vehicle got an Offboard request only after all three streamed (fleet barrier)
+    t_modes = [t for t, (n, f) in link.sent if n == "command_long" and f["command"] == 176]
+    t_first_sp = {f["target_system"]: t for t, (n, f) in reversed(link.sent)
+                  if n == "set_attitude_target"}
+    assert min(t_modes) >= max(t_first_sp.values()) + 1.0 - 1e-9
+
+
+def test_that_stop_request_lands_every_vehicle_at_once():
+    clock, px4s, link, eps, ests, config = make_fleet(mission_duration_s=None)
+    stop = threading.Event()
+
+    def controller(t_s, states):
+        if t_s > 4.0:
+            stop.set()
+        return hover_controller()(t_s, states)
+    res = fly(eps, controller, ests, config, clock, stop_event=stop, handle_signals=False)
+    assert res.status is ExitStatus.INTERRUPTED, res.message
+    lands = [(t, f["target_system"]) for t, (n, f) in link.sent
+             if n == "command_long" and f["command"] == 21]
+    assert sorted(s for _, s in lands[:3]) == [1, 2, 3]
+    assert max(t for t, _ in lands[:3]) - min(t for t, _ in lands[:3]) < 0.011
+    assert all(o.phase is Phase.LANDED for o in res.vehicles.values())
+
+
+def test_that_a_missing_vehicle_fails_before_anything_is_armed():
+    clock, px4s, link, eps, ests, config = make_fleet(n=2, sysids=[1, 2, 7],
+                                                      connect_timeout_s=3.0)
+    res = fly(eps, hover_controller(), ests, config, clock, handle_signals=False)
+    assert res.status is ExitStatus.PREFLIGHT_FAILED, res.message
+    assert "uav3" in res.message and "system 7" in res.message
+    assert "systems heard: [1, 2]" in res.message
+    assert not res.armed_any
+    assert not any(n == "command_long" and f["command"] == 400 for _, (n, f) in link.sent)
+
+
+def test_that_a_refusal_on_one_vehicle_keeps_the_whole_fleet_disarmed():
+    scripts = {2: Px4Script(arm_result=2, arm_text="Arming denied: throttle too high")}
+    clock, px4s, link, eps, ests, config = make_fleet(scripts)
+    res = fly(eps, hover_controller(), ests, config, clock, handle_signals=False)
+    assert res.status is ExitStatus.REJECTED, res.message
+    assert "throttle too high" in res.message and res.message.startswith("uav2")
+    assert all(not p.armed for p in px4s)
+    assert all(p.mode.custom_mode != 0x00060000 for p in px4s)
+    assert all(o.phase is Phase.ABORTED for o in res.vehicles.values())
+
+
+def test_that_a_silent_vehicle_is_reported_and_the_others_hold_then_land():
+    scripts = {2: Px4Script(east_offset_m=5.0, silent_after_s=9.0)}
+    clock, px4s, link, eps, ests, config = make_fleet(
+        scripts, mission_duration_s=None, hold_before_land_s=3.0,
+        link_loss_action=LinkLossAction.HOLD, land_timeout_s=20.0)
+    res = fly(eps, hover_controller(), ests, config, clock, handle_signals=False)
+    assert res.status is ExitStatus.LINK_LOST and res.exit_code == 13, res.message
+    assert res.message.startswith("uav2: link silent")
+    holds = [f["target_system"] for _, (n, f) in link.sent
+             if n == "command_long" and f["command"] == 176 and f["param2"] == 4.0
+             and f["param3"] == 3.0]
+    assert sorted(set(holds)) == [1, 3]
+    assert res.vehicles["uav1"].phase is Phase.LANDED
+    assert res.vehicles["uav3"].phase is Phase.LANDED
+    assert not px4s[0].armed and not px4s[2].armed
+    assert not px4s[1].armed        # it still heard our Land (one-way loss)
+
+
+def test_that_a_px4_failsafe_lands_that_vehicle_and_reports_it():
+    scripts = {3: Px4Script(east_offset_m=10.0, failsafe_at_s=9.0)}
+    clock, px4s, link, eps, ests, config = make_fleet(
+        scripts, mission_duration_s=None, link_loss_action=LinkLossAction.LAND)
+    res = fly(eps, hover_controller(), ests, config, clock, handle_signals=False)
+    assert res.status is ExitStatus.PX4_FAILSAFE, res.message
+    assert "uav3" in res.message and "AUTO.RTL" in res.message
+    assert all(o.phase is Phase.LANDED for o in res.vehicles.values())
+
+
+def test_that_a_geofence_violation_lands_the_vehicle():
+    fence = ((-2.0, -2.0), (12.0, -2.0), (12.0, 2.0), (-2.0, 2.0))
+    clock, px4s, link, eps, ests, config = make_fleet(
+        mission_duration_s=None, link_loss_action=LinkLossAction.LAND,
+        safety=SafetyLimits(geofence_enu_m=fence, geofence_margin_m=0.5, max_altitude_m=2.0))
+    res = fly(eps, hover_controller(z_ref_m=3.0), ests, config, clock, handle_signals=False)
+    assert res.status is ExitStatus.SAFETY_LANDED, res.message
+    assert "above the maximum altitude" in res.message and "> 2 m" in res.message
+
+
+def _state(vid, pos, euler=(0, 0, 0)):
+    z = np.zeros(3)
+    return VehicleStateEstimate(vid, 0.0, np.array(pos, float), z, z, np.array(euler, float), z)
+
+
+def test_that_each_safety_message_matches_its_check():
+    fence = ((0, 0), (10, 0), (10, 10), (0, 10))
+    lim = SafetyLimits(geofence_enu_m=fence, geofence_margin_m=1.0, max_altitude_m=20,
+                       max_tilt_rad=math.radians(35), min_separation_m=1.5)
+    assert check_safety(lim, "a", _state("a", (5, 5, 3)), []) is None
+    assert check_safety(lim, "a", _state("a", (10.5, 5, 3)), []) is None     # within margin
+    assert "geofence" in check_safety(lim, "a", _state("a", (12, 5, 3)), [])
+    assert "altitude" in check_safety(lim, "a", _state("a", (5, 5, 21)), [])
+    msg = check_safety(lim, "a", _state("a", (5, 5, 3), (math.radians(40), 0, 0)), [])
+    assert "tilt: 40.0 deg > 35 deg" in msg
+    msg = check_safety(lim, "a", _state("a", (5, 5, 3)), [_state("b", (5, 6, 3))])
+    assert "separation: 1.00 m from b < 1.5 m" in msg
+
+
+def test_that_exit_codes_are_distinct_and_zero_only_for_completion():
+    codes = [s.exit_code for s in ExitStatus]
+    assert len(set(codes)) == len(codes)
+    assert [s for s in ExitStatus if s.exit_code == 0] == [ExitStatus.COMPLETED]
