@@ -48,6 +48,7 @@ ATTITUDE = SetpointMode.ATTITUDE
 RATES = SetpointMode.RATES
 DISARMED = SetpointMode.DISARMED
 
+_MODES = {MODE_DISARMED, MODE_ATTITUDE, MODE_RATES}
 SP_WIDTH = 8          # setpoint row: [mode, thrust_n, a0, a1, a2, 0, 0, 0]
 _LANDED_EPS_M = 1e-9
 
@@ -221,6 +222,7 @@ class Fleet:
         self._accel = np.zeros((n, 3))
         self._motor_cmd = np.zeros((n, 4))
         self._k = 0
+        self._thrust_max_n = 4.0 * params.max_thrust_per_motor_n
         self._states_ro = self._states.view()
         self._states_ro.flags.writeable = False
 
@@ -260,15 +262,21 @@ class Fleet:
         SET_ATTITUDE_TARGET).  RATES: collective thrust + Euler-rate setpoint [rad/s] in
         ``euler_d_rad``.  DISARMED: motors commanded to 0 (arguments ignored).
         """
-        mode = SetpointMode(int(mode))
-        v = np.asarray(euler_d_rad, dtype=float)
-        if v.shape != (3,) or not np.all(np.isfinite(v)) or not math.isfinite(thrust_n):
-            raise ValueError(f"setpoint: thrust must be finite and euler_d_rad (3,) finite "
+        m = int(mode)
+        if m not in _MODES:
+            raise ValueError(f"mode: must be one of {sorted(_MODES)} (got {mode!r})")
+        e0, e1, e2 = (float(v) for v in euler_d_rad)
+        thrust = float(thrust_n)
+        if not (math.isfinite(thrust) and math.isfinite(e0) and math.isfinite(e1)
+                and math.isfinite(e2)):
+            raise ValueError(f"setpoint: thrust and euler_d_rad must be finite "
                              f"(got {thrust_n!r}, {euler_d_rad!r})")
         row = self._setpoints[i]
-        row[0] = float(mode)
-        row[1] = min(max(float(thrust_n), 0.0), 4.0 * self.params.max_thrust_per_motor_n)
-        row[2:5] = v
+        row[0] = m
+        row[1] = min(max(thrust, 0.0), self._thrust_max_n)
+        row[2] = e0
+        row[3] = e1
+        row[4] = e2
 
     def set_rates_setpoint(self, i: int, thrust_n: float, rates_rad_s: np.ndarray) -> None:
         """Shorthand for ``set_setpoint(i, thrust_n, rates_rad_s, RATES)``."""

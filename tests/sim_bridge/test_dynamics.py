@@ -225,3 +225,14 @@ def test_that_wind_force_and_torque_enter_eq1_as_printed():
     rates = fleet.state(0).euler_rate_rad_s
     np.testing.assert_allclose(rates / fleet.dt_s, np.array([0.05, -0.02, 0.01])
                                / np.array(PARAMS.inertia_kg_m2), rtol=1e-3)
+
+
+def test_that_set_setpoint_rejects_bad_input_and_clamps_thrust():
+    fleet = Fleet(PARAMS, no_wind(), [[0.0, 0.0, 0.0]], [0.0])
+    with pytest.raises(ValueError, match="mode"):
+        fleet.set_setpoint(0, 10.0, np.zeros(3), 7)
+    with pytest.raises(ValueError, match="finite"):
+        fleet.set_setpoint(0, float("nan"), np.zeros(3))
+    fleet.set_setpoint(0, 1e6, np.zeros(3))
+    fleet.step(1)
+    assert np.all(fleet.motor_command_n(0) == PARAMS.max_thrust_per_motor_n)
