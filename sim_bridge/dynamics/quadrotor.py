@@ -29,9 +29,9 @@ from sim_bridge.autopilot.inner_loop import (MEM_WIDTH, MODE_ATTITUDE, MODE_DISA
                                              wrap_pi)
 from sim_bridge.dynamics.params import (P_ARM, P_G, P_JR, P_JX, P_JY, P_JZ, P_KAPPA, P_KF,
                                         P_KPHI, P_KPSI, P_KTHETA, P_KX, P_KY, P_KZ, P_MASS,
-                                        P_TAU_M, P_TMAX, QuadrotorParams)
+                                        P_TAU_M, QuadrotorParams)
 from sim_bridge.dynamics.state import STATE_WIDTH, VehicleState, pack, unpack
-from sim_bridge.dynamics.wind import KernelWind, WindModel, no_wind, wind_eval
+from sim_bridge.dynamics.wind import WindModel, no_wind, wind_eval
 
 __all__ = ["Fleet", "SetpointMode", "ATTITUDE", "RATES", "DISARMED", "eq1_rhs", "bench_fleet"]
 
