@@ -14,8 +14,8 @@ field:
   # contains the paper's leader start [0.5, 0.5]; the followers start 1 m west of it.
   boundary_enu_m: [[0.0, -5.0], [16.0, -5.0], [16.0, 5.0], [0.0, 5.0]]
   working_height_m: 2.0        # spray height [m]
-  swath_width_m: 1.0           # per vehicle; = the 1 m formation spacing, so 3 m per pass
-  lane_overlap_m: 0.2          # overlap between neighbouring passes [m]
+  swath_width_m: 1.5           # per vehicle; 0.5 m overlap with the neighbour 1 m away
+  lane_overlap_m: 0.15         # overlap between neighbouring passes [m]
   geodetic_origin: {lat_deg: 47.397742, lon_deg: 8.545594, alt_amsl_m: 488.0}  # PX4 SITL home
 
 vehicle_model:                 # DJI F450, paper section V; the rest defaults to QuadrotorParams
@@ -51,10 +51,12 @@ formation:
     uav2: {uav1: 1.0}
     uav3: {uav2: 1.0}
 
-obstacles:                     # trees; provisional placements (guidance may refine them)
-  - {id: tree1, center_enu_m: [4.0, -3.6], radius_m: 0.25, height_m: 4.0, influence_distance_m: 1.5}
-  - {id: tree2, center_enu_m: [9.0, -1.0], radius_m: 0.25, height_m: 4.0, influence_distance_m: 1.5}
-  - {id: tree3, center_enu_m: [12.0, 2.6], radius_m: 0.25, height_m: 4.0, influence_distance_m: 1.5}
+obstacles:                     # trees (vertical cylinders)
+  # 3 lanes at y = 3.35, 0, -3.35: tree1 on the leader's first lane, tree2 on uav2's track
+  # (y = -1) and tree3 on uav3's track (y = +1) of the second lane, met in that order.
+  - {id: tree1, center_enu_m: [8.0, 3.15], radius_m: 0.25, height_m: 4.0, influence_distance_m: 1.5}
+  - {id: tree2, center_enu_m: [11.0, -1.0], radius_m: 0.25, height_m: 4.0, influence_distance_m: 1.5}
+  - {id: tree3, center_enu_m: [5.0, 1.0], radius_m: 0.25, height_m: 4.0, influence_distance_m: 1.5}
 
 guidance:                      # see docs/mission-schema.md#guidance
   k_attraction: 3.0            # k_a, Table I
@@ -72,7 +74,7 @@ guidance:                      # see docs/mission-schema.md#guidance
 
 control:
   rate_hz: 100
-  max_tilt_deg: 25.0
+  max_tilt_deg: 14.0          # autopilot-style tilt limit of the desired attitude (eq. 4)
   yaw_deg: 0.0
   max_thrust_fraction: 0.9
   min_thrust_fraction: 0.1

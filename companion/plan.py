@@ -1,0 +1,119 @@
+"""From a validated Mission to the objects that fly it: the flight plan and the module parameters.
+
+Everything that turns mission keys into constructor arguments of guidance, formation control,
+the plant and the inner loop lives here, so `companion sim` and `companion fly` (and its
+`--sitl` plant) are built from the same numbers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.formation.position import PositionSmcParams
+from companion.guidance.apf import ApfParams, CylinderObstacle
+from companion.guidance.coverage import (
+    CoveragePlan, formation_band, lane_direction_rad, lane_spacing_for, plan_coverage,
+)
+from companion.guidance.reference import PathReference, mission_path
+from companion.mission.schema import Mission
+
+
+@dataclass(frozen=True, slots=True)
+class FlightPlan:
+    """The leader's nominal path and the mission's phase times.
+
+    ``nominal(t)`` is the leader's nominal point (pos, vel, acc) [m, m/s, m/s^2; ENU];
+    phases: take-off until ``takeoff_end_s``, coverage until ``landing_start_s``, landing
+    until ``end_s``.
+    """
+
+    coverage: CoveragePlan
+    path: PathReference
+    apf_obstacles: tuple[CylinderObstacle, ...]
+    takeoff_end_s: float
+    coverage_start_s: float
+    landing_start_s: float
+    end_s: float
+
+    def nominal(self, t_s: float):
+        """Leader nominal (pos, vel, acc) tuples at ``t_s`` (held at the ends)."""
+        v = self.path.sample_tuple(t_s)
+        return v[0:3], v[3:6], v[6:9]
+
+    def phase(self, t_s: float) -> str:
+        """takeoff | coverage | landing | landed (by plan time)."""
+        if t_s < self.takeoff_end_s:
+            return "takeoff"
+        if t_s < self.landing_start_s:
+            return "coverage"
+        if t_s < self.end_s:
+            return "landing"
+        return "landed"
+
+    def spraying(self, t_s: float) -> bool:
+        """Spray on during the coverage phase (lanes and the turns between them)."""
+        return self.coverage_start_s <= t_s < self.landing_start_s
+
+
+def apf_obstacles_for(mission: Mission) -> tuple[CylinderObstacle, ...]:
+    """Mission obstacles as APF cylinders."""
+    return tuple(CylinderObstacle(tuple(o.center_enu_m), o.radius_m, o.height_m,
+                                  o.influence_distance_m) for o in mission.obstacles)
+
+
+def build_flight_plan(mission: Mission) -> FlightPlan:
+    """Coverage plan for the leader's slot and the time-parameterised leader path."""
+    offsets_xy = [(o.offset_enu_m[0], o.offset_enu_m[1]) for o in mission.formation.offsets]
+    cov_kw = mission.guidance.coverage_kwargs()
+    cov_kw["lane_direction"] = lane_direction_rad(cov_kw["lane_direction"],
+                                                  np.asarray(mission.field.boundary_enu_m))
+    band = formation_band(offsets_xy, mission.field.swath_width_m, cov_kw["lane_direction"])
+    spacing = lane_spacing_for(band, mission.field.lane_overlap_m)
+    coverage = plan_coverage(mission.field.boundary_enu_m, spacing, band_m=band, **cov_kw)
+    g = mission.guidance
+    path = mission_path(coverage, mission.leader.start_enu_m,
+                        working_height_m=mission.field.working_height_m,
+                        cruise_speed_m_s=g.cruise_speed_m_s,
+                        vertical_speed_m_s=g.vertical_speed_m_s,
+                        max_accel_m_s2=g.max_accel_m_s2, max_jerk_m_s3=g.max_jerk_m_s3,
+                        hover_after_takeoff_s=mission.timing.hover_after_takeoff_s)
+    return FlightPlan(coverage, path, apf_obstacles_for(mission),
+                      path.phase("takeoff").t_end_s, path.phase("coverage").t_start_s,
+                      path.phase("landing").t_start_s,
+                      path.duration_s)
+
+
+def apf_params_for(mission: Mission) -> ApfParams:
+    """The APF shaper parameters of the mission."""
+    return ApfParams(**mission.guidance.apf_kwargs())
+
+
+def position_params_for(mission: Mission) -> PositionSmcParams:
+    """Position AIFTSMC gains and vehicle limits of the mission."""
+    return PositionSmcParams(**mission.position_smc_kwargs())
+
+
+def inner_loop_for(mission: Mission):
+    """The autopilot inner loop (`sim_bridge.autopilot.inner_loop.InnerLoopConfig`)."""
+    from sim_bridge.autopilot.inner_loop import InnerLoopConfig
+
+    return InnerLoopConfig(**mission.inner_loop_kwargs())
+
+
+def wind_for(mission: Mission):
+    """The disturbance model (`sim_bridge.dynamics.wind`)."""
+    from sim_bridge.dynamics.wind import wind_from_config
+
+    return wind_from_config(mission.wind.as_config())
+
+
+def fleet_for(mission: Mission):
+    """The in-process plant for all vehicles of the mission."""
+    from sim_bridge.dynamics.quadrotor import Fleet
+
+    start = np.array([v.start_enu_m for v in mission.vehicles], dtype=float)
+    yaw = np.radians([v.start_yaw_deg for v in mission.vehicles])
+    return Fleet(mission.vehicle_params(), wind_for(mission), start, yaw,
+                 inner_loop_for(mission), mission.autopilot.physics_rate_hz)

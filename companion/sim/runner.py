@@ -1,0 +1,109 @@
+"""`companion sim`: fly a mission in-process (plant = sim_bridge.dynamics.Fleet, no MAVLink)."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.formation.agent import AgentState
+from companion.mission.schema import Mission
+from companion.pilot import FormationPilot
+from companion.plan import FlightPlan, build_flight_plan, fleet_for
+from companion.recording import TickRecorder
+from companion.report.log import TickLog
+
+# After the plan ends, keep simulating this long for touchdown and disarm.
+_SETTLE_S = 5.0
+
+
+@dataclass(frozen=True, slots=True)
+class SimRun:
+    """Result of an in-process run: the log and what the run itself knows."""
+
+    log: TickLog
+    plan: FlightPlan
+    control_rate_hz: float
+    physics_rate_hz: float
+    sim_time_s: float
+    wall_time_s: float
+    physics_steps: int          # per vehicle
+    all_landed: bool
+
+
+def _states_of(rows: np.ndarray, t_s: float, ids) -> dict[str, AgentState]:
+    return {vid: AgentState(t_s, rows[i, 0:3].tolist(), rows[i, 3:6].tolist(),
+                            rows[i, 6:9].tolist()) for i, vid in enumerate(ids)}
+
+
+def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=None,
+            record: bool = True) -> SimRun:
+    """Fly ``mission`` in-process from take-off to disarm.
+
+    ``progress``: an object with ``update(sim_t_s)`` (e.g. `SimProgress`), or None.
+    """
+    plan = build_flight_plan(mission)
+    pilot = FormationPilot(mission, plan)
+    fleet = fleet_for(mission)
+    physics_hz = fleet.physics_rate_hz
+    rate = float(control_rate_hz or mission.control.rate_hz)
+    n_sub = int(round(physics_hz / rate))
+    if n_sub < 1 or abs(n_sub * rate - physics_hz) > 1e-6 * physics_hz:
+        raise ValueError(f"control rate {rate} Hz must divide the physics rate {physics_hz} Hz")
+    dt = n_sub / physics_hz
+    ids = pilot.vehicle_ids
+    n = len(ids)
+    vm = mission.vehicle_model
+    recorder = TickRecorder(ids, pilot.leader_id,
+                            [(o.center_enu_m[0], o.center_enu_m[1], o.radius_m)
+                             for o in mission.obstacles],
+                            4.0 * vm.max_thrust_per_motor_n,
+                            capacity_ticks=int((plan.end_s + _SETTLE_S) / dt) + 16)
+    t_limit = min(plan.end_s + _SETTLE_S, mission.sim.duration_limit_s)
+    disarmed = [False] * n
+    plant = np.full((n, 16), np.nan)
+    rows = fleet.states
+    pilot.reset(0.0, _states_of(rows, 0.0, ids))
+    wall0 = time.perf_counter()
+    k = 0
+    t = 0.0
+    while t <= t_limit + 1e-9 and not all(disarmed):
+        t = k * dt
+        rows = fleet.states
+        states = _states_of(rows, t, ids)
+        outs = pilot.step(t, states)
+        phase = plan.phase(t)
+        for i, vid in enumerate(ids):
+            if disarmed[i]:
+                continue
+            if phase == "landed" and fleet.landed(i):
+                fleet.disarm(i)
+                disarmed[i] = True
+                continue
+            c = outs[vid].command
+            fleet.set_setpoint(i, c.thrust_n, c.euler_d_rad)
+        if record:
+            _plant_internals(fleet, t, plant)
+            recorder.record(t, "landed" if all(disarmed) else phase, plan.spraying(t),
+                            rows[:, 0:9], outs, plant)
+        if progress is not None:
+            progress.update(t)
+        fleet.step(n_sub)
+        k += 1
+    wall = time.perf_counter() - wall0
+    return SimRun(recorder.log, plan, rate, physics_hz, t, wall, k * n_sub, all(disarmed))
+
+
+def _plant_internals(fleet, t_s: float, out: np.ndarray) -> None:
+    """Torque demand, motor thrusts, attitude sliding surfaces and wind, per vehicle."""
+    f, tau = fleet.wind_force_torque(t_s)
+    rows = fleet.states
+    for i in range(fleet.n_vehicles):
+        d = fleet.inner_loop_diagnostics(i)
+        out[i, 0:3] = d["torque_demand_n_m"]
+        out[i, 3:7] = rows[i, 12:16]
+        out[i, 7:10] = d["s_att"]
+        out[i, 10:13] = f
+        out[i, 13:16] = tau
