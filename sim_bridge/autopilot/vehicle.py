@@ -136,8 +136,9 @@ class EmulatedVehicle:
             if msg.target_system not in (0, self.sysid):
                 self.stats["rx_wrong_target"] += 1
                 return
+            marks = [len(lk.outbox) for lk in self.links]
             reply = commands.set_mode_from_message(self, int(msg.custom_mode), int(msg.base_mode), t_s)
-            self._reply(link, msg, commands.CMD_DO_SET_MODE, reply)
+            self._reply(link, msg, commands.CMD_DO_SET_MODE, reply, marks)
         elif mid == mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
             self._on_param_read(msg, link)
         elif mid == mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
@@ -177,16 +178,24 @@ class EmulatedVehicle:
         else:
             p = [msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z]
         p = [float(v) for v in p]
+        marks = [len(lk.outbox) for lk in self.links]
         reply = commands.execute(self, link, int(msg.command), p, t_s)
         self.stats[f"cmd_{int(msg.command)}_result_{int(reply.result)}"] += 1
-        self._reply(link, msg, int(msg.command), reply)
+        self._reply(link, msg, int(msg.command), reply, marks)
 
-    def _reply(self, link: VehicleLink, msg, command: int, reply) -> None:
-        link.outbox.extend(reply.messages)
+    def _reply(self, link: VehicleLink, msg, command: int, reply, marks=None) -> None:
+        """Requested messages, then the ACK(s), then STATUSTEXTs the command produced (PX4's
+        order on the wire: the ACK precedes "Armed by external command")."""
         ack = mavlink.MAVLink_command_ack_message(
             command=command, result=int(reply.result), progress=0, result_param2=0,
             target_system=msg.get_srcSystem(), target_component=msg.get_srcComponent())
-        link.outbox.extend([ack] * reply.ack_count)
+        for lk, mark in zip(self.links, marks or [len(lk.outbox) for lk in self.links]):
+            texts = lk.outbox[mark:]
+            del lk.outbox[mark:]
+            if lk is link:
+                lk.outbox.extend(reply.messages)
+                lk.outbox.extend([ack] * reply.ack_count)
+            lk.outbox.extend(texts)
 
     # --- parameters -------------------------------------------------------------------------
 
