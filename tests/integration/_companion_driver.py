@@ -16,7 +16,7 @@ import numpy as np
 from companion.offboard.lifecycle import LifecycleConfig
 from companion.offboard.runner import LinkLossAction, RunnerConfig, VehicleEndpoint, fly
 from companion.offboard.state_estimate import FrameMode, GeodeticOrigin, StateEstimator
-from companion.transport.clock import WallClock
+from companion.transport.clock import VehicleClock, WallClock
 from companion.transport.link import MavLink
 
 MASS_KG, G = 1.6, 9.8
@@ -31,6 +31,8 @@ def main() -> int:
     ap.add_argument("--tlog", default=None)
     ap.add_argument("--land-others", action="store_true")
     ap.add_argument("--z-ref", type=float, default=3.0)
+    ap.add_argument("--vehicle-clock", action="store_true")
+    ap.add_argument("--start-east", type=float, action="append", default=None)
     a = ap.parse_args()
     links: dict[str, MavLink] = {}
     eps = []
@@ -54,9 +56,12 @@ def main() -> int:
                                   land_timeout_s=30.0),
         mission_duration_s=a.duration, hold_before_land_s=2.0,
         link_loss_action=LinkLossAction.LAND if a.land_others else LinkLossAction.HOLD)
-    res = fly(eps, controller, ests, cfg, WallClock())
+    clock = VehicleClock() if a.vehicle_clock else WallClock()
+    res = fly(eps, controller, ests, cfg, clock)
     print(json.dumps({"status": res.status.name, "message": res.message,
                       "exit_code": res.exit_code, "armed_any": res.armed_any,
+                      "clock_rate": getattr(clock, "rate", 1.0),
+                      "mission_time_s": res.mission_time_s,
                       "phases": {v: o.phase.value for v, o in res.vehicles.items()}}), flush=True)
     return res.exit_code
 
