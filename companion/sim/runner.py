@@ -99,11 +99,9 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
 def _plant_internals(fleet, t_s: float, out: np.ndarray) -> None:
     """Torque demand, motor thrusts, attitude sliding surfaces and wind, per vehicle."""
     f, tau = fleet.wind_force_torque(t_s)
-    rows = fleet.states
-    for i in range(fleet.n_vehicles):
-        d = fleet.inner_loop_diagnostics(i)
-        out[i, 0:3] = d["torque_demand_n_m"]
-        out[i, 3:7] = rows[i, 12:16]
-        out[i, 7:10] = d["s_att"]
-        out[i, 10:13] = f
-        out[i, 13:16] = tau
+    torque, surface = fleet.attitude_internals()
+    out[:, 0:3] = torque
+    out[:, 3:7] = fleet.states[:, 12:16]
+    out[:, 7:10] = surface
+    out[:, 10:13] = f
+    out[:, 13:16] = tau

@@ -323,6 +323,15 @@ class Fleet:
                 "euler_d_filt_rad": m[0:3].copy(), "euler_rate_d_filt_rad_s": m[3:6].copy(),
                 "torque_demand_n_m": m[24:27].copy()}
 
+    def attitude_internals(self) -> tuple[np.ndarray, np.ndarray]:
+        """All vehicles' torque demand before allocation (N, 3) [N m; body FLU] and attitude
+        sliding surfaces (N, 3), as read-only views (for per-tick logging without copies)."""
+        torque = self._mem[:, 24:27].view()
+        surface = self._mem[:, 21:24].view()
+        torque.flags.writeable = False
+        surface.flags.writeable = False
+        return torque, surface
+
     def wind_force_torque(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """d_ext at ``t_s``: (force_enu_n (3,), torque_body_n_m (3,)) (for logs)."""
         return self.wind.force_torque(t_s, None)

@@ -1,0 +1,140 @@
+"""`companion bench`: speed numbers, medians of several runs measured in one process.
+
+Benchmarks print numbers; nothing here asserts a speed (machines are noisy).
+"""
+
+from __future__ import annotations
+
+import copy
+import statistics
+import time
+from pathlib import Path
+
+import yaml
+
+from companion.mission import load_mission, mission_from_dict
+
+
+def _median_runs(fn, repeats: int) -> list[float]:
+    fn()  # warm-up: numba compile and caches
+    return [fn() for _ in range(repeats)]
+
+
+def bench_sim(mission_path: Path, repeats: int) -> None:
+    """Simulated seconds per wall second and vehicle-physics-steps per second of `companion sim`."""
+    from companion.sim.runner import run_sim
+
+    mission = load_mission(mission_path)
+    for record in (True, False):
+        results = []
+
+        def one():
+            run = run_sim(mission, record=record)
+            n = len(mission.vehicles)
+            results.append((run.sim_time_s / run.wall_time_s,
+                            run.physics_steps * n / run.wall_time_s))
+            return results[-1][0]
+
+        _median_runs(one, repeats)
+        results = results[1:]
+        speed = statistics.median(r[0] for r in results)
+        steps = statistics.median(r[1] for r in results)
+        label = "with per-tick log" if record else "control+physics only (no log)"
+        print(f"sim {mission.name} [{label}]: {speed:6.1f}x real time, "
+              f"{steps / 1e3:7.1f} k vehicle-steps/s (median of {repeats}; "
+              f"1 kHz physics, {mission.control.rate_hz:g} Hz control, "
+              f"{len(mission.vehicles)} vehicles)")
+
+
+def _n_vehicle_mission(base: dict, n: int, duration_s: float) -> dict:
+    """The base mission with n vehicles in a line (1 m apart, chain graph), cut at duration_s."""
+    d = copy.deepcopy(base)
+    leader = d["vehicles"][0]
+    vehicles, offsets, receive = [], {}, {}
+    for k in range(n):
+        vid = f"uav{k + 1}"
+        side = (k + 1) // 2 * (1 if k % 2 else -1)
+        v = copy.deepcopy(leader)
+        v["id"] = vid
+        v["role"] = "leader" if k == 0 else "follower"
+        v["start_enu_m"] = [leader["start_enu_m"][0], leader["start_enu_m"][1] + side * 1.0, 0.01]
+        v["mavlink"] = {"system_id": k + 1}
+        vehicles.append(v)
+        offsets[vid] = [0.0, float(side), 0.0]
+        if k > 0:
+            prev = "uav1" if k <= 2 else f"uav{k - 1}"
+            receive[vid] = {prev: 1.0}
+    d["vehicles"] = vehicles
+    d["formation"] = {"offsets_enu_m": offsets, "receive_from": receive}
+    d["obstacles"] = []
+    d.setdefault("sim", {})["duration_limit_s"] = duration_s
+    d.setdefault("safety", {})["geofence_margin_m"] = float(n)
+    return d
+
+
+def bench_scaling(mission_path: Path, repeats: int, counts=(3, 10, 30, 100),
+                  duration_s: float = 10.0) -> None:
+    """How the in-process cost grows with the number of vehicles."""
+    from companion.sim.runner import run_sim
+
+    base = yaml.safe_load(Path(mission_path).read_text())
+    print(f"scaling (first {duration_s:g} s of the mission, no obstacles, per-tick log on):")
+    ref = None
+    for n in counts:
+        mission = mission_from_dict(_n_vehicle_mission(base, n, duration_s))
+        walls = _median_runs(lambda: run_sim(mission).wall_time_s, max(1, repeats // 2))
+        wall = statistics.median(walls)
+        steps = int(round(duration_s * mission.autopilot.physics_rate_hz)) * n
+        per_vehicle = wall / n
+        ref = ref or per_vehicle
+        print(f"  {n:4d} vehicles: {duration_s / wall:7.1f}x real time, "
+              f"{steps / wall / 1e3:7.1f} k vehicle-steps/s, wall per vehicle "
+              f"{per_vehicle * 1e3:6.2f} ms ({per_vehicle / ref:4.2f}x of 3 vehicles)")
+
+
+def bench_control(mission_path: Path, repeats: int) -> None:
+    """Control computation per vehicle per tick [us] (guidance + AIFTSMC), in-process."""
+    from companion.formation.agent import AgentState
+    from companion.pilot import FormationPilot
+
+    mission = load_mission(mission_path)
+    pilot = FormationPilot(mission)
+    states = {v.id: AgentState(0.0, list(v.start_enu_m), [0.0] * 3, [0.0] * 3)
+              for v in mission.vehicles}
+    pilot.reset(0.0, states)
+    ticks = 2000
+
+    def one():
+        pilot.reset(0.0, states)
+        t0 = time.perf_counter()
+        for k in range(ticks):
+            pilot.step(k * 0.01, states)
+        return (time.perf_counter() - t0) / ticks / len(mission.vehicles) * 1e6
+
+    us = statistics.median(_median_runs(one, repeats))
+    print(f"control per vehicle per tick (APF shaper + AIFTSMC agent): {us:.1f} us (median)")
+
+
+def bench_command(args) -> int:
+    parts = args.only or ["sim", "scaling", "control", "bridge", "fly"]
+    if "sim" in parts:
+        bench_sim(args.mission, args.repeats)
+    if "control" in parts:
+        bench_control(args.mission, args.repeats)
+    if "scaling" in parts:
+        bench_scaling(args.mission, args.repeats)
+    if "bridge" in parts:
+        try:
+            from sim_bridge.bench import run_bench
+        except ImportError as exc:
+            print(f"bridge: not available ({exc})")
+        else:
+            run_bench()
+    if "fly" in parts:
+        try:
+            from companion.fly_bench import bench_fly
+        except ImportError as exc:
+            print(f"fly: not available ({exc})")
+        else:
+            bench_fly(args.mission, args.repeats)
+    return 0

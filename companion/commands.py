@@ -1,0 +1,109 @@
+"""The `check`, `sim` and `fly` sub-commands (argument handling -> library calls -> output)."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+from companion.mission import load_mission
+from companion.mission.schema import Mission
+
+
+def _out_dir(args, mission: Mission, kind: str) -> Path:
+    out = args.out if args.out is not None else Path("runs") / f"{mission.name}-{kind}"
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def check_command(args) -> int:
+    """Validate a mission and print what it would fly."""
+    from companion.plan import build_flight_plan
+
+    mission = load_mission(args.mission)
+    plan = build_flight_plan(mission)
+    cov = plan.coverage
+    print(f"mission {mission.name!r} (schema v{mission.schema_version}) from {args.mission}: OK")
+    print(f"  field: {len(mission.field.boundary_enu_m)} vertices, {mission.field.area_m2:.1f} m^2, "
+          f"working height {mission.field.working_height_m} m, swath {mission.field.swath_width_m} m")
+    print(f"  coverage: {cov.n_lanes} lanes, spacing {cov.lane_spacing_m:.2f} m, heading "
+          f"{math.degrees(cov.lane_direction_rad):.1f} deg, path {cov.length_m:.1f} m")
+    print(f"  timeline: take-off 0-{plan.takeoff_end_s:.1f} s, coverage "
+          f"{plan.coverage_start_s:.1f}-{plan.landing_start_s:.1f} s, landed by {plan.end_s:.1f} s")
+    for v in mission.vehicles:
+        off = mission.formation.offset_enu_m(v.id)
+        src = ", ".join(f"{e.source_id} (w={e.weight:g})" for e in mission.formation.sources_of(v.id))
+        url = v.mavlink.url or "(from --connect / --sitl)"
+        print(f"  {v.id:>6} {v.role:<8} start {list(v.start_enu_m)} offset {list(off)} "
+              f"sysid {v.mavlink.system_id} {url}" + (f" hears {src}" if src else ""))
+    for o in mission.obstacles:
+        print(f"  obstacle {o.id}: centre {list(o.center_enu_m)} r {o.radius_m} m, "
+              f"h {o.height_m} m, influence {o.influence_distance_m} m")
+    print(f"  control: {mission.control.rate_hz:g} Hz position AIFTSMC, inner loop "
+          f"{mission.autopilot.inner_loop} at {mission.autopilot.physics_rate_hz:g} Hz, "
+          f"wind {mission.wind.model}")
+    return 0
+
+
+def write_outputs(out: Path, log, mission: Mission, plan, extra: dict, *, plots: bool):
+    """log.csv, summary.json and the plots; returns (metrics, checks, plot paths)."""
+    from companion.report import check_requirements, compute_metrics, mission_info_from_mission
+    from companion.report.plots import write_all_plots
+
+    info = mission_info_from_mission(mission, takeoff_end_s=plan.takeoff_end_s,
+                                     landing_start_s=plan.landing_start_s)
+    arrays = log.to_arrays()
+    metrics = compute_metrics(arrays, info)
+    checks = check_requirements(metrics)
+    log.to_csv(out / "log.csv")
+    summary = {"mission": mission.name, **extra, "metrics": metrics.to_dict(),
+               "checks": [{"name": c.name, "value": c.value, "limit": c.limit,
+                           "passed": bool(c.passed)} for c in checks],
+               "all_passed": all(c.passed for c in checks)}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
+    paths = write_all_plots(arrays, info, out) if plots else []
+    return metrics, checks, paths
+
+
+def _json_default(x):
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return str(x)
+
+
+def sim_command(args) -> int:
+    """Fly the mission in-process and report."""
+    from companion.report.console import SimProgress, print_metrics_table
+    from companion.sim.runner import run_sim
+
+    mission = load_mission(args.mission)
+    out = _out_dir(args, mission, "sim")
+    from companion.plan import build_flight_plan
+    total = build_flight_plan(mission).end_s
+    if args.quiet:
+        run = run_sim(mission, control_rate_hz=args.control_rate_hz)
+    else:
+        with SimProgress(total, label=f"{mission.name} sim") as prog:
+            run = run_sim(mission, control_rate_hz=args.control_rate_hz, progress=prog)
+    extra = {"command": "sim", "control_rate_hz": run.control_rate_hz,
+             "physics_rate_hz": run.physics_rate_hz, "sim_time_s": run.sim_time_s,
+             "wall_time_s": run.wall_time_s,
+             "speed_factor": run.sim_time_s / max(run.wall_time_s, 1e-9)}
+    metrics, checks, plots = write_outputs(out, run.log, mission, run.plan, extra,
+                                           plots=not args.no_plots)
+    ok = print_metrics_table(metrics, checks)
+    print(f"simulated {run.sim_time_s:.1f} s in {run.wall_time_s:.2f} s wall "
+          f"({extra['speed_factor']:.0f}x real time); wrote {out}/log.csv, summary.json"
+          + (f" and {len(plots)} plots" if plots else ""))
+    return 0 if ok else 1
+
+
+def fly_command(args) -> int:
+    """Fly the mission through MAVLink."""
+    from companion.fly import fly_mission
+
+    mission = load_mission(args.mission)
+    out = _out_dir(args, mission, "fly")
+    return fly_mission(mission, args, out)
