@@ -1,0 +1,119 @@
+"""Tier 1: connection strings, links on loopback UDP (timeouts raise, .tlog), and clocks."""
+
+from __future__ import annotations
+
+import pytest
+
+from companion.errors import LinkTimeoutError
+from companion.transport import mavlink_codec as codec
+from companion.transport.clock import FakeClock, VehicleClock
+from companion.transport.link import LinkOpenError, MavLink, parse_connection
+
+
+@pytest.mark.parametrize("url, kind, host, port", [
+    ("udpin:0.0.0.0:14540", "udpin", "0.0.0.0", 14540),
+    ("udp:127.0.0.1:14541", "udpin", "127.0.0.1", 14541),
+    ("udpin://0.0.0.0:14542", "udpin", "0.0.0.0", 14542),
+    ("udpout:192.168.1.5:14580", "udpout", "192.168.1.5", 14580),
+    ("tcp:127.0.0.1:5760", "tcp", "127.0.0.1", 5760),
+])
+def test_that_network_connection_strings_parse(url, kind, host, port):
+    spec = parse_connection(url)
+    assert (spec.kind, spec.host, spec.port) == (kind, host, port)
+
+
+def test_that_serial_connection_strings_parse():
+    assert parse_connection("serial:/dev/ttyAMA0:921600").baud == 921600
+    s = parse_connection("/dev/ttyUSB0,57600")
+    assert (s.kind, s.device, s.baud) == ("serial", "/dev/ttyUSB0", 57600)
+
+
+@pytest.mark.parametrize("url", ["udpin:14540", "bogus:1:2", "udpin:host:port", "udp:h:70000"])
+def test_that_bad_connection_strings_are_refused(url):
+    with pytest.raises(LinkOpenError, match="link"):
+        parse_connection(url)
+
+
+def test_that_the_constructor_opens_nothing():
+    link = MavLink("udpin:127.0.0.1:0")
+    assert not link.is_open
+    with pytest.raises(LinkOpenError, match="not connected"):
+        link.send(codec.encode_heartbeat_companion())
+
+
+def test_that_an_unbindable_address_is_a_link_open_error():
+    with pytest.raises(LinkOpenError, match="cannot open"):
+        MavLink("udpin:203.0.113.7:14540").connect()
+
+
+def test_that_a_receive_timeout_raises(tmp_path):
+    with MavLink("udpin:127.0.0.1:0") as link:
+        with pytest.raises(LinkTimeoutError, match="within 0.1 s"):
+            link.recv(0.1)
+
+
+def test_that_two_links_talk_and_log_both_directions(tmp_path):
+    from pymavlink import mavutil
+    server = MavLink("udpin:127.0.0.1:0", source_system=250, tlog_path=tmp_path / "s.tlog")
+    server.connect()
+    port = server._transport._sock.getsockname()[1]
+    with MavLink(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1) as client:
+        client.send(codec.encode_heartbeat_companion())
+        msg = server.recv_match(lambda m: m.get_type() == "HEARTBEAT", 2.0)
+        assert msg.get_srcSystem() == 1 and server.seen_systems == {1: {1}}
+        server.send(codec.encode_land(1, 1))      # goes back to the learned peer
+        ack = client.recv_match(lambda m: m.get_type() == "COMMAND_LONG", 2.0)
+        assert ack.command == 21 and ack.get_srcSystem() == 250
+    server.close()
+    log = mavutil.mavlink_connection(str(tmp_path / "s.tlog"))
+    types = []
+    while (m := log.recv_match()) is not None:
+        types.append(m.get_type())
+    assert types == ["HEARTBEAT", "COMMAND_LONG"]
+
+
+def test_that_the_heartbeat_is_sent_once_per_period():
+    sent = []
+
+    class Probe(MavLink):
+        def send(self, spec):
+            sent.append(spec[0])
+    link = Probe("udpin:127.0.0.1:0")
+    for k in range(350):
+        link.service(k * 0.01)
+    assert sent == ["heartbeat"] * 4          # t = 0, 1, 2, 3 s
+
+
+def test_that_vehicle_clock_follows_a_fast_vehicle():
+    wall = [100.0]
+    clock = VehicleClock(wall=lambda: wall[0])
+    for k in range(200):                      # vehicle runs 5x: 50 ms of boot time per 10 ms
+        wall[0] += 0.01
+        clock.observe_boot_ms(1, 20_000 + k * 50)
+        clock.observe_boot_ms(2, 999_999)     # another vehicle's boot time is ignored
+    assert clock.rate == pytest.approx(5.0, rel=1e-6)
+    t0 = clock.now_s()
+    wall[0] += 0.1
+    assert clock.now_s() - t0 == pytest.approx(0.5, rel=1e-6)
+
+
+def test_that_vehicle_clock_never_goes_backwards():
+    wall = [0.0]
+    clock = VehicleClock(wall=lambda: wall[0])
+    last = clock.now_s()
+    for k in range(100):
+        wall[0] += 0.01
+        clock.observe_boot_ms(1, 5000 + k * 10 + (30 if k % 7 == 0 else 0))   # jittery
+        t = clock.now_s()
+        assert t >= last
+        last = t
+
+
+def test_that_fake_clock_jumps_and_calls_its_hook():
+    seen = []
+    clock = FakeClock(on_advance=seen.append)
+    clock.sleep_until(1.5)
+    clock.sleep_until(1.0)                    # in the past: no-op
+    assert clock.now_s() == 1.5 and seen == [1.5]
+    with pytest.raises(ValueError):
+        clock.advance(-1.0)
