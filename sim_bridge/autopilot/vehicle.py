@@ -146,6 +146,11 @@ class EmulatedVehicle:
                 self._on_param_list(link)
         elif mid == mavlink.MAVLINK_MSG_ID_PARAM_SET:
             self._on_param_set(msg)
+        elif mid == mavlink.MAVLINK_MSG_ID_PING:
+            if msg.target_system == 0 and msg.target_component == 0:     # a ping request
+                link.outbox.append(mavlink.MAVLink_ping_message(
+                    time_usec=msg.time_usec, seq=msg.seq, target_system=msg.get_srcSystem(),
+                    target_component=msg.get_srcComponent()))
         elif mid == mavlink.MAVLINK_MSG_ID_TIMESYNC:
             if msg.tc1 == 0:
                 link.outbox.append(mavlink.MAVLink_timesync_message(tc1=int(t_s * 1e9), ts1=msg.ts1))
