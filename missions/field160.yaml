@@ -14,8 +14,8 @@ field:
   # contains the paper's leader start [0.5, 0.5]; the followers start 1 m west of it.
   boundary_enu_m: [[0.0, -5.0], [16.0, -5.0], [16.0, 5.0], [0.0, 5.0]]
   working_height_m: 2.0        # spray height [m]
-  swath_width_m: 1.5           # per vehicle; 0.5 m overlap with the neighbour 1 m away
-  lane_overlap_m: 0.15         # overlap between neighbouring passes [m]
+  swath_width_m: 1.6           # per vehicle; 0.6 m overlap with the neighbour 1 m away
+  lane_overlap_m: 0.3          # overlap between neighbouring passes [m]
   geodetic_origin: {lat_deg: 47.397742, lon_deg: 8.545594, alt_amsl_m: 488.0}  # PX4 SITL home
 
 vehicle_model:                 # DJI F450, paper section V; the rest defaults to QuadrotorParams

@@ -508,8 +508,14 @@ def check_requirements(metrics: Metrics, thresholds: Thresholds = Thresholds()) 
     tmax = m.max_thrust_per_motor_n
     hi = max(m.max_motor_thrust_n.values(), default=math.nan)
     lo = min(m.min_motor_thrust_n.values(), default=math.nan)
-    c = _chk("max_motor_thrust", hi, "<=", tmax * (1 + 1e-9), "N")
-    out.append(Check(c.name, c.value, tmax, c.passed and lo >= -1e-9, "<=", "N"))
+    if math.isnan(hi):
+        # MAVLink runs do not observe the motors: check the collective command instead.
+        cmd = m.max_thrust_cmd_n
+        chi = max(cmd.values(), default=math.nan) if isinstance(cmd, Mapping) else float(cmd)
+        out.append(_chk("max_collective_thrust_cmd", chi, "<=", 4.0 * tmax * (1 + 1e-9), "N"))
+    else:
+        c = _chk("max_motor_thrust", hi, "<=", tmax * (1 + 1e-9), "N")
+        out.append(Check(c.name, c.value, tmax, c.passed and lo >= -1e-9, "<=", "N"))
     out.append(_chk("nan_columns", len(m.nan_columns), "==", 0, "count"))
     return out
 
