@@ -49,13 +49,14 @@ class SimBridge:
 
     def __init__(self, config: BridgeConfig, vehicle_params: QuadrotorParams | None = None) -> None:
         self.config = config
-        self.vehicle_params = vehicle_params or QuadrotorParams()
+        self.vehicle_params = vehicle_params or config.vehicle_params or QuadrotorParams()
         cfg = config
         wind_cfg = dict(cfg.wind) if cfg.wind else None
         if wind_cfg and wind_cfg.get("model") in ("gusts", "dryden_like") and "seed" not in wind_cfg:
             wind_cfg["seed"] = cfg.seed
         starts = np.array(cfg.start_positions(), dtype=float)
         yaws = np.array(cfg.start_yaws(), dtype=float)
+        origins = np.array(cfg.local_origins(), dtype=float)
         self.fleet = Fleet(self.vehicle_params, wind_from_config(wind_cfg), starts, yaws,
                            InnerLoopConfig(kind=cfg.inner_loop), cfg.physics_rate_hz)
         self.origin = GeodeticOrigin(cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_amsl_m)
@@ -74,7 +75,7 @@ class SimBridge:
                 eps.append(UdpEndpoint(f"vehicle{i}/gcs", local, cfg.remote_host,
                                        cfg.gcs_remote_port, sysid, bind_host=cfg.bind_host))
             v = EmulatedVehicle(i, sysid, self.vehicle_params.mass_kg,
-                                self.vehicle_params.gravity_m_s2, starts[i], float(yaws[i]),
+                                self.vehicle_params.gravity_m_s2, starts[i], origins[i], float(yaws[i]),
                                 self.origin, cfg.boot_ready_s, links, cfg.params,
                                 uid=int(rng.integers(1, 2**63 - 1)))
             self.vehicles.append(v)
@@ -193,14 +194,27 @@ class SimBridge:
             sel.select(timeout_s)
 
     def _receive(self) -> None:
+        """Handle every pending datagram; replies (ACKs, PARAM_VALUE, ...) go out at once."""
         for v, eps in zip(self.vehicles, self.endpoints):
+            got = False
             for ep, link in eps:
                 for msg in ep.poll():
+                    got = True
                     try:
                         v.handle(msg, link)
                     except Exception:                   # noqa: BLE001 - bad input never kills the loop
                         v.stats["rx_handler_error"] += 1
                         log.exception("handler error on %s", ep.name)
+            if got:
+                self._flush(eps)
+
+    @staticmethod
+    def _flush(eps) -> None:
+        for ep, link in eps:
+            if link.outbox:
+                box = link.outbox
+                link.outbox = []
+                ep.send_many(box)
 
     def _streaming(self, i: int) -> bool:
         c = self.vehicles[i].commander
@@ -237,12 +251,7 @@ class SimBridge:
         dt = self.config.tick_s
         for v, eps in zip(self.vehicles, self.endpoints):
             v.emit_telemetry(t_s, dt)
-            for ep, link in eps:
-                if link.outbox:
-                    box = link.outbox
-                    link.outbox = []
-                    for msg in box:
-                        ep.send(msg)
+            self._flush(eps)
 
     def _apply(self, i: int, v: EmulatedVehicle, cmd) -> None:
         fleet = self.fleet

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
+import random
 import socket
 from dataclasses import dataclass, field
+from typing import Any
 
 # PX4 SIH default home (SIH_LOC_LAT0 / LON0 / H0).
 PX4_SIH_HOME = (47.397742, 8.545594, 489.4)
@@ -34,17 +36,19 @@ class BridgeConfig:
     sysid_base: int = 1
     start_pos_enu_m: tuple[tuple[float, float, float], ...] | None = None
     start_yaw_rad: tuple[float, ...] | None = None
+    local_origin_enu_m: tuple[tuple[float, float, float], ...] | None = None  # default: start
     start_spacing_m: float = 3.0       # default starts: a line along North, 3 m apart
     home_lat_deg: float = PX4_SIH_HOME[0]
     home_lon_deg: float = PX4_SIH_HOME[1]
     home_alt_amsl_m: float = PX4_SIH_HOME[2]
     physics_rate_hz: float = 1000.0
-    tick_s: float = 0.004              # autopilot / telemetry tick (SIH runs at 250 Hz)
+    tick_s: float = 0.005              # autopilot / telemetry tick: 200 Hz (PX4 SIH: 250 Hz)
     boot_ready_s: float = 3.0          # PX4 SITL reaches STANDBY ~3 s after its first heartbeat
     seed: int = 0
     wind: dict | None = None           # ``sim_bridge.dynamics.wind_from_config`` mapping
     inner_loop: str = "aiftsmc"        # or "px4_pid"
     params: dict = field(default_factory=dict)   # PX4 parameter overrides for every vehicle
+    vehicle_params: Any = None         # QuadrotorParams; None: the F450 defaults
 
     def __post_init__(self) -> None:
         def bad(key: str, problem: str) -> ValueError:
@@ -64,6 +68,8 @@ class BridgeConfig:
                 raise bad("lockstep_period_s", f"must be a whole number of ticks (got {ticks:g})")
         if self.start_pos_enu_m is not None and len(self.start_pos_enu_m) != self.n_vehicles:
             raise bad("start_pos_enu_m", f"needs {self.n_vehicles} entries")
+        if self.local_origin_enu_m is not None and len(self.local_origin_enu_m) != self.n_vehicles:
+            raise bad("local_origin_enu_m", f"needs {self.n_vehicles} entries")
         if self.start_yaw_rad is not None and len(self.start_yaw_rad) != self.n_vehicles:
             raise bad("start_yaw_rad", f"needs {self.n_vehicles} entries")
         if self.sysid_base < 1 or self.sysid_base + self.n_vehicles - 1 > 254:
@@ -73,6 +79,12 @@ class BridgeConfig:
         if self.start_pos_enu_m is not None:
             return [tuple(float(v) for v in p) for p in self.start_pos_enu_m]
         return [(0.0, i * self.start_spacing_m, 0.0) for i in range(self.n_vehicles)]
+
+    def local_origins(self) -> list[tuple[float, float, float]]:
+        """PX4 local-NED origin of each vehicle [m; world ENU] (PX4: its own start point)."""
+        if self.local_origin_enu_m is not None:
+            return [tuple(float(v) for v in p) for p in self.local_origin_enu_m]
+        return self.start_positions()
 
     def start_yaws(self) -> list[float]:
         if self.start_yaw_rad is not None:
@@ -84,12 +96,16 @@ class BridgeConfig:
         return self.remote_base_port + i
 
 
-def free_udp_port_block(n: int, start: int = 20000, stop: int = 60000, host: str = "127.0.0.1") -> int:
-    """First port p such that UDP ports p .. p+n-1 can all be bound right now.
+def free_udp_port_block(n: int, start: int | None = None, stop: int = 60000,
+                        host: str = "127.0.0.1") -> int:
+    """A port p such that UDP ports p .. p+n-1 can all be bound right now.
 
-    Meant for tests running in parallel with each other; there is an unavoidable race between
-    this check and the later bind.
+    Meant for tests running in parallel with each other: without ``start`` the search begins
+    at a random point in [20000, 50000) so that parallel runs rarely probe the same block;
+    there is an unavoidable race between this check and the later bind.
     """
+    if start is None:
+        start = random.randrange(20000, 50000)
     p = start
     while p + n <= stop:
         socks = []

@@ -26,7 +26,7 @@ class UdpEndpoint:
 
     def __init__(self, name: str, local_port: int, remote_host: str, remote_port: int,
                  sysid: int, compid: int = 1, bind_host: str = "0.0.0.0",
-                 max_datagrams_per_poll: int = 256) -> None:
+                 max_datagrams_per_poll: int = 256, max_datagram_bytes: int = 1400) -> None:
         self.name = name
         self.local_port = local_port
         self.remote = (remote_host, remote_port)
@@ -34,6 +34,7 @@ class UdpEndpoint:
         self.sysid = sysid
         self.compid = compid
         self.max_datagrams_per_poll = max_datagrams_per_poll
+        self.max_datagram_bytes = max_datagram_bytes
         self.stats: Counter = Counter()
         self.partner_latched = False
         self._sock: socket.socket | None = None
@@ -85,12 +86,37 @@ class UdpEndpoint:
         enc.seq = (enc.seq + 1) & 0xFF
         self.send_bytes(buf)
 
-    def send_bytes(self, buf: bytes) -> None:
+    def send_many(self, msgs) -> None:
+        """Encode ``msgs`` and send them packed into as few datagrams as fit ``max_datagram_bytes``.
+
+        PX4 does the same: its UDP transport collects a loop iteration's messages in one network
+        buffer before ``sendto`` (MAVLink parsers take several packets per datagram).
+        """
+        enc = self._enc
+        limit = self.max_datagram_bytes
+        parts: list[bytes] = []
+        size = 0
+        for msg in msgs:
+            try:
+                buf = msg.pack(enc)
+            except Exception:                               # noqa: BLE001 - count, never raise
+                self.stats["tx_encode_error"] += 1
+                continue
+            enc.seq = (enc.seq + 1) & 0xFF
+            if size + len(buf) > limit and parts:
+                self.send_bytes(b"".join(parts), len(parts))
+                parts, size = [], 0
+            parts.append(buf)
+            size += len(buf)
+        if parts:
+            self.send_bytes(b"".join(parts), len(parts))
+
+    def send_bytes(self, buf: bytes, n_packets: int = 1) -> None:
         if self._sock is None:
             return
         try:
             self._sock.sendto(buf, self.remote)
-            self.stats["tx_packets"] += 1
+            self.stats["tx_packets"] += n_packets
         except BlockingIOError:
             self.stats["tx_dropped_buffer_full"] += 1
         except OSError as err:

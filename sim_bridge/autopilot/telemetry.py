@@ -3,8 +3,8 @@
 Rates are PX4's ``onboard``-mode defaults as measured on SITL (see the table in
 ``docs/notes/sim_bridge.md``), all in simulated time.  SET_MESSAGE_INTERVAL changes one
 link's rate, as on PX4 (streams are per MAVLink instance).  The emission grid is the bridge's
-autopilot tick (default 4 ms = 250 Hz, like the SIH loop), so no stream exceeds 250 Hz; PX4
-itself reached 124 Hz / 210 Hz for 200 Hz / 1 kHz requests.
+autopilot tick (default 5 ms = 200 Hz; PX4's SIH loop runs at 250 Hz), so no stream exceeds
+200 Hz; PX4 itself reached 124 Hz / 210 Hz for 200 Hz / 1 kHz requests.
 
 Builders read a ``Snapshot`` (lazy, per-tick cache of the frame conversions) and produce
 pymavlink message objects; frame conversions all go through ``companion.frames``.

@@ -41,7 +41,7 @@ class EmulatedVehicle:
     """PX4 as seen on the wire for one vehicle (sysid ``sysid``, compid 1)."""
 
     def __init__(self, index: int, sysid: int, mass_kg: float, gravity_m_s2: float,
-                 start_pos_enu_m, start_yaw_rad: float, origin: GeodeticOrigin,
+                 start_pos_enu_m, local_origin_enu_m, start_yaw_rad: float, origin: GeodeticOrigin,
                  boot_ready_s: float, links: list[VehicleLink],
                  param_overrides: dict | None = None, uid: int = 0) -> None:
         self.index = index
@@ -49,7 +49,8 @@ class EmulatedVehicle:
         self.compid = COMPID_AUTOPILOT
         self.mass_kg = mass_kg
         self.g = gravity_m_s2
-        self.start_enu = np.asarray(start_pos_enu_m, dtype=float).copy()
+        start_enu = np.asarray(start_pos_enu_m, dtype=float).copy()
+        self.start_enu = np.asarray(local_origin_enu_m, dtype=float).copy()   # PX4 local origin
         self.origin = origin
         self.uid = uid
         self.links = links
@@ -59,11 +60,11 @@ class EmulatedVehicle:
         self.stats: Counter = Counter()
         self._text_id = 0
         self.t_s = 0.0
-        self.kin = VehicleKinematics(0.0, self.start_enu.copy(), np.zeros(3),
+        self.kin = VehicleKinematics(0.0, start_enu.copy(), np.zeros(3),
                                      np.array([0.0, 0.0, start_yaw_rad]), np.zeros(3))
         self._acc_fn = lambda: np.array([0.0, 0.0, gravity_m_s2])
         self._snapshot: Snapshot | None = None
-        self.commander = Commander(self.params, mass_kg, gravity_m_s2, self.start_enu,
+        self.commander = Commander(self.params, mass_kg, gravity_m_s2, start_enu,
                                    start_yaw_rad, origin.alt_amsl_m, boot_ready_s, self.text)
         self.factory = MessageFactory(self)
 

@@ -82,8 +82,8 @@ def test_that_set_message_interval_changes_the_measured_rate():
         assert "LOCAL_POSITION_NED" not in measure()
         assert c.command_result(511, lpn, 0) == 0          # back to the default 30 Hz
         assert measure()["LOCAL_POSITION_NED"] == pytest.approx(30.0, rel=0.15)
-        assert c.command_result(511, att, 1000) == 0       # above the 250 Hz tick: capped
-        assert measure()["ATTITUDE"] == pytest.approx(250.0, rel=0.1)
+        assert c.command_result(511, att, 1000) == 0       # above the tick rate: capped there
+        assert measure()["ATTITUDE"] == pytest.approx(1.0 / bridge.config.tick_s, rel=0.1)
 
 
 def test_that_time_boot_ms_runs_in_simulated_time_at_the_speed_factor():

@@ -1,0 +1,139 @@
+"""``python -m sim_bridge``: run N emulated PX4 vehicles (or ``--bench``).
+
+Examples::
+
+    python -m sim_bridge --vehicles 3                  # PX4 SITL ports: clients udpin:0.0.0.0:14540+i
+    python -m sim_bridge --vehicles 3 --speed 10 --lockstep
+    python -m sim_bridge --mission missions/field160.yaml --speed 5
+    python -m sim_bridge --bench
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import signal
+import sys
+import threading
+import time
+
+from sim_bridge.config import BridgeConfig
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m sim_bridge", description=__doc__.split("\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--vehicles", type=int, default=None, help="number of vehicles (default 1)")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="simulated seconds per wall second (0 or inf: as fast as possible)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="advance each control period only when every streaming vehicle's setpoint arrived")
+    p.add_argument("--lockstep-period", type=float, default=0.01, metavar="S")
+    p.add_argument("--lockstep-timeout", type=float, default=0.25, metavar="S", help="wall seconds")
+    p.add_argument("--base-port", type=int, default=14580, help="vehicle i binds BASE+i (PX4: 14580)")
+    p.add_argument("--remote-base-port", type=int, default=None,
+                   help="vehicle i sends to REMOTE+i (PX4: 14540; clients bind it)")
+    p.add_argument("--remote-host", default="127.0.0.1")
+    p.add_argument("--gcs-port", type=int, default=14550, help="GCS link target port; 0 disables")
+    p.add_argument("--gcs-base-port", type=int, default=18570, help="GCS link local port base (PX4: 18570)")
+    p.add_argument("--sysid-base", type=int, default=None)
+    p.add_argument("--home", type=float, nargs=3, metavar=("LAT", "LON", "ALT"), default=None)
+    p.add_argument("--inner-loop", choices=("aiftsmc", "px4_pid"), default=None)
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--boot-ready", type=float, default=3.0, metavar="S",
+                   help="simulated seconds until preflight checks pass (PX4 SITL: ~3 s)")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="PX4 parameter override for every vehicle (repeatable)")
+    p.add_argument("--mission", default=None, help="mission YAML: vehicles, start points, wind, home")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S simulated s")
+    p.add_argument("--stats", action="store_true", help="print rx/tx counters on exit")
+    p.add_argument("--bench", action="store_true", help="measure speed factor and real-time capacity")
+    p.add_argument("-v", "--verbose", action="store_true")
+    return p
+
+
+def _param_overrides(items: list[str]) -> dict:
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--param {item!r}: expected NAME=VALUE")
+        out[name.strip()] = float(value)
+    return out
+
+
+def config_from_args(args) -> BridgeConfig:
+    kw: dict = {}
+    if args.mission:
+        from sim_bridge.mission_config import bridge_kwargs_from_mission
+        kw.update(bridge_kwargs_from_mission(args.mission))
+    if args.vehicles is not None:
+        if "start_pos_enu_m" in kw and len(kw["start_pos_enu_m"]) != args.vehicles:
+            raise SystemExit(f"--vehicles {args.vehicles} disagrees with the mission's "
+                             f"{len(kw['start_pos_enu_m'])} vehicles")
+        kw["n_vehicles"] = args.vehicles
+    kw.setdefault("n_vehicles", 1)
+    speed = args.speed if args.speed and args.speed > 0 else math.inf
+    if args.home:
+        kw["home_lat_deg"], kw["home_lon_deg"], kw["home_alt_amsl_m"] = args.home
+    if args.inner_loop:
+        kw["inner_loop"] = args.inner_loop
+    params = dict(kw.pop("params", {}))
+    params.update(_param_overrides(args.param))
+    for key, value in (("remote_base_port", args.remote_base_port), ("sysid_base", args.sysid_base),
+                       ("seed", args.seed)):
+        if value is not None:
+            kw[key] = value
+    return BridgeConfig(speed=speed, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period,
+                        lockstep_timeout_s=args.lockstep_timeout, local_base_port=args.base_port,
+                        remote_host=args.remote_host, gcs_remote_port=args.gcs_port or None,
+                        gcs_local_base_port=args.gcs_base_port, boot_ready_s=args.boot_ready,
+                        params=params, **kw)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if args.bench:
+        from sim_bridge.bench import bench
+        bench()
+        return 0
+    try:
+        cfg = config_from_args(args)
+    except ValueError as err:
+        print(f"sim_bridge: {err}", file=sys.stderr)
+        return 2
+    from sim_bridge.bridge import SimBridge
+    bridge = SimBridge(cfg)
+    try:
+        bridge.open()
+    except OSError as err:
+        print(f"sim_bridge: {err}", file=sys.stderr)
+        return 1
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    for i, ports in enumerate(bridge.ports()):
+        print(f"vehicle {i}: sysid {cfg.sysid_base + i}, binds {ports['offboard_local']}, "
+              f"sends to {cfg.remote_host}:{ports['offboard_remote']} "
+              f"(client: udpin:0.0.0.0:{ports['offboard_remote']})", flush=True)
+    print(f"speed {cfg.speed:g}x{', lockstep' if cfg.lockstep else ''}; Ctrl-C to stop", flush=True)
+    t0 = time.perf_counter()
+    try:
+        bridge.run(duration_s=args.duration, stop_event=stop)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        wall = time.perf_counter() - t0
+        bridge.close()
+        print(f"simulated {bridge.t_s:.1f} s in {wall:.1f} s wall "
+              f"({bridge.t_s / max(wall, 1e-9):.2f}x)", flush=True)
+        if args.stats:
+            print(json.dumps(bridge.stats(), indent=1, sort_keys=True))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

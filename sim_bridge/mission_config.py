@@ -1,0 +1,52 @@
+"""BridgeConfig keyword arguments from a mission YAML (``python -m sim_bridge --mission``)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+
+def bridge_kwargs_from_mission(path: str | Path) -> dict:
+    """Vehicles (count, start points, yaw, local origins, sysids, ports), home, wind, airframe,
+    inner loop, physics rate and seed of a mission, as ``BridgeConfig`` keyword arguments.
+
+    Raises ``MissionError`` (from the loader) or ``ValueError`` for layouts the bridge cannot
+    serve (sysids or ports that are not consecutive).
+    """
+    from companion.mission import load_mission
+
+    m = load_mission(path)
+    vehicles = m.vehicles
+    sysids = [v.mavlink.system_id for v in vehicles]
+    if sysids != list(range(sysids[0], sysids[0] + len(sysids))):
+        raise ValueError(f"vehicles.*.mavlink.system_id: sim_bridge needs consecutive ids (got {sysids})")
+    kw: dict = {
+        "n_vehicles": len(vehicles),
+        "sysid_base": sysids[0],
+        "start_pos_enu_m": tuple(tuple(v.start_enu_m) for v in vehicles),
+        "start_yaw_rad": tuple(math.radians(v.start_yaw_deg) for v in vehicles),
+        "local_origin_enu_m": tuple(tuple(v.origin_enu_m) for v in vehicles),
+        "home_lat_deg": m.field.geodetic_origin.lat_deg,
+        "home_lon_deg": m.field.geodetic_origin.lon_deg,
+        "home_alt_amsl_m": m.field.geodetic_origin.alt_amsl_m,
+        "wind": m.wind.as_config(),
+        "inner_loop": m.autopilot.inner_loop,
+        "physics_rate_hz": m.autopilot.physics_rate_hz,
+        "seed": m.sim.seed,
+        "vehicle_params": m.vehicle_params(),
+    }
+    ports = []
+    for v in vehicles:
+        url = v.mavlink.url
+        if url:
+            try:
+                ports.append(int(url.rsplit(":", 1)[1]))
+            except (IndexError, ValueError):
+                raise ValueError(f"vehicles.{v.id}.mavlink.url: no port in {url!r}") from None
+    if ports and len(ports) == len(vehicles):
+        if ports != list(range(ports[0], ports[0] + len(ports))):
+            raise ValueError(f"vehicles.*.mavlink.url: sim_bridge needs consecutive ports (got {ports})")
+        kw["remote_base_port"] = ports[0]
+    if m.autopilot.hover_thrust is not None:
+        kw["params"] = {"MPC_THR_HOVER": m.autopilot.hover_thrust}
+    return kw
