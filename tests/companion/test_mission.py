@@ -184,7 +184,7 @@ BAD = [
      ["self-intersecting", "edge 0", "edge 2"]),
     ("field.boundary_enu_m", [[0, 0], [1, 1], [2, 2]], "field.boundary_enu_m", ["no area"]),
     ("field.boundary_enu_m", [[0, 0], [1, 1]], "field.boundary_enu_m", ["at least 3"]),
-    ("field.lane_overlap_m", 1.0, "field.lane_overlap_m", ["smaller than field.swath_width_m"]),
+    ("field.lane_overlap_m", 2.0, "field.lane_overlap_m", ["smaller than field.swath_width_m"]),
     ("obstacles.1.center_enu_m", [30.0, 0.0], "obstacles[1].center_enu_m",
      ["tree2", "outside the field"]),
     ("obstacles.2.id", "tree1", "obstacles[2].id", ["duplicate obstacle id"]),

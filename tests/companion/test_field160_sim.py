@@ -1,0 +1,74 @@
+"""Tier 3 (in-process): the paper's field160 mission meets issue 2's numbers, computed from the log.
+
+The metrics come from `companion.report` reading the per-tick log; the runner does not judge
+itself.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.mission import load_mission
+from companion.report import (
+    check_requirements, compare_runs, compute_metrics, mission_info_from_mission)
+from companion.sim.runner import run_sim
+
+ROOT = Path(__file__).resolve().parents[2]
+FIELD160 = ROOT / "missions" / "field160.yaml"
+
+
+@pytest.fixture(scope="module")
+def field160():
+    mission = load_mission(FIELD160)
+    run = run_sim(mission)
+    info = mission_info_from_mission(mission, takeoff_end_s=run.plan.takeoff_end_s,
+                                     landing_start_s=run.plan.landing_start_s)
+    arrays = run.log.to_arrays()
+    return mission, run, info, arrays, compute_metrics(arrays, info)
+
+
+@pytest.mark.timeout(240)
+def test_that_field160_meets_every_requirement_of_the_issue(field160):
+    _, run, _, _, metrics = field160
+    checks = check_requirements(metrics)
+    failed = [f"{c.name}={c.value} (limit {c.limit})" for c in checks if not c.passed]
+    assert not failed, failed
+    assert run.all_landed
+    # the numbers the issue states, read back explicitly
+    assert metrics.coverage_fraction >= 0.99
+    assert min(metrics.min_obstacle_clearance_m.values()) >= 0.3
+    assert metrics.min_separation_m >= 0.7
+    assert metrics.leader_tracking_rms_m < 0.08
+    for vid, axes in metrics.formation.items():
+        for ax, stats in axes.items():
+            assert stats.rms_m < 0.05, (vid, ax, stats)
+
+
+@pytest.mark.timeout(240)
+def test_that_the_log_has_no_nan_and_the_formation_really_flew_the_field(field160):
+    _, run, info, arrays, _ = field160
+    for name, col in arrays.items():
+        if col.dtype.kind == "f" and not name.startswith("form_err"):
+            assert np.all(np.isfinite(col)), name
+    for vid in info.vehicle_ids:
+        rows = arrays["vehicle"] == vid
+        x, y = arrays["pos_enu_x_m"][rows], arrays["pos_enu_y_m"][rows]
+        assert x.max() - x.min() > 15.0 and y.max() - y.min() > 6.0
+        assert arrays["pos_enu_z_m"][rows].max() == pytest.approx(2.0, abs=0.15)
+        assert arrays["pos_enu_z_m"][rows][-1] < 0.05        # back on the ground
+
+
+@pytest.mark.timeout(300)
+def test_that_250_hz_and_1_khz_control_agree_within_5_percent():
+    mission = load_mission(FIELD160)
+    a = run_sim(mission, control_rate_hz=250.0)
+    b = run_sim(mission, control_rate_hz=1000.0)
+    cmp = compare_runs(a.log.to_arrays(), b.log.to_arrays(), mission_info_from_mission(mission),
+                       rel_tol=0.05)
+    bad = [(i.name, i.rel_diff) for i in cmp.items if not i.passed]
+    assert cmp.passed, bad
+    assert not math.isnan(cmp.items[0].rel_diff)

@@ -1,0 +1,56 @@
+"""Tier 3 (MAVLink): `companion fly missions/field160.yaml --sitl` end to end, as a user runs it.
+
+The real CLI runs as a subprocess: it starts sim_bridge on free UDP ports, flies the whole
+offboard lifecycle through pymavlink, lands, and writes its log and summary.  The test then
+compares that run with the in-process run of the same mission.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from companion.mission import load_mission
+from companion.report import TickLog, compare_runs, mission_info_from_mission
+from companion.sim.runner import run_sim
+
+ROOT = Path(__file__).resolve().parents[2]
+FIELD160 = ROOT / "missions" / "field160.yaml"
+SPEED = 2.0
+
+
+@pytest.mark.timeout(400)
+def test_that_field160_flies_through_mavlink_and_agrees_with_the_in_process_run(tmp_path):
+    out = tmp_path / "fly"
+    proc = subprocess.run(
+        [sys.executable, "-m", "companion.cli", "fly", str(FIELD160), "--sitl", "--speed",
+         str(SPEED), "--quiet", "--no-plots", "--out", str(out)],
+        cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True,
+        timeout=380)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["flight_status"] == "COMPLETED"
+    failed = [c for c in summary["checks"] if not c["passed"]]
+    assert not failed, failed
+    m = summary["metrics"]
+    assert m["coverage_fraction"] >= 0.99
+    for vid, axes in m["formation"].items():
+        for ax, stats in axes.items():
+            assert stats["rms_m"] < 0.10, (vid, ax, stats)
+    tlogs = sorted(out.glob("mavlink-*.tlog"))
+    assert tlogs and all(p.stat().st_size > 10000 for p in tlogs)
+
+    mission = load_mission(FIELD160)
+    sim = run_sim(mission)
+    fly_log = TickLog.from_csv(out / "log.csv")
+    cmp = compare_runs(sim.log.to_arrays(), fly_log.to_arrays(),
+                       mission_info_from_mission(mission), rel_tol=0.10)
+    # Stated tolerance: trajectories within 10 % of the motion's RMS extent, and every
+    # scalar metric within 10 % (relative to the larger value or its requirement limit).
+    bad = [(i.name, round(i.rel_diff, 4)) for i in cmp.items if not i.passed]
+    assert cmp.passed, bad
