@@ -8,10 +8,13 @@ One thread runs one loop for all vehicles.  Each tick (``tick_s``, default 4 ms 
 4. telemetry due at the new time is built and sent.
 
 Pacing: simulated time runs ``speed`` times faster than wall time (``math.inf``: as fast as
-the machine allows).  Lockstep: at every ``lockstep_period_s`` boundary the loop waits until
-every *streaming* vehicle (one whose offboard client sent a setpoint within COM_OF_LOSS_T)
-has received a new SET_ATTITUDE_TARGET since the boundary, or ``lockstep_timeout_s`` of wall
-time has passed.  With a deterministic client the run is then reproducible for a seed.
+the machine allows).  Lockstep: at every ``lockstep_period_s`` boundary t_k the loop waits
+until every *streaming* vehicle (one whose offboard client sent a setpoint within
+COM_OF_LOSS_T) has its setpoint for that period, or ``lockstep_timeout_s`` of wall time has
+passed.  "Its setpoint for the period" is a SET_ATTITUDE_TARGET whose ``time_boot_ms`` is
+>= t_k (clients stamp it with the vehicle time of the telemetry they answer); for clients
+that stamp their own clock, any new setpoint.  With a deterministic client the run is then
+reproducible for a seed.
 """
 
 from __future__ import annotations
@@ -163,22 +166,27 @@ class SimBridge:
         ``stop_event`` is set."""
         self.open()
         cfg = self.config
-        speed = cfg.speed
         t_end = None if duration_s is None else self.t_s + duration_s
-        wall0 = time.perf_counter()
-        sim0 = self.t_s
-        self.wall_start_s = wall0
+        self.wall_start_s = time.perf_counter()
+        anchor_wall, anchor_sim, pace = self.wall_start_s, self.t_s, None
         stop = stop_event or threading.Event()
         while not stop.is_set():
             if t_end is not None and self.t_s >= t_end - 1e-9:
                 break
             self._receive()
-            if cfg.lockstep and self._tick_count % self._ticks_per_period == 0:
-                self._lockstep_wait(stop)
+            new_pace = cfg.speed
+            if cfg.lockstep:
+                if self._tick_count % self._ticks_per_period == 0:
+                    self._lockstep_wait(stop)
+                if not any(self._streaming(i) for i in range(len(self.vehicles))):
+                    # Nobody to wait for: do not race ahead of clients that are starting up.
+                    new_pace = min(cfg.speed, cfg.lockstep_idle_speed)
+            if new_pace != pace:
+                anchor_wall, anchor_sim, pace = time.perf_counter(), self.t_s, new_pace
             with self._lock:
                 self.tick()
-            if math.isfinite(speed):
-                target = wall0 + (self.t_s - sim0) / speed
+            if math.isfinite(pace):
+                target = anchor_wall + (self.t_s - anchor_sim) / pace
                 while True:
                     now = time.perf_counter()
                     if now >= target:
@@ -187,6 +195,9 @@ class SimBridge:
                         break
                     self._wait_readable(min(target - now, 0.05))
                     self._receive()
+
+    def _streaming(self, i: int) -> bool:
+        return self.vehicles[i].commander.offboard_signal_ok(self.t_s)
 
     def _wait_readable(self, timeout_s: float) -> None:
         sel = self._selector
@@ -216,14 +227,26 @@ class SimBridge:
                 link.outbox = []
                 ep.send_many(box)
 
-    def _streaming(self, i: int) -> bool:
+    def _period_served(self, i: int, t_ms: int) -> bool:
+        """Has vehicle i got its setpoint for the control period starting at ``t_ms``?
+
+        A client that stamps SET_ATTITUDE_TARGET.time_boot_ms with the vehicle time of the
+        telemetry it answers (the lockstep contract) releases the period with a stamp >= t_ms;
+        stale answers do not.  A client with its own clock in that field (e.g. MAVSDK, whose
+        stamps are far from vehicle time) releases it with any new setpoint.  A vehicle without
+        a live offboard stream is not waited for.
+        """
         c = self.vehicles[i].commander
-        return c.offboard_signal_ok(self.t_s)
+        sp = c.last_offboard
+        if sp is None or not c.offboard_signal_ok(self.t_s):
+            return True
+        if abs(sp.stamp_ms - t_ms) <= 2000:
+            return sp.stamp_ms >= t_ms
+        return self.vehicles[i].stats["setpoints_accepted"] > self._sp_count_at_boundary[i]
 
     def _lockstep_wait(self, stop: threading.Event) -> None:
-        counts = [v.stats["setpoints_accepted"] for v in self.vehicles]
-        waiting = [i for i in range(len(self.vehicles))
-                   if self._streaming(i) and counts[i] <= self._sp_count_at_boundary[i]]
+        t_ms = int(self.t_s * 1000.0 + 1e-6)
+        waiting = [i for i in range(len(self.vehicles)) if not self._period_served(i, t_ms)]
         if waiting:
             deadline = time.perf_counter() + self.config.lockstep_timeout_s
             while waiting and not stop.is_set():
@@ -233,8 +256,7 @@ class SimBridge:
                     break
                 self._wait_readable(min(deadline - now, 0.01))
                 self._receive()
-                waiting = [i for i in waiting
-                           if self.vehicles[i].stats["setpoints_accepted"] <= self._sp_count_at_boundary[i]]
+                waiting = [i for i in waiting if not self._period_served(i, t_ms)]
         self._sp_count_at_boundary = [v.stats["setpoints_accepted"] for v in self.vehicles]
 
     def tick(self) -> None:

@@ -27,6 +27,7 @@ class BridgeConfig:
     lockstep: bool = False
     lockstep_period_s: float = 0.01    # control period the lockstep waits on [s; sim]
     lockstep_timeout_s: float = 0.25   # wall time to wait for a period's setpoints [s]
+    lockstep_idle_speed: float = 1.0   # lockstep pace while no vehicle streams setpoints
     local_base_port: int = 14580
     remote_base_port: int = 14540
     remote_host: str = "127.0.0.1"

@@ -121,4 +121,5 @@ def decode_set_attitude_target(msg, t_s: float, mass_kg: float, gravity_m_s2: fl
         t_s=t_s, attitude=attitude, body_rates=body_rates, q_frd2ned_wxyz=q, euler_enu_rad=euler,
         body_rates_frd_rad_s=tuple(rates_frd),
         body_rates_flu_rad_s=(float(rates_flu[0]), float(rates_flu[1]), float(rates_flu[2])),
-        thrust_norm=thrust_norm, thrust_n=thrust_norm * mass_kg * gravity_m_s2 / hover_thrust)
+        thrust_norm=thrust_norm, thrust_n=thrust_norm * mass_kg * gravity_m_s2 / hover_thrust,
+        stamp_ms=int(msg.time_boot_ms))

@@ -190,6 +190,15 @@ class Snapshot:
         return self._get("sf", f)
 
 
+def _ms(t_s: float) -> int:
+    """time_boot_ms of a simulated time (robust to t = k * dt rounding just below k ms)."""
+    return int(t_s * 1000.0 + 1e-6)
+
+
+def _us(t_s: float) -> int:
+    return int(t_s * 1e6 + 1e-3)
+
+
 def _cdeg(yaw_rad: float) -> int:
     return int(round(math.degrees(yaw_rad) * 100.0)) % 36000
 
@@ -239,20 +248,20 @@ class MessageFactory:
         r, p, y = s.euler_ned
         w = s.rates_frd
         return mavlink.MAVLink_attitude_message(
-            time_boot_ms=int(s.t_s * 1000), roll=r, pitch=p, yaw=y,
+            time_boot_ms=_ms(s.t_s), roll=r, pitch=p, yaw=y,
             rollspeed=w[0], pitchspeed=w[1], yawspeed=w[2])
 
     def attitude_quaternion(self, s: Snapshot):
         q = s.q_frd2ned
         w = s.rates_frd
         return mavlink.MAVLink_attitude_quaternion_message(
-            time_boot_ms=int(s.t_s * 1000), q1=q[0], q2=q[1], q3=q[2], q4=q[3],
+            time_boot_ms=_ms(s.t_s), q1=q[0], q2=q[1], q3=q[2], q4=q[3],
             rollspeed=w[0], pitchspeed=w[1], yawspeed=w[2], repr_offset_q=[0.0, 0.0, 0.0, 0.0])
 
     def local_position_ned(self, s: Snapshot):
         p, v = s.pos_ned_local, s.vel_ned
         return mavlink.MAVLink_local_position_ned_message(
-            time_boot_ms=int(s.t_s * 1000), x=p[0], y=p[1], z=p[2], vx=v[0], vy=v[1], vz=v[2])
+            time_boot_ms=_ms(s.t_s), x=p[0], y=p[1], z=p[2], vx=v[0], vy=v[1], vz=v[2])
 
     def global_position_int(self, s: Snapshot):
         if not self.v.commander.booted(s.t_s):
@@ -261,7 +270,7 @@ class MessageFactory:
         v = s.vel_ned
         rel = s.pos_enu[2] - self.v.commander.home_enu_m[2]
         return mavlink.MAVLink_global_position_int_message(
-            time_boot_ms=int(s.t_s * 1000), lat=_i32(lat * 1e7), lon=_i32(lon * 1e7),
+            time_boot_ms=_ms(s.t_s), lat=_i32(lat * 1e7), lon=_i32(lon * 1e7),
             alt=_i32(alt * 1000), relative_alt=_i32(rel * 1000),
             vx=_i32(v[0] * 100), vy=_i32(v[1] * 100), vz=_i32(v[2] * 100),
             hdg=_cdeg(s.euler_ned[2]))
@@ -272,7 +281,7 @@ class MessageFactory:
         lat, lon, alt = s.geodetic
         v = s.vel_ned
         return mavlink.MAVLink_gps_raw_int_message(
-            time_usec=int(s.t_s * 1e6), fix_type=3, lat=_i32(lat * 1e7), lon=_i32(lon * 1e7),
+            time_usec=_us(s.t_s), fix_type=3, lat=_i32(lat * 1e7), lon=_i32(lon * 1e7),
             alt=_i32(alt * 1000), eph=70, epv=110, vel=min(65535, int(math.hypot(v[0], v[1]) * 100)),
             cog=int(math.degrees(math.atan2(v[1], v[0])) * 100) % 36000, satellites_visible=10,
             alt_ellipsoid=_i32(alt * 1000), h_acc=900, v_acc=1780, vel_acc=400, hdg_acc=0, yaw=0)
@@ -283,7 +292,7 @@ class MessageFactory:
         alt = self.v.origin.alt_amsl_m + s.pos_enu[2]
         pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
         return mavlink.MAVLink_highres_imu_message(
-            time_usec=int(s.t_s * 1e6), xacc=a[0], yacc=a[1], zacc=a[2],
+            time_usec=_us(s.t_s), xacc=a[0], yacc=a[1], zacc=a[2],
             xgyro=w[0], ygyro=w[1], zgyro=w[2], xmag=0.0, ymag=0.0, zmag=0.0,
             abs_pressure=pressure_hpa, diff_pressure=0.0, pressure_alt=alt, temperature=15.0,
             fields_updated=0x1A3F, id=0)
@@ -292,7 +301,7 @@ class MessageFactory:
         c = self.v.commander
         amsl = self.v.origin.alt_amsl_m + s.pos_enu[2]
         return mavlink.MAVLink_altitude_message(
-            time_usec=int(s.t_s * 1e6), altitude_monotonic=amsl, altitude_amsl=amsl,
+            time_usec=_us(s.t_s), altitude_monotonic=amsl, altitude_amsl=amsl,
             altitude_local=-s.pos_ned_local[2], altitude_relative=s.pos_enu[2] - c.home_enu_m[2],
             altitude_terrain=math.nan, bottom_clearance=s.pos_enu[2] - c.ground_z_m)
 
@@ -312,12 +321,12 @@ class MessageFactory:
             q = frames.q_flu2enu_to_q_frd2ned(frames.euler_zyx_to_quat(*c.att_sp_euler_enu))
         r = c.rates_sp_frd
         return mavlink.MAVLink_attitude_target_message(
-            time_boot_ms=int(c.att_sp_t_s * 1000), type_mask=0, q=[float(x) for x in q],
+            time_boot_ms=_ms(c.att_sp_t_s), type_mask=0, q=[float(x) for x in q],
             body_roll_rate=r[0], body_pitch_rate=r[1], body_yaw_rate=r[2],
             thrust=float(c.att_sp_thrust_norm))
 
     def timesync(self, s: Snapshot):
-        return mavlink.MAVLink_timesync_message(tc1=0, ts1=int(s.t_s * 1e9))
+        return mavlink.MAVLink_timesync_message(tc1=0, ts1=_us(s.t_s) * 1000)
 
     def battery_status(self, s: Snapshot):
         return mavlink.MAVLink_battery_status_message(
@@ -337,7 +346,7 @@ class MessageFactory:
         return mavlink.MAVLink_home_position_message(
             latitude=_i32(lat * 1e7), longitude=_i32(lon * 1e7), altitude=_i32(alt * 1000),
             x=local[0], y=local[1], z=local[2], q=[1.0, 0.0, 0.0, 0.0],
-            approach_x=0.0, approach_y=0.0, approach_z=0.0, time_usec=int(s.t_s * 1e6))
+            approach_x=0.0, approach_y=0.0, approach_z=0.0, time_usec=_us(s.t_s))
 
     def autopilot_version(self, s: Snapshot):
         return mavlink.MAVLink_autopilot_version_message(

@@ -81,6 +81,7 @@ class OffboardSetpoint:
     body_rates_flu_rad_s: tuple[float, float, float]
     thrust_norm: float
     thrust_n: float
+    stamp_ms: int = 0              # the sender's time_boot_ms (lockstep: the period it answers)
 
 
 @dataclass(slots=True)

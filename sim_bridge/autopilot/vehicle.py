@@ -154,7 +154,8 @@ class EmulatedVehicle:
                     target_component=msg.get_srcComponent()))
         elif mid == mavlink.MAVLINK_MSG_ID_TIMESYNC:
             if msg.tc1 == 0:
-                link.outbox.append(mavlink.MAVLink_timesync_message(tc1=int(t_s * 1e9), ts1=msg.ts1))
+                link.outbox.append(mavlink.MAVLink_timesync_message(tc1=int(t_s * 1e6 + 1e-3) * 1000,
+                                                                   ts1=msg.ts1))
         else:
             self.stats["rx_ignored_" + msg.get_type()] += 1
 
