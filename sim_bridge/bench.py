@@ -80,10 +80,11 @@ def run_client(remote_base: int, local_base: int, n: int, duration_s: float, per
         s.close()
 
 
-def _measure(n: int, lockstep: bool, sim_s: float, warmup_s: float = 1.0) -> tuple[float, SimBridge]:
+def _measure(n: int, lockstep: bool, sim_s: float, warmup_s: float = 1.0,
+             speed: float = math.inf) -> tuple[float, SimBridge]:
     local = free_udp_port_block(n)
     remote = free_udp_port_block(n, start=local + n + 13)
-    cfg = BridgeConfig(n_vehicles=n, speed=math.inf, lockstep=lockstep, local_base_port=local,
+    cfg = BridgeConfig(n_vehicles=n, speed=speed, lockstep=lockstep, local_base_port=local,
                        remote_base_port=remote, gcs_remote_port=None, boot_ready_s=0.5)
     bridge = SimBridge(cfg)
     bridge.open()
@@ -143,8 +144,11 @@ def bench(sim_s: float = 10.0, max_vehicles: int = 200, out=print) -> dict:
         else:
             hi = mid
     out(f"  vehicles sustained in real time: {lo}")
+    paced, bp = _measure(lo, False, 5.0, warmup_s=0.5, speed=1.0)
+    out(f"  check, {lo} vehicles paced at 1x: achieved {paced:.3f}x, "
+        f"ticks > 100 ms late: {bp.ticks_behind}")
     return {"speed_factor_3_lockstep": factor3, "speed_factor_3_free": factor3_free,
-            "realtime_vehicles": lo, "factors": results}
+            "realtime_vehicles": lo, "factors": results, "paced_check": paced}
 
 
 def main(argv: list[str] | None = None) -> int:
