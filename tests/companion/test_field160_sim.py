@@ -43,8 +43,9 @@ def test_that_field160_meets_every_requirement_of_the_issue(field160):
     assert min(metrics.min_obstacle_clearance_m.values()) >= 0.3
     assert metrics.min_separation_m >= 0.7
     assert metrics.leader_tracking_rms_m < 0.08
-    for vid, axes in metrics.formation.items():
-        for ax, stats in axes.items():
+    assert set(metrics.follower_ids) == {"uav2", "uav3"}
+    for vid in metrics.follower_ids:          # the leader is judged by its tracking error
+        for ax, stats in metrics.formation[vid].items():
             assert stats.rms_m < 0.05, (vid, ax, stats)
 
 

@@ -39,8 +39,8 @@ def test_that_field160_flies_through_mavlink_and_agrees_with_the_in_process_run(
     assert not failed, failed
     m = summary["metrics"]
     assert m["coverage_fraction"] >= 0.99
-    for vid, axes in m["formation"].items():
-        for ax, stats in axes.items():
+    for vid in ("uav2", "uav3"):              # the leader is judged by its tracking error
+        for ax, stats in m["formation"][vid].items():
             assert stats["rms_m"] < 0.10, (vid, ax, stats)
     tlogs = sorted(out.glob("mavlink-*.tlog"))
     assert tlogs and all(p.stat().st_size > 10000 for p in tlogs)
