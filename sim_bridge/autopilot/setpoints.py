@@ -53,6 +53,15 @@ _THRUST_BODY = struct.Struct("<3f")
 _THRUST_BODY_OFFSET = 39   # bytes: the base payload of SET_ATTITUDE_TARGET; extension follows
 
 
+def raw_payload(msg) -> bytes:
+    """The payload bytes as received (pymavlink's ``get_payload`` is offset for MAVLink 2)."""
+    buf = bytes(msg.get_msgbuf() or b"")
+    if not buf:
+        return b""
+    header = 10 if buf[0] == 0xFD else 6
+    return buf[header:header + buf[1]]
+
+
 def thrust_body_from_payload(payload: bytes) -> tuple[float, float, float]:
     """The MAVLink 2 extension ``thrust_body`` (pymavlink's common dialect does not decode it).
 
@@ -82,7 +91,7 @@ def decode_set_attitude_target(msg, t_s: float, mass_kg: float, gravity_m_s2: fl
 
     # Thrust (normalised, z-up collective).
     if attitude and mask & AttitudeTargetMask.THRUST_BODY_SET:
-        tb = thrust_body_from_payload(msg.get_payload())
+        tb = thrust_body_from_payload(raw_payload(msg))
         if not all(math.isfinite(v) for v in tb):
             raise SetpointRejected("nan", "thrust_body")
         thrust_norm = -tb[2]

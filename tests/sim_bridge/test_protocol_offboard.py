@@ -129,9 +129,11 @@ def test_that_stream_loss_triggers_rtl_failsafe_and_disarm_returns_to_offboard()
         c.stop_stream()
         t_last = c.sim_time_s()
         txt = c.recv("STATUSTEXT", 10, lambda m: m.text == "Failsafe activated\t")
+        rtl = c.recv("STATUSTEXT", 5, lambda m: m.text.startswith("RTL: start return at"))
         t_fs = c.sim_time_s()
         assert txt.severity == mavlink.MAV_SEVERITY_CRITICAL
         assert 0.8 <= t_fs - t_last <= 1.4                       # COM_OF_LOSS_T = 1 s
+        assert rtl.chunk_seq == 0
         hb = c.wait_heartbeat(5, lambda m: m.custom_mode == RTL)
         assert (hb.base_mode, hb.system_status) == (0x9D, mavlink.MAV_STATE_CRITICAL)
         # While armed, Offboard cannot be re-entered without the stream.

@@ -115,3 +115,34 @@ def test_that_each_vehicle_has_its_own_local_origin_and_a_shared_global_frame():
             assert (home.latitude, home.longitude) == (gpi.lat, gpi.lon)
             # only its own sysid on its port
             assert {m.get_srcSystem() for m in c.collect(0.2)} == {i + 1}
+
+
+def test_that_the_gcs_link_carries_every_vehicle_and_its_statustexts():
+    from _sb_client import Client
+    from sim_bridge.config import free_udp_port_block
+    gcs_port = free_udp_port_block(1)
+    gcs = Client(gcs_port)
+    try:
+        with running_bridge(n_vehicles=2, gcs_remote_port=gcs_port, gcs_local_base_port=0) as (bridge, (c0, c1)):
+            c0.wait_ready()
+            msgs = gcs.collect(1.5)
+            assert {m.get_srcSystem() for m in msgs if m.get_type() == "HEARTBEAT"} == {1, 2}
+            rates = _rates_by_sim_time([m for m in msgs if m.get_srcSystem() == 1])
+            assert rates["ATTITUDE"] == pytest.approx(15.0, rel=0.2)   # PX4 "normal" mode rate
+            assert c0.command_result(400, 1) == 0
+            txt = gcs.recv("STATUSTEXT", 5, lambda m: m.get_srcSystem() == 1)
+            assert txt.text == "Armed by external command\t"
+    finally:
+        gcs.close()
+
+
+def test_that_a_bridge_can_be_stopped_and_its_ports_reused():
+    with running_bridge() as (bridge, (c,)):
+        ports = bridge.ports()[0]
+    from sim_bridge.bridge import SimBridge
+    from sim_bridge.config import BridgeConfig
+    again = SimBridge(BridgeConfig(local_base_port=ports["offboard_local"],
+                                   remote_base_port=ports["offboard_remote"], gcs_remote_port=None))
+    again.start()
+    again.stop()
+    assert again.error is None
