@@ -164,5 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+run_bench = bench      # name used by ``companion bench``
+
 if __name__ == "__main__":
     sys.exit(main())
