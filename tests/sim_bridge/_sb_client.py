@@ -7,6 +7,7 @@ The client is deliberately independent of the project's own transport code: plai
 from __future__ import annotations
 
 import math
+import socket
 import threading
 import time
 from contextlib import contextmanager
@@ -59,6 +60,9 @@ class Client:
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
                                                source_component=190, robust_parsing=True)
         self.mav = self.conn.mav
+        # Tests sometimes stop reading for a while; a small kernel buffer would then drop the
+        # very ACK they wait for next.
+        self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         self._stream_stop = threading.Event()
         self._stream_thread: threading.Thread | None = None
         self.setpoint = None

@@ -129,6 +129,7 @@ def test_that_the_gcs_link_carries_every_vehicle_and_its_statustexts():
             assert {m.get_srcSystem() for m in msgs if m.get_type() == "HEARTBEAT"} == {1, 2}
             rates = _rates_by_sim_time([m for m in msgs if m.get_srcSystem() == 1])
             assert rates["ATTITUDE"] == pytest.approx(15.0, rel=0.2)   # PX4 "normal" mode rate
+            c0.collect(0.3)                      # catch up with what queued meanwhile
             assert c0.command_result(400, 1) == 0
             txt = gcs.recv("STATUSTEXT", 5, lambda m: m.get_srcSystem() == 1)
             assert txt.text == "Armed by external command\t"
