@@ -1,0 +1,51 @@
+"""``python -m sim_bridge`` as a user runs it (subprocess), and a bench smoke check."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from _sb_client import Client
+from sim_bridge.config import free_udp_port_block
+
+ROOT = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.timeout(60)
+
+
+def test_that_the_cli_serves_a_mission_on_the_requested_ports_and_reports_stats():
+    local = free_udp_port_block(3)
+    remote = free_udp_port_block(3, start=local + 20)
+    client = Client(remote + 2, sysid=3)
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "sim_bridge", "--mission", str(ROOT / "missions" / "field160.yaml"),
+             "--speed", "4", "--duration", "6", "--base-port", str(local), "--remote-base-port",
+             str(remote), "--gcs-port", "0", "--stats"],
+            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        hb = client.wait_heartbeat(20)
+        assert hb.get_srcSystem() == 3 and hb.autopilot == 12
+        assert client.command_result(512, 148) == 0
+        out, err = proc.communicate(timeout=30)
+    finally:
+        client.close()
+    assert proc.returncode == 0, err
+    assert f"vehicle 2: sysid 3, binds {local + 2}" in out
+    assert "simulated 6.0 s" in out
+    assert '"cmd_512_result_0": 1' in out
+
+
+def test_that_the_cli_rejects_a_bad_configuration_with_a_message():
+    proc = subprocess.run([sys.executable, "-m", "sim_bridge", "--vehicles", "0", "--duration", "1"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 2 and "n_vehicles" in proc.stderr
+
+
+def test_that_the_bench_closed_loop_runs_well_above_real_time():
+    from sim_bridge.bench import _measure
+    factor, bridge = _measure(3, True, 2.0, warmup_s=0.5)
+    assert bridge.lockstep_timeouts == 0
+    assert bridge.stats()["sysid3"]["setpoints_accepted"] >= 200      # ~100 Hz of vehicle time
+    assert factor > 4.0          # ~20x on an idle 2-core machine; loose for a loaded CI host
