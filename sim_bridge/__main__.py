@@ -2,7 +2,7 @@
 
 Examples::
 
-    python -m sim_bridge --vehicles 3                  # PX4 SITL ports: clients udpin:0.0.0.0:14540+i
+    python -m sim_bridge --vehicles 3          # PX4 SITL ports: clients udpin:0.0.0.0:14540+i
     python -m sim_bridge --vehicles 3 --speed 10 --lockstep
     python -m sim_bridge --mission missions/field160.yaml --speed 5
     python -m sim_bridge --bench
@@ -29,15 +29,18 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=1.0,
                    help="simulated seconds per wall second (0 or inf: as fast as possible)")
     p.add_argument("--lockstep", action="store_true",
-                   help="advance each control period only when every streaming vehicle's setpoint arrived")
+                   help="advance each control period only when every streaming vehicle's "
+                        "setpoint arrived")
     p.add_argument("--lockstep-period", type=float, default=0.01, metavar="S")
     p.add_argument("--lockstep-timeout", type=float, default=0.25, metavar="S", help="wall seconds")
-    p.add_argument("--base-port", type=int, default=14580, help="vehicle i binds BASE+i (PX4: 14580)")
+    p.add_argument("--base-port", type=int, default=14580,
+                   help="vehicle i binds BASE+i (PX4: 14580)")
     p.add_argument("--remote-base-port", type=int, default=None,
                    help="vehicle i sends to REMOTE+i (PX4: 14540; clients bind it)")
     p.add_argument("--remote-host", default="127.0.0.1")
     p.add_argument("--gcs-port", type=int, default=14550, help="GCS link target port; 0 disables")
-    p.add_argument("--gcs-base-port", type=int, default=18570, help="GCS link local port base (PX4: 18570)")
+    p.add_argument("--gcs-base-port", type=int, default=18570,
+                   help="GCS link local port base (PX4: 18570)")
     p.add_argument("--sysid-base", type=int, default=None)
     p.add_argument("--home", type=float, nargs=3, metavar=("LAT", "LON", "ALT"), default=None)
     p.add_argument("--inner-loop", choices=("aiftsmc", "px4_pid"), default=None)
@@ -46,10 +49,13 @@ def _parser() -> argparse.ArgumentParser:
                    help="simulated seconds until preflight checks pass (PX4 SITL: ~3 s)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="PX4 parameter override for every vehicle (repeatable)")
-    p.add_argument("--mission", default=None, help="mission YAML: vehicles, start points, wind, home")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S simulated s")
+    p.add_argument("--mission", default=None,
+                   help="mission YAML: vehicles, start points, wind, home")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after S simulated seconds")
     p.add_argument("--stats", action="store_true", help="print rx/tx counters on exit")
-    p.add_argument("--bench", action="store_true", help="measure speed factor and real-time capacity")
+    p.add_argument("--bench", action="store_true",
+                   help="measure speed factor and real-time capacity")
     p.add_argument("-v", "--verbose", action="store_true")
     return p
 

@@ -44,7 +44,8 @@ def _attitude_stamps_ms(datagram: bytes):
         i += 12 + length + (13 if datagram[i + 2] & 1 else 0)
 
 
-def run_client(remote_base: int, local_base: int, n: int, duration_s: float, period_ms: int = 10) -> None:
+def run_client(remote_base: int, local_base: int, n: int, duration_s: float,
+               period_ms: int = 10) -> None:
     """Client loop (runs in its own process): answer each vehicle's clock with setpoints."""
     import selectors
     sel = selectors.DefaultSelector()

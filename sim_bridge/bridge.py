@@ -55,8 +55,8 @@ class SimBridge:
         self.vehicle_params = vehicle_params or config.vehicle_params or QuadrotorParams()
         cfg = config
         wind_cfg = dict(cfg.wind) if cfg.wind else None
-        if wind_cfg and wind_cfg.get("model") in ("gusts", "dryden_like") and "seed" not in wind_cfg:
-            wind_cfg["seed"] = cfg.seed
+        if wind_cfg and wind_cfg.get("model") in ("gusts", "dryden_like"):
+            wind_cfg.setdefault("seed", cfg.seed)
         starts = np.array(cfg.start_positions(), dtype=float)
         yaws = np.array(cfg.start_yaws(), dtype=float)
         origins = np.array(cfg.local_origins(), dtype=float)
@@ -78,7 +78,8 @@ class SimBridge:
                 eps.append(UdpEndpoint(f"vehicle{i}/gcs", local, cfg.remote_host,
                                        cfg.gcs_remote_port, sysid, bind_host=cfg.bind_host))
             v = EmulatedVehicle(i, sysid, self.vehicle_params.mass_kg,
-                                self.vehicle_params.gravity_m_s2, starts[i], origins[i], float(yaws[i]),
+                                self.vehicle_params.gravity_m_s2, starts[i], origins[i],
+                                float(yaws[i]),
                                 self.origin, cfg.boot_ready_s, links, cfg.params,
                                 uid=int(rng.integers(1, 2**63 - 1)))
             self.vehicles.append(v)
@@ -161,7 +162,8 @@ class SimBridge:
 
     # --- main loop --------------------------------------------------------------------------
 
-    def run(self, duration_s: float | None = None, stop_event: threading.Event | None = None) -> None:
+    def run(self, duration_s: float | None = None,
+            stop_event: threading.Event | None = None) -> None:
         """Run the loop in the calling thread until ``duration_s`` of simulated time passed or
         ``stop_event`` is set."""
         self.open()
@@ -213,7 +215,7 @@ class SimBridge:
                     got = True
                     try:
                         v.handle(msg, link)
-                    except Exception:                   # noqa: BLE001 - bad input never kills the loop
+                    except Exception:                   # noqa: BLE001 - never kills the loop
                         v.stats["rx_handler_error"] += 1
                         log.exception("handler error on %s", ep.name)
             if got:

@@ -19,7 +19,8 @@ def bridge_kwargs_from_mission(path: str | Path) -> dict:
     vehicles = m.vehicles
     sysids = [v.mavlink.system_id for v in vehicles]
     if sysids != list(range(sysids[0], sysids[0] + len(sysids))):
-        raise ValueError(f"vehicles.*.mavlink.system_id: sim_bridge needs consecutive ids (got {sysids})")
+        raise ValueError("vehicles.*.mavlink.system_id: sim_bridge needs consecutive ids "
+                         f"(got {sysids})")
     kw: dict = {
         "n_vehicles": len(vehicles),
         "sysid_base": sysids[0],
@@ -45,7 +46,8 @@ def bridge_kwargs_from_mission(path: str | Path) -> dict:
                 raise ValueError(f"vehicles.{v.id}.mavlink.url: no port in {url!r}") from None
     if ports and len(ports) == len(vehicles):
         if ports != list(range(ports[0], ports[0] + len(ports))):
-            raise ValueError(f"vehicles.*.mavlink.url: sim_bridge needs consecutive ports (got {ports})")
+            raise ValueError("vehicles.*.mavlink.url: sim_bridge needs consecutive ports "
+                             f"(got {ports})")
         kw["remote_base_port"] = ports[0]
     if m.autopilot.hover_thrust is not None:
         kw["params"] = {"MPC_THR_HOVER": m.autopilot.hover_thrust}

@@ -143,7 +143,8 @@ class Commander:
             return LandedState.ON_GROUND
         if self.nav is NavState.TAKEOFF:
             return LandedState.TAKEOFF
-        if self.nav is NavState.LAND or (self.nav is NavState.RTL and self._rtl_phase is _RtlPhase.LAND):
+        rtl_landing = self.nav is NavState.RTL and self._rtl_phase is _RtlPhase.LAND
+        if self.nav is NavState.LAND or rtl_landing:
             return LandedState.LANDING
         return LandedState.IN_AIR
 
@@ -195,7 +196,8 @@ class Commander:
         self.terminated = True
         return MavResult.ACCEPTED
 
-    def set_mode(self, t_s: float, nav: NavState, kin: VehicleKinematics, force: bool = False) -> MavResult:
+    def set_mode(self, t_s: float, nav: NavState, kin: VehicleKinematics,
+                 force: bool = False) -> MavResult:
         """User mode change (DO_SET_MODE / SET_MODE / NAV_* commands)."""
         if self.armed and not force and not self.can_run(nav, t_s):
             return MavResult.TEMPORARILY_REJECTED
@@ -377,7 +379,8 @@ class Commander:
         self.att_sp_t_s = t_s
         self.att_sp_euler_enu = euler
         self.att_sp_q_frd2ned = None
-        self.att_sp_thrust_norm = thrust_n * self.params.f("MPC_THR_HOVER") / (self.mass_kg * self.g)
+        weight = self.mass_kg * self.g
+        self.att_sp_thrust_norm = thrust_n * self.params.f("MPC_THR_HOVER") / weight
 
     def _track(self, t_s: float, kin: VehicleKinematics, pos_ref, vel_ff) -> PlantCommand:
         gains = self._gains
@@ -388,7 +391,7 @@ class Commander:
 
     def _land_speed(self, agl: float) -> float:
         slow = self.params.f("MPC_LAND_SPEED")
-        fast = max(slow, self.params.f("MPC_Z_VEL_MAX_DN")) if "MPC_Z_VEL_MAX_DN" in self.params else slow
+        fast = max(slow, self.params.f("MPC_Z_VEL_MAX_DN"))
         alt1, alt2 = self.params.f("MPC_LAND_ALT1"), self.params.f("MPC_LAND_ALT2")
         if agl >= alt1:
             return fast
@@ -416,7 +419,8 @@ class Commander:
                 self.nav = self.intended = self.nav_after_disarm = NavState.HOLD
                 return self._track(t_s, kin, target, (0.0, 0.0, 0.0))
             ff = speed if self._takeoff_ref_z < target[2] else 0.0
-            return self._track(t_s, kin, (target[0], target[1], self._takeoff_ref_z), (0.0, 0.0, ff))
+            ref = (target[0], target[1], self._takeoff_ref_z)
+            return self._track(t_s, kin, ref, (0.0, 0.0, ff))
         if nav is NavState.HOLD:
             if self._hold_pos is None:
                 if self.landed:
@@ -428,7 +432,8 @@ class Commander:
             if self._rtl_phase is _RtlPhase.CLIMB:
                 if float(pos[2]) >= self._rtl_alt_z - 0.5:
                     self._rtl_phase = _RtlPhase.RETURN
-                return self._track(t_s, kin, (float(pos[0]), float(pos[1]), self._rtl_alt_z), (0.0, 0.0, 0.0))
+                ref = (float(pos[0]), float(pos[1]), self._rtl_alt_z)
+                return self._track(t_s, kin, ref, (0.0, 0.0, 0.0))
             if self._rtl_phase is _RtlPhase.RETURN:
                 if math.hypot(pos[0] - home[0], pos[1] - home[1]) < 1.0 and \
                         math.hypot(kin.vel_enu_m_s[0], kin.vel_enu_m_s[1]) < 0.5:

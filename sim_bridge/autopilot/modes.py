@@ -163,5 +163,6 @@ def base_mode(flags: ControlFlags, armed: bool) -> int:
     if flags.attitude:
         bm |= BaseModeFlag.STABILIZE_ENABLED
     if flags.auto:
-        bm |= BaseModeFlag.AUTO_ENABLED | BaseModeFlag.STABILIZE_ENABLED | BaseModeFlag.GUIDED_ENABLED
+        bm |= (BaseModeFlag.AUTO_ENABLED | BaseModeFlag.STABILIZE_ENABLED
+               | BaseModeFlag.GUIDED_ENABLED)
     return int(bm)

@@ -116,7 +116,8 @@ class ParamStore:
         """
         crc = 0
         for p in self._by_index:
-            crc = zlib.crc32(p.name.encode() + struct.pack("<f", encode_bytewise(p.value, p.param_type)), crc)
+            raw = struct.pack("<f", encode_bytewise(p.value, p.param_type))
+            crc = zlib.crc32(p.name.encode() + raw, crc)
         return crc
 
 

@@ -231,7 +231,8 @@ class MessageFactory:
             if not c.arming_denials(s.t_s):
                 health |= PREARM_CHECK
         else:
-            present, enabled, health = SENSORS_PRESENT_BOOT, SENSORS_ENABLED_BOOT, SENSORS_HEALTH_BOOT
+            present, enabled = SENSORS_PRESENT_BOOT, SENSORS_ENABLED_BOOT
+            health = SENSORS_HEALTH_BOOT
         return mavlink.MAVLink_sys_status_message(
             onboard_control_sensors_present=present, onboard_control_sensors_enabled=enabled,
             onboard_control_sensors_health=health, load=60, voltage_battery=16200,
@@ -282,7 +283,8 @@ class MessageFactory:
         v = s.vel_ned
         return mavlink.MAVLink_gps_raw_int_message(
             time_usec=_us(s.t_s), fix_type=3, lat=_i32(lat * 1e7), lon=_i32(lon * 1e7),
-            alt=_i32(alt * 1000), eph=70, epv=110, vel=min(65535, int(math.hypot(v[0], v[1]) * 100)),
+            alt=_i32(alt * 1000), eph=70, epv=110,
+            vel=min(65535, int(math.hypot(v[0], v[1]) * 100)),
             cog=int(math.degrees(math.atan2(v[1], v[0])) * 100) % 36000, satellites_visible=10,
             alt_ellipsoid=_i32(alt * 1000), h_acc=900, v_acc=1780, vel_acc=400, hdg_acc=0, yaw=0)
 

@@ -138,7 +138,8 @@ class EmulatedVehicle:
                 self.stats["rx_wrong_target"] += 1
                 return
             marks = [len(lk.outbox) for lk in self.links]
-            reply = commands.set_mode_from_message(self, int(msg.custom_mode), int(msg.base_mode), t_s)
+            reply = commands.set_mode_from_message(self, int(msg.custom_mode),
+                                                   int(msg.base_mode), t_s)
             self._reply(link, msg, commands.CMD_DO_SET_MODE, reply, marks)
         elif mid == mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
             self._on_param_read(msg, link)
@@ -154,8 +155,8 @@ class EmulatedVehicle:
                     target_component=msg.get_srcComponent()))
         elif mid == mavlink.MAVLINK_MSG_ID_TIMESYNC:
             if msg.tc1 == 0:
-                link.outbox.append(mavlink.MAVLink_timesync_message(tc1=int(t_s * 1e6 + 1e-3) * 1000,
-                                                                   ts1=msg.ts1))
+                tc1 = int(t_s * 1e6 + 1e-3) * 1000
+                link.outbox.append(mavlink.MAVLink_timesync_message(tc1=tc1, ts1=msg.ts1))
         else:
             self.stats["rx_ignored_" + msg.get_type()] += 1
 
@@ -214,7 +215,7 @@ class EmulatedVehicle:
             return
         name = _param_name(msg.param_id)
         if msg.param_index < 0 and name == HASH_CHECK_NAME:
-            link.outbox.append(mavlink.MAVLink_param_value_message(**hash_check_fields(self.params)))
+            link.outbox.append(self._hash_msg())
             return
         p = self.params.lookup(name=name) if msg.param_index < 0 else \
             self.params.lookup(index=int(msg.param_index))
@@ -226,7 +227,10 @@ class EmulatedVehicle:
     def _on_param_list(self, link: VehicleLink) -> None:
         link.param_queue.clear()
         link.param_queue.extend(self._param_msg(p) for p in self.params.all())
-        link.param_queue.append(mavlink.MAVLink_param_value_message(**hash_check_fields(self.params)))
+        link.param_queue.append(self._hash_msg())
+
+    def _hash_msg(self):
+        return mavlink.MAVLink_param_value_message(**hash_check_fields(self.params))
 
     def _on_param_set(self, msg) -> None:
         if not self._for_us(msg):
