@@ -165,3 +165,13 @@ def test_that_an_armed_vehicle_that_never_takes_off_disarms_after_com_disarm_prf
         c.recv("STATUSTEXT", 20, lambda m: m.text.startswith("Disarmed by auto preflight"))
         # COM_SPOOLUP_TIME (1 s) + COM_DISARM_PRFLT (10 s)
         assert 10.8 <= c.sim_time_s() - t_arm <= 11.4
+
+
+def test_that_takeoff_also_flies_with_the_px4_style_pid_inner_loop():
+    with running_bridge(speed=10.0, inner_loop="px4_pid") as (bridge, (c,)):
+        c.wait_ready()
+        assert c.command_result(400, 1) == 0
+        assert c.command_result(22, *[NAN] * 7) == 0
+        c.recv("GLOBAL_POSITION_INT", 20, lambda m: abs(m.relative_alt - 2500) < 100)
+        att = c.recv("ATTITUDE")
+        assert abs(att.roll) < 0.05 and abs(att.pitch) < 0.05
