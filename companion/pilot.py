@@ -19,14 +19,131 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from companion.formation.agent import (
     AgentReference, AgentState, AttitudeThrustCommand, FormationAgent, NeighbourMessage,
+    StaleMessageError,
 )
 from companion.formation.graph import FormationGraph
-from companion.guidance.apf import ApfShaper, ShapedReference, ShaperState
+from companion.formation.position import (
+    LAW_N_OUT, OUT_E, OUT_EDOT, OUT_F, OUT_GAINS, OUT_MSG_ACC, OUT_PITCH, OUT_ROLL, OUT_S,
+    OUT_SAT, OUT_THRUST, OUT_TRACK, OUT_YAW, TERM_COLS, PositionSmcMemory, agent_law_kernel,
+)
+from companion.guidance.apf import ApfShaper, ShapedReference, ShaperState, _shaper_kernel
 from companion.mission.schema import Mission
 from companion.plan import FlightPlan, build_flight_plan, apf_params_for, position_params_for
+
+
+# Row layout of `FormationPilot.step_rows` (one row per vehicle, in vehicle_ids order):
+# the shaped reference, then the agent law's output (`companion.formation.position.OUT_*`).
+ROW_REF_POS, ROW_REF_VEL, ROW_REF_ACC = slice(0, 3), slice(3, 6), slice(6, 9)
+ROW_DELTA_POS, ROW_DELTA_VEL, ROW_DELTA_ACC = slice(9, 12), slice(12, 15), slice(15, 18)
+ROW_CLEARANCE = 18
+ROW_LAW = 19
+ROW_ACC_CMD = slice(ROW_LAW + OUT_F, ROW_LAW + OUT_F + 3)
+ROW_THRUST = ROW_LAW + OUT_THRUST
+ROW_EULER_D = slice(ROW_LAW + OUT_ROLL, ROW_LAW + OUT_YAW + 1)
+ROW_SATURATED = ROW_LAW + OUT_SAT
+ROW_S = slice(ROW_LAW + OUT_S, ROW_LAW + OUT_S + 3)
+ROW_GAINS = slice(ROW_LAW + OUT_GAINS, ROW_LAW + OUT_GAINS + 6)  # k1_x, k2_x, k1_y, ...
+ROW_FORM_ERR = slice(ROW_LAW + OUT_E, ROW_LAW + OUT_E + 3)
+ROW_FORM_ERR_RATE = slice(ROW_LAW + OUT_EDOT, ROW_LAW + OUT_EDOT + 3)
+ROW_TRACK_ERR = slice(ROW_LAW + OUT_TRACK, ROW_LAW + OUT_TRACK + 3)
+ROW_MSG_ACC = slice(ROW_LAW + OUT_MSG_ACC, ROW_LAW + OUT_MSG_ACC + 3)
+ROW_COLS = ROW_LAW + LAW_N_OUT
+
+# message row: t_s, pos (3), vel (3), acc (3), offset (3), offset_vel (3), offset_acc (3)
+_MSG_COLS = 19
+_ERR_TIME, _ERR_STALE, _ERR_EQ4 = 1, 2, 3
+
+
+@njit(cache=True)
+def _pilot_tick_kernel(t_s, rows, nominal, order, leader, offsets, yaw_d,
+                       sh_x, sh_t, sh_signs, sh_obs, sh_prm, sh_side,
+                       nb_idx, nb_w, nb_n, extrap, max_age,
+                       law_prm, law_mem, law_last_t, msgs, out, terms, nom, law_out, own_off):
+    """One control tick of every vehicle, in graph order: `FormationPilot.step` on arrays.
+
+    Each vehicle's shaper and agent law get only that vehicle's row of every array and the
+    message rows of its graph neighbours (``nb_idx``).  Returns 0, or ``code * 1_000_000 + i``
+    for vehicle ``i`` (1: time went backwards, 2: stale message, 3: eq. 4 undefined).
+    """
+    for oi in range(order.shape[0]):
+        i = order[oi]
+        dt = t_s - sh_t[i]
+        if not dt >= 0.0:
+            return 1 * 1000000 + i
+        o = out[i]
+        if i == leader:
+            for k in range(9):
+                nom[k] = nominal[k]
+        else:
+            for k in range(3):
+                nom[k] = out[leader, k] + offsets[i, k]
+            for k in range(3, 9):
+                nom[k] = out[leader, k]
+        _shaper_kernel(sh_x[i], sh_signs[i], dt, nom, sh_obs[i], sh_prm[i], sh_side[i, 0],
+                       sh_side[i, 1], law_out)
+        sh_t[i] = t_s
+        for k in range(6):
+            sh_x[i, k] = law_out[k]
+        for k in range(9):
+            o[k] = law_out[10 + k]        # r, r', r''
+            o[9 + k] = law_out[k]         # Delta, Delta', Delta''
+        o[ROW_CLEARANCE] = law_out[9] if sh_obs.shape[1] > 0 else np.inf
+        # agent i: own reference and offsets, neighbour terms from its graph row only
+        if i == leader:
+            for k in range(9):
+                own_off[k] = 0.0
+            terms[0, 0] = 1.0
+            for k in range(9):
+                terms[0, 1 + k] = o[k]
+                terms[0, 10 + k] = 0.0
+            n_terms = 1
+        else:
+            for k in range(3):
+                own_off[k] = offsets[i, k] + o[9 + k]
+            for k in range(3, 9):
+                own_off[k] = o[9 + k]
+            n_terms = nb_n[i]
+            for jj in range(n_terms):
+                j = nb_idx[i, jj]
+                m = msgs[j]
+                if max_age[i] >= 0.0:
+                    age = t_s - m[0]
+                    if not (0.0 <= age <= max_age[i]):
+                        return 2 * 1000000 + i
+                terms[jj, 0] = nb_w[i, jj]
+                for k in range(18):
+                    terms[jj, 1 + k] = m[1 + k]
+                age = t_s - m[0]
+                if age > 0.0 and extrap[i]:
+                    h = 0.5 * age * age
+                    for k in range(3):
+                        terms[jj, 1 + k] = m[1 + k] + m[4 + k] * age + m[7 + k] * h
+                        terms[jj, 4 + k] = m[4 + k] + m[7 + k] * age
+                        terms[jj, 10 + k] = m[10 + k] + m[13 + k] * age + m[16 + k] * h
+                        terms[jj, 13 + k] = m[13 + k] + m[16 + k] * age
+        last = law_last_t[i]
+        dt_s = 0.0 if np.isnan(last) else t_s - last
+        if dt_s < 0.0:
+            return 1 * 1000000 + i
+        if agent_law_kernel(rows[i, 0:3], rows[i, 3:6], own_off, terms, n_terms, o[0:3], yaw_d,
+                            dt_s, law_mem[i], law_prm[i], law_out) != 0:
+            return 3 * 1000000 + i
+        law_last_t[i] = t_s
+        for k in range(LAW_N_OUT):
+            o[ROW_LAW + k] = law_out[k]
+        m = msgs[i]
+        m[0] = t_s
+        for k in range(3):
+            m[1 + k] = rows[i, k]
+            m[4 + k] = rows[i, 3 + k]
+            m[7 + k] = law_out[OUT_MSG_ACC + k]
+        for k in range(9):
+            m[10 + k] = own_off[k]
+    return 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,6 +181,8 @@ class FormationPilot:
         self._shaper_state: dict[str, ShaperState] = {}
         self._messages: dict[str, NeighbourMessage] = {}
         self._listeners = {vid: tuple(self.graph.neighbours(vid)) for vid in self.vehicle_ids}
+        self._fast = None          # arrays of the compiled path (built on first step_rows)
+        self._fast_live = False    # True while the arrays, not the objects, hold the state
 
     def _graph_order(self) -> tuple[str, ...]:
         """Leader first, then followers once all their sources are placed (the graph is
@@ -79,6 +198,7 @@ class FormationPilot:
 
     def reset(self, t_s: float, states: Mapping[str, AgentState]) -> None:
         """Start a flight at ``t_s`` from the given states (zero deflections, fresh laws)."""
+        self._fast_live = False
         for vid in self.vehicle_ids:
             self.agents[vid].reset()
             self._shaper_state[vid] = self.shapers[vid].initial_state(t_s)
@@ -95,6 +215,8 @@ class FormationPilot:
 
     def step(self, t_s: float, states: Mapping[str, AgentState]) -> dict[str, PilotOutput]:
         """One control tick for all vehicles; ``states`` holds every vehicle's telemetry."""
+        if self._fast_live:
+            self.sync()
         p0, v0, a0 = self.plan.nominal(t_s)
         out: dict[str, PilotOutput] = {}
         r0 = None
@@ -120,6 +242,127 @@ class FormationPilot:
             self._messages[vid] = msg
             out[vid] = PilotOutput(cmd, ref, msg)
         return out
+
+    # -- compiled fast path --------------------------------------------------------------------
+    def _build_fast(self) -> dict:
+        ids = self.vehicle_ids
+        index = {vid: i for i, vid in enumerate(ids)}
+        n = len(ids)
+        deg = max(1, max(len(self._listeners[v]) for v in ids))
+        nb_idx = np.full((n, deg), -1, dtype=np.int64)
+        nb_w = np.zeros((n, deg))
+        nb_n = np.zeros(n, dtype=np.int64)
+        extrap = np.zeros(n, dtype=np.bool_)
+        max_age = np.full(n, -1.0)
+        law_prm = []
+        for i, vid in enumerate(ids):
+            agent = self.agents[vid]
+            srcs = self._listeners[vid]
+            nb_n[i] = len(srcs)
+            for jj, src in enumerate(srcs):
+                nb_idx[i, jj] = index[src]
+                nb_w[i, jj] = agent.neighbour_weights[src]
+            extrap[i] = agent.extrapolate_messages
+            if agent.max_message_age_s is not None:
+                max_age[i] = float(agent.max_message_age_s)
+            law_prm.append(agent.params.kernel_array())
+        shapers = [self.shapers[vid] for vid in ids]
+        return dict(
+            order=np.array([index[v] for v in self.order], dtype=np.int64),
+            leader=index[self.leader_id],
+            offsets=np.array([self.offsets_enu_m[v] for v in ids], dtype=np.float64),
+            sh_x=np.zeros((n, 6)), sh_t=np.zeros(n),
+            sh_signs=np.zeros((n, shapers[0].obstacles.shape[0])),
+            sh_obs=np.ascontiguousarray(np.stack([s.obstacles for s in shapers])),
+            sh_prm=np.ascontiguousarray(np.stack([s._prm for s in shapers])),
+            sh_side=np.array([s.side_hint_xy for s in shapers], dtype=np.float64),
+            nb_idx=nb_idx, nb_w=nb_w, nb_n=nb_n, extrap=extrap, max_age=max_age,
+            law_prm=np.ascontiguousarray(np.stack(law_prm)), law_mem=np.zeros((n, 9)),
+            law_last_t=np.full(n, np.nan), msgs=np.zeros((n, _MSG_COLS)),
+            out=np.full((n, ROW_COLS), np.nan), terms=np.zeros((deg, TERM_COLS)),
+            nom=np.zeros(9), nom_in=np.zeros(9), law_out=np.zeros(max(LAW_N_OUT, 19)), own_off=np.zeros(9),
+            index=index)
+
+    def _load_fast(self) -> None:
+        """Objects -> arrays (before the first `step_rows` after `reset` or `step`)."""
+        if self._fast is None:
+            self._fast = self._build_fast()
+        f = self._fast
+        if len(self._shaper_state) != len(self.vehicle_ids):
+            raise RuntimeError("FormationPilot.step_rows before reset()")
+        for i, vid in enumerate(self.vehicle_ids):
+            st = self._shaper_state[vid]
+            f["sh_t"][i] = st.t_s
+            f["sh_x"][i, 0:3] = st.delta_pos_enu_m
+            f["sh_x"][i, 3:6] = st.delta_vel_enu_m_s
+            f["sh_signs"][i] = st.vortex_signs
+            agent = self.agents[vid]
+            mem = agent.memory
+            f["law_mem"][i] = (*mem.integral, *mem.k1_hat, *mem.k2_hat)
+            last = agent.last_update_s
+            f["law_last_t"][i] = math.nan if last is None else last
+            m = self._messages[vid]
+            f["msgs"][i] = (m.t_s, *m.pos_enu_m, *m.vel_enu_m_s, *m.acc_enu_m_s2,
+                            *m.offset_enu_m, *m.offset_vel, *m.offset_acc)
+        self._fast_live = True
+
+    def sync(self) -> None:
+        """Arrays -> objects: after `step_rows`, make ``agents``' memories, the shaper states
+        and the last messages current (`step` does it by itself)."""
+        if not self._fast_live:
+            return
+        f = self._fast
+        for i, vid in enumerate(self.vehicle_ids):
+            x = f["sh_x"][i]
+            self._shaper_state[vid] = ShaperState(float(f["sh_t"][i]), x[0:3].copy(),
+                                                  x[3:6].copy(), f["sh_signs"][i].copy())
+            m = f["law_mem"][i].tolist()
+            last = float(f["law_last_t"][i])
+            self.agents[vid].restore(PositionSmcMemory(tuple(m[0:3]), tuple(m[3:6]),
+                                                       tuple(m[6:9])),
+                                     None if math.isnan(last) else last)
+            r = f["msgs"][i].tolist()
+            self._messages[vid] = NeighbourMessage(vid, r[0], tuple(r[1:4]), tuple(r[4:7]),
+                                                   tuple(r[7:10]), tuple(r[10:13]),
+                                                   tuple(r[13:16]), tuple(r[16:19]))
+        self._fast_live = False
+
+    def step_rows(self, t_s: float, rows: np.ndarray) -> np.ndarray:
+        """`step` for array callers (the in-process sim): the same laws, compiled, one call.
+
+        ``rows``: (N, >= 6) own telemetry per vehicle in ``vehicle_ids`` order, columns
+        pos (3) and vel (3) [ENU] (a `Fleet.states` view works).  Returns an (N, ROW_COLS)
+        array in ``vehicle_ids`` order (layout ``ROW_*``), valid until the next call.  Each
+        agent still sees only its own row and its graph neighbours' messages; the laws'
+        state lives in arrays until `sync` (or `step`) hands it back to the objects.
+        """
+        if not self._fast_live:
+            self._load_fast()
+        f = self._fast
+        p, v, a = self.plan.nominal(t_s)
+        nominal = f["nom_in"]
+        nominal[0:3] = p
+        nominal[3:6] = v
+        nominal[6:9] = a
+        code = _pilot_tick_kernel(
+            float(t_s), rows, nominal, f["order"], f["leader"], f["offsets"], self.yaw_d_rad,
+            f["sh_x"], f["sh_t"], f["sh_signs"], f["sh_obs"], f["sh_prm"], f["sh_side"],
+            f["nb_idx"], f["nb_w"], f["nb_n"], f["extrap"], f["max_age"],
+            f["law_prm"], f["law_mem"], f["law_last_t"], f["msgs"], f["out"], f["terms"],
+            f["nom"], f["law_out"], f["own_off"])
+        if code:
+            self._raise_fast(code, t_s)
+        return f["out"]
+
+    def _raise_fast(self, code: int, t_s: float) -> None:
+        kind, i = divmod(int(code), 1000000)
+        vid = self.vehicle_ids[i]
+        if kind == _ERR_TIME:
+            raise ValueError(f"{vid}: time went backwards (-> {t_s} s)")
+        if kind == _ERR_STALE:
+            raise StaleMessageError(f"{vid}: a neighbour message is outside the age limit "
+                                    f"[0, {self.agents[vid].max_message_age_s}] s", vid)
+        raise ValueError(f"{vid}: eq. (4) needs f_z + g > 0 (upward thrust)")
 
     def hover_command(self, vid: str) -> np.ndarray:
         """Collective thrust [N] that holds vehicle ``vid`` in hover (for lifecycles)."""

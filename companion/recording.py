@@ -6,7 +6,9 @@ import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from numba import njit
 
+from companion import pilot as _pl
 from companion.pilot import PilotOutput
 from companion.report.log import COL, PHASE_CODE, TickLog
 
@@ -33,6 +35,64 @@ _PLANT_COLS = np.array([COL[c] for c in (
 _PHASE = COL["phase"]
 _NAN3 = (math.nan, math.nan, math.nan)
 
+# Pilot-row columns (`FormationPilot.step_rows` layout) copied one-to-one into the log.
+_ROW_SRC, _ROW_DST = (np.array(v, dtype=np.int64) for v in zip(*(
+    [(_pl.ROW_REF_POS.start + k, COL[f"ref_enu_{a}_m"]) for k, a in enumerate("xyz")]
+    + [(_pl.ROW_REF_VEL.start + k, COL[f"ref_vel_enu_{a}_m_s"]) for k, a in enumerate("xyz")]
+    + [(_pl.ROW_ACC_CMD.start + k, COL[f"acc_cmd_enu_{a}_m_s2"]) for k, a in enumerate("xyz")]
+    + [(_pl.ROW_THRUST, COL["thrust_cmd_n"]), (_pl.ROW_SATURATED, COL["thrust_clamped"])]
+    + [(_pl.ROW_EULER_D.start + k, COL[c])
+       for k, c in enumerate(("roll_cmd_rad", "pitch_cmd_rad", "yaw_cmd_rad"))]
+    + [(_pl.ROW_TRACK_ERR.start + k, COL[f"slot_err_{a}_m"]) for k, a in enumerate("xyz")]
+    + [(_pl.ROW_S.start + k, COL[f"s_{a}"]) for k, a in enumerate("xyz")]
+    + [(_pl.ROW_GAINS.start + 2 * k + j, COL[f"k{j + 1}_{a}"])
+       for k, a in enumerate("xyz") for j in (0, 1)])))
+_FORM_SRC = np.array([_pl.ROW_FORM_ERR.start + k for k in range(3)], dtype=np.int64)
+_FORM_DST = np.array([COL[f"form_err_{a}_m"] for a in "xyz"], dtype=np.int64)
+_I_THRUST_NORM = COL["thrust_cmd_norm"]
+_I_NEAREST_OBS = COL["nearest_obstacle_m"]
+_I_NEAREST_VEH = COL["nearest_vehicle_m"]
+_I_SPRAY = COL["spraying"]
+
+
+@njit(cache=True)
+def _record_kernel(blk, phase_code, spraying, states, state_cols, prow, row_src, row_dst,
+                   form_src, form_dst, leader, thrust_full, obs, plant, plant_cols, has_plant):
+    """Fill one tick's log block (N, n_columns) from (N, 9) states and pilot rows."""
+    n = blk.shape[0]
+    for i in range(n):
+        blk[i, _PHASE] = phase_code
+        for c in range(state_cols.shape[0]):
+            blk[i, state_cols[c]] = states[i, c]
+        if has_plant:
+            for c in range(plant_cols.shape[0]):
+                blk[i, plant_cols[c]] = plant[i, c]
+        for c in range(row_src.shape[0]):
+            blk[i, row_dst[c]] = prow[i, row_src[c]]
+        for c in range(3):
+            blk[i, form_dst[c]] = np.nan if i == leader else prow[i, form_src[c]]
+        blk[i, _I_THRUST_NORM] = prow[i, _pl.ROW_THRUST] / thrust_full
+        x = states[i, 0]
+        y = states[i, 1]
+        z = states[i, 2]
+        best = np.inf
+        for k in range(obs.shape[0]):
+            d = math.hypot(x - obs[k, 0], y - obs[k, 1]) - obs[k, 2]
+            if d < best:
+                best = d
+        blk[i, _I_NEAREST_OBS] = best
+        best = np.inf
+        for j in range(n):
+            if j != i:
+                dx = x - states[j, 0]
+                dy = y - states[j, 1]
+                dz = z - states[j, 2]
+                d = math.sqrt(dx * dx + dy * dy + dz * dz)
+                if d < best:
+                    best = d
+        blk[i, _I_NEAREST_VEH] = best
+        blk[i, _I_SPRAY] = spraying
+
 
 class TickRecorder:
     """Fills a :class:`TickLog` from states, pilot outputs and (in-process) plant internals."""
@@ -43,7 +103,11 @@ class TickRecorder:
         self.leader_id = leader_id
         self.log = TickLog(self.vehicle_ids, capacity_ticks=capacity_ticks)
         self._obs = [(float(x), float(y), float(r)) for x, y, r in obstacles_xyr]
+        self._obs_arr = np.array(self._obs, dtype=np.float64).reshape(-1, 3)
         self._thrust_full = float(max_collective_thrust_n)
+        self._leader_index = self.vehicle_ids.index(leader_id)
+        self._no_plant = np.zeros((len(self.vehicle_ids), len(_PLANT_COLS)))
+        self._prow = np.full((len(self.vehicle_ids), _pl.ROW_COLS), np.nan)
 
     def _nearest_obstacle(self, x: float, y: float) -> float:
         best = math.inf
@@ -57,27 +121,31 @@ class TickRecorder:
                outputs: Mapping[str, PilotOutput], plant: np.ndarray | None = None) -> None:
         """``states``: (N, 9) pos, vel, euler [ENU/FLU]; ``plant``: (N, 16) plant internals
         (torque demand, motor thrusts, attitude sliding surfaces, wind) or None (MAVLink runs)."""
-        blk = self.log.new_tick(t_s)
-        blk[:, _PHASE] = PHASE_CODE[phase]
-        blk[:, _STATE_COLS] = states
-        if plant is not None:
-            blk[:, _PLANT_COLS] = plant
-        pos = states[:, 0:3]
-        n = len(self.vehicle_ids)
+        prow = self._prow
         for i, vid in enumerate(self.vehicle_ids):
             out = outputs[vid]
             c = out.command
             ref = out.reference
-            nearest_v = math.inf
-            for j in range(n):
-                if j != i:
-                    d = math.dist(pos[i], pos[j])
-                    if d < nearest_v:
-                        nearest_v = d
-            (k1x, k2x), (k1y, k2y), (k1z, k2z) = c.adaptive_gains
-            fe = _NAN3 if vid == self.leader_id else c.formation_error_enu_m
-            blk[i, _PILOT_COLS] = (
-                *ref.pos_enu_m, *ref.vel_enu_m_s, *c.acc_cmd_enu_m_s2,
-                c.thrust_n, c.thrust_n / self._thrust_full, float(c.saturated), *c.euler_d_rad,
-                *fe, *c.tracking_error_enu_m, *c.sliding_s, k1x, k2x, k1y, k2y, k1z, k2z,
-                self._nearest_obstacle(pos[i, 0], pos[i, 1]), nearest_v, float(spraying))
+            r = prow[i]
+            r[_pl.ROW_REF_POS] = ref.pos_enu_m
+            r[_pl.ROW_REF_VEL] = ref.vel_enu_m_s
+            r[_pl.ROW_ACC_CMD] = c.acc_cmd_enu_m_s2
+            r[_pl.ROW_THRUST] = c.thrust_n
+            r[_pl.ROW_SATURATED] = float(c.saturated)
+            r[_pl.ROW_EULER_D] = c.euler_d_rad
+            r[_pl.ROW_FORM_ERR] = c.formation_error_enu_m
+            r[_pl.ROW_TRACK_ERR] = c.tracking_error_enu_m
+            r[_pl.ROW_S] = c.sliding_s
+            r[_pl.ROW_GAINS] = np.ravel(c.adaptive_gains)
+        self.record_rows(t_s, phase, spraying, states, prow, plant)
+
+    def record_rows(self, t_s: float, phase: str, spraying: bool, states: np.ndarray,
+                    pilot_rows: np.ndarray, plant: np.ndarray | None = None) -> None:
+        """:meth:`record` for `FormationPilot.step_rows` output (one compiled call)."""
+        blk = self.log.new_tick(t_s)
+        _record_kernel(blk, float(PHASE_CODE[phase]), 1.0 if spraying else 0.0,
+                       states, _STATE_COLS, pilot_rows,
+                       _ROW_SRC, _ROW_DST, _FORM_SRC, _FORM_DST, self._leader_index,
+                       self._thrust_full, self._obs_arr,
+                       self._no_plant if plant is None else plant, _PLANT_COLS,
+                       plant is not None)

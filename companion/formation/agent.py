@@ -216,6 +216,17 @@ class FormationAgent:
         self._memory = memory if memory is not None else PositionSmcMemory.initial(self.params)
         self._last_t_s = None
 
+    @property
+    def last_update_s(self) -> float | None:
+        """Time of the last :meth:`update` (None before the first one)."""
+        return self._last_t_s
+
+    def restore(self, memory: PositionSmcMemory, last_update_s: float | None) -> None:
+        """Set the law memory and the time of the last update (hand-over from a compiled
+        fast path that ran this agent's law on arrays, see `FormationPilot.step_rows`)."""
+        self._memory = memory
+        self._last_t_s = None if last_update_s is None else float(last_update_s)
+
     def _offset(self, ref: Sequence) -> tuple[Vec3, Vec3, Vec3]:
         d = vec3(ref[3])
         n = self.nominal_offset_enu_m

@@ -40,6 +40,9 @@ from dataclasses import dataclass, field
 import math
 from typing import Literal
 
+import numpy as np
+from numba import njit
+
 from companion.formation import sliding
 
 Vec3 = tuple[float, float, float]
@@ -166,6 +169,16 @@ class PositionSmcParams:
                                      adaptive_mode="paper")
         kw.update(overrides)
         return cls(**kw)  # type: ignore[arg-type]
+
+    def kernel_array(self) -> np.ndarray:
+        """The parameters packed for :func:`agent_law_kernel` (layout ``LAW_*`` below)."""
+        dm = self._drag_over_m
+        return np.array([self.c1, self.c2, self.c3, self.alpha, self.lam, self.rho1, self.rho2,
+                         self.k1_init, self.k2_init, float(self._smooth_sig), self.sig_eps_m,
+                         float(self._tanh_sign), self.sign_eps_m_s, float(self._bounded),
+                         self.leak_per_s, self.k1_max, self.k2_max, float(self.anti_windup),
+                         self.mass_kg, self.gravity_m_s2, dm[0], dm[1], dm[2], self._tan_tilt,
+                         self._acc_min, self._acc_max], dtype=np.float64)
 
 
 @dataclass(frozen=True, slots=True)
@@ -389,3 +402,215 @@ def accel_from_thrust_attitude(thrust_n: float, euler_rad: Sequence[float], mass
     cy, sy = math.cos(yaw), math.sin(yaw)
     u = thrust_n / mass_kg
     return ((cr * sp * cy + sr * sy) * u, (cr * sp * sy - sr * cy) * u, cr * cp * u - gravity_m_s2)
+
+
+# --------------------------------------------------------------------------- compiled fast path
+#
+# The same law, compiled, for callers that hold their data in preallocated arrays (the
+# in-process simulator runs every agent of a tick in one numba call, see
+# `companion.pilot.FormationPilot.step_rows`).  Operation order is that of the pure functions
+# above, so both give the same floats (tests/companion/test_position_smc.py checks it).
+
+(LAW_C1, LAW_C2, LAW_C3, LAW_ALPHA, LAW_LAM, LAW_RHO1, LAW_RHO2, LAW_K1_INIT, LAW_K2_INIT,
+ LAW_SMOOTH_SIG, LAW_SIG_EPS, LAW_TANH_SIGN, LAW_SIGN_EPS, LAW_BOUNDED, LAW_LEAK, LAW_K1_MAX,
+ LAW_K2_MAX, LAW_ANTI_WINDUP, LAW_MASS, LAW_G, LAW_DM_X, LAW_DM_Y, LAW_DM_Z, LAW_TAN_TILT,
+ LAW_ACC_MIN, LAW_ACC_MAX) = range(26)
+LAW_N_PARAMS = 26
+
+# law memory row: integral (3), k1_hat (3), k2_hat (3)
+MEM_INTEGRAL, MEM_K1, MEM_K2 = slice(0, 3), slice(3, 6), slice(6, 9)
+
+# agent_law_kernel output row layout
+(OUT_F, OUT_THRUST, OUT_ROLL, OUT_PITCH, OUT_YAW, OUT_SAT, OUT_S, OUT_GAINS, OUT_E, OUT_EDOT,
+ OUT_TRACK, OUT_MSG_ACC) = (0, 3, 4, 5, 6, 7, 8, 11, 17, 20, 23, 26)
+LAW_N_OUT = 29
+
+# neighbour term row: w, pos (3), vel (3), acc (3), offset (3), offset_vel (3), offset_acc (3)
+TERM_COLS = 19
+
+
+_njit = njit
+
+
+@_njit(cache=True)
+def _sig_k(x, power):
+    if x > 0.0:
+        return x ** power
+    if x < 0.0:
+        return -((-x) ** power)
+    return 0.0
+
+
+@_njit(cache=True)
+def agent_law_kernel(pos, vel, own_off, terms, n_terms, r, yaw_d, dt_s, mem, prm, out):
+    """One agent's tick of (11)-(19) + eq. (4), in place: ``mem`` (9,) is advanced by ``dt_s``
+    (unchanged for ``dt_s == 0``), ``out`` (LAW_N_OUT,) gets the command and diagnostics.
+
+    ``pos``, ``vel`` (3,): own state; ``own_off`` (9,): own offset, its velocity and
+    acceleration (zero for the leader); ``terms`` (>= n_terms, TERM_COLS): the neighbour terms
+    (the leader: one term ``(1, r, r', r'', 0, 0, 0)``); ``r`` (3,) own reference (tracking
+    diagnostic).  Returns 0, or 1 if eq. (4) is undefined (f_z + g <= 0).
+    """
+    px = pos[0]
+    py = pos[1]
+    pz = pos[2]
+    vx = vel[0]
+    vy = vel[1]
+    vz = vel[2]
+    ox = own_off[0]
+    oy = own_off[1]
+    oz = own_off[2]
+    ovx = own_off[3]
+    ovy = own_off[4]
+    ovz = own_off[5]
+    d = 0.0
+    sq_x = 0.0
+    sq_y = 0.0
+    sq_z = 0.0
+    sv_x = 0.0
+    sv_y = 0.0
+    sv_z = 0.0
+    sa_x = 0.0
+    sa_y = 0.0
+    sa_z = 0.0
+    for j in range(n_terms):
+        w = terms[j, 0]
+        d += w
+        sq_x += w * (terms[j, 1] - terms[j, 10])
+        sq_y += w * (terms[j, 2] - terms[j, 11])
+        sq_z += w * (terms[j, 3] - terms[j, 12])
+        sv_x += w * (terms[j, 4] - terms[j, 13])
+        sv_y += w * (terms[j, 5] - terms[j, 14])
+        sv_z += w * (terms[j, 6] - terms[j, 15])
+        sa_x += w * (terms[j, 7] - terms[j, 16])
+        sa_y += w * (terms[j, 8] - terms[j, 17])
+        sa_z += w * (terms[j, 9] - terms[j, 18])
+    e0 = d * (px - ox) - sq_x
+    e1 = d * (py - oy) - sq_y
+    e2 = d * (pz - oz) - sq_z
+    ed0 = d * (vx - ovx) - sv_x
+    ed1 = d * (vy - ovy) - sv_y
+    ed2 = d * (vz - ovz) - sv_z
+    ff0 = own_off[6] + sa_x / d
+    ff1 = own_off[7] + sa_y / d
+    ff2 = own_off[8] + sa_z / d
+
+    c1 = prm[LAW_C1]
+    c2 = prm[LAW_C2]
+    c3 = prm[LAW_C3]
+    inv_c1d = 1.0 / (c1 * d)
+    smooth = prm[LAW_SMOOTH_SIG] != 0.0
+    tanh_sign = prm[LAW_TANH_SIGN] != 0.0
+    alpha = prm[LAW_ALPHA]
+    lam = prm[LAW_LAM]
+    es = (e0, e1, e2)
+    eds = (ed0, ed1, ed2)
+    ffs = (ff0, ff1, ff2)
+    vs = (vx, vy, vz)
+    s_l = np.empty(3)
+    sg_l = np.empty(3)
+    f_l = np.empty(3)
+    for k in range(3):
+        e = es[k]
+        ed = eds[k]
+        if smooth:
+            sg = sliding.sig_smooth(e, alpha, prm[LAW_SIG_EPS])
+        else:
+            sg = _sig_k(e, alpha)
+        s = c1 * ed + c2 * e + c3 * mem[k]
+        k1 = mem[3 + k]
+        k2 = mem[6 + k]
+        if tanh_sign:
+            reach = k1 * s + k2 * abs(s) ** lam * math.tanh(s / prm[LAW_SIGN_EPS])
+        else:
+            reach = k1 * s + k2 * _sig_k(s, lam)
+        f_l[k] = (prm[LAW_DM_X + k] * vs[k] + ffs[k] - (c2 * ed + c3 * sg + reach) * inv_c1d)
+        s_l[k] = s
+        sg_l[k] = sg
+    # saturate_accel
+    fx = f_l[0]
+    fy = f_l[1]
+    g = prm[LAW_G]
+    az = f_l[2] + g
+    saturated = False
+    acc_min = prm[LAW_ACC_MIN]
+    acc_max = prm[LAW_ACC_MAX]
+    if az < acc_min:
+        az = acc_min
+        saturated = True
+    elif az > acc_max:
+        az = acc_max
+        saturated = True
+    h2 = fx * fx + fy * fy
+    h_max = az * prm[LAW_TAN_TILT]
+    rem2 = acc_max * acc_max - az * az
+    if h_max * h_max > rem2:
+        h_max = math.sqrt(rem2) if rem2 > 0.0 else 0.0
+    if h2 > h_max * h_max:
+        scale = h_max / math.sqrt(h2)
+        fx *= scale
+        fy *= scale
+        saturated = True
+    fz = az - g
+    # diagnostics use the gains before the update
+    for k in range(3):
+        out[OUT_GAINS + 2 * k] = mem[3 + k]
+        out[OUT_GAINS + 2 * k + 1] = mem[6 + k]
+    if dt_s > 0.0:
+        fs = (fx, fy, fz)
+        anti = prm[LAW_ANTI_WINDUP] != 0.0
+        bounded = prm[LAW_BOUNDED] != 0.0
+        lam1 = lam + 1.0
+        freeze_adapt = saturated and anti and bounded
+        for k in range(3):
+            sg = sg_l[k]
+            if not (saturated and anti and (f_l[k] - fs[k]) * sg < 0.0):
+                mem[k] = mem[k] + dt_s * sg
+            a = abs(s_l[k])
+            g1 = 0.0 if freeze_adapt else a * a
+            g2 = 0.0 if freeze_adapt else a ** lam1
+            if bounded:
+                mem[3 + k] = sliding.adapt_gain(mem[3 + k], g1, prm[LAW_RHO1], dt_s,
+                                                prm[LAW_LEAK], prm[LAW_K1_INIT],
+                                                prm[LAW_K1_INIT], prm[LAW_K1_MAX])
+                mem[6 + k] = sliding.adapt_gain(mem[6 + k], g2, prm[LAW_RHO2], dt_s,
+                                                prm[LAW_LEAK], prm[LAW_K2_INIT],
+                                                prm[LAW_K2_INIT], prm[LAW_K2_MAX])
+            else:
+                mem[3 + k] = mem[3 + k] + dt_s * prm[LAW_RHO1] * g1
+                mem[6 + k] = mem[6 + k] + dt_s * prm[LAW_RHO2] * g2
+    # eq. (4)
+    if not az > 0.0:
+        return 1
+    c = math.cos(yaw_d)
+    sn = math.sin(yaw_d)
+    norm = math.sqrt(fx * fx + fy * fy + az * az)
+    sin_roll = (fx * sn - fy * c) / norm
+    if sin_roll > 1.0:
+        sin_roll = 1.0
+    elif sin_roll < -1.0:
+        sin_roll = -1.0
+    out[OUT_F] = fx
+    out[OUT_F + 1] = fy
+    out[OUT_F + 2] = fz
+    out[OUT_THRUST] = prm[LAW_MASS] * norm
+    out[OUT_ROLL] = math.asin(sin_roll)
+    out[OUT_PITCH] = math.atan((fx * c + fy * sn) / az)
+    out[OUT_YAW] = yaw_d
+    out[OUT_SAT] = 1.0 if saturated else 0.0
+    out[OUT_S] = s_l[0]
+    out[OUT_S + 1] = s_l[1]
+    out[OUT_S + 2] = s_l[2]
+    out[OUT_E] = e0
+    out[OUT_E + 1] = e1
+    out[OUT_E + 2] = e2
+    out[OUT_EDOT] = ed0
+    out[OUT_EDOT + 1] = ed1
+    out[OUT_EDOT + 2] = ed2
+    out[OUT_TRACK] = px - r[0]
+    out[OUT_TRACK + 1] = py - r[1]
+    out[OUT_TRACK + 2] = pz - r[2]
+    out[OUT_MSG_ACC] = fx - prm[LAW_DM_X] * vx
+    out[OUT_MSG_ACC + 1] = fy - prm[LAW_DM_Y] * vy
+    out[OUT_MSG_ACC + 2] = fz - prm[LAW_DM_Z] * vz
+    return 0

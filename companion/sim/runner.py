@@ -10,7 +10,7 @@ import numpy as np
 
 from companion.formation.agent import AgentState
 from companion.mission.schema import Mission
-from companion.pilot import FormationPilot
+from companion.pilot import ROW_EULER_D, ROW_THRUST, FormationPilot
 from companion.plan import FlightPlan, build_flight_plan, fleet_for
 from companion.recording import TickRecorder
 from companion.report.log import TickLog
@@ -66,32 +66,35 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
     plant = np.full((n, 16), np.nan)
     rows = fleet.states
     pilot.reset(0.0, _states_of(rows, 0.0, ids))
+    # the compiled path of the pilot (same laws, same floats as pilot.step, see its tests)
+    thrust_col, euler_cols = ROW_THRUST, ROW_EULER_D
     wall0 = time.perf_counter()
     k = 0
     t = 0.0
-    while t <= t_limit + 1e-9 and not all(disarmed):
+    n_disarmed = 0
+    while t <= t_limit + 1e-9 and n_disarmed < n:
         t = k * dt
         rows = fleet.states
-        states = _states_of(rows, t, ids)
-        outs = pilot.step(t, states)
+        out = pilot.step_rows(t, rows)
         phase = plan.phase(t)
-        for i, vid in enumerate(ids):
+        for i in range(n):
             if disarmed[i]:
                 continue
             if phase == "landed" and fleet.landed(i):
                 fleet.disarm(i)
                 disarmed[i] = True
+                n_disarmed += 1
                 continue
-            c = outs[vid].command
-            fleet.set_setpoint(i, c.thrust_n, c.euler_d_rad)
+            fleet.set_setpoint(i, out[i, thrust_col], out[i, euler_cols])
         if record:
             _plant_internals(fleet, t, plant)
-            recorder.record(t, "landed" if all(disarmed) else phase, plan.spraying(t),
-                            rows[:, 0:9], outs, plant)
+            recorder.record_rows(t, "landed" if n_disarmed == n else phase, plan.spraying(t),
+                                 rows[:, 0:9], out, plant)
         if progress is not None:
             progress.update(t)
         fleet.step(n_sub)
         k += 1
+    pilot.sync()
     wall = time.perf_counter() - wall0
     return SimRun(recorder.log, plan, rate, physics_hz, t, wall, k * n_sub, all(disarmed))
 
