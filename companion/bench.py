@@ -114,6 +114,21 @@ def bench_control(mission_path: Path, repeats: int) -> None:
     us = statistics.median(_median_runs(one, repeats))
     print(f"control per vehicle per tick (APF shaper + AIFTSMC agent): {us:.1f} us (median)")
 
+    import numpy as np
+
+    rows = np.array([[*v.start_enu_m, 0.0, 0.0, 0.0] for v in mission.vehicles])
+
+    def fast():
+        pilot.reset(0.0, states)
+        t0 = time.perf_counter()
+        for k in range(ticks):
+            pilot.step_rows(k * 0.01, rows)
+        return (time.perf_counter() - t0) / ticks / len(mission.vehicles) * 1e6
+
+    us = statistics.median(_median_runs(fast, repeats))
+    print(f"control per vehicle per tick, compiled path of `companion sim` (step_rows, all "
+          f"vehicles in one call): {us:.1f} us (median)")
+
 
 def bench_command(args) -> int:
     parts = args.only or ["sim", "scaling", "control", "bridge", "fly"]

@@ -292,13 +292,18 @@ def position_control(t_s: float, dt_s: float, err: ConsensusError, memory: Posit
     s_l = [0.0, 0.0, 0.0]
     sg_l = [0.0, 0.0, 0.0]
     f_l = [0.0, 0.0, 0.0]
-    for k in range(3):
+    smooth, tanh_sign = p._smooth_sig, p._tanh_sign
+    alpha, lam, eps_e, eps_s = p.alpha, p.lam, p.sig_eps_m, p.sign_eps_m_s
+    for k in range(3):   # _sig_e and _reach inlined (same operations, fewer calls)
         e = e3[k]
         ed = ed3[k]
-        sg = _sig_e(e, p)
+        sg = _sig_smooth(e, alpha, eps_e) if smooth else _sig(e, alpha)
         s = c1 * ed + c2 * e + c3 * integ3[k]
-        f_l[k] = (dm3[k] * v3[k] + ff3[k]
-                  - (c2 * ed + c3 * sg + _reach(s, k1_3[k], k2_3[k], p)) * inv_c1d)
+        if tanh_sign:
+            reach = k1_3[k] * s + k2_3[k] * abs(s) ** lam * math.tanh(s / eps_s)
+        else:
+            reach = k1_3[k] * s + k2_3[k] * _sig(s, lam)
+        f_l[k] = (dm3[k] * v3[k] + ff3[k] - (c2 * ed + c3 * sg + reach) * inv_c1d)
         s_l[k] = s
         sg_l[k] = sg
     f_unsat: Vec3 = (f_l[0], f_l[1], f_l[2])
