@@ -283,10 +283,19 @@ class FormationPilot:
             nom=np.zeros(9), nom_in=np.zeros(9), law_out=np.zeros(max(LAW_N_OUT, 19)), own_off=np.zeros(9),
             index=index)
 
+    @staticmethod
+    def _kernel_args(f: dict, yaw_d_rad: float) -> tuple:
+        return (f["order"], f["leader"], f["offsets"], yaw_d_rad,
+                f["sh_x"], f["sh_t"], f["sh_signs"], f["sh_obs"], f["sh_prm"], f["sh_side"],
+                f["nb_idx"], f["nb_w"], f["nb_n"], f["extrap"], f["max_age"],
+                f["law_prm"], f["law_mem"], f["law_last_t"], f["msgs"], f["out"], f["terms"],
+                f["nom"], f["law_out"], f["own_off"])
+
     def _load_fast(self) -> None:
         """Objects -> arrays (before the first `step_rows` after `reset` or `step`)."""
         if self._fast is None:
             self._fast = self._build_fast()
+            self._fast["args"] = self._kernel_args(self._fast, self.yaw_d_rad)
         f = self._fast
         if len(self._shaper_state) != len(self.vehicle_ids):
             raise RuntimeError("FormationPilot.step_rows before reset()")
@@ -344,12 +353,7 @@ class FormationPilot:
         nominal[0:3] = p
         nominal[3:6] = v
         nominal[6:9] = a
-        code = _pilot_tick_kernel(
-            float(t_s), rows, nominal, f["order"], f["leader"], f["offsets"], self.yaw_d_rad,
-            f["sh_x"], f["sh_t"], f["sh_signs"], f["sh_obs"], f["sh_prm"], f["sh_side"],
-            f["nb_idx"], f["nb_w"], f["nb_n"], f["extrap"], f["max_age"],
-            f["law_prm"], f["law_mem"], f["law_last_t"], f["msgs"], f["out"], f["terms"],
-            f["nom"], f["law_out"], f["own_off"])
+        code = _pilot_tick_kernel(float(t_s), rows, nominal, *f["args"])
         if code:
             self._raise_fast(code, t_s)
         return f["out"]
