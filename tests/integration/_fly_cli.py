@@ -86,7 +86,9 @@ def bridge_config(mission_path: Path, n_vehicles: int, local_base: int, remote_b
 class VehicleTrace:
     ever_armed: bool = False
     max_up_m: float = 0.0
-    modes: list = field(default_factory=list)        # distinct NavState names, in order
+    modes: list = field(default_factory=list)        # (wall time, NavState name) changes
+    disarmed_at: float | None = None                 # wall time of the last disarm
+    failsafe: bool = False                           # PX4 failsafe flag ever set
 
 
 class BridgeWatcher:
@@ -116,17 +118,29 @@ class BridgeWatcher:
         for i, v in enumerate(self.bridge.vehicles):
             tr = self.traces[i]
             com = v.commander
+            now = time.time()
             if com.armed:
                 tr.ever_armed = True
+                tr.disarmed_at = None
+            elif tr.ever_armed and tr.disarmed_at is None:
+                tr.disarmed_at = now
+            tr.failsafe = tr.failsafe or bool(getattr(com, "failsafe", False))
             tr.max_up_m = max(tr.max_up_m, self.height_m(i))
             mode = com.nav.name
-            if not tr.modes or tr.modes[-1] != mode:
-                tr.modes.append(mode)
+            if not tr.modes or tr.modes[-1][1] != mode:
+                tr.modes.append((now, mode))
 
     def height_m(self, i: int) -> float:
         """Height above the vehicle's start [m]."""
         z0 = float(self.bridge.config.start_positions()[i][2])
         return float(self.bridge.fleet.state(i).pos_enu_m[2]) - z0
+
+    def mode_names(self, i: int) -> list[str]:
+        return [m for _, m in self.traces[i].modes]
+
+    def first_entry(self, i: int, mode: str, after: float = 0.0) -> float | None:
+        """Wall time vehicle ``i`` first entered ``mode`` after ``after``."""
+        return next((t for t, m in self.traces[i].modes if m == mode and t >= after), None)
 
     def armed(self) -> list[bool]:
         return [bool(v.commander.armed) for v in self.bridge.vehicles]
@@ -156,6 +170,18 @@ def fly_args(mission: Path, urls: list[str], out: Path, extra: tuple[str, ...] =
 def start_cli(args: list[str]) -> subprocess.Popen:
     return subprocess.Popen(args, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def ensure_stopped(proc: subprocess.Popen) -> None:
+    """Leave no CLI behind when a test fails half-way: SIGINT (it lands), then kill."""
+    if proc.poll() is not None:
+        return
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.communicate(timeout=15)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
 
 
 @dataclass
