@@ -75,13 +75,14 @@ def _record_kernel(blk, phase_code, spraying, states, state_cols, prow, row_src,
         x = states[i, 0]
         y = states[i, 1]
         z = states[i, 2]
+        # NaN (not measured) rather than inf when there is nothing to be near
         best = np.inf
         for k in range(obs.shape[0]):
             d = math.hypot(x - obs[k, 0], y - obs[k, 1]) - obs[k, 2]
             if d < best:
                 best = d
-        blk[i, _I_NEAREST_OBS] = best
-        best = np.inf
+        blk[i, _I_NEAREST_OBS] = best if obs.shape[0] > 0 else np.nan
+        best = np.inf if n > 1 else np.nan
         for j in range(n):
             if j != i:
                 dx = x - states[j, 0]
@@ -110,6 +111,8 @@ class TickRecorder:
         self._prow = np.full((len(self.vehicle_ids), _pl.ROW_COLS), np.nan)
 
     def _nearest_obstacle(self, x: float, y: float) -> float:
+        if not self._obs:
+            return math.nan
         best = math.inf
         for ox, oy, r in self._obs:
             d = math.hypot(x - ox, y - oy) - r

@@ -1,6 +1,7 @@
 # Non-convex (L-shaped) field: 20 m x 8 m along the south side plus an 8 m x 12 m strip
-# running north on the west side (256 m^2).  The coverage planner must decompose it into
-# convex cells (or refuse it with a MissionError) -- never fly one lawnmower over the notch.
+# running north on the west side (256 m^2).  Every lane meets this field in one interval, so
+# the planner covers it with lanes of different lengths joined without crossing the notch
+# (a field where a lane would cross a gap, like a U opening across the lanes, is refused).
 # Light Dryden-like turbulence instead of the paper's wind; all other keys take defaults.
 schema_version: 1
 name: l_field
@@ -9,8 +10,8 @@ description: L-shaped (non-convex) field, 3 vehicles, seeded Dryden-like turbule
 field:
   boundary_enu_m: [[0, 0], [20, 0], [20, 8], [8, 8], [8, 20], [0, 20]]
   working_height_m: 2.5
-  swath_width_m: 1.0
-  lane_overlap_m: 0.2
+  swath_width_m: 1.6
+  lane_overlap_m: 0.3
 
 vehicles:
   - {id: uav1, role: leader,   start_enu_m: [2.0, 3.0, 0.0]}
@@ -29,6 +30,9 @@ formation:
 obstacles:
   - {id: pole1, center_enu_m: [14.0, 4.5], radius_m: 0.15, height_m: 6.0, influence_distance_m: 1.5}
   - {id: tree1, center_enu_m: [4.0, 14.0], radius_m: 0.4,  height_m: 5.0, influence_distance_m: 1.5}
+
+control:
+  max_tilt_deg: 14.0           # autopilot-style tilt limit (keeps tilt <= 15 deg)
 
 wind:
   model: dryden_like
