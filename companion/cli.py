@@ -41,8 +41,15 @@ def _add_fly(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--connect", action="append", default=None, metavar="URL",
                    help="connection string per vehicle, in mission order "
                         "(e.g. udpin:0.0.0.0:14540); overrides vehicles[].mavlink.url")
-    p.add_argument("--speed", type=float, default=1.0,
-                   help="with --sitl: simulated-time factor of the plant (default 1)")
+    p.add_argument("--speed", type=float, default=None,
+                   help="with --sitl: simulated-time factor of the plant (default 1; with "
+                        "--lockstep: as fast as possible, K caps it; 0: unpaced)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="with --sitl: the plant advances each control period only when every "
+                        "vehicle's setpoint for it arrived (deterministic, as fast as possible)")
+    p.add_argument("--sitl-thread", action="store_true",
+                   help="with --sitl: run the plant in a thread of this process instead of a "
+                        "separate `python -m sim_bridge` process (slower above ~2x)")
     p.add_argument("--out", type=Path, default=None,
                    help="output directory (default runs/<mission name>-fly)")
     p.add_argument("--setpoint-rate-hz", type=float, default=None)

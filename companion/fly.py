@@ -1,30 +1,56 @@
 """`companion fly`: the mission through MAVLink, against PX4 (SITL or hardware) or `--sitl`.
 
-The FormationPilot of `companion sim` is the controller of the offboard fleet runner; with
-``--sitl`` the built-in `sim_bridge` plant is started in-process on free UDP ports for the
-mission's vehicles (same airframe, wind and inner loop as `companion sim`) and stopped after.
+The FormationPilot of `companion sim` is the controller of the offboard fleet runner.  With
+``--sitl`` the built-in `sim_bridge` plant serves the mission's vehicles (same airframe, wind and
+inner loop as `companion sim`) on free UDP ports: by default as a separate process
+(``python -m sim_bridge --mission ...``, so plant and companion do not share one GIL), or in a
+thread of this process (``--sitl-thread``).  ``--lockstep`` makes the plant advance one control
+period only when every vehicle's setpoint for it arrived, and the companion's clock advance
+only with the plant's telemetry: deterministic for a seed, as fast as the machine allows.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
+import os
+import subprocess
 import sys
+import tempfile
 import time
 from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
 
+from companion.errors import CompanionError
 from companion.formation.agent import AgentState
 from companion.mission.schema import Mission
 from companion.pilot import FormationPilot
 from companion.plan import build_flight_plan
 from companion.recording import TickRecorder
 
+_ROOT = Path(__file__).resolve().parents[1]
 
-def sitl_bridge_config(mission: Mission, speed: float, local_base: int, remote_base: int):
+#: The lockstep companion waits this long [wall s] for a period's telemetry before it runs on
+#: at wall rate; the plant waits this long for a period's setpoints.
+LOCKSTEP_STALL_S = 10.0
+LOCKSTEP_PLANT_TIMEOUT_S = 5.0
+
+
+class SitlBridgeError(CompanionError):
+    """The ``--sitl`` plant could not be started (nothing was armed)."""
+
+    exit_code = 11      # ExitStatus.PREFLIGHT_FAILED
+
+
+def sitl_bridge_config(mission: Mission, speed: float, local_base: int, remote_base: int,
+                       **extra):
     """A `sim_bridge` configuration that emulates the mission's vehicles (sysids, starts,
-    geodetic home = mission origin, wind, inner loop)."""
+    local origins, geodetic home = mission origin, airframe, wind, inner loop); the same
+    vehicles ``python -m sim_bridge --mission`` builds.  ``extra``: more BridgeConfig fields
+    (lockstep settings)."""
     from sim_bridge.config import BridgeConfig
 
     sysids = [v.mavlink.system_id for v in mission.vehicles]
@@ -32,15 +58,20 @@ def sitl_bridge_config(mission: Mission, speed: float, local_base: int, remote_b
         raise ValueError("--sitl needs consecutive system ids in mission order "
                          f"(got {sysids})")
     o = mission.field.geodetic_origin
+    params = {}
+    if mission.autopilot.hover_thrust is not None:
+        params["MPC_THR_HOVER"] = mission.autopilot.hover_thrust
     return BridgeConfig(
         n_vehicles=len(mission.vehicles), speed=speed, local_base_port=local_base,
         remote_base_port=remote_base, remote_host="127.0.0.1", bind_host="127.0.0.1",
         gcs_remote_port=None, sysid_base=sysids[0],
         start_pos_enu_m=tuple(tuple(v.start_enu_m) for v in mission.vehicles),
         start_yaw_rad=tuple(math.radians(v.start_yaw_deg) for v in mission.vehicles),
+        local_origin_enu_m=tuple(tuple(v.origin_enu_m) for v in mission.vehicles),
         home_lat_deg=o.lat_deg, home_lon_deg=o.lon_deg, home_alt_amsl_m=o.alt_amsl_m,
         physics_rate_hz=mission.autopilot.physics_rate_hz, seed=mission.sim.seed,
-        wind=mission.wind.as_config(), inner_loop=mission.autopilot.inner_loop)
+        wind=mission.wind.as_config(), inner_loop=mission.autopilot.inner_loop,
+        vehicle_params=mission.vehicle_params(), params=params, **extra)
 
 
 def _free_port_blocks(n: int) -> tuple[int, int]:
@@ -49,6 +80,130 @@ def _free_port_blocks(n: int) -> tuple[int, int]:
     a = free_udp_port_block(n, start=21000)
     b = free_udp_port_block(n, start=a + n + 10)
     return a, b
+
+
+def lockstep_bridge_fields(period_s: float) -> dict:
+    """BridgeConfig fields of the strict lockstep that ``--sitl --lockstep`` runs."""
+    period_ms = period_s * 1000.0
+    if abs(period_ms - round(period_ms)) > 1e-6 or round(period_ms) % 10:
+        raise SitlBridgeError(
+            f"--lockstep needs a setpoint period that is a multiple of 10 ms (the plant's "
+            f"ATTITUDE stream, which paces the companion, is 100 Hz); got {period_ms:g} ms")
+    return dict(lockstep=True, lockstep_strict=True, lockstep_period_s=period_s,
+                lockstep_timeout_s=LOCKSTEP_PLANT_TIMEOUT_S)
+
+
+class BridgeProcess:
+    """``python -m sim_bridge --mission MISSION`` as a child process of ``companion fly --sitl``.
+
+    :meth:`start` launches it in its own session (a Ctrl-C on the terminal reaches only the
+    companion, which must keep the plant running while it lands the vehicles) and waits until
+    every socket is bound (``--ready-file``); if it exits or times out first,
+    :class:`SitlBridgeError` carries the end of its log.  :meth:`stop` sends SIGTERM, waits, and
+    kills it if needed.  The child also watches its parent (``--parent-pid``) and exits when the
+    companion is gone, so it never outlives it.  Output goes to ``log_path``; on exit the child
+    writes its counters to :attr:`stats_path` (read with :meth:`stats`).
+    """
+
+    def __init__(self, mission_path: str | Path, speed: float, local_base: int,
+                 remote_base: int, log_path: str | Path, *, lockstep: dict | None = None,
+                 record_setpoint_arrivals: bool = False, start_timeout_s: float = 60.0,
+                 python: str = sys.executable) -> None:
+        self.mission_path = Path(mission_path)
+        self.log_path = Path(log_path)
+        self._tmp = tempfile.mkdtemp(prefix="sim_bridge-")
+        self.ready_path = Path(self._tmp) / "ready.json"
+        self.stats_path = Path(self._tmp) / "stats.json"
+        self.start_timeout_s = start_timeout_s
+        self.proc: subprocess.Popen | None = None
+        self.ready: dict | None = None
+        speed_arg = "0" if not math.isfinite(speed) else f"{speed:g}"
+        cmd = [python, "-m", "sim_bridge", "--mission", str(self.mission_path),
+               "--speed", speed_arg, "--base-port", str(local_base),
+               "--remote-base-port", str(remote_base), "--remote-host", "127.0.0.1",
+               "--bind-host", "127.0.0.1", "--gcs-port", "0",
+               "--ready-file", str(self.ready_path), "--stats-file", str(self.stats_path),
+               "--parent-pid", str(os.getpid())]
+        if lockstep:
+            cmd += ["--lockstep", "--lockstep-period", f"{lockstep['lockstep_period_s']:g}",
+                    "--lockstep-timeout", f"{lockstep['lockstep_timeout_s']:g}"]
+            if lockstep.get("lockstep_strict"):
+                cmd.append("--lockstep-strict")
+        if record_setpoint_arrivals:
+            cmd.append("--record-setpoint-arrivals")
+        self.command = cmd
+
+    def start(self) -> BridgeProcess:
+        """Launch and wait until the plant's sockets are bound."""
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(
+            [str(_ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+        with open(self.log_path, "ab") as log:
+            try:
+                self.proc = subprocess.Popen(self.command, stdin=subprocess.DEVNULL, stdout=log,
+                                             stderr=subprocess.STDOUT, env=env,
+                                             start_new_session=True)
+            except OSError as exc:
+                raise SitlBridgeError(f"cannot start sim_bridge ({self.command[0]}): {exc}") \
+                    from exc
+        try:
+            deadline = time.monotonic() + self.start_timeout_s
+            while True:
+                if self.ready_path.exists():
+                    self.ready = json.loads(self.ready_path.read_text())
+                    return self
+                rc = self.proc.poll()
+                if rc is not None:
+                    raise SitlBridgeError(
+                        f"sim_bridge exited with status {rc} before binding its ports "
+                        f"(log {self.log_path}):\n{self._log_tail()}")
+                if time.monotonic() > deadline:
+                    raise SitlBridgeError(
+                        f"sim_bridge did not bind its ports within {self.start_timeout_s:g} s "
+                        f"(log {self.log_path}):\n{self._log_tail()}")
+                time.sleep(0.02)
+        except BaseException:
+            self.stop()
+            raise
+
+    def _log_tail(self, n: int = 15) -> str:
+        try:
+            lines = self.log_path.read_text(errors="replace").splitlines()
+        except OSError:
+            return "(no log)"
+        return "\n".join(lines[-n:]) or "(empty log)"
+
+    def stop(self, timeout_s: float = 5.0) -> int | None:
+        """SIGTERM, wait, SIGKILL if still running; return the exit status (idempotent)."""
+        p = self.proc
+        if p is None:
+            return None
+        if p.poll() is None:
+            p.terminate()
+            try:
+                p.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout_s)
+        return p.returncode
+
+    @property
+    def running(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def stats(self) -> dict | None:
+        """The child's exit report (sim/wall time, lockstep timeouts, counters), if written."""
+        try:
+            return json.loads(self.stats_path.read_text())
+        except (OSError, ValueError):
+            return None
+
+    def __enter__(self) -> BridgeProcess:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
 
 
 class _FlyController:
@@ -105,15 +260,68 @@ class _FlyController:
             self._tick(t, info.states, "landing")
 
 
+def _warm_up(mission: Mission, plan) -> None:
+    """One throw-away controller step: the first one loads the compiled kernels (~0.3 s),
+    which mid-flight would starve a plant running at K x real time of setpoints for
+    0.3 K s -- more than PX4's COM_OF_LOSS_T at K >= 4."""
+    pilot = FormationPilot(mission, plan)
+    states = {v.id: AgentState(0.0, list(v.start_enu_m), [0.0] * 3, [0.0] * 3)
+              for v in mission.vehicles}
+    pilot.reset(0.0, states)
+    pilot.step(0.01, states)
+
+
 def fly_mission(mission: Mission, args, out: Path) -> int:
-    """Run `companion fly`; returns the process exit status."""
+    """Run `companion fly`; returns the process exit status.
+
+    ``args``: the `fly` sub-command's namespace (``mission`` path, ``sitl``, ``sitl_thread``,
+    ``lockstep``, ``speed``, ``connect``, ``setpoint_rate_hz``, ``quiet``, ``no_plots``).
+    """
     from companion.commands import write_outputs
+    from companion.report.console import print_metrics_table
+
+    sitl = bool(getattr(args, "sitl", False))
+    lockstep = bool(getattr(args, "lockstep", False))
+    if lockstep and not sitl:
+        raise SitlBridgeError("--lockstep needs --sitl (a lockstep plant)")
+    run = fly_run(mission, args, out)
+    result, recorder = run["result"], run["recorder"]
+    print(f"flight: {result.status.name}: {result.message}")
+    for vid, o in result.vehicles.items():
+        extra = f" ({o.failure})" if o.failure else ""
+        print(f"  {vid}: {o.phase.value}, {o.setpoints_sent} setpoints{extra}")
+    if run.get("bridge_line"):
+        print(run["bridge_line"])
+    status = result.exit_code
+    if len(recorder.log) == 0:
+        print("no control tick was flown: no log, metrics or plots written")
+        return status
+    metrics, checks, plots = write_outputs(out, recorder.log, mission, run["plan"],
+                                           run["summary"], plots=not args.no_plots)
+    ok = print_metrics_table(metrics, checks)
+    print(f"wrote {out}/log.csv, summary.json, mavlink-*.tlog"
+          + (f" and {len(plots)} plots" if plots else ""))
+    if status == 0 and not ok:
+        return 1
+    return status
+
+
+def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool = False) -> dict:
+    """Fly (no output files): ``{"result", "recorder", "plan", "summary", "bridge_stats",
+    "bridge_line", "vehicle_time_s", "wall_time_s"}``.  Used by :func:`fly_mission` and the
+    benchmark."""
     from companion.offboard.runner import fly
     from companion.offboard.wiring import (
         endpoints_from_mission, estimators_from_mission, runner_config_from_mission)
-    from companion.report.console import SimProgress, print_metrics_table
-    from companion.transport.clock import VehicleClock, WallClock
+    from companion.report.console import SimProgress
+    from companion.transport.clock import LockstepClock, VehicleClock, WallClock
 
+    sitl = bool(getattr(args, "sitl", False))
+    in_thread = bool(getattr(args, "sitl_thread", False))
+    lockstep = bool(getattr(args, "lockstep", False))
+    speed = getattr(args, "speed", None)
+    if speed is None or speed <= 0:
+        speed = math.inf if (lockstep or (speed is not None and speed <= 0)) else 1.0
     plan = build_flight_plan(mission)
     ids = [v.id for v in mission.vehicles]
     leader = next(v.id for v in mission.vehicles if v.role == "leader")
@@ -121,21 +329,54 @@ def fly_mission(mission: Mission, args, out: Path) -> int:
                                           for o in mission.obstacles],
                             4.0 * mission.vehicle_model.max_thrust_per_motor_n)
     controller = _FlyController(mission, plan, recorder)
+    _warm_up(mission, plan)
+    config = runner_config_from_mission(mission, setpoint_rate_hz=args.setpoint_rate_hz)
+    period_s = 1.0 / config.setpoint_rate_hz
+    lock_fields = lockstep_bridge_fields(period_s) if lockstep else None
+    if lockstep:
+        config = dataclasses.replace(
+            config, lifecycle=dataclasses.replace(config.lifecycle, stream_always=True))
     connect = args.connect
+    bridge_proc: BridgeProcess | None = None
+    bridge_thread = None
     with ExitStack() as stack:
-        if args.sitl:
-            from sim_bridge.bridge import SimBridge
-
+        if sitl:
             local, remote = _free_port_blocks(len(ids))
-            bridge = stack.enter_context(SimBridge(sitl_bridge_config(
-                mission, args.speed, local, remote)))
             connect = [f"udpin:127.0.0.1:{remote + i}" for i in range(len(ids))]
-            print(f"sim_bridge: {len(ids)} vehicles, speed {args.speed:g}x, offboard ports "
-                  f"{remote}..{remote + len(ids) - 1}", file=sys.stderr)
         endpoints = endpoints_from_mission(mission, connect, tlog_dir=out)
-        config = runner_config_from_mission(mission, setpoint_rate_hz=args.setpoint_rate_hz)
+        if sitl:
+            # Bind our ports before the plant starts: none of its telemetry is lost, and a
+            # lockstep plant's first period (sent once) reaches us.
+            for lk in {id(e.link): e.link for e in endpoints}.values():
+                lk.connect()
+                stack.callback(lk.close)
+            mode = "thread" if in_thread else "process"
+            if in_thread:
+                from sim_bridge.bridge import SimBridge
+
+                bcfg = sitl_bridge_config(
+                    mission, speed, local, remote,
+                    record_setpoint_arrivals=record_setpoint_arrivals, **(lock_fields or {}))
+                bridge_thread = stack.enter_context(SimBridge(bcfg))
+            else:
+                mission_path = getattr(args, "mission", None)
+                if mission_path is None:
+                    raise SitlBridgeError("--sitl in a process needs the mission file path")
+                bridge_proc = BridgeProcess(mission_path, speed, local, remote,
+                                            Path(out) / "sim_bridge.log", lockstep=lock_fields,
+                                            record_setpoint_arrivals=record_setpoint_arrivals)
+                stack.callback(bridge_proc.stop)
+                bridge_proc.start()
+            print(f"sim_bridge ({mode}): {len(ids)} vehicles, speed "
+                  f"{'unpaced' if not math.isfinite(speed) else f'{speed:g}x'}"
+                  f"{', lockstep' if lockstep else ''}, offboard ports "
+                  f"{remote}..{remote + len(ids) - 1}", file=sys.stderr)
         estimators = estimators_from_mission(mission)
-        clock = VehicleClock() if args.sitl else WallClock()
+        if lockstep:
+            clock = LockstepClock([v.mavlink.system_id for v in mission.vehicles], period_s,
+                                  stall_timeout_s=LOCKSTEP_STALL_S)
+        else:
+            clock = VehicleClock() if sitl else WallClock()
         # The formation flies the descent itself (as in `companion sim`); NAV_LAND takes over
         # for the last half second, so PX4 detects the touchdown and disarms.
         handover_at = plan.end_s - 0.5
@@ -148,25 +389,38 @@ def fly_mission(mission: Mission, args, out: Path) -> int:
                 progress.update(info.mission_t_s)
 
         wall0 = time.perf_counter()
+        t0 = clock.now_s()
         result = fly(endpoints, controller, estimators, config, clock,
                      is_complete=lambda t, states: t >= handover_at, on_tick=on_tick)
         wall = time.perf_counter() - wall0
-    print(f"flight: {result.status.name}: {result.message}")
-    for vid, o in result.vehicles.items():
-        extra = f" ({o.failure})" if o.failure else ""
-        print(f"  {vid}: {o.phase.value}, {o.setpoints_sent} setpoints{extra}")
-    status = result.exit_code
-    if len(recorder.log) == 0:
-        print("no control tick was flown: no log, metrics or plots written")
-        return status
-    extra = {"command": "fly", "sitl": bool(args.sitl), "flight_status": result.status.name,
-             "flight_message": result.message, "mission_time_s": result.mission_time_s,
-             "wall_time_s": wall}
-    metrics, checks, plots = write_outputs(out, recorder.log, mission, plan, extra,
-                                           plots=not args.no_plots)
-    ok = print_metrics_table(metrics, checks)
-    print(f"wrote {out}/log.csv, summary.json, mavlink-*.tlog"
-          + (f" and {len(plots)} plots" if plots else ""))
-    if status == 0 and not ok:
-        return 1
-    return status
+        vehicle_time = clock.now_s() - t0
+    bridge_stats = None
+    if bridge_proc is not None:
+        bridge_stats = bridge_proc.stats()
+    elif bridge_thread is not None:
+        bridge_stats = {"sim_time_s": bridge_thread.t_s,
+                        "lockstep_timeouts": bridge_thread.lockstep_timeouts,
+                        "ticks_behind": bridge_thread.ticks_behind,
+                        "stats": bridge_thread.stats()}
+        if bridge_thread.setpoint_arrivals is not None:
+            bridge_stats["setpoint_arrivals_s"] = bridge_thread.setpoint_arrivals
+    summary = {"command": "fly", "sitl": sitl, "flight_status": result.status.name,
+               "flight_message": result.message, "mission_time_s": result.mission_time_s,
+               "wall_time_s": wall, "vehicle_time_s": vehicle_time,
+               "speed_factor": vehicle_time / wall if wall > 0 else None}
+    line = None
+    if sitl:
+        summary["sitl_mode"] = "thread" if in_thread else "process"
+        summary["lockstep"] = lockstep
+        line = (f"sim_bridge: {vehicle_time:.1f} s of vehicle time in {wall:.1f} s wall "
+                f"({vehicle_time / max(wall, 1e-9):.2f}x)")
+        if bridge_stats is not None:
+            summary["bridge_lockstep_timeouts"] = bridge_stats.get("lockstep_timeouts")
+            if lockstep:
+                line += f", plant lockstep timeouts {bridge_stats.get('lockstep_timeouts')}"
+        if lockstep:
+            summary["lockstep_stalls"] = clock.stalls
+            line += f", companion stalls {clock.stalls}"
+    return {"result": result, "recorder": recorder, "plan": plan, "summary": summary,
+            "bridge_stats": bridge_stats, "bridge_line": line, "vehicle_time_s": vehicle_time,
+            "wall_time_s": wall}

@@ -6,6 +6,9 @@ Examples::
     python -m sim_bridge --vehicles 3 --speed 10 --lockstep
     python -m sim_bridge --mission missions/field160.yaml --speed 5
     python -m sim_bridge --bench
+
+``companion fly --sitl`` runs it as a subprocess with ``--mission``, free ports, ``--ready-file``,
+``--stats-file`` and ``--parent-pid``.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import argparse
 import json
 import logging
 import math
+import os
 import signal
 import sys
 import threading
@@ -33,11 +37,19 @@ def _parser() -> argparse.ArgumentParser:
                         "setpoint arrived")
     p.add_argument("--lockstep-period", type=float, default=0.01, metavar="S")
     p.add_argument("--lockstep-timeout", type=float, default=0.25, metavar="S", help="wall seconds")
+    p.add_argument("--lockstep-strict", action="store_true",
+                   help="with --lockstep: wait for every vehicle from the first period on "
+                        "(one client paces the whole run; it must stream in every phase)")
+    p.add_argument("--lockstep-start-timeout", type=float, default=60.0, metavar="S",
+                   help="strict lockstep: wall seconds to wait for each vehicle's first setpoint")
+    p.add_argument("--tick", type=float, default=None, metavar="S",
+                   help="autopilot/telemetry tick [sim s] (default 0.005)")
     p.add_argument("--base-port", type=int, default=14580,
                    help="vehicle i binds BASE+i (PX4: 14580)")
     p.add_argument("--remote-base-port", type=int, default=None,
                    help="vehicle i sends to REMOTE+i (PX4: 14540; clients bind it)")
     p.add_argument("--remote-host", default="127.0.0.1")
+    p.add_argument("--bind-host", default="0.0.0.0", help="address the vehicle ports bind")
     p.add_argument("--gcs-port", type=int, default=14550, help="GCS link target port; 0 disables")
     p.add_argument("--gcs-base-port", type=int, default=18570,
                    help="GCS link local port base (PX4: 18570)")
@@ -54,6 +66,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after S simulated seconds")
     p.add_argument("--stats", action="store_true", help="print rx/tx counters on exit")
+    p.add_argument("--stats-file", default=None, metavar="PATH",
+                   help="write sim/wall time, lockstep timeouts and counters as JSON on exit")
+    p.add_argument("--record-setpoint-arrivals", action="store_true",
+                   help="with --stats-file: each accepted setpoint's arrival (wall s, sim s)")
+    p.add_argument("--ready-file", default=None, metavar="PATH",
+                   help="write the bound ports as JSON once every socket is bound")
+    p.add_argument("--parent-pid", type=int, default=None, metavar="PID",
+                   help="stop when process PID is no longer this process's parent")
     p.add_argument("--bench", action="store_true",
                    help="measure speed factor and real-time capacity")
     p.add_argument("-v", "--verbose", action="store_true")
@@ -89,14 +109,33 @@ def config_from_args(args) -> BridgeConfig:
     params = dict(kw.pop("params", {}))
     params.update(_param_overrides(args.param))
     for key, value in (("remote_base_port", args.remote_base_port), ("sysid_base", args.sysid_base),
-                       ("seed", args.seed)):
+                       ("seed", args.seed), ("tick_s", args.tick)):
         if value is not None:
             kw[key] = value
     return BridgeConfig(speed=speed, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period,
-                        lockstep_timeout_s=args.lockstep_timeout, local_base_port=args.base_port,
+                        lockstep_timeout_s=args.lockstep_timeout,
+                        lockstep_strict=args.lockstep_strict,
+                        lockstep_start_timeout_s=args.lockstep_start_timeout,
+                        record_setpoint_arrivals=args.record_setpoint_arrivals,
+                        local_base_port=args.base_port, bind_host=args.bind_host,
                         remote_host=args.remote_host, gcs_remote_port=args.gcs_port or None,
                         gcs_local_base_port=args.gcs_base_port, boot_ready_s=args.boot_ready,
                         params=params, **kw)
+
+
+def _write_json_atomic(path: str, data) -> None:
+    tmp = f"{path}.tmp{os.getpid()}"
+    with open(tmp, "w") as f:
+        json.dump(data, f)
+    os.replace(tmp, path)
+
+
+def _watch_parent(pid: int, stop: threading.Event) -> None:
+    """Stop the loop when ``pid`` is gone (this process was re-parented): a bridge started by
+    ``companion fly --sitl`` never outlives the companion, even after a SIGKILL."""
+    while not stop.wait(0.25):
+        if os.getppid() != pid:
+            stop.set()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -121,11 +160,19 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    if args.parent_pid is not None:
+        threading.Thread(target=_watch_parent, args=(args.parent_pid, stop), daemon=True,
+                         name="parent-watch").start()
     for i, ports in enumerate(bridge.ports()):
         print(f"vehicle {i}: sysid {cfg.sysid_base + i}, binds {ports['offboard_local']}, "
               f"sends to {cfg.remote_host}:{ports['offboard_remote']} "
               f"(client: udpin:0.0.0.0:{ports['offboard_remote']})", flush=True)
-    print(f"speed {cfg.speed:g}x{', lockstep' if cfg.lockstep else ''}; Ctrl-C to stop", flush=True)
+    print(f"speed {cfg.speed:g}x{', lockstep' if cfg.lockstep else ''}"
+          f"{' (strict)' if cfg.lockstep and cfg.lockstep_strict else ''}; Ctrl-C to stop",
+          flush=True)
+    if args.ready_file:
+        _write_json_atomic(args.ready_file, {"pid": os.getpid(), "ports": bridge.ports(),
+                                             "sysid_base": cfg.sysid_base})
     t0 = time.perf_counter()
     try:
         bridge.run(duration_s=args.duration, stop_event=stop)
@@ -138,6 +185,13 @@ def main(argv: list[str] | None = None) -> int:
               f"({bridge.t_s / max(wall, 1e-9):.2f}x)", flush=True)
         if args.stats:
             print(json.dumps(bridge.stats(), indent=1, sort_keys=True))
+        if args.stats_file:
+            data = {"sim_time_s": bridge.t_s, "wall_time_s": wall,
+                    "lockstep_timeouts": bridge.lockstep_timeouts,
+                    "ticks_behind": bridge.ticks_behind, "stats": bridge.stats()}
+            if bridge.setpoint_arrivals is not None:
+                data["setpoint_arrivals_s"] = bridge.setpoint_arrivals
+            _write_json_atomic(args.stats_file, data)
     return 0
 
 

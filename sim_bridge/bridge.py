@@ -11,10 +11,11 @@ Pacing: simulated time runs ``speed`` times faster than wall time (``math.inf``:
 the machine allows).  Lockstep: at every ``lockstep_period_s`` boundary t_k the loop waits
 until every *streaming* vehicle (one whose offboard client sent a setpoint within
 COM_OF_LOSS_T) has its setpoint for that period, or ``lockstep_timeout_s`` of wall time has
-passed.  "Its setpoint for the period" is a SET_ATTITUDE_TARGET whose ``time_boot_ms`` is
->= t_k (clients stamp it with the vehicle time of the telemetry they answer); for clients
-that stamp their own clock, any new setpoint.  With a deterministic client the run is then
-reproducible for a seed.
+passed (``lockstep_strict``: every vehicle, from the first boundary after t = 0, so that
+the client paces the whole run).  "Its setpoint for the period" is a SET_ATTITUDE_TARGET
+whose ``time_boot_ms`` is >= t_k (clients stamp it with the vehicle time of the telemetry
+they answer); for clients that stamp their own clock, any new setpoint.  With a
+deterministic client the run is then reproducible for a seed.
 """
 
 from __future__ import annotations
@@ -95,6 +96,10 @@ class SimBridge:
         self._tick_count = 0
         self._sp_count_at_boundary = [0] * cfg.n_vehicles
         self.lockstep_timeouts = 0
+        # (wall perf_counter [s], simulated time [s]) of each accepted setpoint's arrival,
+        # per vehicle (opt-in, for the setpoint rate/jitter bench)
+        self.setpoint_arrivals: list[list[tuple[float, float]]] | None = (
+            [[] for _ in range(cfg.n_vehicles)] if cfg.record_setpoint_arrivals else None)
         self.wall_start_s = 0.0
         self.ticks_behind = 0
         self._lock = threading.Lock()
@@ -180,7 +185,8 @@ class SimBridge:
             if cfg.lockstep:
                 if self._tick_count % self._ticks_per_period == 0:
                     self._lockstep_wait(stop)
-                if not any(self._streaming(i) for i in range(len(self.vehicles))):
+                if not cfg.lockstep_strict and \
+                        not any(self._streaming(i) for i in range(len(self.vehicles))):
                     # Nobody to wait for: do not race ahead of clients that are starting up.
                     new_pace = min(cfg.speed, cfg.lockstep_idle_speed)
             if new_pace != pace:
@@ -208,16 +214,24 @@ class SimBridge:
 
     def _receive(self) -> None:
         """Handle every pending datagram; replies (ACKs, PARAM_VALUE, ...) go out at once."""
-        for v, eps in zip(self.vehicles, self.endpoints):
+        arrivals = self.setpoint_arrivals
+        for i, (v, eps) in enumerate(zip(self.vehicles, self.endpoints)):
             got = False
             for ep, link in eps:
-                for msg in ep.poll():
+                msgs = ep.poll()
+                if msgs and arrivals is not None:
+                    t_wall = time.perf_counter()
+                    n_before = v.stats["setpoints_accepted"]
+                for msg in msgs:
                     got = True
                     try:
                         v.handle(msg, link)
                     except Exception:                   # noqa: BLE001 - never kills the loop
                         v.stats["rx_handler_error"] += 1
                         log.exception("handler error on %s", ep.name)
+                if msgs and arrivals is not None:
+                    arrivals[i].extend([(t_wall, self.t_s)]
+                                       * (v.stats["setpoints_accepted"] - n_before))
             if got:
                 self._flush(eps)
 
@@ -240,7 +254,12 @@ class SimBridge:
         """
         c = self.vehicles[i].commander
         sp = c.last_offboard
-        if sp is None or not c.offboard_signal_ok(self.t_s):
+        if self.config.lockstep_strict:
+            if t_ms <= 0:
+                return True             # t = 0: the client has not heard from us yet
+            if sp is None:
+                return False
+        elif sp is None or not c.offboard_signal_ok(self.t_s):
             return True
         if abs(sp.stamp_ms - t_ms) <= 2000:
             return sp.stamp_ms >= t_ms
@@ -250,7 +269,11 @@ class SimBridge:
         t_ms = int(self.t_s * 1000.0 + 1e-6)
         waiting = [i for i in range(len(self.vehicles)) if not self._period_served(i, t_ms)]
         if waiting:
-            deadline = time.perf_counter() + self.config.lockstep_timeout_s
+            timeout = self.config.lockstep_timeout_s
+            if self.config.lockstep_strict and any(
+                    self.vehicles[i].commander.last_offboard is None for i in waiting):
+                timeout = max(timeout, self.config.lockstep_start_timeout_s)
+            deadline = time.perf_counter() + timeout
             while waiting and not stop.is_set():
                 now = time.perf_counter()
                 if now >= deadline:

@@ -28,6 +28,14 @@ class BridgeConfig:
     lockstep_period_s: float = 0.01    # control period the lockstep waits on [s; sim]
     lockstep_timeout_s: float = 0.25   # wall time to wait for a period's setpoints [s]
     lockstep_idle_speed: float = 1.0   # lockstep pace while no vehicle streams setpoints
+    # Strict lockstep (one client flies every vehicle, e.g. `companion fly --sitl --lockstep`):
+    # from the first period boundary after t = 0 on, every vehicle is waited for, streaming or
+    # not -- so time stays at that boundary until each vehicle's first setpoint arrived (up to
+    # ``lockstep_start_timeout_s`` of wall time) and the whole run, pre-flight included, is
+    # paced by the client.  The client must stream in every phase.
+    lockstep_strict: bool = False
+    lockstep_start_timeout_s: float = 60.0   # strict: wall time to wait for a first setpoint
+    record_setpoint_arrivals: bool = False   # keep wall arrival times (setpoint jitter bench)
     local_base_port: int = 14580
     remote_base_port: int = 14540
     remote_host: str = "127.0.0.1"

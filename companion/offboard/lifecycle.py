@@ -104,6 +104,10 @@ class LifecycleConfig:
     land_timeout_s: float = 90.0
     hover_thrust_override: float | None = None
     land_on_px4_failsafe: bool = True     # Land rather than PX4's Return (RTL crosses formations)
+    # Lockstep plants (``sim_bridge --lockstep-strict``) advance one control period per
+    # setpoint: stream in every phase, from the first tick to the end of the flight.  PX4 only
+    # applies SET_ATTITUDE_TARGET in Offboard; elsewhere it is the (harmless) proof of life.
+    stream_always: bool = False
 
     def __post_init__(self) -> None:
         if not (self.mass_kg > 0 and self.gravity_m_s2 > 0):
@@ -239,6 +243,8 @@ class VehicleLifecycle:
     @property
     def wants_setpoints(self) -> bool:
         """Setpoints must be sent this tick (before the request, and until out of Offboard)."""
+        if self.config.stream_always:
+            return True
         if self.phase in (Phase.STREAMING, Phase.OFFBOARD_REQUESTED, Phase.ARMING, Phase.FLYING):
             return True
         if self.phase in (Phase.LANDING, Phase.FAILSAFE, Phase.SAFING, Phase.HOLDING):
@@ -380,7 +386,9 @@ class VehicleLifecycle:
         else:
             thrust_norm = hover if self.airborne else 0.0
             euler = (0.0, 0.0, self.status.yaw_enu_rad)
-        spec = codec.encode_attitude_target(int(now * 1000.0), self.sysid, self.compid,
+        stamp = getattr(self._clock, "stamp_ms", None)
+        t_boot_ms = stamp(now) if stamp is not None else int(now * 1000.0)
+        spec = codec.encode_attitude_target(t_boot_ms, self.sysid, self.compid,
                                             thrust_norm, euler_enu_flu_rad=euler)
         self._sender.send(spec)
         if self._t_stream_start is None:

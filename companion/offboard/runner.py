@@ -33,7 +33,7 @@ from companion.errors import CompanionError, LinkTimeoutError, OffboardRejectedE
 from companion.offboard.lifecycle import LifecycleConfig, Phase, VehicleLifecycle
 from companion.offboard.state_estimate import StateEstimator, VehicleStateEstimate
 from companion.transport.clock import Clock
-from companion.transport.link import LinkOpenError, MavLink
+from companion.transport.link import LinkOpenError, MavLink, wait_any_readable
 
 ControllerStep = Callable[[float, Mapping[str, VehicleStateEstimate]],
                           Mapping[str, tuple[float, Any]]]
@@ -339,32 +339,48 @@ class _Flight:
                             False, exc)
 
     # ------------------------------------------------------------------------------------------
-    def _loop(self) -> None:
-        period = 1.0 / self.config.setpoint_rate_hz
-        t_next = self.clock.now_s()
-        t_begin = t_next
-        by_sysid: dict[tuple[int, int], VehicleLifecycle] = {
-            (id(e.link), e.sysid): self.lcs[e.vehicle_id] for e in self.endpoints}
-        est_by_key = {(id(e.link), e.sysid): self.estimators[e.vehicle_id] for e in self.endpoints}
+    def _receive(self, now: float) -> None:
+        """Dispatch every message that arrived to its lifecycle, estimator and the clock."""
+        by_sysid, est_by_key = self._by_key
         observe = getattr(self.clock, "observe_boot_ms", None)
         observe_s = getattr(self.clock, "observe_boot_s", None)
+        for lk in self.links:
+            for msg in lk.poll():
+                key = (id(lk), msg.get_srcSystem())
+                lc = by_sysid.get(key)
+                if lc is None:
+                    continue
+                if observe is not None:
+                    tb = getattr(msg, "time_boot_ms", None)
+                    if tb is not None and msg.get_type() != "SET_ATTITUDE_TARGET":
+                        observe(msg.get_srcSystem(), tb)
+                    elif msg.get_type() == "TIMESYNC" and msg.tc1 == 0 and observe_s:
+                        observe_s(msg.get_srcSystem(), msg.ts1 * 1e-9)
+                lc.on_message(msg)
+                est_by_key[key].on_message(msg, now)
+
+    def _pump(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` [wall s] for data, then dispatch it (lockstep clocks)."""
+        wait_any_readable(self.links, timeout_s)
+        self._receive(self.clock.now_s())
+
+    def _loop(self) -> None:
+        period = 1.0 / self.config.setpoint_rate_hz
+        self._by_key = (
+            {(id(e.link), e.sysid): self.lcs[e.vehicle_id] for e in self.endpoints},
+            {(id(e.link), e.sysid): self.estimators[e.vehicle_id] for e in self.endpoints})
+        attach = getattr(self.clock, "attach_pump", None)
+        if attach is not None:
+            # Lockstep: the clock moves only with the vehicles' telemetry, which we pump.  The
+            # first tick is the plant's first period boundary, where it waits for us.
+            attach(self._pump)
+            self.clock.sleep_until(getattr(self.clock, "period_s", period))
+        t_next = self.clock.now_s()
+        t_begin = t_next
         while True:
             now = self.clock.now_s()
             # 1. receive
-            for lk in self.links:
-                for msg in lk.poll():
-                    key = (id(lk), msg.get_srcSystem())
-                    lc = by_sysid.get(key)
-                    if lc is None:
-                        continue
-                    if observe is not None:
-                        tb = getattr(msg, "time_boot_ms", None)
-                        if tb is not None and msg.get_type() != "SET_ATTITUDE_TARGET":
-                            observe(msg.get_srcSystem(), tb)
-                        elif msg.get_type() == "TIMESYNC" and msg.tc1 == 0 and observe_s:
-                            observe_s(msg.get_srcSystem(), msg.ts1 * 1e-9)
-                    lc.on_message(msg)
-                    est_by_key[key].on_message(msg, now)
+            self._receive(now)
             # 2. stop request
             if self.stop.is_set and not self.interrupted:
                 self.interrupted = True

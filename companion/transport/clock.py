@@ -4,6 +4,9 @@
 * :class:`VehicleClock` -- follows the vehicles' own time (``time_boot_ms`` of their telemetry and
   TIMESYNC ``ts1``), so the same companion code runs at sim_bridge's ``--speed K``: one second
   of :meth:`now_s` is one second of *vehicle* time, whatever the wall rate.
+* :class:`LockstepClock` -- the time of a lockstep plant (``sim_bridge --lockstep``): it moves
+  only when every vehicle reported that time, and setpoints are stamped with the vehicle time
+  they answer, so plant and companion advance one control period at a time.
 * :class:`FakeClock` -- manual time for tests; ``sleep_until`` jumps and runs a hook.
 
 All times are seconds [s] on the clock's own axis (arbitrary origin).
@@ -63,9 +66,12 @@ class VehicleClock:
     (``vehicle_boot_s = now_s() + boot_offset_s``).
     """
 
-    def __init__(self, window_s: float = 3.0, wall: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, window_s: float = 3.0, wall: Callable[[], float] = time.monotonic,
+                 refit_s: float = 0.1) -> None:
         self._wall = wall
         self._window_s = window_s
+        self._refit_s = refit_s
+        self._next_fit_w = -float("inf")
         self._samples: collections.deque[tuple[float, float]] = collections.deque()
         self._rate = 1.0
         self._offset: float | None = None       # vehicle boot s at wall 0, minus axis shift
@@ -103,25 +109,35 @@ class VehicleClock:
         if self._samples and v < self._samples[-1][1] - 1.0:
             # Vehicle rebooted: start over on the new boot time.
             self._samples.clear()
+            self._next_fit_w = -float("inf")
             self.boot_offset_s = t_boot_s - self._last_now
             v = t_boot_s - self.boot_offset_s
         self._samples.append((w, v))
         while self._samples and w - self._samples[0][0] > self._window_s:
             self._samples.popleft()
-        if len(self._samples) >= 8:
-            w_first, v_first = self._samples[0]
-            if w - w_first > 0.3 and v - v_first > 0.0:
-                n = len(self._samples)
-                ws = [s[0] for s in self._samples]
-                vs = [s[1] for s in self._samples]
-                mw, mv = sum(ws) / n, sum(vs) / n
-                sww = sum((a - mw) ** 2 for a in ws)
-                if sww > 0.0:
-                    rate = sum((a - mw) * (b - mv) for a, b in zip(ws, vs)) / sww
-                    if rate > 0.0:
-                        self._rate = rate
-        # Least-delayed sample defines the offset (upper envelope of v - rate*w).
-        self._offset = max(b - self._rate * a for a, b in self._samples)
+        if len(self._samples) < 8 or w >= self._next_fit_w:
+            # Refit over the window at most every ``refit_s`` of wall time: at sim_bridge's
+            # --speed 10 thousands of stamped messages arrive per second.
+            self._next_fit_w = w + self._refit_s
+            self._fit(w, v)
+            # Least-delayed sample defines the offset (upper envelope of v - rate*w).
+            self._offset = max(b - self._rate * a for a, b in self._samples)
+        else:
+            self._offset = max(self._offset, v - self._rate * w)
+
+    def _fit(self, w: float, v: float) -> None:
+        if len(self._samples) < 8:
+            return
+        w_first, v_first = self._samples[0]
+        if w - w_first > 0.3 and v - v_first > 0.0:
+            n = len(self._samples)
+            mw = sum(s[0] for s in self._samples) / n
+            mv = sum(s[1] for s in self._samples) / n
+            sww = sum((s[0] - mw) ** 2 for s in self._samples)
+            if sww > 0.0:
+                rate = sum((s[0] - mw) * (s[1] - mv) for s in self._samples) / sww
+                if rate > 0.0:
+                    self._rate = rate
 
     def now_s(self) -> float:
         """Vehicle-time seconds on the companion axis (monotonic)."""
@@ -146,6 +162,107 @@ class VehicleClock:
                 time.sleep(dw - 0.001)
             else:
                 time.sleep(0)
+
+
+class LockstepClock:
+    """Vehicle time of a lockstep plant, one control period at a time.
+
+    ``now_s()`` is the vehicle boot time [s] that *every* expected system has reported
+    (``observe_boot_ms``), frozen between :meth:`sleep_until` calls so a tick sees one time.
+    ``sleep_until(t)`` pumps the links (the flight loop attaches its receive step with
+    :meth:`attach_pump`) until each system's telemetry reached ``t``; the plant sends all of a
+    period's telemetry before it waits for the setpoints of that period, so when the clock
+    reaches t_k the companion has everything stamped <= t_k and nothing later.
+    :meth:`stamp_ms` is the ``time_boot_ms`` to put on a setpoint sent now: the period it
+    answers (the lockstep contract of ``sim_bridge``).
+
+    If the plant stops advancing for ``stall_timeout_s`` of wall time (it died, or waits for
+    something else), the clock runs on at wall rate from there, so the companion's timeouts
+    still fire; :attr:`stalls` counts those episodes.  All vehicles must share one time base
+    (one plant process), as sim_bridge's do.
+    """
+
+    def __init__(self, sysids, period_s: float = 0.01, stall_timeout_s: float = 10.0,
+                 wall: Callable[[], float] = time.monotonic) -> None:
+        self._sysids = [int(s) for s in sysids]
+        if not self._sysids:
+            raise ValueError("LockstepClock needs at least one system id")
+        self.period_s = float(period_s)
+        self._latest_ms: dict[int, int] = {}
+        self._t_ms = 0                      # synced vehicle time [ms]
+        self._t_s = 0.0                     # now_s(): synced, or run on after a stall
+        self._stall_timeout_s = float(stall_timeout_s)
+        self._wall = wall
+        self._pump: Callable[[float], None] | None = None
+        self._stalled = False
+        self.stalls = 0
+        self.boot_offset_s = 0.0            # the axis is the vehicles' boot time
+
+    rate = 1.0
+
+    @property
+    def synced(self) -> bool:
+        """True once every expected system reported a time."""
+        return len(self._latest_ms) == len(self._sysids)
+
+    def attach_pump(self, pump: Callable[[float], None]) -> None:
+        """``pump(timeout_s)``: wait up to ``timeout_s`` [wall s] for data on the links and
+        dispatch everything that arrived (calling :meth:`observe_boot_ms`)."""
+        self._pump = pump
+
+    def observe_boot_ms(self, sysid: int, time_boot_ms: int) -> None:
+        """Feed one ``time_boot_ms`` [ms] of system ``sysid``."""
+        if sysid in self._sysids and time_boot_ms > self._latest_ms.get(sysid, -1):
+            self._latest_ms[sysid] = int(time_boot_ms)
+
+    def observe_boot_s(self, sysid: int, t_boot_s: float) -> None:
+        """TIMESYNC is not needed in lockstep (every period carries stamped telemetry)."""
+
+    def _synced_ms(self) -> int | None:
+        if not self.synced:
+            return None
+        return min(self._latest_ms[s] for s in self._sysids)
+
+    def now_s(self) -> float:
+        """Vehicle time [s] of the current tick."""
+        return self._t_s
+
+    def stamp_ms(self, t_s: float | None = None) -> int:
+        """``time_boot_ms`` for a message sent in this tick (the period it answers)."""
+        if t_s is not None and t_s > self._t_ms * 1e-3 + 1e-9:
+            return int(t_s * 1000.0)        # ran on after a stall: own time
+        return self._t_ms
+
+    def sleep_until(self, t_s: float) -> None:
+        """Pump the links until every vehicle reported ``t_s`` (or the plant stalls)."""
+        if self._t_s >= t_s - 1e-9:
+            return
+        if self._pump is None:
+            raise RuntimeError("LockstepClock.sleep_until before attach_pump")
+        target_ms = int(round(t_s * 1000.0))
+        w0 = self._wall()
+        while True:
+            synced = self._synced_ms()
+            if synced is not None and synced >= target_ms:
+                self._stalled = False
+                self._t_ms = synced
+                self._t_s = max(self._t_s, synced * 1e-3)
+                return
+            waited = self._wall() - w0
+            if self._stalled:
+                # plant stalled: this period lasts its length in wall time
+                remaining = (t_s - self._t_s) - waited
+                if remaining <= 0.0:
+                    self._t_s = t_s
+                    return
+                self._pump(min(0.05, remaining))
+                continue
+            if waited >= self._stall_timeout_s:
+                self.stalls += 1
+                self._stalled = True
+                self._t_s = t_s
+                return
+            self._pump(min(0.05, self._stall_timeout_s - waited))
 
 
 class FakeClock:
