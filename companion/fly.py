@@ -306,10 +306,12 @@ def fly_mission(mission: Mission, args, out: Path) -> int:
     return status
 
 
-def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool = False) -> dict:
+def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool = False,
+            mission_duration_s: float | None = None) -> dict:
     """Fly (no output files): ``{"result", "recorder", "plan", "summary", "bridge_stats",
     "bridge_line", "vehicle_time_s", "wall_time_s"}``.  Used by :func:`fly_mission` and the
-    benchmark."""
+    benchmark (``record_setpoint_arrivals``: the plant keeps each setpoint's arrival time;
+    ``mission_duration_s``: land after that much mission time)."""
     from companion.offboard.runner import fly
     from companion.offboard.wiring import (
         endpoints_from_mission, estimators_from_mission, runner_config_from_mission)
@@ -330,7 +332,8 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                             4.0 * mission.vehicle_model.max_thrust_per_motor_n)
     controller = _FlyController(mission, plan, recorder)
     _warm_up(mission, plan)
-    config = runner_config_from_mission(mission, setpoint_rate_hz=args.setpoint_rate_hz)
+    config = runner_config_from_mission(mission, setpoint_rate_hz=args.setpoint_rate_hz,
+                                        mission_duration_s=mission_duration_s)
     period_s = 1.0 / config.setpoint_rate_hz
     lock_fields = lockstep_bridge_fields(period_s) if lockstep else None
     if lockstep:
