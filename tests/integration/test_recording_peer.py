@@ -92,17 +92,36 @@ def test_that_the_companion_streams_before_offboard_at_rate_with_heartbeat(tmp_p
     flying = [t for t, m in sp if t > t_arm + 0.2]
     hover_sp = [m.thrust for t, m in sp if t_arm + 2.0 < t]
     assert max(hover_sp) > 0.3        # the controller's thrust went through MPC_THR_HOVER
-    # rate and jitter while flying (configured 100 Hz)
+    # Rate and jitter while flying (configured 100 Hz), from the kernel arrival times of the
+    # datagrams (the peer's own scheduling is not in them; the companion's still is, and a
+    # loaded CI machine delays a process by a few ms now and then).
+    #   PX4 needs: a setpoint stream faster than 2 Hz (a gap < 500 ms) and no gap reaching
+    #   COM_OF_LOSS_T (1 s default; the fake's too), else it leaves Offboard.
+    #   The companion promises: its configured rate, on a fixed grid, no bursts.
+    # So: the median period is the configured one (a bursty or drifting loop fails this, load
+    # does not move a median); the mean rate keeps >= 90 % (the runner drops a tick after an
+    # overrun instead of bursting, so a stalled machine loses a few ticks, but a loop that sleeps
+    # a full period after its work, 1 - work/period, or runs at half rate fails); 99 % of the
+    # periods are < 50 ms (5 periods) and the longest < 250 ms, a quarter of COM_OF_LOSS_T and
+    # half of PX4's 2 Hz minimum: a stall reaching that is a real failsafe risk, not CI noise.
     span = flying[-1] - flying[0]
     rate = (len(flying) - 1) / span
     dt = np.diff(flying)
-    assert rate >= 0.97 * 100.0, f"stream rate {rate:.1f} Hz"
-    assert np.percentile(dt, 99) < 0.02, f"p99 period {np.percentile(dt, 99) * 1e3:.1f} ms"
-    # the companion's own HEARTBEAT at 1 Hz as an onboard controller, component 191
+    jitter = (f"rate {rate:.1f} Hz, median {np.median(dt) * 1e3:.2f} ms, "
+              f"p99 {np.percentile(dt, 99) * 1e3:.1f} ms, max {dt.max() * 1e3:.1f} ms")
+    assert len(flying) >= 150, jitter
+    assert abs(np.median(dt) - 0.01) < 0.001, jitter
+    assert rate >= 0.90 * 100.0, jitter
+    assert np.percentile(dt, 99) < 0.05, jitter
+    assert dt.max() < 0.25, jitter
+    # the companion's own HEARTBEAT at 1 Hz as an onboard controller, component 191; PX4 only
+    # reports an onboard computer lost after COM_OBC_LOSS_T (5 s default): +-0.25 s per beat
+    # still fails a wrong rate (0.5 or 2 Hz) or a heartbeat tied to something else.
     hbs = _of(received, "HEARTBEAT")
     assert all(m.type == 18 and m.autopilot == 8 and m.get_srcComponent() == 191 for _, m in hbs)
     hb_dt = np.diff([t for t, _ in hbs])
-    assert len(hbs) >= 3 and np.all(np.abs(hb_dt - 1.0) < 0.1), hb_dt
+    assert len(hbs) >= 3 and np.all(np.abs(hb_dt - 1.0) < 0.25), hb_dt
+    assert abs(np.median(hb_dt) - 1.0) < 0.05, hb_dt
     # the .tlog holds both directions and pymavlink reads it
     from pymavlink import mavutil
     tlog = mavutil.mavlink_connection(str(tmp_path / "flight.0.tlog"))
@@ -118,7 +137,9 @@ def test_that_the_companion_streams_before_offboard_at_rate_with_heartbeat(tmp_p
 def test_that_sigint_mid_flight_lands_all_and_streams_until_out_of_offboard():
     ports = [free_udp_port(), free_udp_port()]
     scripts = [Px4Script(), Px4Script(east_offset_m=5.0)]
-    with UdpPx4Peer(1, ports[0], scripts[0]) as p1, UdpPx4Peer(2, ports[1], scripts[1]) as p2:
+    t0 = time.monotonic()       # one time base for both peers: t_sig is compared with both
+    with UdpPx4Peer(1, ports[0], scripts[0], t0=t0) as p1, \
+            UdpPx4Peer(2, ports[1], scripts[1], t0=t0) as p2:
         proc = _start_companion(ports, [1, 2])
         _wait(lambda: p1.px4.z_up_m > 1.5 and p2.px4.z_up_m > 1.5, 25, "both vehicles airborne")
         t_sig = p1.now()
