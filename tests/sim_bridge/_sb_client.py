@@ -7,6 +7,8 @@ The client is deliberately independent of the project's own transport code: plai
 from __future__ import annotations
 
 import math
+import os
+import random
 import socket
 import threading
 import time
@@ -16,33 +18,92 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.bridge import SimBridge
-from sim_bridge.config import BridgeConfig, free_udp_port_block
+from sim_bridge.config import BridgeConfig
 
 NAN = math.nan
+
+# Wall-clock limits below only matter when something is broken: they are generous so that a
+# loaded CI machine (the bridge thread, the client and pytest share the GIL and the cores)
+# never turns a slow answer into a failure.  What the tests assert about *time* is measured in
+# simulated time (time_boot_ms on the wire, or ``bridge.t_s``).
+RECV_TIMEOUT_S = 15.0
+ACK_TIMEOUT_S = 10.0
+
+_ISSUED: set[int] = set()
+
+
+def _port_range() -> tuple[int, int]:
+    """[20000, 26000), below the kernel's ephemeral range (and apart from the integration
+    peers' 26000..32000): a port we probed free cannot be handed to some ``bind(0)`` -- the
+    bridge's GCS endpoint, MAVSDK, a subprocess -- before our own socket binds it."""
+    try:
+        eph_lo = int(open("/proc/sys/net/ipv4/ip_local_port_range").read().split()[0])
+    except (OSError, ValueError, IndexError):
+        eph_lo = 32768
+    hi = min(26000, eph_lo)
+    return max(1024, min(20000, hi - 2000)), hi
+
+
+def free_port_block(n: int) -> int:
+    """Base p of n consecutive UDP ports free now (wildcard and loopback), outside the ephemeral
+    range and never handed out before in this process (an earlier test's stragglers cannot
+    reach a later test).  Random start: parallel test processes rarely probe the same block."""
+    lo, hi = _port_range()
+    rng = random.Random(os.getpid() ^ time.monotonic_ns())
+    for _ in range(2000):
+        p = rng.randrange(lo, hi - n)
+        block = range(p, p + n)
+        if any(q in _ISSUED for q in block):
+            continue
+        try:
+            for host in ("0.0.0.0", "127.0.0.1"):
+                socks = []
+                try:
+                    for q in block:
+                        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                        socks.append(s)
+                        s.bind((host, q))
+                finally:
+                    for s in socks:
+                        s.close()
+        except OSError:
+            continue
+        _ISSUED.update(block)
+        return p
+    raise OSError(f"no block of {n} free UDP ports in [{lo}, {hi})")
 
 
 @contextmanager
 def running_bridge(n_vehicles: int = 1, speed: float = 5.0, **kw):
-    """A started SimBridge on free ports (no GCS link unless asked); stopped on exit."""
+    """A started SimBridge on free ports (no GCS link unless asked); stopped on exit.
+
+    Yields only once every client has heard its vehicle's HEARTBEAT: the bridge loop runs, the
+    client knows the vehicle's address (pymavlink's ``udpin`` drops what it would send before
+    it has heard anyone) and speaks MAVLink 2.
+    """
+    kw.setdefault("gcs_remote_port", None)
+    kw.setdefault("boot_ready_s", 0.5)
     for attempt in range(5):
-        local = free_udp_port_block(n_vehicles)
-        remote = free_udp_port_block(n_vehicles, start=local + n_vehicles + 7)
-        kw.setdefault("gcs_remote_port", None)
-        kw.setdefault("boot_ready_s", 0.5)
+        local = free_port_block(n_vehicles)
+        remote = free_port_block(n_vehicles)
         cfg = BridgeConfig(n_vehicles=n_vehicles, speed=speed, local_base_port=local,
                            remote_base_port=remote, **kw)
         bridge = SimBridge(cfg)
+        clients: list[Client] = []
         try:
             bridge.open()
+            clients = [Client(remote + i, sysid=cfg.sysid_base + i) for i in range(n_vehicles)]
             break
-        except OSError:
+        except OSError:         # lost a race for a port with another process: new ports
+            for c in clients:
+                c.close()
+            bridge.close()
             if attempt == 4:
                 raise
-    clients = [Client(remote + i, sysid=cfg.sysid_base + i) for i in range(n_vehicles)]
     bridge.start()
     try:
         for c in clients:       # learn the vehicle's address and switch pymavlink to MAVLink 2
-            c.wait_heartbeat(10.0)
+            c.wait_heartbeat(RECV_TIMEOUT_S)
         yield bridge, clients
     finally:
         for c in clients:
@@ -77,7 +138,7 @@ class Client:
 
     # --- receive ----------------------------------------------------------------------------
 
-    def recv(self, types=None, timeout_s: float = 5.0, cond=None):
+    def recv(self, types=None, timeout_s: float = RECV_TIMEOUT_S, cond=None):
         """First message of ``types`` satisfying ``cond``; raises TimeoutError."""
         deadline = time.monotonic() + timeout_s
         types = [types] if isinstance(types, str) else types
@@ -103,23 +164,23 @@ class Client:
                 out.append(m)
         return out
 
-    def wait_heartbeat(self, timeout_s: float = 5.0, cond=None):
+    def wait_heartbeat(self, timeout_s: float = RECV_TIMEOUT_S, cond=None):
         return self.recv("HEARTBEAT", timeout_s, cond)
 
-    def sim_time_s(self, timeout_s: float = 5.0) -> float:
+    def sim_time_s(self, timeout_s: float = RECV_TIMEOUT_S) -> float:
         return self.recv("ATTITUDE", timeout_s).time_boot_ms / 1000.0
 
     def wait_sim_time(self, t_s: float, timeout_s: float = 30.0) -> None:
         self.recv("ATTITUDE", timeout_s, lambda m: m.time_boot_ms / 1000.0 >= t_s)
 
-    def wait_ready(self, timeout_s: float = 10.0):
+    def wait_ready(self, timeout_s: float = 2 * RECV_TIMEOUT_S):
         """Heartbeat with system_status STANDBY (preflight checks passed)."""
         return self.wait_heartbeat(timeout_s, lambda m: m.system_status == mavlink.MAV_STATE_STANDBY)
 
     # --- send -------------------------------------------------------------------------------
 
     def command(self, command: int, *params: float, target=None, linger_s: float = 0.25,
-                timeout_s: float = 3.0, use_int: bool = False) -> list:
+                timeout_s: float = ACK_TIMEOUT_S, use_int: bool = False) -> list:
         """Send COMMAND_LONG (or COMMAND_INT); return every ACK for it seen within the window:
         until the first ACK (or ``timeout_s``) plus ``linger_s`` for duplicates."""
         p = list(params) + [0.0] * (7 - len(params))
@@ -155,6 +216,18 @@ class Client:
         if not acks:
             raise TimeoutError(f"no COMMAND_ACK for {command}")
         return acks[0].result
+
+    def command_result_retried(self, command: int, *params: float, tries: int = 4,
+                               timeout_s: float = 3.0, **kw) -> int:
+        """Like a GCS: send, and resend when no ACK came (MAVSDK: 1 + 3 retries, with the same
+        confirmation field 0 PX4 accepts on a retry).  For tests whose subject is not that the
+        very first datagram got through -- a lossy moment (a flood, a full buffer) must not fail
+        them.  Returns the first ACK's result; TimeoutError when no try got one."""
+        for _ in range(tries):
+            acks = self.command(command, *params, timeout_s=timeout_s, **kw)
+            if acks:
+                return acks[0].result
+        raise TimeoutError(f"no COMMAND_ACK for {command} in {tries} tries of {timeout_s} s")
 
     def set_mode(self, main: int, sub: int = 0) -> int:
         return self.command_result(mavlink.MAV_CMD_DO_SET_MODE, 1, main, sub)

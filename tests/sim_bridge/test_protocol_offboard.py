@@ -127,10 +127,14 @@ def test_that_stream_loss_triggers_rtl_failsafe_and_disarm_returns_to_offboard()
         c.collect(0.2)
         # Switching to Offboard while armed needs a fresh stream: fine here.
         c.stop_stream()
-        t_last = c.sim_time_s()
-        txt = c.recv("STATUSTEXT", 10, lambda m: m.text == "Failsafe activated\t")
-        rtl = c.recv("STATUSTEXT", 5, lambda m: m.text.startswith("RTL: start return at"))
+        txt = c.recv("STATUSTEXT", cond=lambda m: m.text == "Failsafe activated\t")
+        rtl = c.recv("STATUSTEXT", cond=lambda m: m.text.startswith("RTL: start return at"))
         t_fs = c.sim_time_s()
+        # Simulated arrival time of the last setpoint, as the vehicle recorded it (final once
+        # the failsafe fired).  Reading the client's next ATTITUDE after stop_stream() instead
+        # would give an older time by however far the client lags behind 8x telemetry on a
+        # loaded machine, and a wall-time stall of the stream thread would shift it the other way.
+        t_last = bridge.vehicles[0].commander.last_offboard.t_s
         assert txt.severity == mavlink.MAV_SEVERITY_CRITICAL
         assert 0.8 <= t_fs - t_last <= 1.4                       # COM_OF_LOSS_T = 1 s
         assert rtl.chunk_seq == 0

@@ -118,9 +118,8 @@ def test_that_each_vehicle_has_its_own_local_origin_and_a_shared_global_frame():
 
 
 def test_that_the_gcs_link_carries_every_vehicle_and_its_statustexts():
-    from _sb_client import Client
-    from sim_bridge.config import free_udp_port_block
-    gcs_port = free_udp_port_block(1)
+    from _sb_client import Client, free_port_block
+    gcs_port = free_port_block(1)
     gcs = Client(gcs_port)
     try:
         with running_bridge(n_vehicles=2, gcs_remote_port=gcs_port, gcs_local_base_port=0) as (bridge, (c0, c1)):
@@ -130,8 +129,10 @@ def test_that_the_gcs_link_carries_every_vehicle_and_its_statustexts():
             rates = _rates_by_sim_time([m for m in msgs if m.get_srcSystem() == 1])
             assert rates["ATTITUDE"] == pytest.approx(15.0, rel=0.2)   # PX4 "normal" mode rate
             c0.collect(0.3)                      # catch up with what queued meanwhile
-            assert c0.command_result(400, 1) == 0
-            txt = gcs.recv("STATUSTEXT", 5, lambda m: m.get_srcSystem() == 1)
+            # The subject is the GCS link, not the first-try ACK on the offboard link (c0 was
+            # not read for 1.5 s of 5x telemetry): command like a GCS, with retries.
+            assert c0.command_result_retried(400, 1) == 0
+            txt = gcs.recv("STATUSTEXT", cond=lambda m: m.get_srcSystem() == 1)
             assert txt.text == "Armed by external command\t"
     finally:
         gcs.close()

@@ -32,17 +32,11 @@ def _unknown_id_packet(msg_id: int = 42424) -> bytes:
 def _still_alive(c, bridge) -> None:
     """The vehicle still advances time and answers a command."""
     t0 = c.sim_time_s()
-    # After a flood the socket buffers still hold junk for a moment and a single command can
-    # be lost on the way in, as on a real link; a client retries (MAVSDK: 3 tries).
-    results = []
-    for _ in range(3):
-        try:
-            results.append(c.command_result(512, 148))
-            break
-        except TimeoutError:
-            time.sleep(0.2)
-    assert results == [0], results
-    c.recv("ATTITUDE", 5, lambda m: m.time_boot_ms / 1000 > t0 + 0.2)
+    # Right after a flood the bridge's socket still holds junk that its flood guard drops
+    # wholesale, so one command can be lost on the way in, as on a real link: retry like a
+    # GCS (MAVSDK: 1 + 3 retries).  A dead or stalled plant still fails: no try is answered.
+    assert c.command_result_retried(512, 148) == 0
+    c.recv("ATTITUDE", cond=lambda m: m.time_boot_ms / 1000 > t0 + 0.2)
     assert bridge.error is None
 
 
