@@ -1,0 +1,44 @@
+"""`companion fly --sitl`'s plant process: starts, reports its ports, stops; a failed start is a
+clear error (and leaves nothing running)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from companion.fly import BridgeProcess, SitlBridgeError, lockstep_bridge_fields
+from sim_bridge.config import free_udp_port_block
+
+ROOT = Path(__file__).resolve().parents[2]
+FIELD160 = ROOT / "missions" / "field160.yaml"
+
+
+@pytest.mark.timeout(90)
+def test_that_the_bridge_process_binds_its_ports_and_stops_on_request(tmp_path):
+    local = free_udp_port_block(3)
+    remote = free_udp_port_block(3, start=local + 10)
+    bp = BridgeProcess(FIELD160, 1.0, local, remote, tmp_path / "sim_bridge.log")
+    with bp:
+        assert bp.running
+        assert [p["offboard_local"] for p in bp.ready["ports"]] == [local, local + 1, local + 2]
+        assert [p["offboard_remote"] for p in bp.ready["ports"]] == [remote, remote + 1,
+                                                                     remote + 2]
+    assert not bp.running and bp.proc.returncode == 0
+    stats = bp.stats()
+    assert stats is not None and stats["sim_time_s"] >= 0.0 and "sysid1" in stats["stats"]
+
+
+@pytest.mark.timeout(90)
+def test_that_a_bridge_that_cannot_start_is_a_clear_error(tmp_path):
+    bp = BridgeProcess(tmp_path / "missing.yaml", 1.0, 30000, 30010, tmp_path / "b.log")
+    with pytest.raises(SitlBridgeError, match="exited with status"):
+        bp.start()
+    assert not bp.running
+
+
+def test_that_lockstep_needs_a_setpoint_period_of_whole_10_ms():
+    assert lockstep_bridge_fields(0.01)["lockstep_strict"] is True
+    assert lockstep_bridge_fields(0.02)["lockstep_period_s"] == 0.02
+    with pytest.raises(SitlBridgeError, match="multiple of 10 ms"):
+        lockstep_bridge_fields(1 / 250)
