@@ -19,14 +19,14 @@ from mavsdk.plugins.offboard import Attitude
 from mavsdk.plugins.telemetry import FlightMode
 
 from sim_bridge.bridge import SimBridge
-from sim_bridge.config import BridgeConfig, free_udp_port_block
+from _sb_client import free_port_block
+from sim_bridge.config import BridgeConfig
 
 pytestmark = pytest.mark.timeout(45)
 
 
 def _bridge(n: int, speed: float) -> SimBridge:
-    local = free_udp_port_block(n)
-    remote = free_udp_port_block(n, start=local + n + 11)
+    local, remote = free_port_block(n), free_port_block(n)
     cfg = BridgeConfig(n_vehicles=n, speed=speed, local_base_port=local, remote_base_port=remote,
                        gcs_remote_port=None, boot_ready_s=1.0)
     return SimBridge(cfg)

@@ -8,16 +8,14 @@ from pathlib import Path
 
 import pytest
 
-from _sb_client import Client
-from sim_bridge.config import free_udp_port_block
+from _sb_client import Client, free_port_block
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.timeout(60)
 
 
 def test_that_the_cli_serves_a_mission_on_the_requested_ports_and_reports_stats():
-    local = free_udp_port_block(3)
-    remote = free_udp_port_block(3, start=local + 20)
+    local, remote = free_port_block(3), free_port_block(3)
     client = Client(remote + 2, sysid=3)
     try:
         proc = subprocess.Popen(

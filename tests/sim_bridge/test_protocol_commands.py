@@ -127,7 +127,7 @@ def test_that_disarm_in_air_is_denied_unless_forced_and_termination_needs_arming
         assert c.command_result(mavlink.MAV_CMD_DO_FLIGHTTERMINATION, 1) == mavlink.MAV_RESULT_DENIED
         assert c.command_result(400, 1) == 0
         assert c.command_result(22, *[NAN] * 7) == 0
-        c.recv("LOCAL_POSITION_NED", 10, lambda m: m.z < -1.0)
+        c.recv("LOCAL_POSITION_NED", cond=lambda m: m.z < -1.0)
         assert c.command_result(400, 0) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
         assert c.command_result(400, 0, 21196) == 0
         assert not c.wait_heartbeat().base_mode & 128
@@ -139,20 +139,20 @@ def test_that_takeoff_climbs_to_mis_takeoff_alt_then_land_disarms_after_com_disa
         assert c.command_result(400, 1) == 0
         assert c.command_result(22, *[NAN] * 7, use_int=True) == 0
         assert "Using default takeoff altitude: 2.5 m\t" in [m.text for m in c.window_texts()]
-        c.wait_heartbeat(15, lambda m: m.custom_mode == HOLD)       # takeoff done -> Hold
+        c.wait_heartbeat(cond=lambda m: m.custom_mode == HOLD)       # takeoff done -> Hold
         gpi = c.recv("GLOBAL_POSITION_INT", 20, lambda m: abs(m.relative_alt - 2500) < 100)
         t_hover = gpi.time_boot_ms / 1000
         c.wait_sim_time(t_hover + 2.0)
         assert abs(c.recv("GLOBAL_POSITION_INT").relative_alt - 2500) < 150
         acks = c.command(21, 0, 0, 0, NAN, NAN, NAN, NAN)
         assert [a.result for a in acks] == [0]
-        assert c.wait_heartbeat(5, lambda m: m.custom_mode == LAND).base_mode == 0x9D
+        assert c.wait_heartbeat(cond=lambda m: m.custom_mode == LAND).base_mode == 0x9D
         landed = c.recv("STATUSTEXT", 20, lambda m: m.text == "Landing detected\t")
         t_landed = c.sim_time_s()
         c.recv("STATUSTEXT", 20, lambda m: m.text == "Disarmed by landing\t")
         t_disarm = c.sim_time_s()
         assert 1.8 <= t_disarm - t_landed <= 2.4      # COM_DISARM_LAND = 2 s
-        hb = c.wait_heartbeat(5, lambda m: not m.base_mode & 128)
+        hb = c.wait_heartbeat(cond=lambda m: not m.base_mode & 128)
         assert (hb.base_mode, hb.custom_mode) == (0x1D, HOLD)           # back to Hold
         assert landed is not None
 

@@ -138,14 +138,14 @@ def test_that_stream_loss_triggers_rtl_failsafe_and_disarm_returns_to_offboard()
         assert txt.severity == mavlink.MAV_SEVERITY_CRITICAL
         assert 0.8 <= t_fs - t_last <= 1.4                       # COM_OF_LOSS_T = 1 s
         assert rtl.chunk_seq == 0
-        hb = c.wait_heartbeat(5, lambda m: m.custom_mode == RTL)
+        hb = c.wait_heartbeat(cond=lambda m: m.custom_mode == RTL)
         assert (hb.base_mode, hb.system_status) == (0x9D, mavlink.MAV_STATE_CRITICAL)
         # While armed, Offboard cannot be re-entered without the stream.
         assert c.set_mode(6) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
         assert c.command_result(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan) == 0
-        c.wait_heartbeat(5, lambda m: m.custom_mode == LAND)
+        c.wait_heartbeat(cond=lambda m: m.custom_mode == LAND)
         c.recv("STATUSTEXT", 40, lambda m: m.text == "Disarmed by landing\t")
-        hb = c.wait_heartbeat(5, lambda m: not m.base_mode & 128)
+        hb = c.wait_heartbeat(cond=lambda m: not m.base_mode & 128)
         assert (hb.custom_mode, hb.base_mode, hb.system_status) == (OFFBOARD, 0x11, mavlink.MAV_STATE_UNINIT)
 
 
@@ -158,5 +158,5 @@ def test_that_offboard_loss_action_follows_com_obl_rc_act():
         assert c.command_result(ARM, 1) == 0
         c.recv("LOCAL_POSITION_NED", 20, lambda m: m.z < -2.0)
         c.stop_stream()
-        hb = c.wait_heartbeat(10, lambda m: m.custom_mode != OFFBOARD)
+        hb = c.wait_heartbeat(cond=lambda m: m.custom_mode != OFFBOARD)
         assert hb.custom_mode == LAND
