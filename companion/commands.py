@@ -46,8 +46,15 @@ def check_command(args) -> int:
     return 0
 
 
-def write_outputs(out: Path, log, mission: Mission, plan, extra: dict, *, plots: bool):
-    """log.csv, summary.json and the plots; returns (metrics, checks, plot paths)."""
+def write_outputs(out: Path, log, mission: Mission, plan, extra: dict, *, plots: bool,
+                  completed: bool | None = None):
+    """log.csv, summary.json and the plots; returns (metrics, checks, plot paths).
+
+    ``completed``: how the flight itself ended, when the caller knows (MAVLink runs): a flight
+    that was interrupted or lost a vehicle is not a completed mission even if the log ends with
+    every vehicle landed."""
+    import dataclasses
+
     from companion.report import check_requirements, compute_metrics, mission_info_from_mission
     from companion.report.plots import write_all_plots
 
@@ -55,6 +62,9 @@ def write_outputs(out: Path, log, mission: Mission, plan, extra: dict, *, plots:
                                      landing_start_s=plan.landing_start_s)
     arrays = log.to_arrays()
     metrics = compute_metrics(arrays, info)
+    if completed is not None:
+        metrics = dataclasses.replace(metrics,
+                                      mission_completed=metrics.mission_completed and completed)
     checks = check_requirements(metrics)
     log.to_csv(out / "log.csv")
     summary = {"mission": mission.name, **extra, "metrics": metrics.to_dict(),

@@ -290,14 +290,19 @@ def fly_mission(mission: Mission, args, out: Path) -> int:
     for vid, o in result.vehicles.items():
         extra = f" ({o.failure})" if o.failure else ""
         print(f"  {vid}: {o.phase.value}, {o.setpoints_sent} setpoints{extra}")
+        for w in o.warnings:
+            print(f"  {vid}: warning: {w}")
     if run.get("bridge_line"):
         print(run["bridge_line"])
     status = result.exit_code
     if len(recorder.log) == 0:
         print("no control tick was flown: no log, metrics or plots written")
         return status
+    from companion.offboard.runner import ExitStatus
+
     metrics, checks, plots = write_outputs(out, recorder.log, mission, run["plan"],
-                                           run["summary"], plots=not args.no_plots)
+                                           run["summary"], plots=not args.no_plots,
+                                           completed=result.status is ExitStatus.COMPLETED)
     ok = print_metrics_table(metrics, checks)
     print(f"wrote {out}/log.csv, summary.json, mavlink-*.tlog"
           + (f" and {len(plots)} plots" if plots else ""))

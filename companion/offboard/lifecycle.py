@@ -468,6 +468,14 @@ class VehicleLifecycle:
                 self.vehicle_id, "COM_OF_LOSS_T",
                 f"COM_OF_LOSS_T = {loss_t:g} s is not longer than two setpoint periods "
                 f"({2.0 / self.config.setpoint_rate_hz:g} s)"), now)
+        obl, rcl = int(self.params["COM_OBL_RC_ACT"]), int(self.params["NAV_RCL_ACT"])
+        # PX4 without RC: Position/Altitude/Manual (0-2) fall back to NAV_RCL_ACT (observed:
+        # Return with the defaults); only Land in place keeps a lost vehicle out of the others.
+        if not (obl == 4 or (obl in (0, 1, 2) and rcl == 3)):
+            self.warnings.append(
+                f"offboard-loss action is not Land (COM_OBL_RC_ACT={obl}, NAV_RCL_ACT={rcl}): "
+                "if the stream stops, PX4 may Return or hold instead of landing in place; "
+                "set COM_OBL_RC_ACT=4 (docs/deployment.md)")
         if float(self.params["COM_DISARM_LAND"]) <= 0.0:
             self.warnings.append("COM_DISARM_LAND <= 0: PX4 will not auto-disarm after landing; "
                                  "the companion disarms once landed")

@@ -484,7 +484,9 @@ class _Flight:
                         err = LinkTimeoutError(
                             f"{err.what} on {', '.join(urls)} (systems heard: {heard or 'none'})",
                             err.timeout_s, system_id=err.system_id)
-                self._set_cause(status, f"{vid}: {err}", err)
+                text = str(err)
+                self._set_cause(status, text if text.startswith(f"{vid}:") else f"{vid}: {text}",
+                                err)
                 self._land_all(f"{vid} failed: {err}")
             elif lc.phase is Phase.SAFING and lc.failure is not None and self.mission_t0 is None \
                     and vid not in self.lost:

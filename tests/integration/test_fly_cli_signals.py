@@ -175,9 +175,6 @@ def test_that_a_signal_in_flight_lands_every_vehicle_at_once_and_exits_interrupt
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.xfail(strict=True, reason="product bug: summary.json's mission_completed check "
-                   "passes for an interrupted flight (it only looks at the log's last phase "
-                   "'landed'); see the fix suggested in the test report")
 def test_that_an_interrupted_flight_is_not_reported_as_a_completed_mission(interrupted):
     summary = json.loads((interrupted.out / "summary.json").read_text())
     check = next(c for c in summary["checks"] if c["name"] == "mission_completed")
