@@ -317,6 +317,7 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
     "bridge_line", "vehicle_time_s", "wall_time_s"}``.  Used by :func:`fly_mission` and the
     benchmark (``record_setpoint_arrivals``: the plant keeps each setpoint's arrival time;
     ``mission_duration_s``: land after that much mission time)."""
+    from companion.offboard.lifecycle import lockstep_stream_rates
     from companion.offboard.runner import fly
     from companion.offboard.wiring import (
         endpoints_from_mission, estimators_from_mission, runner_config_from_mission)
@@ -343,7 +344,9 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
     lock_fields = lockstep_bridge_fields(period_s) if lockstep else None
     if lockstep:
         config = dataclasses.replace(
-            config, lifecycle=dataclasses.replace(config.lifecycle, stream_always=True))
+            config, lifecycle=dataclasses.replace(
+                config.lifecycle, stream_always=True,
+                stream_rates_hz=lockstep_stream_rates(config.lifecycle.stream_rates_hz)))
     connect = args.connect
     bridge_proc: BridgeProcess | None = None
     bridge_thread = None

@@ -759,6 +759,7 @@ def _read_transport(value: Any, path: str) -> TransportConfig:
         heartbeat_rate_hz=s.get("heartbeat_rate_hz", num(ge=0.2, le=10.0), 1.0),
         command_ack_timeout_s=s.get("command_ack_timeout_s", num(gt=0.0, le=30.0), 1.0),
         command_retries=s.get("command_retries", integer(ge=0, le=20), 3),
+        configure_streams=s.get("configure_streams", boolean, True),
     )
     s.close()
     return c

@@ -338,6 +338,7 @@ class TransportConfig:
     heartbeat_rate_hz: float
     command_ack_timeout_s: float
     command_retries: int
+    configure_streams: bool = True      # SET_MESSAGE_INTERVAL telemetry set-up before streaming
 
 
 @dataclass(frozen=True, slots=True)

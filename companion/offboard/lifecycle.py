@@ -80,6 +80,53 @@ PARAMS_READ: dict[str, float | None] = {
     "COM_DISARM_LAND": 2.0,
 }
 
+#: Telemetry the companion asks for in CHECKING with SET_MESSAGE_INTERVAL, as
+#: ``(message id, rate [Hz])``; rate 0 stops the stream.  Sent in this order, one command at a
+#: time (COMMAND_ACK carries no message id, so two 511s in flight cannot be told apart).
+#: PX4's ``onboard`` defaults send ~1000 messages/s per vehicle (ATTITUDE alone 100 Hz), of
+#: which the companion reads ~120; parsing the rest in Python cost it its setpoint rate at
+#: sim_bridge's --speed 10 and with 20 vehicles (docs/notes/offboard.md, "Telemetry rates").
+#: Streams are per MAVLink instance on PX4: this changes the companion's link only (TELEM2 /
+#: the offboard UDP port), never the GCS's.
+DEFAULT_STREAM_RATES_HZ: tuple[tuple[int, float], ...] = (
+    # used -- state_estimate.py and this module:
+    (31, 50.0),   # ATTITUDE_QUATERNION: attitude + body rates for the 100 Hz controller and the
+                  # tilt check; PX4's onboard default (its attitude loop does the fast part)
+    (32, 50.0),   # LOCAL_POSITION_NED: position + velocity, acceleration by differencing the
+                  # velocity (50 Hz > 30 Hz default: half the differencing noise bandwidth)
+    (33, 10.0),   # GLOBAL_POSITION_INT: only the local->mission alignment before take-off
+                  # (25 pairs averaged) and the position-valid check; 50 Hz default wasted
+    (245, 5.0),   # EXTENDED_SYS_STATE: landed_state (take-off / touchdown), PX4 default
+    (1, 2.0),     # SYS_STATUS: the pre-arm-check bit while waiting, battery
+    (242, 0.5),   # HOME_POSITION: home valid (also requested once with REQUEST_MESSAGE)
+    # not used -- stopped (ids in the order of their default rate; a vehicle without one of
+    # them answers FAILED, which only means there is nothing to stop):
+    (30, 0.0),    # ATTITUDE (100 Hz; the quaternion has the same information)
+    (105, 0.0),   # HIGHRES_IMU (50 Hz)
+    (331, 0.0),   # ODOMETRY (30 Hz)
+    (65, 0.0),    # RC_CHANNELS (20 Hz with an RC receiver)
+    (83, 0.0),    # ATTITUDE_TARGET (10 Hz echo of our setpoint)
+    (85, 0.0),    # POSITION_TARGET_LOCAL_NED (10 Hz)
+    (87, 0.0),    # POSITION_TARGET_GLOBAL_INT (10 Hz)
+    (36, 0.0),    # SERVO_OUTPUT_RAW (10 Hz)
+    (141, 0.0),   # ALTITUDE (10 Hz)
+    (74, 0.0),    # VFR_HUD (10 Hz)
+    (132, 0.0),   # DISTANCE_SENSOR (10 Hz)
+    (62, 0.0),    # NAV_CONTROLLER_OUTPUT (10 Hz)
+    (24, 0.0),    # GPS_RAW_INT (8 Hz .. unlimited)
+)
+# Left alone: HEARTBEAT (PX4 refuses to change it), TIMESYNC (the VehicleClock uses it),
+# STATUSTEXT / COMMAND_ACK / PARAM_VALUE (not streams) and the 0.3-1 Hz housekeeping streams.
+
+_ATTITUDE_ID = 30
+
+
+def lockstep_stream_rates(rates: tuple[tuple[int, float], ...]) -> tuple[tuple[int, float], ...]:
+    """``rates`` without the change to ATTITUDE: a lockstep companion's clock needs a stamped
+    message in *every* control period, and PX4's / sim_bridge's 100 Hz ATTITUDE on the plant's
+    10 ms grid is that message (a rate set later would start on the grid of the command)."""
+    return tuple((mid, hz) for mid, hz in rates if mid != _ATTITUDE_ID)
+
 
 @dataclass(frozen=True, slots=True)
 class LifecycleConfig:
@@ -108,6 +155,11 @@ class LifecycleConfig:
     # setpoint: stream in every phase, from the first tick to the end of the flight.  PX4 only
     # applies SET_ATTITUDE_TARGET in Offboard; elsewhere it is the (harmless) proof of life.
     stream_always: bool = False
+    # Telemetry set-up in CHECKING (SET_MESSAGE_INTERVAL, see DEFAULT_STREAM_RATES_HZ): off
+    # leaves the vehicle's own rates.  A refusal only warns; no ACK skips the rest.
+    configure_streams: bool = True
+    stream_rates_hz: tuple[tuple[int, float], ...] = DEFAULT_STREAM_RATES_HZ
+    restore_streams_on_exit: bool = True  # interval 0 (default rate) for each changed stream
 
     def __post_init__(self) -> None:
         if not (self.mass_kg > 0 and self.gravity_m_s2 > 0):
@@ -115,6 +167,12 @@ class LifecycleConfig:
         if not 2.0 <= self.setpoint_rate_hz <= 250.0:
             raise ValueError(f"setpoint_rate_hz {self.setpoint_rate_hz} outside [2, 250] Hz "
                              "(PX4 needs >= 2 Hz; the companion supports up to 250 Hz)")
+        for mid, hz in self.stream_rates_hz:
+            if int(mid) == 0:
+                raise ValueError("stream_rates_hz: HEARTBEAT (0) cannot be configured "
+                                 "(PX4 answers FAILED)")
+            if not (math.isfinite(hz) and hz >= 0.0):
+                raise ValueError(f"stream_rates_hz: rate {hz!r} of message {mid} must be >= 0 Hz")
 
     @property
     def required_setpoints(self) -> int:
@@ -169,6 +227,7 @@ class _Cmd:
         self.attempts = 0
         self.acked_s: float | None = None
         self.rejected: tuple[int, float] | None = None    # (result, t)
+        self.wait_reason = True                 # wait reason_grace_s for a STATUSTEXT on refusal
         self.done = False
         self.error: OffboardRejectedError | None = None
 
@@ -222,6 +281,14 @@ class VehicleLifecycle:
         self._disarm_done = False
         self._hold_sent_s = -math.inf
         self._safing_action_s = -math.inf
+        #: SET_MESSAGE_INTERVAL outcome per message id: "accepted", "no such stream" or a
+        #: MAV_RESULT name (see :meth:`_service_streams`).
+        self.stream_results: dict[int, str] = {}
+        self._streams_todo: list[tuple[int, float]] | None = None   # None: not started
+        self._stream_cmd: tuple[int, float] | None = None
+        self._streams_done = False
+        self._params_ok = False
+        self._streams_restored = False
 
     # ----------------------------------------------------------------------------------------
     # public interface
@@ -436,6 +503,11 @@ class VehicleLifecycle:
                 return self._fail(VehicleCheckError(
                     self.vehicle_id, "armed", f"system {self.sysid} is already armed "
                     f"(mode {st.mode}); the companion only takes over disarmed vehicles"), now)
+        if self._params_ok:
+            self._service_streams(now)
+            if self._streams_done:
+                self._set_phase(Phase.WAIT_POSITION, now)
+            return
         for name in PARAMS_READ:
             if name in self.params:
                 continue
@@ -479,7 +551,89 @@ class VehicleLifecycle:
         if float(self.params["COM_DISARM_LAND"]) <= 0.0:
             self.warnings.append("COM_DISARM_LAND <= 0: PX4 will not auto-disarm after landing; "
                                  "the companion disarms once landed")
-        self._set_phase(Phase.WAIT_POSITION, now)
+        # The vehicle is accepted: now configure its telemetry (nothing is changed on a vehicle
+        # the companion refuses), then wait for a position.
+        self._params_ok = True
+        self._service_streams(now)
+        if self._streams_done:
+            self._set_phase(Phase.WAIT_POSITION, now)
+
+    def _service_streams(self, now: float) -> None:
+        """Telemetry set-up: one SET_MESSAGE_INTERVAL at a time, each until its COMMAND_ACK.
+
+        Never aborts: the vehicle then just keeps its own rates.  UNSUPPORTED (no
+        SET_MESSAGE_INTERVAL at all) or no ACK after the retries ends the set-up with one
+        warning; FAILED for a stream being stopped means the vehicle has no such stream (PX4's
+        answer for unknown ids) and is only recorded; any other refusal warns.
+        """
+        if self._streams_done:
+            return
+        cfg = self.config
+        if self._streams_todo is None:
+            self._streams_todo = list(cfg.stream_rates_hz) if cfg.configure_streams else []
+        cmd = self._cmd
+        if self._stream_cmd is not None:
+            if cmd is not None and not cmd.done:
+                self._service_cmd(now)          # an ACK that arrived this tick completes it now
+            if cmd is None or not cmd.done:
+                return
+            mid, hz = self._stream_cmd
+            self._stream_cmd = None
+            self._cmd = None
+            what = f"{codec.message_name(mid)} ({mid}) " +                 ("off" if hz == 0.0 else f"at {hz:g} Hz")
+            if cmd.acked_s is not None:
+                self.stream_results[mid] = "accepted"
+            elif cmd.rejected is not None:
+                result = int(cmd.rejected[0])
+                try:
+                    name = MavResult(result).name
+                except ValueError:
+                    name = str(result)
+                self.stream_results[mid] = name
+                if result == MavResult.UNSUPPORTED:
+                    self.warnings.append(
+                        f"SET_MESSAGE_INTERVAL is UNSUPPORTED by system {self.sysid}: telemetry "
+                        "stays at the vehicle's rates (more parsing load on the companion)")
+                    self._streams_todo.clear()
+                elif result == MavResult.FAILED and hz == 0.0:
+                    self.stream_results[mid] = "no such stream"
+                else:
+                    self.warnings.append(f"SET_MESSAGE_INTERVAL {what} refused by system "
+                                         f"{self.sysid} (MAV_RESULT_{name}); it stays at the "
+                                         "vehicle's rate")
+            else:
+                self.stream_results[mid] = "NO_ACK"
+                self.warnings.append(
+                    f"SET_MESSAGE_INTERVAL {what}: no COMMAND_ACK from system {self.sysid} after "
+                    f"{cmd.attempts} attempts; telemetry set-up skipped, vehicle rates kept")
+                self._streams_todo.clear()
+        if not self._streams_todo:
+            self._streams_done = True
+            return
+        mid, hz = self._streams_todo.pop(0)
+        self._stream_cmd = (mid, hz)
+        self._start_cmd(f"set_message_interval {codec.message_name(mid)}",
+                        MavCmd.SET_MESSAGE_INTERVAL,
+                        lambda c, mid=mid, hz=hz: codec.encode_set_message_interval(
+                            self.sysid, self.compid, mid, hz, c),
+                        lambda: True, now, wait_reason=False)
+
+    def restore_streams(self) -> int:
+        """Put every stream changed in CHECKING back to the vehicle's default rate (interval 0).
+
+        Fire and forget (the flight is over; nobody waits for the ACKs); at most once.  Returns
+        the number of commands sent.
+        """
+        if self._streams_restored or not self.config.restore_streams_on_exit:
+            return 0
+        self._streams_restored = True
+        n = 0
+        for mid, result in self.stream_results.items():
+            if result == "accepted":
+                self._sender.send(codec.encode_set_message_interval(
+                    self.sysid, self.compid, mid, codec.STREAM_DEFAULT))
+                n += 1
+        return n
 
     def _step_wait_position(self, now: float) -> None:
         st = self.status
@@ -659,6 +813,9 @@ class VehicleLifecycle:
 
     def _fail(self, err: CompanionError, now: float) -> None:
         """Pre-flight failure: nothing was armed, nothing to undo."""
+        if self._stream_cmd is not None:        # no more telemetry set-up
+            self._stream_cmd = None
+            self._cmd = None
         self._record(err, now)
         self._set_phase(Phase.ABORTED, now)
 
@@ -720,8 +877,9 @@ class VehicleLifecycle:
             self.status.last_heartbeat_s >= cmd.acked_s
 
     def _start_cmd(self, origin: str, command: MavCmd, make_spec: Callable[[int], MessageSpec],
-                   confirm: Callable[[], bool], now: float) -> None:
+                   confirm: Callable[[], bool], now: float, wait_reason: bool = True) -> None:
         self._cmd = _Cmd(origin, command, make_spec, confirm, now)
+        self._cmd.wait_reason = wait_reason
         self._service_cmd(now)
 
     def _on_ack(self, msg: Any, now: float) -> None:
@@ -746,7 +904,7 @@ class VehicleLifecycle:
         if cmd.rejected is not None:
             result, t_rej = cmd.rejected
             reason = self._last_reason(cmd.sent_s - 0.5)
-            if reason is None and now - t_rej < cfg.reason_grace_s:
+            if reason is None and cmd.wait_reason and now - t_rej < cfg.reason_grace_s:
                 return                          # PX4's STATUSTEXT may follow the ACK
             try:
                 result_name = f"MAV_RESULT_{MavResult(result).name}"

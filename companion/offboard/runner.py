@@ -327,12 +327,21 @@ class _Flight:
                 self.lcs[e.vehicle_id] = VehicleLifecycle(e.vehicle_id, e.sysid, e.compid, e.link,
                                                           self.clock, self.config.lifecycle)
             self._loop()
+            self._restore_streams()
         finally:
             for lk in opened:
                 lk.close()
             for sig, h in old_handlers.items():
                 signal.signal(sig, h)
         return self._result()
+
+    def _restore_streams(self) -> None:
+        """Leave each vehicle's telemetry at its default rates again (polite, best effort)."""
+        for lc in self.lcs.values():
+            try:
+                lc.restore_streams()
+            except (OSError, CompanionError):
+                pass
 
     def _result_before_start(self, exc: CompanionError) -> FlightResult:
         return FlightResult(ExitStatus.PREFLIGHT_FAILED, f"pre-flight failed: {exc}", {}, 0.0,

@@ -348,6 +348,39 @@ def encode_request_message(target_system: int, target_component: int, message_id
                                (float(message_id), 0, 0, 0, 0, 0, 0), confirmation)
 
 
+#: ``rate_hz`` of :func:`encode_set_message_interval` that stops a stream (interval -1).
+STREAM_OFF = 0.0
+#: ``rate_hz`` of :func:`encode_set_message_interval` that restores the default (interval 0).
+STREAM_DEFAULT = None
+
+
+def message_interval_us(rate_hz: float | None) -> float:
+    """SET_MESSAGE_INTERVAL param2: -1 stops (``rate_hz`` 0), 0 is the default rate (None),
+    otherwise the period [us] of ``rate_hz``."""
+    if rate_hz is None:
+        return 0.0
+    r = float(rate_hz)
+    if not (math.isfinite(r) and r >= 0.0):
+        raise ValueError(f"stream rate {rate_hz!r} must be >= 0 Hz (0 stops the stream)")
+    return -1.0 if r == 0.0 else round(1e6 / r)
+
+
+def encode_set_message_interval(target_system: int, target_component: int, message_id: int,
+                                rate_hz: float | None, confirmation: int = 0) -> MessageSpec:
+    """SET_MESSAGE_INTERVAL (511): p1 message id, p2 interval [us] (see
+    :func:`message_interval_us`); p3-p7 zero (PX4 answers FAILED to a non-zero p3/p4/p7, and NaN
+    is not zero there)."""
+    return encode_command_long(target_system, target_component, MavCmd.SET_MESSAGE_INTERVAL,
+                               (float(message_id), message_interval_us(rate_hz), 0, 0, 0, 0, 0),
+                               confirmation)
+
+
+def message_name(message_id: int) -> str:
+    """MAVLink name of a common-dialect message id (``"ATTITUDE"``), or ``"MSG_<id>"``."""
+    cls = _mavlink2.mavlink_map.get(int(message_id))
+    return cls.msgname if cls is not None else f"MSG_{int(message_id)}"
+
+
 def encode_param_request_read(target_system: int, target_component: int,
                               param_id: str) -> MessageSpec:
     """PARAM_REQUEST_READ by name (param_index -1)."""

@@ -22,6 +22,11 @@ from companion.transport.mavlink_codec import (MODE_HOLD, MODE_LAND, MODE_OFFBOA
 
 G = 9.81
 
+# The fake's streams: name -> default period [s] (PX4 onboard rates, GLOBAL_POSITION_INT slower)
+_DEFAULT_PERIODS_S: dict[str, float] = {"att": 0.02, "local": 1 / 30, "global": 0.1,
+                                        "home": 2.0, "ext": 0.2}
+_STREAM_IDS = {31: "att", 32: "local", 33: "global", 242: "home", 245: "ext"}
+
 
 @dataclass
 class Px4Script:
@@ -46,6 +51,10 @@ class Px4Script:
     north_offset_m: float = 0.0         # position of this vehicle relative to lat0/lon0
     east_offset_m: float = 0.0
     params_extra: dict[str, tuple[float, int]] = field(default_factory=dict)
+    # SET_MESSAGE_INTERVAL: None answers like PX4 (ACCEPTED for its streams, FAILED for
+    # HEARTBEAT and ids it has no stream for); a MAV_RESULT forces that answer for every one.
+    message_interval_result: int | None = None
+    answer_message_interval: bool = True  # False: SET_MESSAGE_INTERVAL gets no COMMAND_ACK
 
 
 class FakePx4:
@@ -73,6 +82,9 @@ class FakePx4:
         self._statustext_id = 0
         self.arm_requests = 0
         self.mode_requests: list[Px4Mode] = []
+        # stream name -> period [s] (None: stopped); SET_MESSAGE_INTERVAL changes them
+        self.periods: dict[str, float | None] = dict(_DEFAULT_PERIODS_S)
+        self.interval_requests: list[tuple[float, int, float]] = []   # (t, msg id, interval us)
 
     # --- output helpers
     def _send(self, spec: codec.MessageSpec) -> None:
@@ -183,6 +195,23 @@ class FakePx4:
             self.mode = MODE_LAND
             self.statustext(6, "Landing at current position")
             self._ack(cmd, MavResult.ACCEPTED, src)
+        elif cmd == codec.MavCmd.SET_MESSAGE_INTERVAL:
+            msg_id, interval_us = int(msg.param1), msg.param2
+            self.interval_requests.append((t, msg_id, interval_us))
+            if not self.s.answer_message_interval:
+                return
+            if self.s.message_interval_result is not None:
+                self._ack(cmd, self.s.message_interval_result, src)
+                return
+            name = _STREAM_IDS.get(msg_id)
+            if name is None or not math.isfinite(interval_us) or \
+                    any(getattr(msg, f"param{k}") != 0 for k in (3, 4, 7)):
+                self._ack(cmd, MavResult.FAILED, src)
+                return
+            self.periods[name] = (None if interval_us < 0 else _DEFAULT_PERIODS_S[name]
+                                  if interval_us == 0 else interval_us * 1e-6)
+            self._next[name] = t
+            self._ack(cmd, MavResult.ACCEPTED, src)
         elif cmd == codec.MavCmd.REQUEST_MESSAGE:
             if int(msg.param1) == 242:
                 self._home()
@@ -196,7 +225,9 @@ class FakePx4:
         self.mode = self.intended_mode      # PX4 returns to the user-intended mode
 
     # --- time
-    def _due(self, name: str, period_s: float, t: float) -> bool:
+    def _due(self, name: str, period_s: float | None, t: float) -> bool:
+        if period_s is None:
+            return False
         nxt = self._next.get(name, 0.0)
         if t + 1e-9 >= nxt:
             self._next[name] = max(nxt + period_s, t)
@@ -210,16 +241,16 @@ class FakePx4:
         self._physics(dt, t_s)
         if self._due("hb", 1.0, t_s):
             self._heartbeat()
-        if self._due("att", 0.02, t_s):
+        if self._due("att", self.periods["att"], t_s):
             q = frames.q_flu2enu_to_q_frd2ned(frames.euler_zyx_to_quat(0, 0, 0))
             self._send(("attitude_quaternion", dict(
                 time_boot_ms=int(t_s * 1000), q1=q[0], q2=q[1], q3=q[2], q4=q[3], rollspeed=0.0,
                 pitchspeed=0.0, yawspeed=0.0, repr_offset_q=[0.0, 0.0, 0.0, 0.0])))
-        if self._due("local", 1 / 30, t_s):
+        if self._due("local", self.periods["local"], t_s):
             self._send(("local_position_ned", dict(
                 time_boot_ms=int(t_s * 1000), x=0.0, y=0.0, z=-self.z_up_m, vx=0.0, vy=0.0,
                 vz=-self.vz_up_m_s)))
-        if self._due("global", 0.1, t_s):
+        if self._due("global", self.periods["global"], t_s):
             lat, lon, alt = frames.enu_to_geodetic(
                 [self.s.east_offset_m, self.s.north_offset_m, self.z_up_m],
                 self.s.lat0_deg, self.s.lon0_deg, self.s.alt0_m)
@@ -227,9 +258,9 @@ class FakePx4:
                 time_boot_ms=int(t_s * 1000), lat=int(round(lat * 1e7)), lon=int(round(lon * 1e7)),
                 alt=int(alt * 1000), relative_alt=int(self.z_up_m * 1000), vx=0, vy=0,
                 vz=int(-self.vz_up_m_s * 100), hdg=9000)))
-        if self._due("home", 2.0, t_s):
+        if self._due("home", self.periods["home"], t_s):
             self._home()
-        if self._due("ext", 0.2, t_s):
+        if self._due("ext", self.periods["ext"], t_s):
             ls = MavLandedState.IN_AIR if self.z_up_m > 0.05 else MavLandedState.ON_GROUND
             self._send(("extended_sys_state", dict(vtol_state=0, landed_state=int(ls))))
 

@@ -183,3 +183,18 @@ def test_that_param_request_is_by_name():
     assert name == "param_request_read" and f["param_index"] == -1
     with pytest.raises(ValueError):
         codec.encode_param_request_read(1, 1, "A_NAME_LONGER_THAN_16")
+
+
+def test_that_set_message_interval_encodes_px4_interval_semantics():
+    _, f = codec.encode_set_message_interval(3, 1, 31, 50.0)
+    assert f["command"] == MavCmd.SET_MESSAGE_INTERVAL == 511
+    assert (f["target_system"], f["target_component"]) == (3, 1)
+    assert f["param1"] == 31.0 and f["param2"] == 20000.0
+    # p3..p7 zero, not NaN: PX4 answers FAILED to a non-zero p3/p4/p7
+    assert [f[f"param{k}"] for k in range(3, 8)] == [0.0] * 5
+    assert codec.encode_set_message_interval(3, 1, 30, codec.STREAM_OFF)[1]["param2"] == -1.0
+    assert codec.encode_set_message_interval(3, 1, 30, codec.STREAM_DEFAULT)[1]["param2"] == 0.0
+    with pytest.raises(ValueError):
+        codec.encode_set_message_interval(3, 1, 30, -1.0)
+    assert codec.message_name(31) == "ATTITUDE_QUATERNION"
+    assert codec.message_name(54321) == "MSG_54321"

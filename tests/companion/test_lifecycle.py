@@ -216,3 +216,115 @@ def test_that_ground_abort_after_arming_disarms_and_leaves_offboard():
     assert rig.lc.phase is Phase.ABORTED
     assert [f["param1"] for _, f in rig.sent("command_long", 400)][-1] == 0.0
     assert not rig.px4.armed and rig.px4.mode != MODE_OFFBOARD
+
+
+# --- telemetry set-up (SET_MESSAGE_INTERVAL in CHECKING) -------------------------------------
+
+def _intervals(rig: Rig) -> list[tuple[float, dict]]:
+    return rig.sent("command_long", 511)
+
+
+def test_that_the_telemetry_is_configured_before_streaming():
+    from companion.offboard.lifecycle import DEFAULT_STREAM_RATES_HZ
+    rig = Rig()
+    rig.run_until(lambda lc: lc.phase is Phase.FLYING)
+    cmds = _intervals(rig)
+    # one command per configured stream, in the configured order, all before the first setpoint
+    assert [int(f["param1"]) for _, f in cmds] == [m for m, _ in DEFAULT_STREAM_RATES_HZ]
+    t_first_sp = rig.sent("set_attitude_target")[0][0]
+    assert all(t < t_first_sp for t, _ in cmds)
+    by_id = {int(f["param1"]): f for _, f in cmds}
+    assert by_id[31]["param2"] == 20000.0 and by_id[32]["param2"] == 20000.0     # 50 Hz
+    assert by_id[33]["param2"] == 100000.0                                        # 10 Hz
+    assert by_id[30]["param2"] == -1.0 and by_id[105]["param2"] == -1.0          # stopped
+    assert 0 not in by_id                                                        # HEARTBEAT
+    for f in by_id.values():             # PX4 refuses non-zero p3/p4/p7 (NaN is not zero)
+        assert [f[f"param{k}"] for k in range(3, 8)] == [0.0] * 5
+        assert (f["target_system"], f["target_component"]) == (1, 1)
+    # the fake applied them; ids it has no stream for answered FAILED: no warning for a stop,
+    # a warning for a rate it cannot set (it has no SYS_STATUS)
+    assert rig.px4.periods["att"] == pytest.approx(0.02)
+    assert rig.px4.periods["local"] == pytest.approx(0.02)
+    assert rig.lc.stream_results[31] == "accepted" and rig.lc.stream_results[32] == "accepted"
+    assert rig.lc.stream_results[30] == "no such stream"
+    warned = [w for w in rig.lc.warnings if "SET_MESSAGE_INTERVAL" in w]
+    assert len(warned) == 1 and "SYS_STATUS (1) at 2 Hz" in warned[0] and "FAILED" in warned[0]
+    # one command at a time, each after the previous one's ACK: one per 10 ms tick here
+    assert cmds[-1][0] - cmds[0][0] <= 0.01 * len(cmds) + 1e-9
+
+
+def test_that_an_unsupported_message_interval_only_warns():
+    rig = Rig(Px4Script(message_interval_result=MavResult.UNSUPPORTED))
+    rig.run_until(lambda lc: lc.phase is Phase.FLYING)
+    assert rig.lc.failure is None and rig.px4.armed
+    assert len(_intervals(rig)) == 1                # unsupported: no point asking again
+    [warning] = [w for w in rig.lc.warnings if "SET_MESSAGE_INTERVAL" in w]
+    assert "UNSUPPORTED" in warning
+    assert rig.px4.periods["att"] == pytest.approx(0.02)          # rates left alone
+
+
+@pytest.mark.parametrize("result", [MavResult.FAILED, MavResult.DENIED])
+def test_that_a_refused_stream_rate_warns_and_the_flight_goes_on(result):
+    rig = Rig(Px4Script(message_interval_result=result))
+    rig.run_until(lambda lc: lc.phase is Phase.FLYING)
+    assert rig.lc.failure is None and rig.px4.armed
+    from companion.offboard.lifecycle import DEFAULT_STREAM_RATES_HZ
+    assert len(_intervals(rig)) == len(DEFAULT_STREAM_RATES_HZ)      # every one was tried
+    warned = [w for w in rig.lc.warnings if "SET_MESSAGE_INTERVAL" in w]
+    n_set = sum(hz > 0 for _, hz in DEFAULT_STREAM_RATES_HZ)
+    # a refused rate always warns; a FAILED stop only means "no such stream"
+    assert len(warned) == (n_set if result == MavResult.FAILED else len(DEFAULT_STREAM_RATES_HZ))
+    assert any("ATTITUDE_QUATERNION (31) at 50 Hz" in w and result.name in w for w in warned)
+    # no STATUSTEXT grace per refusal: the set-up does not stall the check phase
+    t_checking = next(t for t, p in rig.lc.history if p is Phase.CHECKING)
+    t_wait = next(t for t, p in rig.lc.history if p is Phase.WAIT_POSITION)
+    assert t_wait - t_checking < 0.5
+
+
+def test_that_no_ack_for_message_interval_skips_the_setup_with_a_warning():
+    rig = Rig(Px4Script(answer_message_interval=False), ack_timeout_s=0.2, command_retries=2)
+    rig.run_until(lambda lc: lc.phase is Phase.FLYING)
+    assert rig.lc.failure is None
+    cmds = _intervals(rig)
+    assert len(cmds) == 2 and len({int(f["param1"]) for _, f in cmds}) == 1     # retried, then
+    assert any("no COMMAND_ACK" in w for w in rig.lc.warnings)                 # given up
+
+
+def test_that_configure_streams_off_sends_no_interval_command():
+    rig = Rig(configure_streams=False)
+    rig.run_until(lambda lc: lc.phase is Phase.FLYING)
+    assert _intervals(rig) == []
+    assert rig.px4.periods["local"] == pytest.approx(1 / 30)
+
+
+def test_that_a_refused_vehicle_gets_no_telemetry_change():
+    rig = Rig(Px4Script(hover_thrust=1.2))
+    rig.run_until(_terminal)
+    assert _intervals(rig) == []
+
+
+def test_that_restore_streams_puts_the_changed_streams_back_to_default_once():
+    rig = Rig()
+    rig.run_until(lambda lc: lc.phase is Phase.FLYING)
+    n_before = len(_intervals(rig))
+    accepted = sorted(m for m, r in rig.lc.stream_results.items() if r == "accepted")
+    assert rig.lc.restore_streams() == len(accepted)
+    assert rig.lc.restore_streams() == 0
+    restored = _intervals(rig)[n_before:]
+    assert sorted(int(f["param1"]) for _, f in restored) == accepted
+    assert all(f["param2"] == 0.0 for _, f in restored)
+    assert rig.px4.periods["local"] == pytest.approx(1 / 30)
+
+
+def test_that_the_lockstep_stream_table_keeps_attitude():
+    from companion.offboard.lifecycle import DEFAULT_STREAM_RATES_HZ, lockstep_stream_rates
+    table = lockstep_stream_rates(DEFAULT_STREAM_RATES_HZ)
+    assert 30 not in [m for m, _ in table]
+    assert len(table) == len(DEFAULT_STREAM_RATES_HZ) - 1
+
+
+def test_that_heartbeat_or_a_negative_rate_is_refused_in_the_config():
+    with pytest.raises(ValueError, match="HEARTBEAT"):
+        LifecycleConfig(mass_kg=MASS_KG, stream_rates_hz=((0, 1.0),))
+    with pytest.raises(ValueError, match=">= 0"):
+        LifecycleConfig(mass_kg=MASS_KG, stream_rates_hz=((31, -5.0),))

@@ -141,6 +141,18 @@ def test_that_optional_sections_take_their_defaults(raw160):
     assert m.safety.link_loss_action == "hold"
 
 
+def test_that_transport_configure_streams_defaults_on_and_reaches_the_lifecycle(raw160):
+    from companion.offboard.wiring import runner_config_from_mission
+    m = mission_from_dict(copy.deepcopy(raw160))
+    assert m.transport.configure_streams is True
+    assert runner_config_from_mission(m).lifecycle.configure_streams is True
+    d = copy.deepcopy(raw160)
+    d.setdefault("transport", {})["configure_streams"] = False
+    m = mission_from_dict(d)
+    assert m.transport.configure_streams is False
+    assert runner_config_from_mission(m).lifecycle.configure_streams is False
+
+
 # ----------------------------------------------------------------------------- bad inputs
 def _set(d: dict, dotted: str, value) -> dict:
     d = copy.deepcopy(d)
@@ -225,6 +237,7 @@ BAD = [
     ("control.max_tilt_deg", 40, "control.max_tilt_deg", ["safety.max_tilt_deg"]),
     ("autopilot.hover_thrust", 1.2, "autopilot.hover_thrust", ["< 1"]),
     ("transport.setpoint_rate_hz", 500, "transport.setpoint_rate_hz", ["<= 250"]),
+    ("transport.configure_streams", "yes", "transport.configure_streams", ["true or false"]),
     ("safety.link_loss_action", "rtl", "safety.link_loss_action", ["hold, land"]),
     ("field.working_height_m", 8.0, "field.working_height_m", ["safety.max_altitude_m"]),
     ("vehicles.1.start_enu_m", [-10.0, -2.0, 0.0], "vehicles[1].start_enu_m",
