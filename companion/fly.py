@@ -27,7 +27,7 @@ import numpy as np
 from companion.errors import CompanionError
 from companion.formation.agent import AgentState
 from companion.mission.schema import Mission
-from companion.pilot import FormationPilot
+from companion.pilot import ROW_EULER_D, ROW_THRUST, FormationPilot
 from companion.plan import build_flight_plan
 from companion.recording import TickRecorder
 
@@ -207,42 +207,53 @@ class BridgeProcess:
 
 
 class _FlyController:
-    """Adapts the FormationPilot to the runner's controller_step and records every tick."""
+    """Adapts the FormationPilot to the runner's controller_step and records every tick.
+
+    Uses the pilot's compiled path (``step_rows`` + ``TickRecorder.record_rows``: one numba
+    call each per tick, the same floats as ``step`` / ``record``, see
+    tests/companion/test_pilot_fast_path.py); the object path cost ~0.3 ms per vehicle and
+    tick, a third of the tick budget at --speed 10."""
 
     def __init__(self, mission: Mission, plan, recorder: TickRecorder) -> None:
         self.pilot = FormationPilot(mission, plan)
         self.plan = plan
         self.recorder = recorder
         self.ids = self.pilot.vehicle_ids
-        self._last: dict[str, AgentState] = {}
+        self._index = {vid: i for i, vid in enumerate(self.ids)}
+        self._rows = np.full((len(self.ids), 9), np.nan)    # last state per vehicle (pos, vel,
+        self._seen = [False] * len(self.ids)                 # euler; ENU/FLU)
         self._started = False
         self._done = False
         self.last_t_s = 0.0
 
     def _tick(self, t_s: float, states, phase: str | None):
+        rows = self._rows
         for vid, s in states.items():
-            self._last[vid] = AgentState(t_s, s.pos_enu_m.tolist(), s.vel_enu_m_s.tolist(),
-                                         s.euler_rad.tolist())
-        if len(self._last) < len(self.ids):
+            i = self._index[vid]
+            r = rows[i]
+            r[0:3] = s.pos_enu_m
+            r[3:6] = s.vel_enu_m_s
+            r[6:9] = s.euler_rad
+            self._seen[i] = True
+        if not all(self._seen):
             return None
-        agent_states = {vid: self._last[vid] for vid in self.ids}
         if not self._started:
-            self.pilot.reset(t_s, agent_states)
+            self.pilot.reset(t_s, {vid: AgentState(t_s, rows[i, 0:3].tolist(),
+                                                   rows[i, 3:6].tolist(), rows[i, 6:9].tolist())
+                                   for vid, i in self._index.items()})
             self._started = True
-        outs = self.pilot.step(t_s, agent_states)
+        out = self.pilot.step_rows(t_s, rows)
         self.last_t_s = t_s
-        rows = np.array([[*a.pos_enu_m, *a.vel_enu_m_s, *a.euler_rad]
-                         for a in agent_states.values()])
-        self.recorder.record(t_s, phase or self.plan.phase(t_s),
-                             phase is None and self.plan.spraying(t_s), rows, outs)
-        return outs
+        self.recorder.record_rows(t_s, phase or self.plan.phase(t_s),
+                                  phase is None and self.plan.spraying(t_s), rows, out)
+        return out
 
     def __call__(self, t_s: float, states):
-        outs = self._tick(t_s, states, None)
-        if outs is None:
+        out = self._tick(t_s, states, None)
+        if out is None:
             return {}
-        return {vid: (o.command.thrust_n, np.asarray(o.command.euler_d_rad))
-                for vid, o in outs.items()}
+        return {vid: (float(out[i, ROW_THRUST]), out[i, ROW_EULER_D].copy())
+                for vid, i in self._index.items()}
 
     def after_controller(self, info) -> None:
         """Ticks after the controller handed over to PX4 (Land): keep the log going, with
@@ -269,6 +280,11 @@ def _warm_up(mission: Mission, plan) -> None:
               for v in mission.vehicles}
     pilot.reset(0.0, states)
     pilot.step(0.01, states)
+    rows = np.array([[*v.start_enu_m, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0] for v in mission.vehicles])
+    out = pilot.step_rows(0.02, rows)             # the compiled path the flight uses
+    ids = tuple(v.id for v in mission.vehicles)
+    TickRecorder(ids, pilot.leader_id, [], 1.0, capacity_ticks=4).record_rows(
+        0.02, plan.phase(0.02), False, rows, out)
 
 
 def fly_mission(mission: Mission, args, out: Path) -> int:

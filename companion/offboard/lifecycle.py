@@ -196,13 +196,26 @@ class VehicleStatus:
     last_message_s: float = -math.inf
     landed_state: int = int(MavLandedState.UNDEFINED)
     sensors_health: int | None = None
-    local_ned_m: np.ndarray | None = None
+    local_ned_m: tuple[float, float, float] | None = None
     last_local_s: float = -math.inf
     global_seen: bool = False
     last_global_s: float = -math.inf
     home_seen: bool = False
-    yaw_enu_rad: float = 0.0
+    q_frd2ned: tuple[float, float, float, float] | None = None   # last ATTITUDE_QUATERNION q
     statustexts: list[StatusText] = field(default_factory=list)
+    _yaw_cache: tuple[Any, float] = (None, 0.0)
+
+    @property
+    def yaw_enu_rad(self) -> float:
+        """Yaw [rad; ENU, from East CCW] of the last ATTITUDE_QUATERNION (0 before one);
+        computed when asked (the safe setpoints), not per message."""
+        q = self.q_frd2ned
+        if q is None:
+            return 0.0
+        if self._yaw_cache[0] is not q:
+            yaw = frames.quat_to_euler_zyx(frames.q_frd2ned_to_q_flu2enu(np.array(q)))[2]
+            self._yaw_cache = (q, float(yaw))
+        return self._yaw_cache[1]
 
     @property
     def armed(self) -> bool:
@@ -389,7 +402,22 @@ class VehicleLifecycle:
         st = self.status
         st.last_message_s = now
         mtype = msg.get_type()
-        if mtype == "HEARTBEAT":
+        # the 50 Hz streams first: this runs for every message of the vehicle
+        if mtype == "ATTITUDE_QUATERNION":
+            q1, q2, q3, q4 = msg.q1, msg.q2, msg.q3, msg.q4
+            n2 = q1 * q1 + q2 * q2 + q3 * q3 + q4 * q4
+            if math.isfinite(n2) and n2 > 0.25:                  # finite, norm > 0.5
+                st.q_frd2ned = (q1, q2, q3, q4)
+        elif mtype == "LOCAL_POSITION_NED":
+            x, y, z = msg.x, msg.y, msg.z
+            if math.isfinite(x + y + z):
+                st.local_ned_m = (x, y, z)
+                st.last_local_s = now
+        elif mtype == "GLOBAL_POSITION_INT":
+            if msg.lat != 0 or msg.lon != 0:
+                st.global_seen = True
+                st.last_global_s = now
+        elif mtype == "HEARTBEAT":
             if msg.get_srcComponent() != self.compid:
                 return
             st.autopilot, st.mav_type = msg.autopilot, msg.type
@@ -412,25 +440,12 @@ class VehicleLifecycle:
             name = codec.param_name(msg.param_id)
             if name in PARAMS_READ:
                 self.params[name] = codec.decode_param_value(msg.param_value, msg.param_type)
-        elif mtype == "LOCAL_POSITION_NED":
-            p = np.array([msg.x, msg.y, msg.z], dtype=float)
-            if np.all(np.isfinite(p)):
-                st.local_ned_m = p
-                st.last_local_s = now
-        elif mtype == "GLOBAL_POSITION_INT":
-            if msg.lat != 0 or msg.lon != 0:
-                st.global_seen = True
-                st.last_global_s = now
         elif mtype == "HOME_POSITION":
             st.home_seen = True
         elif mtype == "EXTENDED_SYS_STATE":
             st.landed_state = msg.landed_state
         elif mtype == "SYS_STATUS":
             st.sensors_health = msg.onboard_control_sensors_health
-        elif mtype == "ATTITUDE_QUATERNION":
-            q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
-            if np.all(np.isfinite(q)) and np.linalg.norm(q) > 0.5:
-                st.yaw_enu_rad = frames.quat_to_euler_zyx(frames.q_frd2ned_to_q_flu2enu(q))[2]
 
     # ----------------------------------------------------------------------------------------
     # output

@@ -110,14 +110,18 @@ class StateEstimator:
         self._offset_enu_m: np.ndarray | None = (
             np.asarray(origin_enu_m, dtype=float).copy() if mode is FrameMode.CONFIGURED else None)
         self._pairs: collections.deque[np.ndarray] = collections.deque(maxlen=25)
-        self._local_ned: np.ndarray | None = None
-        self._vel_ned: np.ndarray | None = None
+        # Hot path (~100 messages per vehicle-second, x K at sim_bridge --speed K): the
+        # handlers keep plain floats; arrays are built in estimate(), at most once per update.
+        self._local_ned: tuple[float, float, float] | None = None
+        self._vel_ned: tuple[float, float, float] | None = None
         self._t_local_s = -math.inf
-        self._q_frd2ned: np.ndarray | None = None
-        self._rates_frd: np.ndarray = np.zeros(3)
+        self._q_frd2ned: tuple[float, float, float, float] | None = None   # as received
+        self._rates_frd: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._t_att_s = -math.inf
-        self._acc_enu = np.zeros(3)
-        self._vel_prev: tuple[float, np.ndarray] | None = None
+        self._acc_enu = [0.0, 0.0, 0.0]
+        self._vel_prev: tuple[float, float, float, float] | None = None   # (t, v ENU)
+        self._updates = 0
+        self._cached: tuple[int, VehicleStateEstimate] | None = None
 
     @property
     def aligned(self) -> bool:
@@ -140,27 +144,33 @@ class StateEstimator:
             return
         mtype = msg.get_type()
         if mtype == "LOCAL_POSITION_NED":
-            p = np.array([msg.x, msg.y, msg.z], dtype=float)
-            v = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
-            if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
+            x, y, z, vx, vy, vz = msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz
+            if not math.isfinite(x + y + z + vx + vy + vz):     # any NaN / inf
                 return
             t_v = msg.time_boot_ms * 1e-3
-            v_enu = frames.ned_to_enu(v)
-            if self._vel_prev is not None:
-                dt = t_v - self._vel_prev[0]
+            ve, vn, vu = vy, vx, -vz                             # frames.ned_to_enu
+            prev = self._vel_prev
+            if prev is not None:
+                dt = t_v - prev[0]
                 if 0.0 < dt < 0.5:
-                    raw = (v_enu - self._vel_prev[1]) / dt
                     a = dt / (self._tau_s + dt)
-                    self._acc_enu = self._acc_enu + a * (raw - self._acc_enu)
-            self._vel_prev = (t_v, v_enu)
-            self._local_ned, self._vel_ned, self._t_local_s = p, v, t_s
+                    acc = self._acc_enu
+                    acc[0] = acc[0] + a * ((ve - prev[1]) / dt - acc[0])
+                    acc[1] = acc[1] + a * ((vn - prev[2]) / dt - acc[1])
+                    acc[2] = acc[2] + a * ((vu - prev[3]) / dt - acc[2])
+            self._vel_prev = (t_v, ve, vn, vu)
+            self._local_ned, self._vel_ned, self._t_local_s = (x, y, z), (vx, vy, vz), t_s
+            self._updates += 1
         elif mtype == "ATTITUDE_QUATERNION":
-            q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
-            if np.all(np.isfinite(q)) and np.linalg.norm(q) > 0.5:
-                self._q_frd2ned = frames.quat_normalize(q)
-                self._rates_frd = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed])
+            q1, q2, q3, q4 = msg.q1, msg.q2, msg.q3, msg.q4
+            n2 = q1 * q1 + q2 * q2 + q3 * q3 + q4 * q4
+            if math.isfinite(n2) and n2 > 0.25:                  # finite, norm > 0.5
+                self._q_frd2ned = (q1, q2, q3, q4)
+                self._rates_frd = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
                 self._t_att_s = t_s
-        elif mtype == "GLOBAL_POSITION_INT" and self.mode is FrameMode.GEODETIC:
+                self._updates += 1
+        elif mtype == "GLOBAL_POSITION_INT" and self._offset_enu_m is None:
+            # only align() uses the pairs: nothing to do once the offset is fixed
             if self._local_ned is None or (msg.lat == 0 and msg.lon == 0):
                 return
             assert self.origin is not None
@@ -181,22 +191,30 @@ class StateEstimator:
         if self.vertical == "ground":
             offset[2] = self.ground_z_enu_m + float(self._local_ned[2])  # z_enu = -z_ned + off
         self._offset_enu_m = offset
+        self._updates += 1                      # estimates made before are stale now
         return offset.copy()
 
     def estimate(self) -> VehicleStateEstimate:
-        """The current state; aligns on first use if needed; raises ValueError without data."""
+        """The current state; aligns on first use if needed; raises ValueError without data.
+
+        Between two telemetry updates the same (frozen) object is returned."""
         if not self.has_data:
             raise ValueError(f"{self.vehicle_id}: no LOCAL_POSITION_NED / ATTITUDE_QUATERNION yet")
         if self._offset_enu_m is None:
             self.align()
+        cached = self._cached
+        if cached is not None and cached[0] == self._updates:
+            return cached[1]
         assert self._local_ned is not None and self._vel_ned is not None
         assert self._q_frd2ned is not None and self._offset_enu_m is not None
-        q_flu2enu = frames.q_frd2ned_to_q_flu2enu(self._q_frd2ned)
-        return VehicleStateEstimate(
+        q_flu2enu = frames.q_frd2ned_to_q_flu2enu(frames.quat_normalize(self._q_frd2ned))
+        est = VehicleStateEstimate(
             vehicle_id=self.vehicle_id,
             t_s=max(self._t_local_s, self._t_att_s),
             pos_enu_m=frames.ned_to_enu(self._local_ned) + self._offset_enu_m,
             vel_enu_m_s=frames.ned_to_enu(self._vel_ned),
-            acc_enu_m_s2=self._acc_enu.copy(),
+            acc_enu_m_s2=np.array(self._acc_enu),
             euler_rad=np.array(frames.quat_to_euler_zyx(q_flu2enu)),
             body_rate_flu_rad_s=frames.frd_to_flu(self._rates_frd))
+        self._cached = (self._updates, est)
+        return est
