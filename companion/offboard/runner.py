@@ -164,8 +164,8 @@ class TickInfo:
 
 # --- geometry of the safety checks -------------------------------------------------------------
 
-def _point_in_polygon(p: np.ndarray, poly: np.ndarray) -> bool:
-    x, y = p
+def _point_in_polygon(p, poly) -> bool:
+    x, y = float(p[0]), float(p[1])
     inside = False
     n = len(poly)
     for i in range(n):
@@ -176,45 +176,51 @@ def _point_in_polygon(p: np.ndarray, poly: np.ndarray) -> bool:
     return inside
 
 
-def _distance_to_polygon_edges(p: np.ndarray, poly: np.ndarray) -> float:
+def _distance_to_polygon_edges(p, poly) -> float:
+    px, py = float(p[0]), float(p[1])
     best = math.inf
     n = len(poly)
     for i in range(n):
-        a, b = poly[i], poly[(i + 1) % n]
-        ab = b - a
-        t = float(np.clip(np.dot(p - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
-        best = min(best, float(np.linalg.norm(p - (a + t * ab))))
+        ax, ay = poly[i]
+        bx, by = poly[(i + 1) % n]
+        abx, aby = bx - ax, by - ay
+        t = ((px - ax) * abx + (py - ay) * aby) / max(abx * abx + aby * aby, 1e-12)
+        t = min(1.0, max(0.0, t))
+        best = min(best, math.hypot(px - (ax + t * abx), py - (ay + t * aby)))
     return best
 
 
 def check_safety(limits: SafetyLimits, vehicle_id: str, state: VehicleStateEstimate,
                  others: Sequence[VehicleStateEstimate]) -> str | None:
-    """The first violated limit of one airborne vehicle as a message, or None."""
-    p = state.pos_enu_m
+    """The first violated limit of one airborne vehicle as a message, or None.
+
+    Runs every tick for every airborne vehicle: plain float arithmetic, no small numpy ops."""
+    px, py, pz = (float(c) for c in state.pos_enu_m)
     if limits.geofence_enu_m is not None:
-        poly = np.asarray(limits.geofence_enu_m, dtype=float)
-        xy = p[:2]
+        poly = limits.geofence_enu_m
+        xy = (px, py)
         if not _point_in_polygon(xy, poly):
             d = _distance_to_polygon_edges(xy, poly)
             if d > limits.geofence_margin_m:
                 return (f"{vehicle_id} left the geofence: {d:.2f} m outside the field polygon "
                         f"(margin {limits.geofence_margin_m:g} m) at "
-                        f"({p[0]:.1f}, {p[1]:.1f}) m ENU")
-    if p[2] > limits.max_altitude_m:
-        return f"{vehicle_id} above the maximum altitude: {p[2]:.2f} m > {limits.max_altitude_m:g} m"
+                        f"({px:.1f}, {py:.1f}) m ENU")
+    if pz > limits.max_altitude_m:
+        return f"{vehicle_id} above the maximum altitude: {pz:.2f} m > {limits.max_altitude_m:g} m"
     roll, pitch = float(state.euler_rad[0]), float(state.euler_rad[1])
     tilt = math.acos(max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch))))
     if tilt > limits.max_tilt_rad:
         return (f"{vehicle_id} over the maximum tilt: {math.degrees(tilt):.1f} deg > "
                 f"{math.degrees(limits.max_tilt_rad):g} deg")
     for other in others:
-        d = float(np.linalg.norm(p - other.pos_enu_m))
+        ox, oy, oz = other.pos_enu_m
+        d = math.sqrt((px - ox) ** 2 + (py - oy) ** 2 + (pz - oz) ** 2)
         if d < limits.min_separation_m:
             return (f"{vehicle_id} below the minimum separation: {d:.2f} m from "
                     f"{other.vehicle_id} < {limits.min_separation_m:g} m")
     for obs in limits.obstacles:
-        dxy = float(np.hypot(p[0] - obs.center_enu_m[0], p[1] - obs.center_enu_m[1])) - obs.radius_m
-        dz = p[2] - obs.height_m
+        dxy = math.hypot(px - obs.center_enu_m[0], py - obs.center_enu_m[1]) - obs.radius_m
+        dz = pz - obs.height_m
         clearance = math.hypot(max(dxy, 0.0), max(dz, 0.0)) if (dxy > 0 or dz > 0) else \
             -min(-dxy, -dz)
         if clearance < limits.min_obstacle_clearance_m:
