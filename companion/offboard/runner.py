@@ -113,6 +113,13 @@ class RunnerConfig:
     hold_before_land_s: float = 10.0
     mission_duration_s: float | None = None
     preflight_timeout_s: float = 60.0
+    # A tick that starts late runs at once, and so do the periods missed, as long as the loop is
+    # at most this many periods behind; further behind, the missed periods are dropped and the
+    # grid restarts.  A short stall (the OS preempting the companion for a few ms: several
+    # periods at sim_bridge --speed 10) then costs no setpoints in vehicle time; PX4 uses the
+    # newest setpoint, so the catch-up burst is harmless, and its length is bounded.  1: drop
+    # every tick more than one period late.
+    max_catch_up_periods: int = 10
 
     @property
     def setpoint_rate_hz(self) -> float:
@@ -448,8 +455,8 @@ class _Flight:
                 return
             t_next += period
             now2 = self.clock.now_s()
-            if t_next < now2 - period:      # overrun: do not try to catch up with a burst
-                t_next = now2
+            if t_next < now2 - self.config.max_catch_up_periods * period:
+                t_next = now2               # far behind: drop the missed periods
             self.clock.sleep_until(t_next)
 
     def _states(self) -> dict[str, VehicleStateEstimate]:

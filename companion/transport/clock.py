@@ -152,7 +152,12 @@ class VehicleClock:
         return t
 
     def sleep_until(self, t_s: float) -> None:
-        """Sleep (in wall time) until the vehicle time reaches ``t_s``."""
+        """Sleep (in wall time) until the vehicle time reaches ``t_s``.
+
+        Sleeps down to the last ~0.15 ms (Linux oversleeps by ~0.05-0.1 ms) and spins only
+        for that: at sim_bridge's --speed 10 a 10 ms period is 1 ms of wall time, and a loop
+        that spun through it ran as a CPU hog, which the scheduler preempts for whole time
+        slices (several periods) when the plant and other processes share the cores."""
         while True:
             dt = t_s - self.now_s()
             if dt <= 0.0:
@@ -160,6 +165,8 @@ class VehicleClock:
             dw = dt / max(self._rate, 1e-3)
             if dw > 0.002:
                 time.sleep(dw - 0.001)
+            elif dw > 0.0003:
+                time.sleep(dw - 0.00015)
             else:
                 time.sleep(0)
 
