@@ -3,7 +3,9 @@
 It answers like PX4 SITL did in ../shared/reference/px4-sitl-observed.md: HEARTBEAT 1 Hz with
 PX4 custom_mode, COMMAND_ACKs (DO_SET_MODE ACKed twice), two-chunk "Arming denied" STATUSTEXT,
 byte-wise INT32 parameters, offboard-signal loss failsafe after COM_OF_LOSS_T, NAV_LAND ->
-AUTO.LAND, auto-disarm COM_DISARM_LAND after touchdown and return to the user-intended mode.
+AUTO.LAND, auto-disarm COM_DISARM_LAND after touchdown and return to the user-intended mode,
+SET_MESSAGE_INTERVAL on its streams (-1 stops, 0 restores the default, FAILED for HEARTBEAT and
+ids it has no stream for, as PX4).
 The plant is a point mass moving vertically (enough to tell airborne from landed).
 
 Everything the companion sends is recorded in ``received`` as ``(t_s, message)``.

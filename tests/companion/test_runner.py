@@ -172,3 +172,22 @@ def test_that_exit_codes_are_distinct_and_zero_only_for_completion():
     codes = [s.exit_code for s in ExitStatus]
     assert len(set(codes)) == len(codes)
     assert [s for s in ExitStatus if s.exit_code == 0] == [ExitStatus.COMPLETED]
+
+
+@pytest.mark.parametrize("catch_up,lost", [(10, 0), (1, 4)])
+def test_that_a_short_stall_is_caught_up_and_a_long_one_only_with_the_bound(catch_up, lost):
+    def run(stall_s):
+        clock, px4s, link, eps, ests, config = make_fleet(n=1, max_catch_up_periods=catch_up)
+        inner = hover_controller()
+        stalled = []
+
+        def controller(t_s, states):
+            if stall_s and t_s > 2.0 and not stalled:
+                stalled.append(t_s)
+                clock.advance(stall_s)          # this tick took 5 periods (OS preemption)
+            return inner(t_s, states)
+        res = fly(eps, controller, ests, config, clock, handle_signals=False)
+        assert res.status is ExitStatus.COMPLETED, res.message
+        return res.vehicles["uav1"].setpoints_sent
+    normal, stalled = run(0.0), run(0.05)
+    assert normal - stalled == pytest.approx(lost, abs=1)
