@@ -99,10 +99,10 @@ def test_that_the_companion_streams_before_offboard_at_rate_with_heartbeat(tmp_p
     #   COM_OF_LOSS_T (1 s default; the fake's too), else it leaves Offboard.
     #   The companion promises: its configured rate, on a fixed grid, no bursts.
     # So: the median period is the configured one (a bursty or drifting loop fails this, load
-    # does not move a median); the mean rate keeps >= 90 % (the runner drops a tick after an
-    # overrun instead of bursting, so a stalled machine loses a few ticks, but a loop that sleeps
-    # a full period after its work, 1 - work/period, or runs at half rate fails); 99 % of the
-    # periods are < 50 ms (5 periods) and the longest < 250 ms, a quarter of COM_OF_LOSS_T and
+    # does not move a median); the mean rate keeps >= 90 % (after a stall the runner catches
+    # up a bounded number of periods and drops the rest, so a stalled machine can lose a few
+    # ticks, but a loop that sleeps a full period after its work or runs at half rate fails);
+    # 99 % of the periods are < 50 ms (5 periods) and the longest < 250 ms, a quarter of COM_OF_LOSS_T and
     # half of PX4's 2 Hz minimum: a stall reaching that is a real failsafe risk, not CI noise.
     span = flying[-1] - flying[0]
     rate = (len(flying) - 1) / span
