@@ -102,8 +102,8 @@ def test_that_the_companion_streams_before_offboard_at_rate_with_heartbeat(tmp_p
     # does not move a median); the mean rate keeps >= 90 % (after a stall the runner catches
     # up a bounded number of periods and drops the rest, so a stalled machine can lose a few
     # ticks, but a loop that sleeps a full period after its work or runs at half rate fails);
-    # 99 % of the periods are < 50 ms (5 periods) and the longest < 250 ms, a quarter of COM_OF_LOSS_T and
-    # half of PX4's 2 Hz minimum: a stall reaching that is a real failsafe risk, not CI noise.
+    # 99 % of the periods are < 50 ms (5 periods) and the longest < 250 ms, a quarter of
+    # COM_OF_LOSS_T and half of PX4's 2 Hz minimum: a stall that long is a real failsafe risk.
     span = flying[-1] - flying[0]
     rate = (len(flying) - 1) / span
     dt = np.diff(flying)
