@@ -107,7 +107,7 @@ class BridgeProcess:
 
     def __init__(self, mission_path: str | Path, speed: float, local_base: int,
                  remote_base: int, log_path: str | Path, *, lockstep: dict | None = None,
-                 record_setpoint_arrivals: bool = False, start_timeout_s: float = 60.0,
+                 record_setpoint_arrivals: bool = False, start_timeout_s: float = 300.0,
                  python: str = sys.executable) -> None:
         self.mission_path = Path(mission_path)
         self.log_path = Path(log_path)
@@ -271,20 +271,27 @@ class _FlyController:
             self._tick(t, info.states, "landing")
 
 
-def _warm_up(mission: Mission, plan) -> None:
-    """One throw-away controller step: the first one loads the compiled kernels (~0.3 s),
-    which mid-flight would starve a plant running at K x real time of setpoints for
-    0.3 K s -- more than PX4's COM_OF_LOSS_T at K >= 4."""
-    pilot = FormationPilot(mission, plan)
-    states = {v.id: AgentState(0.0, list(v.start_enu_m), [0.0] * 3, [0.0] * 3)
-              for v in mission.vehicles}
-    pilot.reset(0.0, states)
-    pilot.step(0.01, states)
-    rows = np.array([[*v.start_enu_m, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0] for v in mission.vehicles])
-    out = pilot.step_rows(0.02, rows)             # the compiled path the flight uses
-    ids = tuple(v.id for v in mission.vehicles)
-    TickRecorder(ids, pilot.leader_id, [], 1.0, capacity_ticks=4).record_rows(
-        0.02, plan.phase(0.02), False, rows, out)
+def holds_summary(holds) -> dict:
+    """summary.json's ``mission_holds``: how often and how long mission time was held."""
+    total = sum(h.held_s for h in holds)
+    big = max(holds, key=lambda h: h.held_s, default=None)
+    return {"count": len(holds), "total_s": total,
+            "largest_s": big.held_s if big else 0.0,
+            "largest_at_mission_s": big.mission_t_s if big else None,
+            "largest_reason": big.reason if big else None,
+            "events": [{"mission_t_s": h.mission_t_s, "held_s": h.held_s, "ticks": h.ticks,
+                        "reason": h.reason} for h in holds[:50]]}
+
+
+def hold_lines(holds, at_least_s: float = 0.1) -> list[str]:
+    """Console lines: the notable mission-time holds, then a total."""
+    if not holds:
+        return []
+    lines = [f"  mission held {h.held_s:.2f} s at t = {h.mission_t_s:.1f} s: {h.reason}"
+             for h in holds if h.held_s >= at_least_s][:10]
+    total = sum(h.held_s for h in holds)
+    return [f"mission time held {len(holds)} time(s), {total:.2f} s in all "
+            "(never flown through)"] + lines
 
 
 def fly_mission(mission: Mission, args, out: Path) -> int:
@@ -308,6 +315,8 @@ def fly_mission(mission: Mission, args, out: Path) -> int:
         print(f"  {vid}: {o.phase.value}, {o.setpoints_sent} setpoints{extra}")
         for w in o.warnings:
             print(f"  {vid}: warning: {w}")
+    for line in hold_lines(result.holds):
+        print(line)
     if run.get("bridge_line"):
         print(run["bridge_line"])
     status = result.exit_code
@@ -353,7 +362,9 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                                           for o in mission.obstacles],
                             4.0 * mission.vehicle_model.max_thrust_per_motor_n)
     controller = _FlyController(mission, plan, recorder)
-    _warm_up(mission, plan)
+    from companion.kernels import warm_up_flight_kernels
+
+    warm_up_flight_kernels(mission, plan)   # before any plant runs or vehicle is armed
     config = runner_config_from_mission(mission, setpoint_rate_hz=args.setpoint_rate_hz,
                                         mission_duration_s=mission_duration_s)
     period_s = 1.0 / config.setpoint_rate_hz
@@ -389,6 +400,12 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                 mission_path = getattr(args, "mission", None)
                 if mission_path is None:
                     raise SitlBridgeError("--sitl in a process needs the mission file path")
+                from sim_bridge import kernels as plant_kernels
+
+                if not plant_kernels.cache_is_warm():
+                    print(f"sim_bridge: compiling plant kernels, first run only, "
+                          f"~{plant_kernels.FIRST_COMPILE_ESTIMATE_S} s (the plant starts "
+                          f"after)", file=sys.stderr, flush=True)
                 bridge_proc = BridgeProcess(mission_path, speed, local, remote,
                                             Path(out) / "sim_bridge.log", lockstep=lock_fields,
                                             record_setpoint_arrivals=record_setpoint_arrivals)
@@ -403,7 +420,9 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
             clock = LockstepClock([v.mavlink.system_id for v in mission.vehicles], period_s,
                                   stall_timeout_s=LOCKSTEP_STALL_S)
         else:
-            clock = VehicleClock() if sitl else WallClock()
+            # The plant declared its speed: the fitted rate may be lower (an overloaded plant),
+            # never higher.
+            clock = VehicleClock(max_rate=speed) if sitl else WallClock()
         # The formation flies the descent itself (as in `companion sim`); NAV_LAND takes over
         # for the last half second, so PX4 detects the touchdown and disarms.
         handover_at = plan.end_s - 0.5
@@ -434,7 +453,13 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
     summary = {"command": "fly", "sitl": sitl, "flight_status": result.status.name,
                "flight_message": result.message, "mission_time_s": result.mission_time_s,
                "wall_time_s": wall, "vehicle_time_s": vehicle_time,
-               "speed_factor": vehicle_time / wall if wall > 0 else None}
+               "speed_factor": vehicle_time / wall if wall > 0 else None,
+               "mission_holds": holds_summary(result.holds)}
+    if isinstance(clock, VehicleClock):
+        summary["vehicle_clock"] = {"rate": clock.rate, "max_rate": clock.max_rate,
+                                    "late_samples": clock.late_samples,
+                                    "resyncs": clock.resyncs,
+                                    "resync_total_s": clock.resync_total_s}
     line = None
     if sitl:
         summary["sitl_mode"] = "thread" if in_thread else "process"

@@ -151,8 +151,12 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"sim_bridge: {err}", file=sys.stderr)
         return 2
+    from sim_bridge import kernels
     from sim_bridge.bridge import SimBridge
     bridge = SimBridge(cfg)
+    if not kernels.cache_is_warm():
+        print(f"compiling plant kernels, first run only, ~{kernels.FIRST_COMPILE_ESTIMATE_S} s "
+              f"(cache: {kernels.cache_dir()})", flush=True)
     try:
         bridge.open()
     except OSError as err:

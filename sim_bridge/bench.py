@@ -24,7 +24,7 @@ import time
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim_bridge.bridge import SimBridge
+from sim_bridge.bridge import MAX_CATCH_UP_WALL_S, SimBridge
 from sim_bridge.config import BridgeConfig, free_udp_port_block
 
 _ATTITUDE_ID = mavlink.MAVLINK_MSG_ID_ATTITUDE
@@ -147,7 +147,7 @@ def bench(sim_s: float = 10.0, max_vehicles: int = 200, out=print) -> dict:
     out(f"  vehicles sustained in real time: {lo}")
     paced, bp = _measure(lo, False, 5.0, warmup_s=0.5, speed=1.0)
     out(f"  check, {lo} vehicles paced at 1x: achieved {paced:.3f}x, "
-        f"ticks > 100 ms late: {bp.ticks_behind}")
+        f"ticks > {MAX_CATCH_UP_WALL_S * 1e3:g} ms late (lag dropped): {bp.ticks_behind}")
     return {"speed_factor_3_lockstep": factor3, "speed_factor_3_free": factor3_free,
             "realtime_vehicles": lo, "factors": results, "paced_check": paced}
 

@@ -41,6 +41,10 @@ from sim_bridge.endpoint import UdpEndpoint
 
 log = logging.getLogger("sim_bridge")
 
+#: A paced loop that fell further behind its wall-clock target than this [wall s] drops the
+#: lag (re-anchors) rather than running the missed ticks back to back.
+MAX_CATCH_UP_WALL_S = 0.05
+
 
 class SimBridge:
     """Library entry point (``--sitl`` uses it).  ``start()`` opens sockets and runs a thread.
@@ -89,6 +93,7 @@ class SimBridge:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._opened = False
+        self._warm = False
         self._selector: selectors.BaseSelector | None = None
         self.error: BaseException | None = None
         # lockstep bookkeeping
@@ -116,6 +121,13 @@ class SimBridge:
         """Bind all sockets (no thread)."""
         if self._opened:
             return
+        if not self._warm:
+            # Compile (or load) every plant kernel before a client can see us: a first call
+            # in the loop would freeze simulated time for seconds on a fresh machine.
+            from sim_bridge.kernels import warm_up_fleet
+
+            warm_up_fleet(self.fleet)
+            self._warm = True
         self._selector = selectors.DefaultSelector()
         try:
             for eps in self.endpoints:
@@ -198,8 +210,12 @@ class SimBridge:
                 while True:
                     now = time.perf_counter()
                     if now >= target:
-                        if now - target > 0.1:
+                        if now - target > MAX_CATCH_UP_WALL_S:
+                            # Too late to catch up: simulated time stood still meanwhile (as
+                            # a slow simulator's does), instead of a burst of simulated
+                            # seconds that no client could have answered.
                             self.ticks_behind += 1
+                            anchor_wall, anchor_sim = now, self.t_s
                         break
                     self._wait_readable(min(target - now, 0.05))
                     self._receive()

@@ -120,6 +120,15 @@ class RunnerConfig:
     # newest setpoint, so the catch-up burst is harmless, and its length is bounded.  1: drop
     # every tick more than one period late.
     max_catch_up_periods: int = 10
+    # Mission time never advances more than this many periods in one tick.  A later tick (the
+    # companion was starved or stalled) advances it one period; a tick while the vehicles'
+    # time stands still (the clock ran past their newest telemetry by more than this) does not
+    # advance it at all and re-sends the last setpoints.  Either way the reference and the
+    # controller resume where they were instead of flying through the gap.
+    max_mission_step_periods: int = 5
+    # ... and the vehicles' time stands still when no newer vehicle time arrived for this many
+    # periods (telemetry comes at 50 Hz, a busy plant adds tens of ms of jitter).
+    max_stale_periods: int = 10
 
     @property
     def setpoint_rate_hz(self) -> float:
@@ -142,6 +151,16 @@ class VehicleOutcome:
 
 
 @dataclass(frozen=True, slots=True)
+class MissionHold:
+    """A stretch of ticks in which mission time was held (see ``max_mission_step_periods``)."""
+
+    mission_t_s: float          # mission time at which it was held
+    held_s: float               # clock time not flown through
+    ticks: int
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
 class FlightResult:
     """Result of :func:`fly`; ``message`` describes the check that set ``status``."""
 
@@ -151,6 +170,7 @@ class FlightResult:
     mission_time_s: float
     armed_any: bool
     error: CompanionError | None = None
+    holds: tuple[MissionHold, ...] = ()
 
     @property
     def exit_code(self) -> int:
@@ -167,6 +187,7 @@ class TickInfo:
     phases: Mapping[str, Phase]
     states: Mapping[str, VehicleStateEstimate]
     commands: Mapping[str, tuple[float, Any]]
+    hold: str | None = None                     # why mission time was held this tick
 
 
 # --- geometry of the safety checks -------------------------------------------------------------
@@ -316,6 +337,11 @@ class _Flight:
         self.interrupted = False
         self.armed_any = False
         self.t_end_mission = 0.0
+        self.mission_t = 0.0
+        self._prev_now: float | None = None
+        self._last_commands: Mapping[str, tuple[float, Any]] = {}
+        self.holds: list[MissionHold] = []
+        self._holding = False
 
     def _set_cause(self, status: ExitStatus, message: str,
                    error: CompanionError | None = None) -> None:
@@ -421,8 +447,14 @@ class _Flight:
             states = self._states()
             commands: Mapping[str, tuple[float, Any]] = {}
             flying = [v for v, lc in self.lcs.items() if lc.phase is Phase.FLYING]
-            if self.mission_t0 is not None and flying:
-                mission_t = now - self.mission_t0
+            hold = None
+            if self.mission_t0 is not None:
+                hold = self._advance_mission_time(now, period)
+            if self.mission_t0 is not None and flying and hold is not None \
+                    and self._last_commands:
+                commands = self._last_commands      # vehicles' time stood still: same setpoints
+            elif self.mission_t0 is not None and flying:
+                mission_t = self.mission_t
                 self.t_end_mission = mission_t
                 try:
                     commands = self.controller_step(mission_t, states)
@@ -431,6 +463,7 @@ class _Flight:
                                     f"controller_step raised {type(exc).__name__}: {exc}")
                     self._land_all("controller error")
                     commands = {}
+                self._last_commands = commands
                 self._check_limits(now, states)
                 if self.cause is None and (
                         (self.config.mission_duration_s is not None
@@ -448,9 +481,9 @@ class _Flight:
             for lk in self.links:
                 lk.service(now)
             if self.on_tick is not None:
-                self.on_tick(TickInfo(now, None if self.mission_t0 is None else now - self.mission_t0,
+                self.on_tick(TickInfo(now, None if self.mission_t0 is None else self.mission_t,
                                       {v: lc.phase for v, lc in self.lcs.items()}, states,
-                                      commands))
+                                      commands, hold))
             if all(lc.terminal for lc in self.lcs.values()):
                 return
             t_next += period
@@ -458,6 +491,35 @@ class _Flight:
             if t_next < now2 - self.config.max_catch_up_periods * period:
                 t_next = now2               # far behind: drop the missed periods
             self.clock.sleep_until(t_next)
+
+    def _advance_mission_time(self, now: float, period: float) -> str | None:
+        """Advance ``mission_t`` for this tick; the reason if it was held, else None."""
+        prev, self._prev_now = self._prev_now, now
+        if prev is None:
+            return None
+        dt = now - prev
+        limit = self.config.max_mission_step_periods * period
+        staleness = getattr(self.clock, "staleness_s", None)
+        stale = staleness() if staleness is not None else 0.0
+        if stale > self.config.max_stale_periods * period:
+            step, why = 0.0, (f"no new vehicle time for {stale:.2f} s (telemetry or plant "
+                              f"stalled): mission held, last setpoints repeated")
+        elif dt > limit:
+            step, why = period, (f"the companion ticked {dt:.2f} s late (starved or stalled): "
+                                 f"mission held instead of skipping ahead")
+        else:
+            self.mission_t += dt
+            self._holding = False
+            return None
+        self.mission_t += step
+        held = dt - step
+        if self._holding and self.holds:
+            h = self.holds[-1]
+            self.holds[-1] = MissionHold(h.mission_t_s, h.held_s + held, h.ticks + 1, h.reason)
+        else:
+            self.holds.append(MissionHold(self.mission_t, held, 1, why))
+        self._holding = True
+        return why
 
     def _states(self) -> dict[str, VehicleStateEstimate]:
         out = {}
@@ -584,4 +646,5 @@ class _Flight:
         if status is ExitStatus.COMPLETED and not_down:
             status = ExitStatus.LAND_TIMEOUT
             message = f"mission completed but no disarm confirmed for {', '.join(not_down)}"
-        return FlightResult(status, message, outcomes, self.t_end_mission, self.armed_any, error)
+        return FlightResult(status, message, outcomes, self.t_end_mission, self.armed_any, error,
+                            tuple(self.holds))

@@ -15,6 +15,7 @@ All times are seconds [s] on the clock's own axis (arbitrary origin).
 from __future__ import annotations
 
 import collections
+import math
 import time
 from typing import Callable, Protocol
 
@@ -59,31 +60,55 @@ class VehicleClock:
     ``observe_boot_ms`` is fed with the ``time_boot_ms`` of incoming telemetry (any vehicle; the
     first system id seen becomes the reference, so boot-time offsets between vehicles do not
     mix).  The map wall -> vehicle time is ``v = offset + rate * w``: ``rate`` is fitted over a
-    sliding window of samples (it is sim_bridge's speed factor, 1 on real PX4); ``offset`` is
-    taken from the least-delayed sample (transport latency only ever makes telemetry look older).
-    Before any sample, and between samples, the clock runs at the last rate.  :meth:`now_s` never
-    goes backwards.  The axis is shifted so that ``now_s()`` starts near 0 like the other clocks
+    sliding window of samples (it is sim_bridge's speed factor, 1 on real PX4) and never exceeds
+    ``max_rate``, the speed the plant declared; ``offset`` is taken from the least-delayed
+    sample (transport latency only ever makes telemetry look older).  :meth:`now_s` never goes
+    backwards.  The axis is shifted so that ``now_s()`` starts near 0 like the other clocks
     (``vehicle_boot_s = now_s() + boot_offset_s``).
+
+    Bursts and stalls.  Once a rate is fitted, a sample more than ``late_tolerance_s`` (vehicle
+    s, times the rate when that is above 1) behind the map is *late*: buffered telemetry
+    delivered at once after a read stall.  Late samples are counted (:attr:`late_samples`) and
+    kept out of the fit, so a burst can neither speed the clock up nor slow it down.  If every
+    sample stays late for ``resync_after_s`` of wall time, it is the vehicle whose time stopped
+    (a paused or overloaded plant), not the delivery: the axis is re-anchored on the newest
+    sample (:attr:`resyncs`, :attr:`resync_total_s`) so the clock follows the vehicle again
+    without going backwards.  Between samples the clock runs on at the fitted rate; how long it
+    has done so since the newest vehicle time arrived is :meth:`staleness_s`, which the flight
+    loop uses to hold the mission while the vehicles' time does not move.
     """
 
     def __init__(self, window_s: float = 3.0, wall: Callable[[], float] = time.monotonic,
-                 refit_s: float = 0.1) -> None:
+                 refit_s: float = 0.1, *, max_rate: float = math.inf,
+                 late_tolerance_s: float = 0.05, resync_after_s: float = 0.25) -> None:
+        if not max_rate > 0.0:
+            raise ValueError(f"max_rate: must be > 0 (got {max_rate})")
         self._wall = wall
         self._window_s = window_s
         self._refit_s = refit_s
+        self.max_rate = float(max_rate)
+        self._late_tol_s = float(late_tolerance_s)
+        self._resync_after_s = float(resync_after_s)
         self._next_fit_w = -float("inf")
         self._samples: collections.deque[tuple[float, float]] = collections.deque()
-        self._rate = 1.0
+        self._rate = self.max_rate if math.isfinite(self.max_rate) else 1.0
+        self._fitted = False
         self._offset: float | None = None       # vehicle boot s at wall 0, minus axis shift
         self._w0 = wall()
         self._ref_sysid: int | None = None
         self._last_now = 0.0
         self._w_last = 0.0
+        self._v_newest: float | None = None     # newest vehicle time seen [s, axis]
+        self._w_newest = 0.0                    # ... and when it arrived [wall s]
+        self._late_since_w: float | None = None
         self.boot_offset_s: float = 0.0
+        self.late_samples = 0
+        self.resyncs = 0
+        self.resync_total_s = 0.0
 
     @property
     def rate(self) -> float:
-        """Vehicle seconds per wall second (1.0 until measured)."""
+        """Vehicle seconds per wall second (the declared speed until measured)."""
         return self._rate
 
     @property
@@ -106,16 +131,44 @@ class VehicleClock:
             # Start the axis at the current companion time so now_s() stays continuous.
             self.boot_offset_s = t_boot_s - self._last_now
         v = t_boot_s - self.boot_offset_s
-        if self._samples and v < self._samples[-1][1] - 1.0:
-            # Vehicle rebooted: start over on the new boot time.
-            self._samples.clear()
-            self._next_fit_w = -float("inf")
-            self.boot_offset_s = t_boot_s - self._last_now
-            v = t_boot_s - self.boot_offset_s
+        if self._v_newest is not None and v < self._v_newest - 1.0:
+            self._reanchor(w, t_boot_s)         # vehicle rebooted: follow the new boot time
+            return
+        if self._v_newest is None or v > self._v_newest:
+            self._v_newest = v
+            self._w_newest = w
+        if self._fitted and self._offset is not None:
+            tol = self._late_tol_s * max(1.0, self._rate)
+            if v < self._offset + self._rate * w - tol:
+                self.late_samples += 1
+                if self._late_since_w is None:
+                    self._late_since_w = w
+                elif w - self._late_since_w > self._resync_after_s:
+                    self.resyncs += 1
+                    self.resync_total_s += max(0.0, self._offset + self._rate * w - v)
+                    self._reanchor(w, t_boot_s)
+                return
+        self._late_since_w = None
+        self._add_sample(w, v)
+
+    def _reanchor(self, w: float, t_boot_s: float) -> None:
+        """Map this boot time to the current companion time and fit afresh from here."""
+        self._last_now = max(self._last_now, self.now_s())
+        self.boot_offset_s = t_boot_s - self._last_now
+        self._samples.clear()
+        self._fitted = False
+        self._next_fit_w = -float("inf")
+        self._late_since_w = None
+        self._v_newest = self._last_now
+        self._w_newest = w
+        self._offset = None
+        self._add_sample(w, self._last_now)
+
+    def _add_sample(self, w: float, v: float) -> None:
         self._samples.append((w, v))
         while self._samples and w - self._samples[0][0] > self._window_s:
             self._samples.popleft()
-        if len(self._samples) < 8 or w >= self._next_fit_w:
+        if self._offset is None or len(self._samples) < 8 or w >= self._next_fit_w:
             # Refit over the window at most every ``refit_s`` of wall time: at sim_bridge's
             # --speed 10 thousands of stamped messages arrive per second.
             self._next_fit_w = w + self._refit_s
@@ -137,7 +190,15 @@ class VehicleClock:
             if sww > 0.0:
                 rate = sum((s[0] - mw) * (s[1] - mv) for s in self._samples) / sww
                 if rate > 0.0:
-                    self._rate = rate
+                    self._rate = min(rate, self.max_rate)
+                    self._fitted = True
+
+    def staleness_s(self) -> float:
+        """How long [vehicle s, at the fitted rate] no newer vehicle time has arrived: the
+        time the clock has run on by itself."""
+        if self._v_newest is None:
+            return 0.0
+        return max(0.0, (self._wall() - self._w0 - self._w_newest) * self._rate)
 
     def now_s(self) -> float:
         """Vehicle-time seconds on the companion axis (monotonic)."""

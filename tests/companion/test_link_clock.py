@@ -117,3 +117,78 @@ def test_that_fake_clock_jumps_and_calls_its_hook():
     assert clock.now_s() == 1.5 and seen == [1.5]
     with pytest.raises(ValueError):
         clock.advance(-1.0)
+
+
+def _feed(clock, wall, t_boot_ms, n, step_wall_s, step_boot_ms):
+    for _ in range(n):
+        wall[0] += step_wall_s
+        t_boot_ms += step_boot_ms
+        clock.observe_boot_ms(1, t_boot_ms)
+    return t_boot_ms
+
+
+@pytest.mark.parametrize("speed", [1.0, 10.0])
+def test_that_a_telemetry_burst_after_a_read_stall_neither_speeds_nor_slows_the_clock(speed):
+    """The companion did not read for 3 s of wall time, then got 3 s of buffered telemetry
+    in one go: the clock keeps the vehicle's rate and ends at the vehicle's time."""
+    wall = [50.0]
+    clock = VehicleClock(wall=lambda: wall[0], max_rate=speed)
+    period_ms = 10
+    tb = _feed(clock, wall, 1000, int(100 * speed), period_ms * 1e-3 / speed, period_ms)
+    v_before, w_before = clock.now_s(), wall[0]
+    wall[0] += 3.0                                   # read stall: 3 s of wall time
+    for _ in range(int(3000 * speed / period_ms)):   # ... then everything at once
+        tb += period_ms
+        clock.observe_boot_ms(1, tb)
+    assert clock.rate == pytest.approx(speed, rel=1e-3)
+    assert clock.now_s() - v_before == pytest.approx(3.0 * speed, abs=0.02 * speed)
+    assert clock.late_samples > 0 and clock.resyncs == 0
+    tb = _feed(clock, wall, tb, int(50 * speed), period_ms * 1e-3 / speed, period_ms)
+    assert clock.rate == pytest.approx(speed, rel=1e-3)
+    assert clock.staleness_s() < 0.02 * speed
+    assert wall[0] > w_before
+
+
+@pytest.mark.parametrize("speed", [1.0, 10.0])
+def test_that_a_paused_vehicle_is_recognised_and_the_clock_follows_it_again(speed):
+    """The plant stops for 4 s of wall time (its time stands still), then resumes: the clock
+    runs on meanwhile (staleness grows, so the flight loop holds), then re-anchors on the
+    vehicle's time and follows it at its rate, without going backwards."""
+    wall = [0.0]
+    clock = VehicleClock(wall=lambda: wall[0], max_rate=speed)
+    dw = 0.01 / speed
+    tb = _feed(clock, wall, 0, int(1.0 / dw), dw, 10)
+    assert clock.staleness_s() < 0.02 * speed
+    t_pause = clock.now_s()
+    wall[0] += 4.0                                   # paused: no telemetry at all
+    assert clock.staleness_s() == pytest.approx(4.0 * speed, rel=0.02)
+    last = clock.now_s()
+    for _ in range(int(0.5 / dw)):                   # resumed for 0.5 s of wall time
+        wall[0] += dw
+        tb += 10
+        clock.observe_boot_ms(1, tb)
+        t = clock.now_s()
+        assert t >= last
+        last = t
+    assert clock.resyncs == 1
+    assert clock.resync_total_s == pytest.approx(4.0 * speed, rel=0.1)
+    assert clock.staleness_s() < 0.05 * speed
+    t0, v0 = clock.now_s(), tb
+    tb = _feed(clock, wall, tb, int(0.5 / dw), dw, 10)
+    assert clock.now_s() - t0 == pytest.approx((tb - v0) * 1e-3, abs=0.03 * speed)
+    assert t0 > t_pause
+
+
+def test_that_the_fitted_rate_never_exceeds_the_declared_speed():
+    """A plant that bursts (catches up after a stall) cannot make the clock run away."""
+    wall = [0.0]
+    clock = VehicleClock(wall=lambda: wall[0], max_rate=1.0)
+    tb = 0
+    for k in range(400):
+        wall[0] += 0.01
+        tb += 10 if k % 50 else 2000                 # a 2 s jump every half second
+        clock.observe_boot_ms(1, tb)
+    assert clock.rate <= 1.0
+    w0, t0 = wall[0], clock.now_s()
+    wall[0] += 1.0
+    assert clock.now_s() - t0 <= 1.0 + 1e-9

@@ -1,0 +1,67 @@
+"""The companion's compiled (numba) kernels: loaded or compiled before anything is armed.
+
+On a fresh machine nothing is cached and the first call of each kernel compiles it (10-30 s
+on a busy 2-core machine).  Mid-flight that would starve the vehicles of setpoints, so
+``companion fly`` runs one throw-away controller tick through every path the flight uses
+before it starts a plant or talks to a vehicle, and says so when it has to compile.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import numpy as np
+from numba.core.registry import CPUDispatcher
+
+#: Measured on the 2-core reference machine with another job running (first run only).
+FIRST_COMPILE_ESTIMATE_S = 15
+
+
+def cache_is_warm(prefix: str = "companion") -> bool:
+    """True if every cached kernel of the imported ``prefix`` modules has an on-disk index."""
+    import companion.pilot  # noqa: F401 - imports every flight kernel
+    import companion.recording  # noqa: F401
+
+    for name, mod in list(sys.modules.items()):
+        if name != prefix and not name.startswith(prefix + "."):
+            continue
+        for f in vars(mod).values():
+            if isinstance(f, CPUDispatcher):
+                index = getattr(getattr(getattr(f, "_cache", None), "_cache_file", None),
+                                "_index_path", None)
+                if index is not None and not os.path.exists(index):
+                    return False
+    return True
+
+
+def cache_dir() -> str:
+    """Where numba keeps the compiled kernels (``NUMBA_CACHE_DIR`` or ``__pycache__``)."""
+    return os.environ.get("NUMBA_CACHE_DIR") or "__pycache__ next to each source file"
+
+
+def warm_up_flight_kernels(mission, plan, *, file=None) -> float:
+    """One throw-away tick of every compiled path of the flight (pilot object and row paths,
+    tick recorder); prints a line first when the kernels must be compiled.  Returns the wall
+    seconds it took."""
+    from companion.formation.agent import AgentState
+    from companion.pilot import FormationPilot
+    from companion.recording import TickRecorder
+
+    out = sys.stderr if file is None else file
+    if not cache_is_warm():
+        print(f"compiling flight kernels, first run only, ~{FIRST_COMPILE_ESTIMATE_S} s "
+              f"(cache: {cache_dir()})", file=out, flush=True)
+    t0 = time.perf_counter()
+    pilot = FormationPilot(mission, plan)
+    states = {v.id: AgentState(0.0, list(v.start_enu_m), [0.0] * 3, [0.0] * 3)
+              for v in mission.vehicles}
+    pilot.reset(0.0, states)
+    pilot.step(0.01, states)
+    rows = np.array([[*v.start_enu_m, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0] for v in mission.vehicles])
+    cmd = pilot.step_rows(0.02, rows)             # the compiled path the flight uses
+    ids = tuple(v.id for v in mission.vehicles)
+    TickRecorder(ids, pilot.leader_id, [], 1.0, capacity_ticks=4).record_rows(
+        0.02, plan.phase(0.02), False, rows, cmd)
+    return time.perf_counter() - t0
