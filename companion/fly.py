@@ -337,11 +337,12 @@ def fly_mission(mission: Mission, args, out: Path) -> int:
 
 
 def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool = False,
-            mission_duration_s: float | None = None) -> dict:
+            mission_duration_s: float | None = None, tick_hook=None) -> dict:
     """Fly (no output files): ``{"result", "recorder", "plan", "summary", "bridge_stats",
     "bridge_line", "vehicle_time_s", "wall_time_s"}``.  Used by :func:`fly_mission` and the
     benchmark (``record_setpoint_arrivals``: the plant keeps each setpoint's arrival time;
-    ``mission_duration_s``: land after that much mission time)."""
+    ``mission_duration_s``: land after that much mission time; ``tick_hook(info)``: called
+    with the runner's TickInfo every tick, for tests that disturb a flight)."""
     from companion.offboard.lifecycle import lockstep_stream_rates
     from companion.offboard.runner import fly
     from companion.offboard.wiring import (
@@ -431,6 +432,8 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
 
         def on_tick(info) -> None:
             controller.after_controller(info)
+            if tick_hook is not None:
+                tick_hook(info)
             if progress is not None and info.mission_t_s is not None:
                 progress.update(info.mission_t_s)
 
@@ -457,9 +460,8 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                "mission_holds": holds_summary(result.holds)}
     if isinstance(clock, VehicleClock):
         summary["vehicle_clock"] = {"rate": clock.rate, "max_rate": clock.max_rate,
-                                    "late_samples": clock.late_samples,
-                                    "resyncs": clock.resyncs,
-                                    "resync_total_s": clock.resync_total_s}
+                                    "bursts": clock.bursts, "stalls": clock.stalls,
+                                    "resyncs": clock.resyncs}
     line = None
     if sitl:
         summary["sitl_mode"] = "thread" if in_thread else "process"
@@ -468,6 +470,8 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                 f"({vehicle_time / max(wall, 1e-9):.2f}x)")
         if bridge_stats is not None:
             summary["bridge_lockstep_timeouts"] = bridge_stats.get("lockstep_timeouts")
+            # times the paced plant fell > 50 ms behind and let simulated time stand still
+            summary["plant_lag_drops"] = bridge_stats.get("ticks_behind")
             if lockstep:
                 line += f", plant lockstep timeouts {bridge_stats.get('lockstep_timeouts')}"
         if lockstep:

@@ -419,8 +419,8 @@ class _Flight:
             {(id(e.link), e.sysid): self.estimators[e.vehicle_id] for e in self.endpoints})
         attach = getattr(self.clock, "attach_pump", None)
         if attach is not None:
-            # Lockstep: the clock moves only with the vehicles' telemetry, which we pump.  The
-            # first tick is the plant's first period boundary, where it waits for us.
+            # The clock moves only with the vehicles' telemetry, which it pumps while it waits
+            # (lockstep: the first tick is the plant's first period boundary).
             attach(self._pump)
             self.clock.sleep_until(getattr(self.clock, "period_s", period))
         t_next = self.clock.now_s()

@@ -55,66 +55,72 @@ class WallClock:
 
 
 class VehicleClock:
-    """Time that follows a vehicle's boot time, at the vehicle's rate.
+    """Time that follows the vehicles' own time (``time_boot_ms``), at whatever rate they run.
 
-    ``observe_boot_ms`` is fed with the ``time_boot_ms`` of incoming telemetry (any vehicle; the
-    first system id seen becomes the reference, so boot-time offsets between vehicles do not
-    mix).  The map wall -> vehicle time is ``v = offset + rate * w``: ``rate`` is fitted over a
-    sliding window of samples (it is sim_bridge's speed factor, 1 on real PX4) and never exceeds
-    ``max_rate``, the speed the plant declared; ``offset`` is taken from the least-delayed
-    sample (transport latency only ever makes telemetry look older).  :meth:`now_s` never goes
-    backwards.  The axis is shifted so that ``now_s()`` starts near 0 like the other clocks
+    ``observe_boot_ms`` is fed with the ``time_boot_ms`` of incoming telemetry (the first system
+    id seen is the reference, so boot-time offsets between vehicles do not mix).  The clock reads
+    the newest vehicle time received, run on by the wall time since it arrived at the vehicles'
+    rate -- but never more than ``lead_s`` past it.  So it cannot run away from the vehicles,
+    whatever the delivery does:
+
+    * a burst (telemetry buffered during a read stall, delivered at once) moves the clock to the
+      newest vehicle time in it, which is where the vehicles are; the rate is not disturbed;
+    * while no telemetry arrives (a paused or overloaded plant), the clock stands at ``lead_s``
+      past the last vehicle time, and :meth:`sleep_until` pumps the links (``attach_pump``) for
+      news instead of sleeping; after ``stall_timeout_s`` of wall silence it runs on at the
+      last rate, so the flight loop's link timeouts still fire (:attr:`stalls` counts those);
+    * a vehicle time that comes back behind the clock after such a run-on, or after a reboot,
+      re-anchors the axis there (:attr:`resyncs`), without the clock going backwards.
+
+    ``rate`` is the vehicles' time per wall second over the last ``window_s``, at most
+    ``max_rate`` (the speed the plant declared; 1 for real PX4).  :meth:`staleness_s` is how long
+    no newer vehicle time arrived.  The axis starts near 0 like the other clocks
     (``vehicle_boot_s = now_s() + boot_offset_s``).
-
-    Bursts and stalls.  Once a rate is fitted, a sample more than ``late_tolerance_s`` (vehicle
-    s, times the rate when that is above 1) behind the map is *late*: buffered telemetry
-    delivered at once after a read stall.  Late samples are counted (:attr:`late_samples`) and
-    kept out of the fit, so a burst can neither speed the clock up nor slow it down.  If every
-    sample stays late for ``resync_after_s`` of wall time, it is the vehicle whose time stopped
-    (a paused or overloaded plant), not the delivery: the axis is re-anchored on the newest
-    sample (:attr:`resyncs`, :attr:`resync_total_s`) so the clock follows the vehicle again
-    without going backwards.  Between samples the clock runs on at the fitted rate; how long it
-    has done so since the newest vehicle time arrived is :meth:`staleness_s`, which the flight
-    loop uses to hold the mission while the vehicles' time does not move.
     """
 
-    def __init__(self, window_s: float = 3.0, wall: Callable[[], float] = time.monotonic,
-                 refit_s: float = 0.1, *, max_rate: float = math.inf,
-                 late_tolerance_s: float = 0.05, resync_after_s: float = 0.25) -> None:
+    def __init__(self, window_s: float = 2.0, wall: Callable[[], float] = time.monotonic,
+                 refit_s: float = 0.1, *, max_rate: float = math.inf, lead_s: float = 0.1,
+                 stall_timeout_s: float = 0.25,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
         if not max_rate > 0.0:
             raise ValueError(f"max_rate: must be > 0 (got {max_rate})")
         self._wall = wall
-        self._window_s = window_s
-        self._refit_s = refit_s
+        self._sleep = sleep
+        self._window_s = float(window_s)
+        self._refit_s = float(refit_s)
         self.max_rate = float(max_rate)
-        self._late_tol_s = float(late_tolerance_s)
-        self._resync_after_s = float(resync_after_s)
-        self._next_fit_w = -float("inf")
-        self._samples: collections.deque[tuple[float, float]] = collections.deque()
-        self._rate = self.max_rate if math.isfinite(self.max_rate) else 1.0
-        self._fitted = False
-        self._offset: float | None = None       # vehicle boot s at wall 0, minus axis shift
+        self.lead_s = float(lead_s)
+        self.stall_timeout_s = float(stall_timeout_s)
         self._w0 = wall()
+        self._rate = min(1.0, self.max_rate)     # until measured
         self._ref_sysid: int | None = None
+        self._newest: list[float] | None = None  # [wall s, vehicle s on the axis]
+        self._history: collections.deque[tuple[float, float]] = collections.deque()
+        self._next_fit_w = -math.inf
         self._last_now = 0.0
         self._w_last = 0.0
-        self._v_newest: float | None = None     # newest vehicle time seen [s, axis]
-        self._w_newest = 0.0                    # ... and when it arrived [wall s]
-        self._late_since_w: float | None = None
+        self._stalled = False
+        self._in_burst = False
+        self._pump: Callable[[float], None] | None = None
         self.boot_offset_s: float = 0.0
-        self.late_samples = 0
+        self.stalls = 0
         self.resyncs = 0
-        self.resync_total_s = 0.0
+        self.bursts = 0
 
     @property
     def rate(self) -> float:
-        """Vehicle seconds per wall second (the declared speed until measured)."""
+        """Vehicle seconds per wall second (1, or the declared speed if lower, until measured)."""
         return self._rate
 
     @property
     def synced(self) -> bool:
         """True once a vehicle time sample arrived."""
-        return self._offset is not None
+        return self._newest is not None
+
+    def attach_pump(self, pump: Callable[[float], None]) -> None:
+        """``pump(timeout_s)``: wait up to ``timeout_s`` [wall s] for data on the links and
+        dispatch it (calling :meth:`observe_boot_ms`); used while the clock waits for news."""
+        self._pump = pump
 
     def observe_boot_ms(self, sysid: int, time_boot_ms: int) -> None:
         """Feed one ``time_boot_ms`` [ms] from system ``sysid``."""
@@ -127,109 +133,90 @@ class VehicleClock:
         elif sysid != self._ref_sysid:
             return
         w = self._wall() - self._w0
-        if self._offset is None:
+        newest = self._newest
+        if newest is None:
             # Start the axis at the current companion time so now_s() stays continuous.
-            self.boot_offset_s = t_boot_s - self._last_now
+            self.boot_offset_s = t_boot_s - self.now_s()
         v = t_boot_s - self.boot_offset_s
-        if self._v_newest is not None and v < self._v_newest - 1.0:
-            self._reanchor(w, t_boot_s)         # vehicle rebooted: follow the new boot time
-            return
-        if self._v_newest is None or v > self._v_newest:
-            self._v_newest = v
-            self._w_newest = w
-        if self._fitted and self._offset is not None:
-            tol = self._late_tol_s * max(1.0, self._rate)
-            if v < self._offset + self._rate * w - tol:
-                self.late_samples += 1
-                if self._late_since_w is None:
-                    self._late_since_w = w
-                elif w - self._late_since_w > self._resync_after_s:
-                    self.resyncs += 1
-                    self.resync_total_s += max(0.0, self._offset + self._rate * w - v)
-                    self._reanchor(w, t_boot_s)
-                return
-        self._late_since_w = None
-        self._add_sample(w, v)
-
-    def _reanchor(self, w: float, t_boot_s: float) -> None:
-        """Map this boot time to the current companion time and fit afresh from here."""
-        self._last_now = max(self._last_now, self.now_s())
-        self.boot_offset_s = t_boot_s - self._last_now
-        self._samples.clear()
-        self._fitted = False
-        self._next_fit_w = -float("inf")
-        self._late_since_w = None
-        self._v_newest = self._last_now
-        self._w_newest = w
-        self._offset = None
-        self._add_sample(w, self._last_now)
-
-    def _add_sample(self, w: float, v: float) -> None:
-        self._samples.append((w, v))
-        while self._samples and w - self._samples[0][0] > self._window_s:
-            self._samples.popleft()
-        if self._offset is None or len(self._samples) < 8 or w >= self._next_fit_w:
-            # Refit over the window at most every ``refit_s`` of wall time: at sim_bridge's
-            # --speed 10 thousands of stamped messages arrive per second.
-            self._next_fit_w = w + self._refit_s
-            self._fit(w, v)
-            # Least-delayed sample defines the offset (upper envelope of v - rate*w).
-            self._offset = max(b - self._rate * a for a, b in self._samples)
+        if newest is not None and v < newest[1] - 1.0 or self._stalled and v < self._last_now:
+            # Rebooted, or back after the clock ran on: follow this time from here.
+            self.resyncs += 1
+            self.boot_offset_s = t_boot_s - self.now_s()
+            v = self._last_now
+            self._history.clear()
+            newest = None
+        self._stalled = False
+        if newest is None:
+            self._newest = [w, v]
+        elif v > newest[1]:
+            if v > self._last_now + self.lead_s and not self._in_burst:
+                self._in_burst = True       # vehicle time moved on past what we last showed
+                self.bursts += 1
+            newest[0], newest[1] = w, v
         else:
-            self._offset = max(self._offset, v - self._rate * w)
-
-    def _fit(self, w: float, v: float) -> None:
-        if len(self._samples) < 8:
             return
-        w_first, v_first = self._samples[0]
-        if w - w_first > 0.3 and v - v_first > 0.0:
-            n = len(self._samples)
-            mw = sum(s[0] for s in self._samples) / n
-            mv = sum(s[1] for s in self._samples) / n
-            sww = sum((s[0] - mw) ** 2 for s in self._samples)
-            if sww > 0.0:
-                rate = sum((s[0] - mw) * (s[1] - mv) for s in self._samples) / sww
-                if rate > 0.0:
-                    self._rate = min(rate, self.max_rate)
-                    self._fitted = True
+        self._history.append((w, v))
+        while w - self._history[0][0] > self._window_s:
+            self._history.popleft()
+        if w >= self._next_fit_w:
+            self._next_fit_w = w + self._refit_s
+            w_first, v_first = self._history[0]
+            if w - w_first > 0.5 * self._window_s and v > v_first:
+                self._rate = min((v - v_first) / (w - w_first), self.max_rate)
 
     def staleness_s(self) -> float:
-        """How long [vehicle s, at the fitted rate] no newer vehicle time has arrived: the
-        time the clock has run on by itself."""
-        if self._v_newest is None:
+        """How long [vehicle s, at the measured rate] no newer vehicle time has arrived."""
+        if self._newest is None:
             return 0.0
-        return max(0.0, (self._wall() - self._w0 - self._w_newest) * self._rate)
+        return max(0.0, (self._wall() - self._w0 - self._newest[0]) * self._rate)
 
     def now_s(self) -> float:
         """Vehicle-time seconds on the companion axis (monotonic)."""
         w = self._wall() - self._w0
-        if self._offset is None:
-            t = self._last_now + (w - self._w_last) * self._rate
+        newest = self._newest
+        if newest is None:
+            t = self._last_now + max(0.0, w - self._w_last) * self._rate
         else:
-            t = self._offset + self._rate * w
+            gap = w - newest[0]
+            if gap <= self.stall_timeout_s:
+                t = newest[1] + min(gap * self._rate, self.lead_s)
+            else:
+                if not self._stalled:
+                    self._stalled = True
+                    self.stalls += 1
+                t = newest[1] + self.lead_s + (gap - self.stall_timeout_s) * self._rate
         self._w_last = w
         t = max(t, self._last_now)
         self._last_now = t
+        self._in_burst = False
         return t
 
     def sleep_until(self, t_s: float) -> None:
-        """Sleep (in wall time) until the vehicle time reaches ``t_s``.
+        """Wait (in wall time) until the vehicle time reaches ``t_s``.
 
         Sleeps down to the last ~0.15 ms (Linux oversleeps by ~0.05-0.1 ms) and spins only
         for that: at sim_bridge's --speed 10 a 10 ms period is 1 ms of wall time, and a loop
         that spun through it ran as a CPU hog, which the scheduler preempts for whole time
-        slices (several periods) when the plant and other processes share the cores."""
+        slices (several periods) when the plant and other processes share the cores.  When the
+        clock stands at its lead limit, it waits on the links (the attached pump) for newer
+        vehicle time instead."""
         while True:
-            dt = t_s - self.now_s()
+            now = self.now_s()
+            dt = t_s - now
             if dt <= 0.0:
                 return
+            newest = self._newest
+            waiting_for_news = newest is not None and not self._stalled and \
+                now >= newest[1] + self.lead_s - 1e-9
             dw = dt / max(self._rate, 1e-3)
-            if dw > 0.002:
-                time.sleep(dw - 0.001)
+            if waiting_for_news and self._pump is not None:
+                self._pump(min(max(dw, 0.0005), 0.005))
+            elif dw > 0.002:
+                self._sleep(min(dw - 0.001, 0.05))
             elif dw > 0.0003:
-                time.sleep(dw - 0.00015)
+                self._sleep(dw - 0.00015)
             else:
-                time.sleep(0)
+                self._sleep(0)
 
 
 class LockstepClock:

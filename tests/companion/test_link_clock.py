@@ -93,8 +93,10 @@ def test_that_vehicle_clock_follows_a_fast_vehicle():
         clock.observe_boot_ms(2, 999_999)     # another vehicle's boot time is ignored
     assert clock.rate == pytest.approx(5.0, rel=1e-6)
     t0 = clock.now_s()
-    wall[0] += 0.1
-    assert clock.now_s() - t0 == pytest.approx(0.5, rel=1e-6)
+    wall[0] += 0.01                           # between samples: runs on at the rate ...
+    assert clock.now_s() - t0 == pytest.approx(0.05, rel=1e-6)
+    wall[0] += 0.1                            # ... up to lead_s past the newest sample
+    assert clock.now_s() - t0 == pytest.approx(clock.lead_s, rel=1e-6)
 
 
 def test_that_vehicle_clock_never_goes_backwards():
@@ -130,40 +132,40 @@ def _feed(clock, wall, t_boot_ms, n, step_wall_s, step_boot_ms):
 @pytest.mark.parametrize("speed", [1.0, 10.0])
 def test_that_a_telemetry_burst_after_a_read_stall_neither_speeds_nor_slows_the_clock(speed):
     """The companion did not read for 3 s of wall time, then got 3 s of buffered telemetry
-    in one go: the clock keeps the vehicle's rate and ends at the vehicle's time."""
+    in one go: the clock ends at the vehicle's time and keeps the vehicle's rate."""
     wall = [50.0]
     clock = VehicleClock(wall=lambda: wall[0], max_rate=speed)
-    period_ms = 10
-    tb = _feed(clock, wall, 1000, int(100 * speed), period_ms * 1e-3 / speed, period_ms)
-    v_before, w_before = clock.now_s(), wall[0]
+    dw = 0.01 / speed
+    tb = _feed(clock, wall, 1000, int(3.0 / dw), dw, 10)
+    assert clock.rate == pytest.approx(speed, rel=1e-3)
+    v_before, bursts_before = clock.now_s(), clock.bursts
     wall[0] += 3.0                                   # read stall: 3 s of wall time
-    for _ in range(int(3000 * speed / period_ms)):   # ... then everything at once
-        tb += period_ms
+    for _ in range(int(3.0 * speed / 0.01)):         # ... then everything at once
+        tb += 10
         clock.observe_boot_ms(1, tb)
-    assert clock.rate == pytest.approx(speed, rel=1e-3)
     assert clock.now_s() - v_before == pytest.approx(3.0 * speed, abs=0.02 * speed)
-    assert clock.late_samples > 0 and clock.resyncs == 0
-    tb = _feed(clock, wall, tb, int(50 * speed), period_ms * 1e-3 / speed, period_ms)
+    assert clock.bursts == bursts_before + 1 and clock.resyncs == 0
+    tb = _feed(clock, wall, tb, int(3.0 / dw), dw, 10)
     assert clock.rate == pytest.approx(speed, rel=1e-3)
-    assert clock.staleness_s() < 0.02 * speed
-    assert wall[0] > w_before
+    assert clock.staleness_s() < 1e-9
 
 
 @pytest.mark.parametrize("speed", [1.0, 10.0])
-def test_that_a_paused_vehicle_is_recognised_and_the_clock_follows_it_again(speed):
-    """The plant stops for 4 s of wall time (its time stands still), then resumes: the clock
-    runs on meanwhile (staleness grows, so the flight loop holds), then re-anchors on the
-    vehicle's time and follows it at its rate, without going backwards."""
+def test_that_a_paused_vehicle_stops_the_clock_then_it_runs_on_then_follows_again(speed):
+    """The plant stops for 4 s of wall time (its time stands still), then resumes."""
     wall = [0.0]
     clock = VehicleClock(wall=lambda: wall[0], max_rate=speed)
     dw = 0.01 / speed
-    tb = _feed(clock, wall, 0, int(1.0 / dw), dw, 10)
-    assert clock.staleness_s() < 0.02 * speed
-    t_pause = clock.now_s()
-    wall[0] += 4.0                                   # paused: no telemetry at all
-    assert clock.staleness_s() == pytest.approx(4.0 * speed, rel=0.02)
+    tb = _feed(clock, wall, 0, int(3.0 / dw), dw, 10)
+    v_last = clock.now_s()
+    wall[0] += 0.2                                   # silent, within stall_timeout_s
+    assert clock.now_s() == pytest.approx(v_last + clock.lead_s)
+    assert clock.stalls == 0
+    wall[0] += 3.8                                   # ... then it runs on, timeouts fire
+    assert clock.now_s() == pytest.approx(v_last + clock.lead_s + 3.75 * speed)
+    assert clock.stalls == 1 and clock.staleness_s() == pytest.approx(4.0 * speed)
     last = clock.now_s()
-    for _ in range(int(0.5 / dw)):                   # resumed for 0.5 s of wall time
+    for _ in range(int(1.0 / dw)):                   # resumed: never backwards, then follows
         wall[0] += dw
         tb += 10
         clock.observe_boot_ms(1, tb)
@@ -171,24 +173,46 @@ def test_that_a_paused_vehicle_is_recognised_and_the_clock_follows_it_again(spee
         assert t >= last
         last = t
     assert clock.resyncs == 1
-    assert clock.resync_total_s == pytest.approx(4.0 * speed, rel=0.1)
-    assert clock.staleness_s() < 0.05 * speed
     t0, v0 = clock.now_s(), tb
     tb = _feed(clock, wall, tb, int(0.5 / dw), dw, 10)
-    assert clock.now_s() - t0 == pytest.approx((tb - v0) * 1e-3, abs=0.03 * speed)
-    assert t0 > t_pause
+    assert clock.now_s() - t0 == pytest.approx((tb - v0) * 1e-3, abs=1e-6)
 
 
-def test_that_the_fitted_rate_never_exceeds_the_declared_speed():
-    """A plant that bursts (catches up after a stall) cannot make the clock run away."""
+def test_that_the_clock_never_exceeds_the_declared_speed_nor_leads_the_vehicles():
+    """A plant that bursts (catches up 2 s every half second) cannot make the clock run
+    away: the rate stays at most the declared speed, and between samples the clock never
+    runs more than lead_s past the newest vehicle time."""
     wall = [0.0]
     clock = VehicleClock(wall=lambda: wall[0], max_rate=1.0)
     tb = 0
     for k in range(400):
         wall[0] += 0.01
-        tb += 10 if k % 50 else 2000                 # a 2 s jump every half second
+        tb += 10 if k % 50 else 2000
         clock.observe_boot_ms(1, tb)
-    assert clock.rate <= 1.0
-    w0, t0 = wall[0], clock.now_s()
-    wall[0] += 1.0
-    assert clock.now_s() - t0 <= 1.0 + 1e-9
+        assert clock.rate <= 1.0
+    t_newest = clock.now_s()
+    wall[0] += 0.2
+    assert clock.now_s() <= t_newest + clock.lead_s + 1e-9
+
+
+def test_that_a_waiting_vehicle_clock_pumps_the_links_for_news():
+    """At its lead limit the clock does not sleep blindly: it asks the pump, and returns as
+    soon as newer vehicle time arrived."""
+    wall = [0.0]
+
+    def sleep(dt):
+        wall[0] += max(dt, 1e-5)              # sleep(0) yields: a little wall time passes
+
+    clock = VehicleClock(wall=lambda: wall[0], max_rate=1.0, lead_s=0.02, sleep=sleep)
+    tb = _feed(clock, wall, 0, 300, 0.01, 10)
+    calls = []
+
+    def pump(timeout_s):
+        calls.append(timeout_s)
+        wall[0] += 0.01
+        clock.observe_boot_ms(1, tb + 10 * len(calls))
+
+    clock.attach_pump(pump)
+    target = clock.now_s() + 0.05
+    clock.sleep_until(target)
+    assert clock.now_s() >= target and 3 <= len(calls) <= 6
