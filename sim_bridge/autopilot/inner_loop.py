@@ -37,7 +37,8 @@ MODE_RATES = 2
 
 KIND_AIFTSMC = 0
 KIND_PX4_PID = 1
-_KINDS = {"aiftsmc": KIND_AIFTSMC, "px4_pid": KIND_PX4_PID}
+KIND_PX4 = 2       # PX4-faithful loop: sim_bridge.autopilot.px4_control (own kernel)
+_KINDS = {"aiftsmc": KIND_AIFTSMC, "px4_pid": KIND_PX4_PID, "px4": KIND_PX4}
 
 # --- packed config indices (InnerLoopConfig.to_array) -----------------------------------------
 C_KIND = 0

@@ -27,7 +27,8 @@ P_KF = 13                             # thrust coefficient [N s^2]: T = k_f * Om
 P_KAPPA = 14                          # yaw moment per N of thrust [m] (kappa_d / kappa_t)
 P_TMAX = 15                           # max thrust per motor [N]
 P_TAU_M = 16                          # motor first-order time constant [s]
-N_PARAMS = 17
+P_KWX, P_KWY, P_KWZ = 17, 18, 19      # linear rotational drag [N m s/rad] (PX4 SIH_KDW)
+N_PARAMS = 20
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,6 +62,9 @@ class QuadrotorParams:
         Per-motor thrust limit T_max [N].
     motor_time_constant_s : float
         First-order lag from commanded to actual rotor thrust [s].
+    drag_rot_lin_n_m_s : tuple of 3 float
+        Linear rotational drag on the body rates [N m s/rad] (PX4 SIH's ``SIH_KDW``); used
+        only by the rigid-body plant of the ``px4`` inner loop (default 0).
     """
 
     mass_kg: float = 1.6
@@ -76,6 +80,7 @@ class QuadrotorParams:
     yaw_moment_coeff_m: float = 0.016         # C_Q D / C_T for a 10x4.5 (C_P ~ 0.045)
     max_thrust_per_motor_n: float = 8.0       # 2212/920kV + 10x4.5 on 3S (contracts.md)
     motor_time_constant_s: float = 0.03       # 10-inch prop spin-up; PX4 SIH_T_TAU = 0.05
+    drag_rot_lin_n_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         def positive(name: str, value: float) -> None:
@@ -90,7 +95,8 @@ class QuadrotorParams:
                      "yaw_moment_coeff_m", "max_thrust_per_motor_n", "motor_time_constant_s"):
             positive(name, getattr(self, name))
         nonneg("rotor_inertia_kg_m2", self.rotor_inertia_kg_m2)
-        for name in ("inertia_kg_m2", "drag_trans_n_s_m", "drag_rot_n_m_s2"):
+        for name in ("inertia_kg_m2", "drag_trans_n_s_m", "drag_rot_n_m_s2",
+                     "drag_rot_lin_n_m_s"):
             vec = getattr(self, name)
             if len(vec) != 3:
                 raise ValueError(f"{name}: must have 3 elements (got {len(vec)})")
@@ -135,4 +141,5 @@ class QuadrotorParams:
         out[P_KAPPA] = self.yaw_moment_coeff_m
         out[P_TMAX] = self.max_thrust_per_motor_n
         out[P_TAU_M] = self.motor_time_constant_s
+        out[P_KWX:P_KWZ + 1] = self.drag_rot_lin_n_m_s
         return out

@@ -24,16 +24,20 @@ from numba import njit
 # LLVM fast-math subset without nnan/ninf (the paper variant uses k_max = inf).
 _FASTMATH = {"contract", "nsz", "arcp", "reassoc", "afn"}
 
-from sim_bridge.autopilot.inner_loop import (MEM_WIDTH, MODE_ATTITUDE, MODE_DISARMED, MODE_RATES,
-                                             InnerLoopConfig, inner_loop_step, reset_memory,
-                                             wrap_pi)
+from sim_bridge.autopilot.inner_loop import (KIND_PX4, MEM_WIDTH, MODE_ATTITUDE, MODE_DISARMED,
+                                             MODE_RATES, InnerLoopConfig, inner_loop_step,
+                                             reset_memory, wrap_pi)
+from sim_bridge.autopilot.px4_control import (N_PXM, X_RATE_HZ, Y_RSP, Y_TQ, body_to_euler_rates,
+                                              default_px4_param_array, euler_rates_to_body,
+                                              px4_inner_step, px4_param_array, px4_reset)
 from sim_bridge.dynamics.params import (P_ARM, P_G, P_JR, P_JX, P_JY, P_JZ, P_KAPPA, P_KF,
-                                        P_KPHI, P_KPSI, P_KTHETA, P_KX, P_KY, P_KZ, P_MASS,
-                                        P_TAU_M, QuadrotorParams)
+                                        P_KPHI, P_KPSI, P_KTHETA, P_KWX, P_KWY, P_KWZ, P_KX,
+                                        P_KY, P_KZ, P_MASS, P_TAU_M, P_TMAX, QuadrotorParams)
 from sim_bridge.dynamics.state import STATE_WIDTH, VehicleState, pack, unpack
 from sim_bridge.dynamics.wind import WindModel, no_wind, wind_eval
 
-__all__ = ["Fleet", "SetpointMode", "ATTITUDE", "RATES", "DISARMED", "eq1_rhs", "bench_fleet"]
+__all__ = ["Fleet", "SetpointMode", "ATTITUDE", "RATES", "DISARMED", "eq1_rhs", "rigid_rhs",
+           "bench_fleet"]
 
 
 class SetpointMode(IntEnum):
@@ -166,6 +170,144 @@ def _fleet_kernel(states, mem, setpoints, landed, accel, motor_cmd, par, cfg, wi
                 landed[i] = 0.0
 
 
+@njit(cache=True, fastmath=_FASTMATH)
+def rigid_rhs(x: np.ndarray, motor_cmd: np.ndarray, w: np.ndarray, par: np.ndarray,
+              dx: np.ndarray) -> None:
+    """Rigid-body time derivative for the ``px4`` inner loop: like ``eq1_rhs`` but with
+    ``x[9:12]`` the *body* rates (p, q, r; FLU), Euler kinematics ``eta' = T(eta) omega`` and
+    Euler's equation ``J omega' = tau - omega x J omega - drag`` (quadratic ``drag_rot`` and
+    linear ``drag_rot_lin``, SIH's ``SIH_KDW``) -- no Euler-rate-as-body-rate simplification."""
+    m = par[P_MASS]
+    jx, jy, jz = par[P_JX], par[P_JY], par[P_JZ]
+    l = par[P_ARM]
+    t1, t2, t3, t4 = x[12], x[13], x[14], x[15]
+    uz = t1 + t2 + t3 + t4
+    u_phi = l * (-t1 + t2 + t3 - t4)
+    u_theta = l * (t1 - t2 + t3 - t4)
+    u_psi = par[P_KAPPA] * (-t1 - t2 + t3 + t4)
+    jr = par[P_JR]
+    wb = 0.0
+    if jr != 0.0:
+        kf = par[P_KF]
+        if t1 > 0.0:
+            wb += math.sqrt(t1 / kf)
+        if t2 > 0.0:
+            wb += math.sqrt(t2 / kf)
+        if t3 > 0.0:
+            wb -= math.sqrt(t3 / kf)
+        if t4 > 0.0:
+            wb -= math.sqrt(t4 / kf)
+    phi, theta, psi = x[6], x[7], x[8]
+    p, q, r = x[9], x[10], x[11]
+    cph, sph = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cps, sps = math.cos(psi), math.sin(psi)
+    dx[0] = x[3]
+    dx[1] = x[4]
+    dx[2] = x[5]
+    dx[3] = ((cph * sth * cps + sph * sps) * uz - par[P_KX] * x[3] + w[0]) / m
+    dx[4] = ((cph * sth * sps - sph * cps) * uz - par[P_KY] * x[4] + w[1]) / m
+    dx[5] = ((cph * cth) * uz - par[P_KZ] * x[5] + w[2]) / m - par[P_G]
+    a = q * sph + r * cph
+    dx[6] = p + a * sth / cth
+    dx[7] = q * cph - r * sph
+    dx[8] = a / cth
+    dx[9] = ((jy - jz) * q * r - jr * q * wb - par[P_KPHI] * p * abs(p) - par[P_KWX] * p
+             + u_phi + w[3]) / jx
+    dx[10] = ((jz - jx) * p * r + jr * p * wb - par[P_KTHETA] * q * abs(q) - par[P_KWY] * q
+              + u_theta + w[4]) / jy
+    dx[11] = ((jx - jy) * p * q - par[P_KPSI] * r * abs(r) - par[P_KWZ] * r + u_psi + w[5]) / jz
+    inv_tau = 1.0 / par[P_TAU_M]
+    for i in range(4):
+        dx[12 + i] = (motor_cmd[i] - x[12 + i]) * inv_tau
+
+
+@njit(cache=True, fastmath=_FASTMATH)
+def _fleet_kernel_px4(states, mem, setpoints, landed, accel, motor_cmd, par, pxp, pxm,
+                      wind_kind, wind_par, wind_table, k0, dt, n_steps):
+    """``_fleet_kernel`` for the ``px4`` inner loop: PX4 controller cycles at their own rate,
+    rigid-body RK4 on body rates (the row keeps Euler rates in [9:12] for its readers)."""
+    n_veh = states.shape[0]
+    k1 = np.empty(16)
+    k2 = np.empty(16)
+    k3 = np.empty(16)
+    k4 = np.empty(16)
+    xb = np.empty(16)
+    xt = np.empty(16)
+    w0 = np.empty(6)
+    wh = np.empty(6)
+    w1 = np.empty(6)
+    cmd = np.empty(4)
+    scratch = np.empty(32)
+    m = par[P_MASS]
+    g = par[P_G]
+    tmax = par[P_TMAX]
+    kap = par[P_KAPPA]
+    l = par[P_ARM]
+    for step in range(n_steps):
+        t = (k0 + step) * dt
+        wind_eval(wind_kind, wind_par, wind_table, t, w0)
+        wind_eval(wind_kind, wind_par, wind_table, t + 0.5 * dt, wh)
+        wind_eval(wind_kind, wind_par, wind_table, t + dt, w1)
+        for i in range(n_veh):
+            x = states[i]
+            px4_inner_step(int(setpoints[i, 0]), setpoints[i], x, landed[i] > 0.5, tmax,
+                           pxp[i], pxm[i], dt, scratch, cmd)
+            for j in range(4):
+                motor_cmd[i, j] = cmd[j]
+            # torque demand [N m] for the logs (normalised torque x full-authority scale)
+            mem[i, 24] = pxm[i, Y_TQ] * 4.0 * 0.7071067811865476 * l * tmax
+            mem[i, 25] = pxm[i, Y_TQ + 1] * 4.0 * 0.7071067811865476 * l * tmax
+            mem[i, 26] = pxm[i, Y_TQ + 2] * 4.0 * kap * tmax
+            for j in range(16):
+                xb[j] = x[j]
+            bp, bq, br = euler_rates_to_body(x[6], x[7], x[9], x[10], x[11])
+            xb[9] = bp
+            xb[10] = bq
+            xb[11] = br
+            rigid_rhs(xb, cmd, w0, par, k1)
+            for j in range(16):
+                xt[j] = xb[j] + 0.5 * dt * k1[j]
+            rigid_rhs(xt, cmd, wh, par, k2)
+            for j in range(16):
+                xt[j] = xb[j] + 0.5 * dt * k2[j]
+            rigid_rhs(xt, cmd, wh, par, k3)
+            for j in range(16):
+                xt[j] = xb[j] + dt * k3[j]
+            rigid_rhs(xt, cmd, w1, par, k4)
+            for j in range(16):
+                xb[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            for j in range(3):
+                accel[i, j] = (k1[3 + j] + 2.0 * k2[3 + j] + 2.0 * k3[3 + j] + k4[3 + j]) / 6.0
+            for j in range(16):
+                x[j] = xb[j]
+            e0, e1, e2 = body_to_euler_rates(xb[6], xb[7], xb[9], xb[10], xb[11])
+            x[9] = e0
+            x[10] = e1
+            x[11] = e2
+            x[8] = wrap_pi(x[8])
+            # ground contact (as _fleet_kernel)
+            if x[2] <= _LANDED_EPS_M:
+                uz = x[12] + x[13] + x[14] + x[15]
+                f_up = uz * math.cos(x[6]) * math.cos(x[7]) + w1[2] - m * g
+                if f_up <= 0.0:
+                    landed[i] = 1.0
+                    x[2] = 0.0
+                    for j in (3, 4, 5, 6, 7, 9, 10, 11):
+                        x[j] = 0.0
+                    accel[i, 0] = 0.0
+                    accel[i, 1] = 0.0
+                    accel[i, 2] = 0.0
+                else:
+                    landed[i] = 0.0
+                    if x[2] < 0.0:
+                        x[2] = 0.0
+                        if x[5] < 0.0:
+                            x[5] = 0.0
+            else:
+                landed[i] = 0.0
+
+
 class Fleet:
     """N quadrotors with their simulated inner loops, wind, ground; stepped in one numba call.
 
@@ -225,6 +367,12 @@ class Fleet:
         self._thrust_max_n = 4.0 * params.max_thrust_per_motor_n
         self._states_ro = self._states.view()
         self._states_ro.flags.writeable = False
+        # PX4 inner loop: per-vehicle PX4 parameters (PARAM_SET-able) and controller memory
+        self._px4 = int(self._cfg[0]) == KIND_PX4
+        self._pxp = np.tile(default_px4_param_array(), (n, 1))
+        self._pxm = np.zeros((n, N_PXM))
+        for i in range(n):
+            px4_reset(self._pxm[i], self._states[i], self._pxp[i])
 
     # --- time and state -------------------------------------------------------------------
     @property
@@ -248,6 +396,18 @@ class Fleet:
         self._landed[i] = 1.0 if (state.landed and state.pos_enu_m[2] <= _LANDED_EPS_M) else 0.0
         reset_memory(self._mem[i], self._states[i], self._cfg)
         self._mem[i, 27] = -1.0
+        px4_reset(self._pxm[i], self._states[i], self._pxp[i])
+
+    def set_px4_params(self, i: int, get) -> None:
+        """Vehicle ``i``'s PX4 parameters for the ``px4`` inner loop; ``get(name)`` returns a
+        value (``ParamStore.f``, ``dict.__getitem__``).  Takes effect at the next controller
+        cycle (filter states are kept, as PX4 keeps them across a parameter change)."""
+        rate = float(self._pxp[i, X_RATE_HZ])
+        self._pxp[i] = px4_param_array(get, rate)
+
+    def px4_params(self, i: int) -> np.ndarray:
+        """Vehicle ``i``'s packed PX4 parameter row (copy; layout ``px4_control.X_*``)."""
+        return self._pxp[i].copy()
 
     def landed(self, i: int) -> bool:
         """Vehicle ``i`` is on the ground with thrust below weight."""
@@ -294,9 +454,15 @@ class Fleet:
             raise ValueError(f"n_steps: must be >= 0 (got {n_steps})")
         if n == 0:
             return
-        _fleet_kernel(self._states, self._mem, self._setpoints, self._landed, self._accel,
-                      self._motor_cmd, self._par, self._cfg, self._wind_kind, self._wind_par,
-                      self._wind_table, self._k, self.dt_s, n)
+        if self._px4:
+            _fleet_kernel_px4(self._states, self._mem, self._setpoints, self._landed,
+                              self._accel, self._motor_cmd, self._par, self._pxp, self._pxm,
+                              self._wind_kind, self._wind_par, self._wind_table, self._k,
+                              self.dt_s, n)
+        else:
+            _fleet_kernel(self._states, self._mem, self._setpoints, self._landed, self._accel,
+                          self._motor_cmd, self._par, self._cfg, self._wind_kind,
+                          self._wind_par, self._wind_table, self._k, self.dt_s, n)
         self._k += n
 
     # --- telemetry --------------------------------------------------------------------------
@@ -319,6 +485,11 @@ class Fleet:
         """Attitude-loop internals of vehicle ``i``: sliding surface, adaptive gains,
         filtered desired angles/rates and the torque demand before allocation."""
         m = self._mem[i]
+        if self._px4:
+            x = self._pxm[i]
+            return {"body_rate_sp_rad_s": x[Y_RSP:Y_RSP + 3].copy(),
+                    "torque_norm": x[Y_TQ:Y_TQ + 3].copy(),
+                    "torque_demand_n_m": m[24:27].copy()}
         return {"s_att": m[21:24].copy(), "k1_hat": m[9:12].copy(), "k2_hat": m[12:15].copy(),
                 "euler_d_filt_rad": m[0:3].copy(), "euler_rate_d_filt_rad_s": m[3:6].copy(),
                 "torque_demand_n_m": m[24:27].copy()}
