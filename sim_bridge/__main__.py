@@ -55,7 +55,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="GCS link local port base (PX4: 18570)")
     p.add_argument("--sysid-base", type=int, default=None)
     p.add_argument("--home", type=float, nargs=3, metavar=("LAT", "LON", "ALT"), default=None)
-    p.add_argument("--inner-loop", choices=("aiftsmc", "px4_pid"), default=None)
+    p.add_argument("--inner-loop", choices=("aiftsmc", "px4", "px4_pid"), default=None)
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--boot-ready", type=float, default=3.0, metavar="S",
                    help="simulated seconds until preflight checks pass (PX4 SITL: ~3 s)")

@@ -83,8 +83,13 @@ class SimBridge:
                                 float(yaws[i]),
                                 self.origin, cfg.boot_ready_s, links, cfg.params,
                                 uid=int(rng.integers(1, 2**63 - 1)))
+            if cfg.inner_loop == "px4":
+                v.thrust_full_n = 4.0 * self.vehicle_params.max_thrust_per_motor_n
             self.vehicles.append(v)
             self.endpoints.append(list(zip(eps, links)))
+        self._px4 = cfg.inner_loop == "px4"
+        self._param_version = [-1] * cfg.n_vehicles
+        self._sync_px4_params()
         self._plant_cmd: list = [None] * cfg.n_vehicles
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -284,9 +289,19 @@ class SimBridge:
                 waiting = [i for i in waiting if not self._period_served(i, t_ms)]
         self._sp_count_at_boundary = [v.stats["setpoints_accepted"] for v in self.vehicles]
 
+    def _sync_px4_params(self) -> None:
+        """``px4`` inner loop: hand each vehicle's changed PX4 parameters to the plant."""
+        if not self._px4:
+            return
+        for i, v in enumerate(self.vehicles):
+            if v.params.version != self._param_version[i]:
+                self.fleet.set_px4_params(i, v.params.f)
+                self._param_version[i] = v.params.version
+
     def tick(self) -> None:
         """One autopilot tick for every vehicle (no I/O besides sending telemetry)."""
         fleet = self.fleet
+        self._sync_px4_params()
         t_s = self.t_s
         for i, v in enumerate(self.vehicles):
             cmd = v.commander.update(t_s, v.kin)
@@ -303,9 +318,12 @@ class SimBridge:
     def _apply(self, i: int, v: EmulatedVehicle, cmd) -> None:
         fleet = self.fleet
         if cmd.mode is PlantMode.RATES:
-            # The plant's RATES mode tracks Euler rates; PX4 rates are body rates (FLU here).
-            rates = frames.body_rates_to_euler_rates(v.kin.euler_rad, np.asarray(cmd.vec))
-            fleet.set_setpoint(i, cmd.thrust_n, rates, RATES)
+            if self._px4:        # the px4 rate loop tracks body rates (FLU) directly
+                fleet.set_setpoint(i, cmd.thrust_n, np.asarray(cmd.vec), RATES)
+            else:
+                # The plant's RATES mode tracks Euler rates; PX4 rates are body rates (FLU).
+                rates = frames.body_rates_to_euler_rates(v.kin.euler_rad, np.asarray(cmd.vec))
+                fleet.set_setpoint(i, cmd.thrust_n, rates, RATES)
         elif cmd is not self._plant_cmd[i]:
             if cmd.mode is PlantMode.DISARMED:
                 fleet.set_setpoint(i, 0.0, np.zeros(3), DISARMED)

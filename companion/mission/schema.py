@@ -26,7 +26,7 @@ ROLES = ("leader", "follower")
 SIG_MODES = ("smooth", "literal")
 SIGN_MODES = ("tanh", "literal")
 ADAPTIVE_MODES = ("bounded", "paper")
-INNER_LOOPS = ("aiftsmc", "px4_pid")
+INNER_LOOPS = ("aiftsmc", "px4", "px4_pid")
 WIND_MODELS = ("paper", "none", "constant", "gusts", "dryden_like")
 LINK_LOSS_ACTIONS = ("hold", "land")
 
@@ -255,7 +255,7 @@ class ControlConfig:
 
 @dataclass(frozen=True, slots=True)
 class AutopilotConfig:
-    inner_loop: str                    # "aiftsmc" | "px4_pid"
+    inner_loop: str                    # "aiftsmc" | "px4" | "px4_pid"
     physics_rate_hz: float
     hover_thrust: float | None         # MPC_THR_HOVER in (0, 1); None: read it / derive it
     command_filter_omega_rad_s: float  # critically damped filter -> desired-angle derivatives

@@ -74,6 +74,7 @@ class ParamStore:
     def __init__(self, overrides: dict[str, float | int] | None = None) -> None:
         self._by_name = {p.name: Param(p.name, p.param_type, p.value, p.index) for p in _TABLE}
         self._by_index = sorted(self._by_name.values(), key=lambda p: p.index)
+        self.version = 0              # bumped by every set(): consumers re-read on change
         for name, value in (overrides or {}).items():
             self.set(name, value)
 
@@ -92,6 +93,7 @@ class ParamStore:
 
     def set(self, name: str, value: float | int) -> Param:
         p = self._by_name[name]
+        self.version += 1
         p.value = float(value) if p.param_type is ParamType.REAL32 else int(value)
         if p.param_type is ParamType.REAL32:
             p.value = float(struct.unpack("<f", struct.pack("<f", p.value))[0])

@@ -77,10 +77,13 @@ def target_ok(target_system: int, target_component: int, own_sysid: int, own_com
 
 
 def decode_set_attitude_target(msg, t_s: float, mass_kg: float, gravity_m_s2: float,
-                               hover_thrust: float) -> OffboardSetpoint:
+                               hover_thrust: float,
+                               thrust_full_n: float | None = None) -> OffboardSetpoint:
     """Validated, converted setpoint; raises ``SetpointRejected``.
 
-    The caller has already done the target check.
+    The caller has already done the target check.  ``thrust_full_n``: collective thrust at
+    normalised thrust 1 for a thrust model linear in the motor command (the ``px4`` inner
+    loop, as PX4 SIH: ``thrust_n = T_norm * 4 T_max``); None: the hover model above.
     """
     mask = AttitudeTargetMask(int(msg.type_mask) & 0xE7)
     attitude = not (mask & AttitudeTargetMask.ATTITUDE_IGNORE)
@@ -130,5 +133,7 @@ def decode_set_attitude_target(msg, t_s: float, mass_kg: float, gravity_m_s2: fl
         t_s=t_s, attitude=attitude, body_rates=body_rates, q_frd2ned_wxyz=q, euler_enu_rad=euler,
         body_rates_frd_rad_s=tuple(rates_frd),
         body_rates_flu_rad_s=(float(rates_flu[0]), float(rates_flu[1]), float(rates_flu[2])),
-        thrust_norm=thrust_norm, thrust_n=thrust_norm * mass_kg * gravity_m_s2 / hover_thrust,
+        thrust_norm=thrust_norm,
+        thrust_n=(thrust_norm * thrust_full_n if thrust_full_n is not None
+                  else thrust_norm * mass_kg * gravity_m_s2 / hover_thrust),
         stamp_ms=int(msg.time_boot_ms))

@@ -57,6 +57,9 @@ class EmulatedVehicle:
         overrides = {"MAV_SYS_ID": sysid}
         overrides.update(param_overrides or {})
         self.params = ParamStore(overrides)
+        # collective thrust [N] at normalised thrust 1 when the plant's thrust is linear in
+        # the motor command (the ``px4`` inner loop); None: PX4's hover model
+        self.thrust_full_n: float | None = None
         self.stats: Counter = Counter()
         self._text_id = 0
         self.t_s = 0.0
@@ -171,7 +174,7 @@ class EmulatedVehicle:
             return
         try:
             sp = decode_set_attitude_target(msg, t_s, self.mass_kg, self.g,
-                                            self.params.f("MPC_THR_HOVER"))
+                                            self.params.f("MPC_THR_HOVER"), self.thrust_full_n)
         except SetpointRejected as err:
             self.stats["setpoint_rejected_" + err.reason] += 1
             return
