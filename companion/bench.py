@@ -130,10 +130,24 @@ def bench_control(mission_path: Path, repeats: int) -> None:
           f"vehicles in one call): {us:.1f} us (median)")
 
 
+def bench_plant(repeats: int) -> None:
+    """Plant speed (``Fleet.step``, 3 hovering vehicles, 1 kHz) per inner loop: the paper's
+    AIFTSMC on the eq. (1) plant and the PX4-faithful loop on the rigid-body plant."""
+    from sim_bridge.autopilot.inner_loop import InnerLoopConfig
+    from sim_bridge.dynamics.quadrotor import bench_fleet
+
+    for kind in ("aiftsmc", "px4"):
+        rate = bench_fleet(3, 10.0, repeats, InnerLoopConfig(kind=kind), verbose=False)
+        print(f"plant [{kind}]: {rate / 1e3:8.1f} k vehicle-steps/s "
+              f"(3 vehicles at {rate / 3e3:,.0f}x real time; median of {repeats})")
+
+
 def bench_command(args) -> int:
-    parts = args.only or ["sim", "scaling", "control", "bridge", "fly"]
+    parts = args.only or ["sim", "plant", "scaling", "control", "bridge", "fly"]
     if "sim" in parts:
         bench_sim(args.mission, args.repeats)
+    if "plant" in parts:
+        bench_plant(args.repeats)
     if "control" in parts:
         bench_control(args.mission, args.repeats)
     if "scaling" in parts:

@@ -61,7 +61,7 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="print speed benchmarks (medians of several runs)")
     p.add_argument("mission", type=Path, nargs="?", default=Path("missions/field160.yaml"))
     p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--only", choices=["sim", "scaling", "bridge", "fly", "control"],
+    p.add_argument("--only", choices=["sim", "plant", "scaling", "bridge", "fly", "control"],
                    action="append", default=None, help="run only these parts")
 
 
