@@ -23,6 +23,7 @@ from __future__ import annotations
 import enum
 import math
 import signal
+import sys
 import threading
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
@@ -354,6 +355,11 @@ class _Flight:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 old_handlers[sig] = signal.signal(sig, self.stop)
         opened: list[MavLink] = []
+        # Another busy thread in this process holds the interpreter for up to the switch
+        # interval (5 ms by default) each time the loop gives it up (every socket call and
+        # sleep): a tick could take tens of ms.  1 ms keeps the loop's share.
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(min(switch, 0.001))
         try:
             for lk in self.links:
                 if not lk.is_open:
@@ -368,6 +374,7 @@ class _Flight:
             self._loop()
             self._restore_streams()
         finally:
+            sys.setswitchinterval(switch)
             for lk in opened:
                 lk.close()
             for sig, h in old_handlers.items():

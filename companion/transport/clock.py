@@ -69,8 +69,9 @@ class VehicleClock:
       past the last vehicle time, and :meth:`sleep_until` pumps the links (``attach_pump``) for
       news instead of sleeping; after ``stall_timeout_s`` of wall silence it runs on at the
       last rate, so the flight loop's link timeouts still fire (:attr:`stalls` counts those);
-    * a vehicle time that comes back behind the clock after such a run-on, or after a reboot,
-      re-anchors the axis there (:attr:`resyncs`), without the clock going backwards.
+    * a vehicle time that comes back far behind the clock after such a run-on (judged on the
+      newest time once the links were read, so a burst's old samples do not count), or after
+      a reboot, re-anchors the axis there (:attr:`resyncs`), without the clock going back.
 
     ``rate`` is the vehicles' time per wall second over the last ``window_s``, at most
     ``max_rate`` (the speed the plant declared; 1 for real PX4).  :meth:`staleness_s` is how long
@@ -80,7 +81,7 @@ class VehicleClock:
 
     def __init__(self, window_s: float = 2.0, wall: Callable[[], float] = time.monotonic,
                  refit_s: float = 0.1, *, max_rate: float = math.inf, lead_s: float = 0.1,
-                 stall_timeout_s: float = 0.25,
+                 stall_timeout_s: float = 0.25, resume_settle_s: float = 0.05,
                  sleep: Callable[[float], None] = time.sleep) -> None:
         if not max_rate > 0.0:
             raise ValueError(f"max_rate: must be > 0 (got {max_rate})")
@@ -91,6 +92,7 @@ class VehicleClock:
         self.max_rate = float(max_rate)
         self.lead_s = float(lead_s)
         self.stall_timeout_s = float(stall_timeout_s)
+        self.resume_settle_s = float(resume_settle_s)
         self._w0 = wall()
         self._rate = min(1.0, self.max_rate)     # until measured
         self._ref_sysid: int | None = None
@@ -100,6 +102,9 @@ class VehicleClock:
         self._last_now = 0.0
         self._w_last = 0.0
         self._stalled = False
+        self._stall_w = self._stall_v = 0.0     # newest sample when the run-on began
+        self._resumed = False
+        self._resume_w = 0.0
         self._in_burst = False
         self._pump: Callable[[float], None] | None = None
         self.boot_offset_s: float = 0.0
@@ -138,14 +143,15 @@ class VehicleClock:
             # Start the axis at the current companion time so now_s() stays continuous.
             self.boot_offset_s = t_boot_s - self.now_s()
         v = t_boot_s - self.boot_offset_s
-        if newest is not None and v < newest[1] - 1.0 or self._stalled and v < self._last_now:
-            # Rebooted, or back after the clock ran on: follow this time from here.
+        if newest is not None and v < newest[1] - 1.0:
+            # Rebooted: follow the new boot time from here.
             self.resyncs += 1
             self.boot_offset_s = t_boot_s - self.now_s()
             v = self._last_now
             self._history.clear()
             newest = None
-        self._stalled = False
+        if self._stalled and not self._resumed:
+            self._resumed, self._resume_w = True, w     # decided once the links settled
         if newest is None:
             self._newest = [w, v]
         elif v > newest[1]:
@@ -174,17 +180,32 @@ class VehicleClock:
         """Vehicle-time seconds on the companion axis (monotonic)."""
         w = self._wall() - self._w0
         newest = self._newest
+        if self._resumed and w - self._resume_w >= self.resume_settle_s:
+            # Telemetry is back after the clock ran on.  If we did not read, the socket held
+            # the oldest datagrams of the gap (and dropped the rest once full), then fresh ones
+            # come: those bring the vehicles' time up to where the clock is.  If it is still
+            # far behind, the vehicles' time stood still meanwhile: re-anchor the axis there.
+            self._resumed = self._stalled = False
+            behind = self._last_now - newest[1]
+            if behind > self.lead_s:
+                self.resyncs += 1
+                self.boot_offset_s -= behind
+                newest[1] = self._last_now
+                self._history.clear()
+                self._history.append((newest[0], newest[1]))
         if newest is None:
             t = self._last_now + max(0.0, w - self._w_last) * self._rate
         else:
             gap = w - newest[0]
-            if gap <= self.stall_timeout_s:
-                t = newest[1] + min(gap * self._rate, self.lead_s)
-            else:
-                if not self._stalled:
-                    self._stalled = True
-                    self.stalls += 1
-                t = newest[1] + self.lead_s + (gap - self.stall_timeout_s) * self._rate
+            t = newest[1] + min(gap * self._rate, self.lead_s)
+            if gap > self.stall_timeout_s and not self._stalled:
+                self._stalled = True
+                self.stalls += 1
+                self._stall_w, self._stall_v = newest[0], newest[1]
+            if self._stalled:                   # running on (until the links settled)
+                run_on = self._stall_v + self.lead_s + \
+                    (w - self._stall_w - self.stall_timeout_s) * self._rate
+                t = max(t, run_on)
         self._w_last = w
         t = max(t, self._last_now)
         self._last_now = t

@@ -140,6 +140,8 @@ def test_that_a_telemetry_burst_after_a_read_stall_neither_speeds_nor_slows_the_
     assert clock.rate == pytest.approx(speed, rel=1e-3)
     v_before, bursts_before = clock.now_s(), clock.bursts
     wall[0] += 3.0                                   # read stall: 3 s of wall time
+    t_run_on = clock.now_s()                         # the loop reads the clock: it ran on
+    assert clock.stalls == 1 and t_run_on > v_before + 2.0 * speed
     for _ in range(int(3.0 * speed / 0.01)):         # ... then everything at once
         tb += 10
         clock.observe_boot_ms(1, tb)

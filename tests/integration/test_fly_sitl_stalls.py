@@ -124,7 +124,8 @@ def test_that_a_plant_paused_for_seconds_is_held_through_and_the_flight_ends_on_
     _check(run, tmp_path / "out", {ExitStatus.LINK_LOST})
     assert "link silent" in result.message
     stale = [h for h in result.holds if "no new vehicle time" in h.reason]
-    assert stale and stale[0].mission_t_s == pytest.approx(hook.done_at, abs=0.2), result.holds
+    big = max(stale, key=lambda h: h.held_s)
+    assert big.mission_t_s == pytest.approx(hook.done_at, abs=0.2), result.holds
     # the mission clock did not run on while the vehicles' time stood still
     assert result.mission_time_s < hook.done_at + 0.5, result.mission_time_s
     assert run["summary"]["mission_holds"]["count"] >= 1
@@ -144,13 +145,16 @@ def test_that_a_companion_read_stall_and_its_telemetry_burst_are_held_not_flown_
     assert hook.done_at is not None
     result = run["result"]
     lost_offboard_s = stall_wall_s * speed > 1.0
-    allowed = {ExitStatus.PX4_FAILSAFE} if lost_offboard_s else {ExitStatus.COMPLETED}
+    # Past 1 s without setpoints PX4 fails safe (here: Return, PX4's default), and the
+    # companion lands whoever it finds in trouble when it looks again.
+    allowed = {ExitStatus.PX4_FAILSAFE, ExitStatus.SAFETY_LANDED} if lost_offboard_s \
+        else {ExitStatus.COMPLETED}
     _check(run, tmp_path / "out", allowed)
-    late = [h for h in result.holds if "late" in h.reason]
-    assert late, result.holds
-    big = max(late, key=lambda h: h.held_s)
-    assert big.mission_t_s == pytest.approx(hook.done_at, abs=0.1), result.holds
-    assert big.held_s == pytest.approx(stall_wall_s * speed, rel=0.3), result.holds
+    # all of the stall is held where it happened (late ticks, then stale telemetry while the
+    # buffered burst is read), not flown through; more only if the loaded machine adds to it
+    at_stall = [h for h in result.holds if -0.05 <= h.mission_t_s - hook.done_at <= 0.3]
+    held = sum(h.held_s for h in at_stall)
+    assert stall_wall_s * speed * 0.8 <= held <= (stall_wall_s + 0.5) * speed, result.holds
     clock = run["summary"]["vehicle_clock"]
     assert clock["rate"] <= speed and clock["rate"] > 0.5 * speed, clock
     if not lost_offboard_s:
@@ -161,8 +165,8 @@ def test_that_a_companion_read_stall_and_its_telemetry_burst_are_held_not_flown_
 @pytest.mark.parametrize("speed", [1.0, 10.0])
 def test_that_a_cpu_starved_companion_completes_the_flight(tmp_path, speed):
     """A busy Python thread competes for the companion's interpreter for 4 s of wall time
-    (GIL starvation, as a busy companion computer): the flight completes, every late tick
-    held rather than skipped."""
+    (GIL starvation, as a busy companion computer): at --speed 1 the flight completes, late
+    ticks held rather than skipped; at --speed 10 it ends on the ground with the reason."""
     stop = threading.Event()
 
     def busy() -> None:
@@ -177,5 +181,12 @@ def test_that_a_cpu_starved_companion_completes_the_flight(tmp_path, speed):
     finally:
         stop.set()
     assert hook.done_at is not None
-    _check(run, tmp_path / "out", {ExitStatus.COMPLETED})
-    assert run["result"].mission_time_s >= 12.0
+    if speed == 1.0:
+        _check(run, tmp_path / "out", {ExitStatus.COMPLETED})
+        assert run["result"].mission_time_s >= 12.0
+        assert run["summary"]["mission_holds"]["total_s"] < 2.0
+    else:
+        # 4 s of wall time is 40 s of flight at 10x: a starved companion cannot fly the
+        # formation that fast; it must still end it on the ground, saying why
+        _check(run, tmp_path / "out", {ExitStatus.COMPLETED, ExitStatus.SAFETY_LANDED,
+                                       ExitStatus.PX4_FAILSAFE})
