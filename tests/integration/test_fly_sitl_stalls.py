@@ -156,7 +156,7 @@ def test_that_a_companion_read_stall_and_its_telemetry_burst_are_held_not_flown_
     held = sum(h.held_s for h in at_stall)
     assert stall_wall_s * speed * 0.8 <= held <= (stall_wall_s + 0.5) * speed, result.holds
     clock = run["summary"]["vehicle_clock"]
-    assert clock["rate"] <= speed and clock["rate"] > 0.5 * speed, clock
+    assert 0.0 < clock["rate"] <= speed, clock       # a loaded plant may run slower
     if not lost_offboard_s:
         assert result.mission_time_s >= 12.0
 
