@@ -59,6 +59,7 @@ def run_client(remote_base: int, local_base: int, n: int, duration_s: float,
         socks.append(s)
     encs = [mavlink.MAVLink(None, srcSystem=255, srcComponent=190) for _ in range(n)]
     next_ms = [0] * n
+    print("ready", flush=True)          # sockets bound: the bridge may start
     targets = [("127.0.0.1", local_base + i) for i in range(n)]
     end = time.monotonic() + duration_s
     while time.monotonic() < end:
@@ -90,9 +91,12 @@ def _measure(n: int, lockstep: bool, sim_s: float, warmup_s: float = 1.0,
     bridge = SimBridge(cfg)
     bridge.open()
     client = subprocess.Popen([sys.executable, "-m", "sim_bridge.bench", "--client", str(remote),
-                               str(local), str(n), str(sim_s * 20 + 30)])
+                               str(local), str(n), str(sim_s * 20 + 30)],
+                              stdout=subprocess.PIPE, text=True)
     try:
-        time.sleep(0.5)                                   # client sockets bound
+        # Its imports take seconds on a loaded machine: start only once it listens.
+        if client.stdout.readline().strip() != "ready":
+            raise RuntimeError("sim_bridge bench client did not start")
         bridge.run(duration_s=warmup_s)                   # JIT, first setpoints
         t0, s0 = time.perf_counter(), bridge.t_s
         bridge.run(duration_s=sim_s)

@@ -41,9 +41,13 @@ def test_that_the_cli_rejects_a_bad_configuration_with_a_message():
     assert proc.returncode == 2 and "n_vehicles" in proc.stderr
 
 
-def test_that_the_bench_closed_loop_runs_well_above_real_time():
+def test_that_the_bench_closed_loop_answers_every_period_in_lockstep():
+    # The speed itself is the benchmark's to print (`python -m sim_bridge --bench`, ~20x on an
+    # idle 2-core machine), never a timed assert here.
     from sim_bridge.bench import _measure
     factor, bridge = _measure(3, True, 2.0, warmup_s=0.5)
+    assert bridge.t_s == pytest.approx(2.5)
     assert bridge.lockstep_timeouts == 0
-    assert bridge.stats()["sysid3"]["setpoints_accepted"] >= 200      # ~100 Hz of vehicle time
-    assert factor > 4.0          # ~20x on an idle 2-core machine; loose for a loaded CI host
+    for sysid in ("sysid1", "sysid2", "sysid3"):   # 100 Hz of vehicle time: 250 in 2.5 s
+        assert bridge.stats()[sysid]["setpoints_accepted"] >= 240, bridge.stats()[sysid]
+    assert factor > 0.0
