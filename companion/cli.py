@@ -17,6 +17,13 @@ EXIT_USAGE = 2
 EXIT_MISSION_ERROR = 3
 
 
+def _add_inner_loop(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--inner-loop", choices=("px4", "aiftsmc", "px4_pid"), default=None,
+                   help="override autopilot.inner_loop of the mission (the simulated "
+                        "autopilot: px4 = PX4's attitude/rate control, the default; aiftsmc = "
+                        "the paper's attitude AIFTSMC); the mission file stays unchanged")
+
+
 def _add_sim(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sim", help="fly a mission in-process (no MAVLink) and report metrics")
     p.add_argument("mission", type=Path)
@@ -24,6 +31,7 @@ def _add_sim(sub: argparse._SubParsersAction) -> None:
                    help="output directory (default runs/<mission name>-sim)")
     p.add_argument("--control-rate-hz", type=float, default=None,
                    help="override control.rate_hz of the mission")
+    _add_inner_loop(p)
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress display")
 
@@ -53,6 +61,11 @@ def _add_fly(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=None,
                    help="output directory (default runs/<mission name>-fly)")
     p.add_argument("--setpoint-rate-hz", type=float, default=None)
+    _add_inner_loop(p)
+    p.add_argument("--boot-heading", default="north", metavar="north|mission|DEG",
+                   help="with --sitl: heading the vehicles boot with (are put down with): "
+                        "north (default, as PX4 SIH), mission (vehicles[].start_yaw_deg) or a "
+                        "compass heading in degrees (0 = North, 90 = East)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--quiet", action="store_true")
 

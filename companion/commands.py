@@ -17,6 +17,17 @@ def _out_dir(args, mission: Mission, kind: str) -> Path:
     return out
 
 
+def _with_overrides(mission: Mission, args) -> Mission:
+    """The mission with the command line's ``--inner-loop`` applied (the file is unchanged)."""
+    import dataclasses
+
+    kind = getattr(args, "inner_loop", None)
+    if kind and kind != mission.autopilot.inner_loop:
+        mission = dataclasses.replace(
+            mission, autopilot=dataclasses.replace(mission.autopilot, inner_loop=kind))
+    return mission
+
+
 def check_command(args) -> int:
     """Validate a mission and print what it would fly."""
     from companion.plan import build_flight_plan
@@ -88,7 +99,7 @@ def sim_command(args) -> int:
     from companion.report.console import SimProgress, print_metrics_table
     from companion.sim.runner import run_sim
 
-    mission = load_mission(args.mission)
+    mission = _with_overrides(load_mission(args.mission), args)
     out = _out_dir(args, mission, "sim")
     from companion.plan import build_flight_plan
     total = build_flight_plan(mission).end_s
@@ -97,7 +108,8 @@ def sim_command(args) -> int:
     else:
         with SimProgress(total, label=f"{mission.name} sim") as prog:
             run = run_sim(mission, control_rate_hz=args.control_rate_hz, progress=prog)
-    extra = {"command": "sim", "control_rate_hz": run.control_rate_hz,
+    extra = {"command": "sim", "inner_loop": mission.autopilot.inner_loop,
+             "control_rate_hz": run.control_rate_hz,
              "physics_rate_hz": run.physics_rate_hz, "sim_time_s": run.sim_time_s,
              "wall_time_s": run.wall_time_s,
              "speed_factor": run.sim_time_s / max(run.wall_time_s, 1e-9)}
@@ -114,6 +126,6 @@ def fly_command(args) -> int:
     """Fly the mission through MAVLink."""
     from companion.fly import fly_mission
 
-    mission = load_mission(args.mission)
+    mission = _with_overrides(load_mission(args.mission), args)
     out = _out_dir(args, mission, "fly")
     return fly_mission(mission, args, out)

@@ -46,12 +46,13 @@ class SitlBridgeError(CompanionError):
 
 
 def sitl_bridge_config(mission: Mission, speed: float, local_base: int, remote_base: int,
-                       **extra):
+                       boot_heading: str = "north", **extra):
     """A `sim_bridge` configuration that emulates the mission's vehicles (sysids, starts,
-    local origins, geodetic home = mission origin, airframe, wind, inner loop); the same
-    vehicles ``python -m sim_bridge --mission`` builds.  ``extra``: more BridgeConfig fields
+    local origins, geodetic home = mission origin, airframe, wind, inner loop, boot heading
+    as ``--boot-heading``); the same vehicles ``python -m sim_bridge --mission`` builds.  ``extra``: more BridgeConfig fields
     (lockstep settings)."""
     from sim_bridge.config import BridgeConfig
+    from sim_bridge.mission_config import boot_yaws_enu_rad
 
     sysids = [v.mavlink.system_id for v in mission.vehicles]
     if sysids != list(range(sysids[0], sysids[0] + len(sysids))):
@@ -66,7 +67,7 @@ def sitl_bridge_config(mission: Mission, speed: float, local_base: int, remote_b
         remote_base_port=remote_base, remote_host="127.0.0.1", bind_host="127.0.0.1",
         gcs_remote_port=None, sysid_base=sysids[0],
         start_pos_enu_m=tuple(tuple(v.start_enu_m) for v in mission.vehicles),
-        start_yaw_rad=tuple(math.radians(v.start_yaw_deg) for v in mission.vehicles),
+        start_yaw_rad=boot_yaws_enu_rad(boot_heading, [v.start_yaw_deg for v in mission.vehicles]),
         local_origin_enu_m=tuple(tuple(v.origin_enu_m) for v in mission.vehicles),
         home_lat_deg=o.lat_deg, home_lon_deg=o.lon_deg, home_alt_amsl_m=o.alt_amsl_m,
         physics_rate_hz=mission.autopilot.physics_rate_hz, seed=mission.sim.seed,
@@ -108,7 +109,8 @@ class BridgeProcess:
     def __init__(self, mission_path: str | Path, speed: float, local_base: int,
                  remote_base: int, log_path: str | Path, *, lockstep: dict | None = None,
                  record_setpoint_arrivals: bool = False, start_timeout_s: float = 300.0,
-                 python: str = sys.executable) -> None:
+                 python: str = sys.executable, inner_loop: str | None = None,
+                 boot_heading: str = "north") -> None:
         self.mission_path = Path(mission_path)
         self.log_path = Path(log_path)
         self._tmp = tempfile.mkdtemp(prefix="sim_bridge-")
@@ -123,7 +125,9 @@ class BridgeProcess:
                "--remote-base-port", str(remote_base), "--remote-host", "127.0.0.1",
                "--bind-host", "127.0.0.1", "--gcs-port", "0",
                "--ready-file", str(self.ready_path), "--stats-file", str(self.stats_path),
-               "--parent-pid", str(os.getpid())]
+               "--parent-pid", str(os.getpid()), "--boot-heading", str(boot_heading)]
+        if inner_loop:
+            cmd += ["--inner-loop", inner_loop]
         if lockstep:
             cmd += ["--lockstep", "--lockstep-period", f"{lockstep['lockstep_period_s']:g}",
                     "--lockstep-timeout", f"{lockstep['lockstep_timeout_s']:g}"]
@@ -353,6 +357,7 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
     sitl = bool(getattr(args, "sitl", False))
     in_thread = bool(getattr(args, "sitl_thread", False))
     lockstep = bool(getattr(args, "lockstep", False))
+    boot_heading = str(getattr(args, "boot_heading", None) or "north")
     speed = getattr(args, "speed", None)
     if speed is None or speed <= 0:
         speed = math.inf if (lockstep or (speed is not None and speed <= 0)) else 1.0
@@ -394,7 +399,7 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                 from sim_bridge.bridge import SimBridge
 
                 bcfg = sitl_bridge_config(
-                    mission, speed, local, remote,
+                    mission, speed, local, remote, boot_heading=boot_heading,
                     record_setpoint_arrivals=record_setpoint_arrivals, **(lock_fields or {}))
                 bridge_thread = stack.enter_context(SimBridge(bcfg))
             else:
@@ -409,7 +414,9 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                           f"after)", file=sys.stderr, flush=True)
                 bridge_proc = BridgeProcess(mission_path, speed, local, remote,
                                             Path(out) / "sim_bridge.log", lockstep=lock_fields,
-                                            record_setpoint_arrivals=record_setpoint_arrivals)
+                                            record_setpoint_arrivals=record_setpoint_arrivals,
+                                            inner_loop=mission.autopilot.inner_loop,
+                                            boot_heading=boot_heading)
                 stack.callback(bridge_proc.stop)
                 bridge_proc.start()
             print(f"sim_bridge ({mode}): {len(ids)} vehicles, speed "
@@ -453,7 +460,7 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                         "stats": bridge_thread.stats()}
         if bridge_thread.setpoint_arrivals is not None:
             bridge_stats["setpoint_arrivals_s"] = bridge_thread.setpoint_arrivals
-    summary = {"command": "fly", "sitl": sitl, "flight_status": result.status.name,
+    summary = {"command": "fly", "sitl": sitl, "inner_loop": mission.autopilot.inner_loop, "flight_status": result.status.name,
                "flight_message": result.message, "mission_time_s": result.mission_time_s,
                "wall_time_s": wall, "vehicle_time_s": vehicle_time,
                "speed_factor": vehicle_time / wall if wall > 0 else None,
@@ -465,6 +472,7 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
     line = None
     if sitl:
         summary["sitl_mode"] = "thread" if in_thread else "process"
+        summary["boot_heading"] = boot_heading
         summary["lockstep"] = lockstep
         line = (f"sim_bridge: {vehicle_time:.1f} s of vehicle time in {wall:.1f} s wall "
                 f"({vehicle_time / max(wall, 1e-9):.2f}x)")

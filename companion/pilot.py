@@ -59,7 +59,50 @@ _ERR_TIME, _ERR_STALE, _ERR_EQ4 = 1, 2, 3
 
 
 @njit(cache=True)
-def _pilot_tick_kernel(t_s, rows, nominal, order, leader, offsets, yaw_d,
+def separation_shift(i, t_s, own_row, msgs, prm, out):
+    """Vehicle-vehicle repulsion of follower ``i``: the shift of its slot away from every other
+    vehicle closer than ``prm[0]`` (horizontal distance d), ``k (d_act - d)^2`` per vehicle
+    (``k = prm[1]``), the sum bounded to ``prm[2]`` m; ``out[0:3]`` shift [m; ENU, z = 0],
+    ``out[3:6]`` its rate (from the relative velocity).  The other vehicles' positions are
+    their latest broadcast messages (``msgs`` rows: t, pos, vel, ...) predicted to ``t_s``
+    with their velocity: every vehicle hears every broadcast for this, not only its graph
+    neighbours (a proximity layer, not consensus).  Shared by both pilot paths."""
+    for k in range(6):
+        out[k] = 0.0
+    d_act = prm[0]
+    gain = prm[1]
+    if not (gain > 0.0 and d_act > 0.0):
+        return
+    for j in range(msgs.shape[0]):
+        if j == i:
+            continue
+        m = msgs[j]
+        age = t_s - m[0]
+        rx = own_row[0] - (m[1] + m[4] * age)
+        ry = own_row[1] - (m[2] + m[5] * age)
+        d = math.sqrt(rx * rx + ry * ry)
+        if d >= d_act or d < 1e-6:
+            continue
+        ux = rx / d
+        uy = ry / d
+        vx = own_row[3] - m[4]
+        vy = own_row[4] - m[5]
+        dd = ux * vx + uy * vy
+        g = gain * (d_act - d) * (d_act - d)
+        gd = -2.0 * gain * (d_act - d) * dd
+        out[0] += g * ux
+        out[1] += g * uy
+        out[3] += gd * ux + g * (vx - dd * ux) / d
+        out[4] += gd * uy + g * (vy - dd * uy) / d
+    mag = math.sqrt(out[0] * out[0] + out[1] * out[1])
+    if mag > prm[2]:
+        sc = prm[2] / mag
+        for k in range(6):
+            out[k] = out[k] * sc
+
+
+@njit(cache=True)
+def _pilot_tick_kernel(t_s, rows, nominal, order, leader, offsets, yaw_d, join, sep_prm, sep,
                        sh_x, sh_t, sh_signs, sh_obs, sh_prm, sh_side,
                        nb_idx, nb_w, nb_n, extrap, max_age,
                        law_prm, law_mem, law_last_t, msgs, out, terms, nom, law_out, own_off):
@@ -80,17 +123,26 @@ def _pilot_tick_kernel(t_s, rows, nominal, order, leader, offsets, yaw_d,
                 nom[k] = nominal[k]
         else:
             for k in range(3):
-                nom[k] = out[leader, k] + offsets[i, k]
+                nom[k] = (out[leader, k] + offsets[i, k]) + join[i, k]
             for k in range(3, 9):
-                nom[k] = out[leader, k]
+                nom[k] = out[leader, k] + join[i, k]
         _shaper_kernel(sh_x[i], sh_signs[i], dt, nom, sh_obs[i], sh_prm[i], sh_side[i, 0],
                        sh_side[i, 1], law_out)
         sh_t[i] = t_s
         for k in range(6):
             sh_x[i, k] = law_out[k]
-        for k in range(9):
-            o[k] = law_out[10 + k]        # r, r', r''
-            o[9 + k] = law_out[k]         # Delta, Delta', Delta''
+        if i == leader:
+            for k in range(9):
+                o[k] = law_out[10 + k]        # r, r', r''
+                o[9 + k] = law_out[k]         # Delta, Delta', Delta''
+        else:
+            separation_shift(i, t_s, rows[i], msgs, sep_prm, sep)
+            for k in range(6):
+                o[k] = law_out[10 + k] + sep[k]
+                o[9 + k] = (law_out[k] + join[i, k]) + sep[k]
+            for k in range(6, 9):
+                o[k] = law_out[10 + k]
+                o[9 + k] = law_out[k] + join[i, k]
         o[ROW_CLEARANCE] = law_out[9] if sh_obs.shape[1] > 0 else np.inf
         # agent i: own reference and offsets, neighbour terms from its graph row only
         if i == leader:
@@ -129,7 +181,7 @@ def _pilot_tick_kernel(t_s, rows, nominal, order, leader, offsets, yaw_d,
         dt_s = 0.0 if np.isnan(last) else t_s - last
         if dt_s < 0.0:
             return 1 * 1000000 + i
-        if agent_law_kernel(rows[i, 0:3], rows[i, 3:6], own_off, terms, n_terms, o[0:3], yaw_d,
+        if agent_law_kernel(rows[i, 0:3], rows[i, 3:6], own_off, terms, n_terms, o[0:3], yaw_d[i],
                             dt_s, law_mem[i], law_prm[i], law_out) != 0:
             return 3 * 1000000 + i
         law_last_t[i] = t_s
@@ -144,6 +196,23 @@ def _pilot_tick_kernel(t_s, rows, nominal, order, leader, offsets, yaw_d,
         for k in range(9):
             m[10 + k] = own_off[k]
     return 0
+
+
+def _wrap(a: float) -> float:
+    """Angle to [-pi, pi)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _minjerk(tau: float) -> tuple[float, float, float]:
+    """Minimum-jerk blend q(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 and its derivatives (tau
+    clipped to [0, 1])."""
+    if tau <= 0.0:
+        return 0.0, 0.0, 0.0
+    if tau >= 1.0:
+        return 1.0, 0.0, 0.0
+    t2 = tau * tau
+    return (t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2), t2 * (30.0 - 60.0 * tau + 30.0 * t2),
+            tau * (60.0 - 180.0 * tau + 120.0 * t2))
 
 
 @dataclass(frozen=True, slots=True)
@@ -169,7 +238,27 @@ class FormationPilot:
         self.offsets_enu_m = offsets
         pos_params = position_params_for(mission)
         apf_params = apf_params_for(mission)
-        self.yaw_d_rad = math.radians(mission.control.yaw_deg)
+        c, g = mission.control, mission.guidance
+        # yaw: None = hold each vehicle's boot heading (read at reset); else turn to it
+        self.yaw_target_rad = None if c.yaw_deg is None else math.radians(c.yaw_deg)
+        self.yaw_slew_rate_rad_s = math.radians(c.yaw_slew_rate_deg_s)
+        self.max_heading_error_rad = math.radians(c.max_heading_error_deg)
+        self.join_duration_s = float(g.join_duration_s)
+        self.join_clear_t_s = self._clear_time(g.join_height_m)
+        n = len(self.vehicle_ids)
+        # per-tick schedule, shared by both paths (same floats): yaw setpoint per vehicle,
+        # join offset (pos, vel, acc) per vehicle, separation parameters and scratch
+        self.yaw_d_rad = np.zeros(n)
+        self.join = np.zeros((n, 9))
+        self.sep_prm = np.array([g.separation_activation_m, g.separation_gain_per_m,
+                                 g.separation_max_m], dtype=np.float64)
+        self._sep = np.zeros(6)
+        self._boot_yaw = np.zeros(n)
+        self._join_from = np.zeros((n, 3))
+        self._t0 = 0.0
+        self._yaw_turn_s = 0.0
+        self.join_started_s: float | None = None     # when the followers left their starts
+        self.join_heading_error_rad: float | None = None  # worst |yaw - yaw_d| then
         self.agents: dict[str, FormationAgent] = {
             vid: FormationAgent.from_graph(self.graph, vid, nominal_offset_enu_m=offsets[vid],
                                            params=pos_params)
@@ -196,9 +285,42 @@ class FormationPilot:
                     rest.remove(vid)
         return tuple(placed)
 
+    def _clear_time(self, height_m: float) -> float:
+        """First plan time at which the leader's nominal altitude is ``height_m`` above its
+        start (the formation has climbed clear of the ground); the end of take-off if never."""
+        z0 = self.plan.nominal(0.0)[0][2]
+        t, dt = 0.0, 0.01
+        while t < self.plan.takeoff_end_s:
+            if self.plan.nominal(t)[0][2] - z0 >= height_m:
+                return t
+            t += dt
+        return self.plan.takeoff_end_s
+
     def reset(self, t_s: float, states: Mapping[str, AgentState]) -> None:
-        """Start a flight at ``t_s`` from the given states (zero deflections, fresh laws)."""
+        """Start a flight at ``t_s`` from the given states (zero deflections, fresh laws).
+
+        Reads each vehicle's actual heading (its boot heading) and position: the yaw setpoint
+        starts there, and every follower starts its slot offset at where it stands."""
         self._fast_live = False
+        self._t0 = float(t_s)
+        lead = states[self.leader_id].pos_enu_m
+        turn = 0.0
+        for i, vid in enumerate(self.vehicle_ids):
+            st = states[vid]
+            self._boot_yaw[i] = float(st.euler_rad[2])
+            if self.yaw_target_rad is not None:
+                d = _wrap(self.yaw_target_rad - self._boot_yaw[i])
+                turn = max(turn, abs(d) / self.yaw_slew_rate_rad_s)
+            o = self.offsets_enu_m[vid]
+            if vid == self.leader_id:
+                self._join_from[i] = 0.0
+            else:
+                self._join_from[i] = (float(st.pos_enu_m[0]) - float(lead[0]) - o[0],
+                                      float(st.pos_enu_m[1]) - float(lead[1]) - o[1], 0.0)
+        self._yaw_turn_s = turn
+        self.join_started_s = None
+        self.join_heading_error_rad = None
+        self._schedule(t_s, None)
         for vid in self.vehicle_ids:
             self.agents[vid].reset()
             self._shaper_state[vid] = self.shapers[vid].initial_state(t_s)
@@ -207,41 +329,110 @@ class FormationPilot:
             ref = self._zero_ref(self.plan.nominal(t_s), vid)
             self._messages[vid] = self.agents[vid].initial_message(t_s, states[vid], ref)
 
+    def _schedule(self, t_s: float, yaws) -> None:
+        """This tick's yaw setpoints and join offsets (in place; plain float arithmetic, the
+        same numbers for `step` and `step_rows`).  ``yaws``: every vehicle's actual yaw [rad],
+        in ``vehicle_ids`` order (None at reset).
+
+        Yaw: the boot heading, or a minimum-jerk turn from it to ``control.yaw_deg`` at the
+        mean rate ``yaw_slew_rate_deg_s`` starting at reset.  Join: each follower holds its
+        start offset (relative to the leader) until the formation climbed ``join_height_m``,
+        the yaw turn ended and every vehicle's heading is within ``max_heading_error_deg`` of
+        its setpoint; then it moves to its slot on a minimum-jerk path of ``join_duration_s``.
+        """
+        tau_y = 1.0 if self._yaw_turn_s <= 0.0 else min(1.0, max(0.0, (t_s - self._t0)
+                                                                 / self._yaw_turn_s))
+        q_y = _minjerk(tau_y)[0]
+        for i in range(len(self.vehicle_ids)):
+            if self.yaw_target_rad is None:
+                self.yaw_d_rad[i] = self._boot_yaw[i]
+            else:
+                d = _wrap(self.yaw_target_rad - self._boot_yaw[i])
+                self.yaw_d_rad[i] = self._boot_yaw[i] + d * q_y
+        if self.join_started_s is None and yaws is not None and t_s >= max(
+                self.join_clear_t_s, self._t0 + self._yaw_turn_s):
+            err = max(abs(_wrap(float(yaws[i]) - self.yaw_d_rad[i]))
+                      for i in range(len(self.vehicle_ids)))
+            if err <= self.max_heading_error_rad:
+                self.join_started_s = float(t_s)
+                self.join_heading_error_rad = err
+        if self.join_started_s is None:
+            q, qd, qdd = 0.0, 0.0, 0.0
+        else:
+            tau = min(1.0, (t_s - self.join_started_s) / self.join_duration_s)
+            q, qd, qdd = _minjerk(tau)
+            qd = qd / self.join_duration_s
+            qdd = qdd / (self.join_duration_s * self.join_duration_s)
+        jn = self.join
+        for i in range(len(self.vehicle_ids)):
+            for k in range(3):
+                d0 = self._join_from[i, k]
+                jn[i, k] = d0 * (1.0 - q)
+                jn[i, 3 + k] = -d0 * qd
+                jn[i, 6 + k] = -d0 * qdd
+
     def _zero_ref(self, nominal, vid):
         p, v, a = nominal
         o = self.offsets_enu_m[vid]
+        i = self.vehicle_ids.index(vid)
+        j = self.join[i]
         return AgentReference((p[0] + o[0], p[1] + o[1], p[2] + o[2]), v, a,
-                              (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), self.yaw_d_rad)
+                              (j[0], j[1], j[2]), (j[3], j[4], j[5]), (j[6], j[7], j[8]),
+                              float(self.yaw_d_rad[i]))
 
     def step(self, t_s: float, states: Mapping[str, AgentState]) -> dict[str, PilotOutput]:
         """One control tick for all vehicles; ``states`` holds every vehicle's telemetry."""
         if self._fast_live:
             self.sync()
+        self._schedule(t_s, [float(states[v].euler_rad[2]) for v in self.vehicle_ids])
         p0, v0, a0 = self.plan.nominal(t_s)
         out: dict[str, PilotOutput] = {}
         r0 = None
         zero = (0.0, 0.0, 0.0)
+        index = {v: i for i, v in enumerate(self.vehicle_ids)}
+        sep = self._sep
         for vid in self.order:
             shaper = self.shapers[vid]
+            i = index[vid]
+            yaw_d = float(self.yaw_d_rad[i])
             if vid == self.leader_id:
                 st, ref = shaper.step(self._shaper_state[vid], t_s, p0, v0, a0)
                 r0 = ref
                 agent_ref = AgentReference(ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2,
-                                           zero, zero, zero, self.yaw_d_rad)
+                                           zero, zero, zero, yaw_d)
             else:
                 o = self.offsets_enu_m[vid]
-                nom = (r0.pos_enu_m[0] + o[0], r0.pos_enu_m[1] + o[1], r0.pos_enu_m[2] + o[2])
-                st, ref = shaper.step(self._shaper_state[vid], t_s, nom, r0.vel_enu_m_s,
-                                      r0.acc_enu_m_s2)
+                j = self.join[i]
+                nom = ((r0.pos_enu_m[0] + o[0]) + j[0], (r0.pos_enu_m[1] + o[1]) + j[1],
+                       (r0.pos_enu_m[2] + o[2]) + j[2])
+                st, ref = shaper.step(self._shaper_state[vid], t_s, nom,
+                                      r0.vel_enu_m_s + j[3:6], r0.acc_enu_m_s2 + j[6:9])
+                own = states[vid]
+                row = np.array([*own.pos_enu_m, *own.vel_enu_m_s], dtype=np.float64)
+                separation_shift(i, float(t_s), row, self._message_rows(), self.sep_prm, sep)
+                ref = ShapedReference(
+                    ref.t_s, ref.pos_enu_m + sep[0:3], ref.vel_enu_m_s + sep[3:6],
+                    ref.acc_enu_m_s2, (ref.delta_pos_enu_m + j[0:3]) + sep[0:3],
+                    (ref.delta_vel_enu_m_s + j[3:6]) + sep[3:6], ref.delta_acc_enu_m_s2 + j[6:9],
+                    ref.clearance_m)
                 agent_ref = AgentReference(ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2,
                                            ref.delta_pos_enu_m, ref.delta_vel_enu_m_s,
-                                           ref.delta_acc_enu_m_s2, self.yaw_d_rad)
+                                           ref.delta_acc_enu_m_s2, yaw_d)
             self._shaper_state[vid] = st
             inbox = {src: self._messages[src] for src in self._listeners[vid]}
             cmd, msg = self.agents[vid].update(t_s, states[vid], agent_ref, inbox)
             self._messages[vid] = msg
             out[vid] = PilotOutput(cmd, ref, msg)
         return out
+
+    def _message_rows(self) -> np.ndarray:
+        """The latest message of every vehicle as rows of the compiled path's layout."""
+        rows = np.zeros((len(self.vehicle_ids), _MSG_COLS))
+        for i, vid in enumerate(self.vehicle_ids):
+            m = self._messages[vid]
+            rows[i] = (m.t_s, *m.pos_enu_m, *m.vel_enu_m_s, *m.acc_enu_m_s2,
+                       *m.offset_enu_m, *m.offset_vel, *m.offset_acc)
+        return rows
 
     # -- compiled fast path --------------------------------------------------------------------
     def _build_fast(self) -> dict:
@@ -284,8 +475,9 @@ class FormationPilot:
             index=index)
 
     @staticmethod
-    def _kernel_args(f: dict, yaw_d_rad: float) -> tuple:
-        return (f["order"], f["leader"], f["offsets"], yaw_d_rad,
+    def _kernel_args(f: dict, yaw_d_rad: np.ndarray, join: np.ndarray, sep_prm: np.ndarray,
+                     sep: np.ndarray) -> tuple:
+        return (f["order"], f["leader"], f["offsets"], yaw_d_rad, join, sep_prm, sep,
                 f["sh_x"], f["sh_t"], f["sh_signs"], f["sh_obs"], f["sh_prm"], f["sh_side"],
                 f["nb_idx"], f["nb_w"], f["nb_n"], f["extrap"], f["max_age"],
                 f["law_prm"], f["law_mem"], f["law_last_t"], f["msgs"], f["out"], f["terms"],
@@ -295,7 +487,8 @@ class FormationPilot:
         """Objects -> arrays (before the first `step_rows` after `reset` or `step`)."""
         if self._fast is None:
             self._fast = self._build_fast()
-            self._fast["args"] = self._kernel_args(self._fast, self.yaw_d_rad)
+            self._fast["args"] = self._kernel_args(self._fast, self.yaw_d_rad, self.join,
+                                                   self.sep_prm, self._sep)
         f = self._fast
         if len(self._shaper_state) != len(self.vehicle_ids):
             raise RuntimeError("FormationPilot.step_rows before reset()")
@@ -348,6 +541,7 @@ class FormationPilot:
         if not self._fast_live:
             self._load_fast()
         f = self._fast
+        self._schedule(t_s, rows[:, 8])
         p, v, a = self.plan.nominal(t_s)
         nominal = f["nom_in"]
         nominal[0:3] = p

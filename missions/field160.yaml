@@ -75,7 +75,8 @@ guidance:                      # see docs/mission-schema.md#guidance
 control:
   rate_hz: 100
   max_tilt_deg: 14.0          # autopilot-style tilt limit of the desired attitude (eq. 4)
-  yaw_deg: 0.0
+  yaw_deg: boot               # hold the heading each vehicle reports before take-off (boot
+                               # heading: sim 0 = East from start_yaw_deg, --sitl North)
   max_thrust_fraction: 0.9
   min_thrust_fraction: 0.1
   position:                    # Table I, same on x/y/z (see docs/notes/mission.md for the rest)
@@ -116,7 +117,8 @@ control:
     k2_max: 20.0
 
 autopilot:
-  inner_loop: aiftsmc          # the paper's attitude AIFTSMC (eqs 24-31)
+  inner_loop: px4              # PX4's attitude/rate control (default; docs/px4-inner-loop.md);
+                               # --inner-loop aiftsmc flies the paper's attitude AIFTSMC (eqs 24-31)
   physics_rate_hz: 1000
   command_filter_omega_rad_s: 25.0   # desired-angle derivatives for eq. (27)
 

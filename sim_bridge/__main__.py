@@ -63,6 +63,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="PX4 parameter override for every vehicle (repeatable)")
     p.add_argument("--mission", default=None,
                    help="mission YAML: vehicles, start points, wind, home")
+    p.add_argument("--boot-heading", default="north", metavar="north|mission|DEG",
+                   help="heading every vehicle boots with: north (default, as PX4 SIH), "
+                        "mission (its vehicles[].start_yaw_deg, ENU from East) or a compass "
+                        "heading in degrees (0 = North, 90 = East)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after S simulated seconds")
     p.add_argument("--stats", action="store_true", help="print rx/tx counters on exit")
@@ -94,13 +98,18 @@ def config_from_args(args) -> BridgeConfig:
     kw: dict = {}
     if args.mission:
         from sim_bridge.mission_config import bridge_kwargs_from_mission
-        kw.update(bridge_kwargs_from_mission(args.mission))
+        kw.update(bridge_kwargs_from_mission(args.mission, args.boot_heading))
     if args.vehicles is not None:
         if "start_pos_enu_m" in kw and len(kw["start_pos_enu_m"]) != args.vehicles:
             raise SystemExit(f"--vehicles {args.vehicles} disagrees with the mission's "
                              f"{len(kw['start_pos_enu_m'])} vehicles")
         kw["n_vehicles"] = args.vehicles
     kw.setdefault("n_vehicles", 1)
+    if not args.mission and args.boot_heading != "north":
+        from sim_bridge.mission_config import boot_yaws_enu_rad
+        if args.boot_heading == "mission":
+            raise SystemExit("--boot-heading mission needs --mission")
+        kw["start_yaw_rad"] = boot_yaws_enu_rad(args.boot_heading, [0.0] * kw["n_vehicles"])
     speed = args.speed if args.speed and args.speed > 0 else math.inf
     if args.home:
         kw["home_lat_deg"], kw["home_lon_deg"], kw["home_alt_amsl_m"] = args.home

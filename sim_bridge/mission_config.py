@@ -6,8 +6,32 @@ import math
 from pathlib import Path
 
 
-def bridge_kwargs_from_mission(path: str | Path) -> dict:
-    """Vehicles (count, start points, yaw, local origins, sysids, ports), home, wind, airframe,
+def boot_yaws_enu_rad(boot_heading: str | float, mission_yaws_deg) -> tuple[float, ...]:
+    """Boot yaw of each vehicle [rad; ENU, from East CCW] for a ``--boot-heading`` value.
+
+    ``"north"``: every vehicle faces North (PX4 SIH boots that way, whatever the mission
+    says); ``"mission"``: the mission's ``vehicles[].start_yaw_deg`` (ENU, 0 = East);
+    a number or numeric string: a compass heading in degrees (0 = North, 90 = East, clockwise),
+    the way a vehicle is put down on a field.
+    """
+    n = len(mission_yaws_deg)
+    spec = str(boot_heading).strip().lower()
+    if spec == "north":
+        return (math.pi / 2,) * n
+    if spec == "mission":
+        return tuple(math.radians(float(v)) for v in mission_yaws_deg)
+    try:
+        compass = float(spec)
+    except ValueError:
+        raise ValueError(f"boot heading: expected north, mission or a compass heading in "
+                         f"degrees, got {boot_heading!r}") from None
+    if not math.isfinite(compass):
+        raise ValueError(f"boot heading: must be finite, got {boot_heading!r}")
+    return (math.radians(90.0 - compass),) * n
+
+
+def bridge_kwargs_from_mission(path: str | Path, boot_heading: str | float = "north") -> dict:
+    """Vehicles (count, start points, boot yaw (``boot_yaws_enu_rad``), local origins, sysids, ports), home, wind, airframe,
     inner loop, physics rate and seed of a mission, as ``BridgeConfig`` keyword arguments.
 
     Raises ``MissionError`` (from the loader) or ``ValueError`` for layouts the bridge cannot
@@ -25,7 +49,7 @@ def bridge_kwargs_from_mission(path: str | Path) -> dict:
         "n_vehicles": len(vehicles),
         "sysid_base": sysids[0],
         "start_pos_enu_m": tuple(tuple(v.start_enu_m) for v in vehicles),
-        "start_yaw_rad": tuple(math.radians(v.start_yaw_deg) for v in vehicles),
+        "start_yaw_rad": boot_yaws_enu_rad(boot_heading, [v.start_yaw_deg for v in vehicles]),
         "local_origin_enu_m": tuple(tuple(v.origin_enu_m) for v in vehicles),
         "home_lat_deg": m.field.geodetic_origin.lat_deg,
         "home_lon_deg": m.field.geodetic_origin.lon_deg,

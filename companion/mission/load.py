@@ -596,6 +596,11 @@ def _read_guidance(value: Any, path: str) -> GuidanceConfig:
         lane_heading_deg=s.get("lane_heading_deg", optional(num(gt=-360.0, le=360.0)), None),
         edge_overlap_m=s.get("edge_overlap_m", num(ge=0.0, le=10.0), 0.1),
         end_overshoot_m=s.get("end_overshoot_m", num(ge=0.0, le=10.0), 0.3),
+        join_height_m=s.get("join_height_m", num(ge=0.0, le=50.0), 1.0),
+        join_duration_s=s.get("join_duration_s", num(gt=0.0, le=60.0), 4.0),
+        separation_activation_m=s.get("separation_activation_m", num(ge=0.0, le=10.0), 0.9),
+        separation_gain_per_m=s.get("separation_gain_per_m", num(ge=0.0, le=100.0), 5.0),
+        separation_max_m=s.get("separation_max_m", num(ge=0.0, le=5.0), 0.4),
     )
     s.close()
     return g
@@ -643,6 +648,13 @@ def _read_gains(value: Any, path: str, defaults: Mapping[str, Any]) -> SlidingMo
     return SlidingModeGains(**kwargs)
 
 
+def _yaw_or_boot(value: Any, path: str) -> float | None:
+    """control.yaw_deg: a number [deg; ENU] or ``boot`` (hold each vehicle's boot heading)."""
+    if value is None or value == "boot":
+        return None
+    return num(gt=-360.0, le=360.0)(value, path)
+
+
 def _read_control(value: Any, path: str) -> ControlConfig:
     s = _Section({} if value is None else value, path)
     c = ControlConfig(
@@ -650,7 +662,9 @@ def _read_control(value: Any, path: str) -> ControlConfig:
         position=_read_gains(s.raw("position", None), s.sub("position"), _POSITION_DEFAULTS),
         attitude=_read_gains(s.raw("attitude", None), s.sub("attitude"), _ATTITUDE_DEFAULTS),
         max_tilt_deg=s.get("max_tilt_deg", num(gt=0.0, le=60.0), 25.0),
-        yaw_deg=s.get("yaw_deg", num(gt=-360.0, le=360.0), 0.0),
+        yaw_deg=s.get("yaw_deg", _yaw_or_boot, None),
+        yaw_slew_rate_deg_s=s.get("yaw_slew_rate_deg_s", num(gt=0.0, le=360.0), 45.0),
+        max_heading_error_deg=s.get("max_heading_error_deg", num(gt=0.0, le=180.0), 10.0),
         max_thrust_fraction=s.get("max_thrust_fraction", num(gt=0.0, le=1.0), 0.9),
         min_thrust_fraction=s.get("min_thrust_fraction", num(ge=0.0, lt=1.0), 0.1),
     )
@@ -670,7 +684,7 @@ def _read_control(value: Any, path: str) -> ControlConfig:
 def _read_autopilot(value: Any, path: str) -> AutopilotConfig:
     s = _Section({} if value is None else value, path)
     a = AutopilotConfig(
-        inner_loop=s.get("inner_loop", choice(INNER_LOOPS), "aiftsmc"),
+        inner_loop=s.get("inner_loop", choice(INNER_LOOPS), "px4"),
         physics_rate_hz=s.get("physics_rate_hz", num(ge=100.0, le=20000.0), 1000.0),
         hover_thrust=s.get("hover_thrust", optional(num(gt=0.0, lt=1.0)), None),
         command_filter_omega_rad_s=s.get("command_filter_omega_rad_s", num(gt=0.0, le=1000.0),

@@ -197,6 +197,12 @@ class GuidanceConfig:
     lane_heading_deg: float | None     # lane direction [deg; ENU]; None = longest boundary edge
     edge_overlap_m: float              # outer passes overhang the boundary by this
     end_overshoot_m: float             # lanes extend this far past the field at both ends
+    join_height_m: float               # followers hold their start offset until the leader's
+                                       # nominal altitude reaches this [m], then join the slot
+    join_duration_s: float             # minimum-jerk join from the start offset to the slot [s]
+    separation_activation_m: float     # vehicle-vehicle repulsion acts below this distance [m]
+    separation_gain_per_m: float       # slot shift k (d_act - d)^2 [1/m]; 0 = off
+    separation_max_m: float            # bound on the repulsive slot shift [m]
 
     def apf_kwargs(self) -> dict[str, float]:
         """Keyword arguments of ``companion.guidance.apf.ApfParams``."""
@@ -248,7 +254,11 @@ class ControlConfig:
     position: SlidingModeGains
     attitude: SlidingModeGains
     max_tilt_deg: float                # tilt saturation of the desired attitude (eq. 4)
-    yaw_deg: float                     # desired yaw [deg; ENU, from East CCW]
+    yaw_deg: float | None              # desired yaw [deg; ENU, from East CCW]; None ("boot"):
+                                       # each vehicle holds the heading read before take-off
+    yaw_slew_rate_deg_s: float         # mean rate of the turn from the boot heading to yaw_deg
+    max_heading_error_deg: float       # followers join their slots only when every vehicle's
+                                       # |yaw - yaw setpoint| is below this [deg]
     max_thrust_fraction: float         # collective thrust limit as a fraction of 4*T_max
     min_thrust_fraction: float         # collective thrust floor as a fraction of 4*T_max
 
