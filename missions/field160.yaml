@@ -67,9 +67,10 @@ guidance:                      # see docs/mission-schema.md#guidance
   max_jerk_m_s3: 2.0
   vortex_gain: 1.0             # tangential term against APF local minima
   max_repulsive_accel_m_s2: 8.0
-  max_deflection_accel_m_s2: 1.5
+  max_deflection_accel_m_s2: 1.0    # 1.5 outran PX4's attitude lag (docs/paper-notes.md)
   max_deflection_speed_m_s: 1.0
   planning_margin_m: 0.3
+  prediction_s: 0.6            # field looked up 0.6 s ahead (default 0.4): earlier, gentler detours
   lane_heading_deg: 0.0        # lanes run East-West (along the 16 m side)
 
 control:

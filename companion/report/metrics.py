@@ -458,13 +458,19 @@ def nan_check(arrays: LogArrays, ids: tuple[str, ...]) -> list[str]:
 # requirements
 @dataclass(frozen=True, slots=True)
 class Thresholds:
-    """Pass limits (issue 2, "What it must show")."""
+    """Pass limits (issue 8: the same limits for every inner loop, judged on what was flown).
+
+    Formation RMS per follower and axis after the transient < 0.10 m and leader tracking RMS
+    < 0.15 m (issue 2 had 0.05 / 0.08 m, met by the paper's idealised attitude AIFTSMC; issue 8
+    sets them for PX4's inner loop, whose lag the position loop must live with); minimum
+    vehicle-vehicle distance >= 0.7 m, obstacle-surface clearance >= 0.3 m, coverage >= 99 %;
+    flown tilt (telemetry attitude, not the command) <= 15 deg."""
 
     min_obstacle_clearance_m: float = 0.3
     min_separation_m: float = 0.7
     min_coverage_fraction: float = 0.99
-    max_formation_rms_m: float = 0.05
-    max_leader_tracking_rms_m: float = 0.08
+    max_formation_rms_m: float = 0.10
+    max_leader_tracking_rms_m: float = 0.15
     max_tilt_rad: float = math.radians(15.0)
 
 
