@@ -139,6 +139,12 @@ def summary_lines(metrics: Metrics) -> list[tuple[str, str]]:
         ("min separation", f"{_fmt(m.min_separation_m)} m {'-'.join(m.min_separation_pair)} "
                            f"at {m.min_separation_t_s:.1f} s"),
         ("max thrust-saturation time", f"{_fmt(sat)} s"),
+        ("tilt (flown peak judged; command clamp "
+         f"{_fmt(math.degrees(m.tilt_clamp_rad))} deg)",
+         ", ".join(f"{k} flown {_fmt(math.degrees(v))} / commanded "
+                   f"{_fmt(math.degrees(m.max_tilt_cmd_rad.get(k, math.nan)))} deg, at clamp "
+                   f"{_fmt(m.tilt_clamp_time_s.get(k, math.nan))} s"
+                   for k, v in m.max_tilt_rad.items())),
         ("thrust chattering (TV/s)", ", ".join(f"{k} {_fmt(v)} N/s" for k, v in chat.items())),
     ]
 

@@ -54,6 +54,7 @@ class MissionInfo:
     landing_start_s: float | None = None
     name: str = ""
     transient_s: float = 10.0
+    tilt_clamp_rad: float = math.nan   # control.max_tilt_deg: clamp of the commanded tilt
     extra: dict = field(default_factory=dict, compare=False)  # free-form, e.g. control rate
 
     def __post_init__(self) -> None:
@@ -103,4 +104,5 @@ def mission_info_from_mission(mission, *, takeoff_end_s: float | None = None,
         landing_start_s=landing_start_s,
         name=str(mission.name),
         transient_s=float(getattr(mission.timing, "transient_s", 10.0)),
+        tilt_clamp_rad=math.radians(float(mission.control.max_tilt_deg)),
     )

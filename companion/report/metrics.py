@@ -75,6 +75,11 @@ class Metrics:
     chattering_per_s: Mapping[str, Mapping[str, float]]  # vehicle -> channel -> TV per second
     nan_columns: tuple[str, ...]     # "vehicle:column" entries that failed the NaN check
     follower_ids: tuple[str, ...] = field(default=())
+    # commanded tilt (setpoint roll/pitch) peak after lift-off, the clamp eq. (4) applies to it
+    # and the time spent at that clamp: the flown peak (max_tilt_rad) is what the check judges
+    max_tilt_cmd_rad: Mapping[str, float] = field(default_factory=dict)
+    tilt_clamp_rad: float = math.nan
+    tilt_clamp_time_s: Mapping[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready nested dict; non-finite floats become ``None``."""
@@ -332,6 +337,7 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
     col = lambda name, r: np.asarray(a[name], dtype=float)[r] if name in a else np.full(r.size, np.nan)  # noqa: E731
 
     formation, slot, clearance, tilt = {}, {}, {}, {}
+    tilt_cmd, clamp_t = {}, {}
     mmax, mmin, cmax, sat_t, floor_t, chatter = {}, {}, {}, {}, {}, {}
     t_max = info.max_thrust_per_motor_n
     for vid, r in rows.items():
@@ -350,6 +356,13 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
         cth = np.cos(col("roll_rad", r)) * np.cos(col("pitch_rad", r))
         tl = np.arccos(np.clip(cth[air], -1.0, 1.0))
         tilt[vid] = float(np.nanmax(tl)) if tl.size and np.isfinite(tl).any() else math.nan
+        ccth = np.cos(col("roll_cmd_rad", r)) * np.cos(col("pitch_cmd_rad", r))
+        ctl = np.arccos(np.clip(ccth[air], -1.0, 1.0))
+        tilt_cmd[vid] = (float(np.nanmax(ctl)) if ctl.size and np.isfinite(ctl).any()
+                         else math.nan)
+        dt_air = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+        clamp_t[vid] = (float(np.count_nonzero(ctl >= info.tilt_clamp_rad - math.radians(0.05))
+                              * dt_air) if math.isfinite(info.tilt_clamp_rad) else math.nan)
         motors = np.column_stack([col(m, r) for m in _MOTORS])
         mmax[vid] = float(np.nanmax(motors)) if np.isfinite(motors).any() else math.nan
         mmin[vid] = float(np.nanmin(motors)) if np.isfinite(motors).any() else math.nan
@@ -403,6 +416,8 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
         max_thrust_per_motor_n=t_max, thrust_saturation_time_s=sat_t,
         motor_floor_time_s=floor_t, chattering_per_s=chatter,
         nan_columns=tuple(nan_check(a, ids)), follower_ids=info.follower_ids,
+        max_tilt_cmd_rad=tilt_cmd, tilt_clamp_rad=float(info.tilt_clamp_rad),
+        tilt_clamp_time_s=clamp_t,
     )
 
 
