@@ -1,4 +1,6 @@
-"""Tier 3 (in-process): the paper's field160 mission meets issue 2's numbers, computed from the log.
+"""Tier 3 (in-process): the paper's field160 mission meets issue 8's numbers, computed from the log,
+with either inner loop (px4, the default; the paper's aiftsmc) and with the vehicles booting
+facing North (as PX4 SIH) instead of the mission's East.
 
 The metrics come from `companion.report` reading the per-tick log; the runner does not judge
 itself.
@@ -6,6 +8,7 @@ itself.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -21,9 +24,20 @@ ROOT = Path(__file__).resolve().parents[2]
 FIELD160 = ROOT / "missions" / "field160.yaml"
 
 
-@pytest.fixture(scope="module")
-def field160():
+def _variant(inner_loop: str, boot_yaw_deg: float | None):
     mission = load_mission(FIELD160)
+    mission = dataclasses.replace(mission, autopilot=dataclasses.replace(
+        mission.autopilot, inner_loop=inner_loop))
+    if boot_yaw_deg is not None:
+        mission = dataclasses.replace(mission, vehicles=tuple(
+            dataclasses.replace(v, start_yaw_deg=boot_yaw_deg) for v in mission.vehicles))
+    return mission
+
+
+@pytest.fixture(scope="module", params=[("px4", None), ("aiftsmc", None), ("px4", 90.0)],
+                ids=["px4", "aiftsmc", "px4-north-boot"])
+def field160(request):
+    mission = _variant(*request.param)
     run = run_sim(mission)
     info = mission_info_from_mission(mission, takeoff_end_s=run.plan.takeoff_end_s,
                                      landing_start_s=run.plan.landing_start_s)
@@ -42,11 +56,16 @@ def test_that_field160_meets_every_requirement_of_the_issue(field160):
     assert metrics.coverage_fraction >= 0.99
     assert min(metrics.min_obstacle_clearance_m.values()) >= 0.3
     assert metrics.min_separation_m >= 0.7
-    assert metrics.leader_tracking_rms_m < 0.08
+    assert metrics.leader_tracking_rms_m < 0.15
     assert set(metrics.follower_ids) == {"uav2", "uav3"}
     for vid in metrics.follower_ids:          # the leader is judged by its tracking error
         for ax, stats in metrics.formation[vid].items():
-            assert stats.rms_m < 0.05, (vid, ax, stats)
+            assert stats.rms_m < 0.10, (vid, ax, stats)
+    # the tilt check judges the flown attitude; the command clamp is reported next to it
+    assert metrics.tilt_clamp_rad == pytest.approx(math.radians(14.0))
+    for vid, flown in metrics.max_tilt_rad.items():
+        assert flown <= math.radians(15.0), vid
+        assert metrics.max_tilt_cmd_rad[vid] <= metrics.tilt_clamp_rad + 1e-9, vid
 
 
 @pytest.mark.timeout(240)
