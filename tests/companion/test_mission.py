@@ -420,4 +420,7 @@ def test_that_the_mission_defaults_match_the_implementations_defaults(raw160):
     ours = position.PositionSmcParams(**m.position_smc_kwargs())
     theirs = position.PositionSmcParams(mass_kg=1.6, drag_n_s_m=m.vehicle_model.drag_trans_n_s_m)
     assert ours == theirs
-    assert inner.InnerLoopConfig(**m.inner_loop_kwargs()) == inner.InnerLoopConfig()
+    # the mission's default inner loop is px4 (issue 8); InnerLoopConfig's own default kind
+    # stays the paper's aiftsmc (Fleet, calibration); every other default must agree
+    assert m.autopilot.inner_loop == "px4"
+    assert inner.InnerLoopConfig(**m.inner_loop_kwargs()) == inner.InnerLoopConfig(kind="px4")
