@@ -75,6 +75,11 @@ class Metrics:
     chattering_per_s: Mapping[str, Mapping[str, float]]  # vehicle -> channel -> TV per second
     nan_columns: tuple[str, ...]     # "vehicle:column" entries that failed the NaN check
     follower_ids: tuple[str, ...] = field(default=())
+    # commanded tilt (setpoint roll/pitch) peak after lift-off, the clamp eq. (4) applies to it
+    # and the time spent at that clamp: the flown peak (max_tilt_rad) is what the check judges
+    max_tilt_cmd_rad: Mapping[str, float] = field(default_factory=dict)
+    tilt_clamp_rad: float = math.nan
+    tilt_clamp_time_s: Mapping[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready nested dict; non-finite floats become ``None``."""
@@ -332,6 +337,7 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
     col = lambda name, r: np.asarray(a[name], dtype=float)[r] if name in a else np.full(r.size, np.nan)  # noqa: E731
 
     formation, slot, clearance, tilt = {}, {}, {}, {}
+    tilt_cmd, clamp_t = {}, {}
     mmax, mmin, cmax, sat_t, floor_t, chatter = {}, {}, {}, {}, {}, {}
     t_max = info.max_thrust_per_motor_n
     for vid, r in rows.items():
@@ -350,6 +356,13 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
         cth = np.cos(col("roll_rad", r)) * np.cos(col("pitch_rad", r))
         tl = np.arccos(np.clip(cth[air], -1.0, 1.0))
         tilt[vid] = float(np.nanmax(tl)) if tl.size and np.isfinite(tl).any() else math.nan
+        ccth = np.cos(col("roll_cmd_rad", r)) * np.cos(col("pitch_cmd_rad", r))
+        ctl = np.arccos(np.clip(ccth[air], -1.0, 1.0))
+        tilt_cmd[vid] = (float(np.nanmax(ctl)) if ctl.size and np.isfinite(ctl).any()
+                         else math.nan)
+        dt_air = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+        clamp_t[vid] = (float(np.count_nonzero(ctl >= info.tilt_clamp_rad - math.radians(0.05))
+                              * dt_air) if math.isfinite(info.tilt_clamp_rad) else math.nan)
         motors = np.column_stack([col(m, r) for m in _MOTORS])
         mmax[vid] = float(np.nanmax(motors)) if np.isfinite(motors).any() else math.nan
         mmin[vid] = float(np.nanmin(motors)) if np.isfinite(motors).any() else math.nan
@@ -403,6 +416,8 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
         max_thrust_per_motor_n=t_max, thrust_saturation_time_s=sat_t,
         motor_floor_time_s=floor_t, chattering_per_s=chatter,
         nan_columns=tuple(nan_check(a, ids)), follower_ids=info.follower_ids,
+        max_tilt_cmd_rad=tilt_cmd, tilt_clamp_rad=float(info.tilt_clamp_rad),
+        tilt_clamp_time_s=clamp_t,
     )
 
 
@@ -458,13 +473,19 @@ def nan_check(arrays: LogArrays, ids: tuple[str, ...]) -> list[str]:
 # requirements
 @dataclass(frozen=True, slots=True)
 class Thresholds:
-    """Pass limits (issue 2, "What it must show")."""
+    """Pass limits (issue 8: the same limits for every inner loop, judged on what was flown).
+
+    Formation RMS per follower and axis after the transient < 0.10 m and leader tracking RMS
+    < 0.15 m (issue 2 had 0.05 / 0.08 m, met by the paper's idealised attitude AIFTSMC; issue 8
+    sets them for PX4's inner loop, whose lag the position loop must live with); minimum
+    vehicle-vehicle distance >= 0.7 m, obstacle-surface clearance >= 0.3 m, coverage >= 99 %;
+    flown tilt (telemetry attitude, not the command) <= 15 deg."""
 
     min_obstacle_clearance_m: float = 0.3
     min_separation_m: float = 0.7
     min_coverage_fraction: float = 0.99
-    max_formation_rms_m: float = 0.05
-    max_leader_tracking_rms_m: float = 0.08
+    max_formation_rms_m: float = 0.10
+    max_leader_tracking_rms_m: float = 0.15
     max_tilt_rad: float = math.radians(15.0)
 
 
