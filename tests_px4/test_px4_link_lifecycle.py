@@ -3,7 +3,7 @@
 MavLink (udpin on PX4's offboard port) + VehicleLifecycle on a wall clock, driven tick by tick
 at 100 Hz as the fleet runner does: connect, identity and parameter checks, telemetry set-up
 (SET_MESSAGE_INTERVAL), wait for position / home / ready to arm, stream SET_ATTITUDE_TARGET,
-Offboard, arm, a short climb under our own thrust command, NAV_LAND, PX4's disarm.  PX4's
+Offboard, arm, a short climb under our own thrust command (1.5 s), NAV_LAND, PX4's disarm.  PX4's
 answers are checked as the companion sees them and, after the link is closed, on the vehicle
 (its HEARTBEAT): nothing left armed.
 """
@@ -71,8 +71,9 @@ def test_that_the_companion_lifecycle_flies_one_real_px4_sih_through_offboard_an
                     t_flying = now
                     z0 = lc.status.local_ned_m[2] if lc.status.local_ned_m else 0.0
                 dt = now - t_flying
-                # 2 s at 1.15 m g, then our hover thrust, level, holding the current yaw
-                thrust = MASS_KG * G * (1.15 if dt < 2.0 else 1.0)
+                # 1.5 s at 1.1 m g, then about hover (PX4 SIH F450 hovers at 0.49 = 0.98 m g
+                # through MPC_THR_HOVER 0.5), level, holding the current yaw
+                thrust = MASS_KG * G * (1.1 if dt < 1.5 else 0.98)
                 euler = (0.0, 0.0, lc.status.yaw_enu_rad)
                 if dt > 3.5 and t_land is None:
                     t_land = now

@@ -6,12 +6,15 @@ mission's own URLs (udpin 14540..14542).  One flight per module, judged by two t
 
 * ``test_field160_on_px4_ends_safely_and_records_its_metrics`` -- the safety baseline: the
   process exits by itself with a documented status, writes summary.json, and afterwards no
-  vehicle is armed (seen on the vehicles' own HEARTBEATs).  The metrics and console are kept in
+  vehicle is armed, nor in Offboard in a state PX4 would arm (seen on the vehicles' own
+  HEARTBEATs; a vehicle landed from Offboard shows Offboard again once disarmed -- PX4's
+  user-intended mode -- with system_status UNINIT).  The metrics and console are kept in
   ``runs/px4-sitl/field160/`` (``--px4-results``).
 * ``test_field160_on_px4_passes_every_check`` -- strict: COMPLETED and every requirement check
   of summary.json passes.  This FAILS until the formation controller copes with PX4's inner
-  loop (baseline of 2026-03: safety landing at ~1.8 s, uav3 0.34 m from uav1 while the vehicles
-  turned from North to the commanded East heading).  Run it alone with
+  loop (reference run at f27ef4f: safety landing at 1.8 s, uav3 0.34 m from uav1; at 7fbfab1,
+  after the formation-px4 merge: safety landing at 35-55 s, min separation 0.31-0.56 m
+  uav1-uav3, coverage 35-70 %; docs/px4-sitl.md section 4).  Run it alone with
   ``-k test_field160_on_px4_passes_every_check``.
 """
 
@@ -27,7 +30,8 @@ from pathlib import Path
 
 import pytest
 
-from px4sitl import F450_SIH_PARAMS, Px4Fleet, heartbeat_armed, heartbeat_offboard, home_from_enu
+from px4sitl import (MAV_STATE_ACTIVE, MAV_STATE_STANDBY, F450_SIH_PARAMS, Px4Fleet,
+                     heartbeat_armed, heartbeat_offboard, home_from_enu)
 
 ROOT = Path(__file__).resolve().parents[1]
 FIELD160 = ROOT / "missions" / "field160.yaml"
@@ -138,6 +142,14 @@ def test_field160_on_px4_ends_safely_and_records_its_metrics(field160_on_px4, re
         assert hb is not None, f"PX4 instance {i} sent no HEARTBEAT after the flight"
         assert not heartbeat_armed(hb), \
             f"uav{i + 1} still armed after exit (mode {hb.custom_mode:#010x}); {_context(run)}"
+        # PX4 goes back to the user-intended mode after an auto-disarm, so a vehicle the
+        # companion landed from Offboard may show Offboard again -- disarmed, system_status
+        # UNINIT, and PX4 denies arming there without a setpoint stream (px4-sitl-observed.md
+        # sections 2-3).  What must not be left: Offboard in a state PX4 would arm or fly.
+        if heartbeat_offboard(hb):
+            assert hb.system_status not in (MAV_STATE_STANDBY, MAV_STATE_ACTIVE), \
+                (f"uav{i + 1} left in Offboard with system_status {hb.system_status} "
+                 f"(ready / active); {_context(run)}")
     # record the baseline
     m = summary["metrics"]
     checks = summary["checks"]
