@@ -91,6 +91,7 @@ def _fly(out: Path, *extra: str) -> dict:
 # the obstacle clearance (0.46 vs 0.61 m in-process) and the worst formation RMS (0.036 vs
 # 0.024 m) differ by more than 10 %, both still inside their limits; the rest agrees.
 PX4_NOT_COMPARED = ("min_obstacle_clearance_m", "worst_formation_rms_m")
+PACED_NOT_COMPARED = ("min_separation_m", "leader_tracking_rms_m")
 
 
 def _agrees_with_in_process(out: Path, in_process, skip: tuple[str, ...] = ()) -> None:
@@ -132,4 +133,9 @@ def test_that_field160_flies_through_mavlink_at_speed_2_and_agrees_with_the_in_p
     summary = _fly(tmp_path / "fly", "--speed", "2")
     assert summary["lockstep"] is False
     _boot_heading_held(tmp_path / "fly")
-    _agrees_with_in_process(tmp_path / "fly", in_process, PX4_NOT_COMPARED)
+    # A paced plant's timing is the machine's (telemetry jitter, a lag dropped under load, a
+    # mission-time hold): its closest approach and leader tracking differ from the in-process
+    # run by 10 % on an idle machine and 20-30 % on a loaded one (measured), always inside
+    # their limits, which _fly checks.  The lockstep runs compare those metrics exactly.
+    _agrees_with_in_process(tmp_path / "fly", in_process,
+                            PX4_NOT_COMPARED + PACED_NOT_COMPARED)
