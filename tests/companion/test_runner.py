@@ -191,3 +191,30 @@ def test_that_a_short_stall_is_caught_up_and_a_long_one_only_with_the_bound(catc
         return res.vehicles["uav1"].setpoints_sent
     normal, stalled = run(0.0), run(0.05)
     assert normal - stalled == pytest.approx(lost, abs=1)
+
+
+@pytest.mark.parametrize("stall_s", [0.03, 2.0])
+def test_that_mission_time_is_held_over_a_late_tick_never_flown_through(stall_s):
+    """A tick that comes 2 s late (the companion was stalled) advances mission time by one
+    period, and the hold is reported; a 3-period delay is flown through as it is."""
+    clock, px4s, link, eps, ests, config = make_fleet(n=1)
+    inner = hover_controller()
+    times: list[float] = []
+
+    def controller(t_s, states):
+        if t_s > 2.0 and not any(t > 2.0 for t in times):
+            clock.advance(stall_s)
+        times.append(t_s)
+        return inner(t_s, states)
+    res = fly(eps, controller, ests, config, clock, handle_signals=False)
+    assert res.status is ExitStatus.COMPLETED, res.message
+    steps = np.diff(times)
+    period = 1.0 / config.setpoint_rate_hz
+    assert steps.max() <= config.max_mission_step_periods * period + 1e-9
+    if stall_s > config.max_mission_step_periods * period:
+        assert len(res.holds) == 1 and "late" in res.holds[0].reason
+        assert res.holds[0].held_s == pytest.approx(stall_s, abs=2 * period)
+        assert res.holds[0].mission_t_s == pytest.approx(2.0, abs=2 * period)
+    else:
+        assert res.holds == ()
+        assert steps.max() == pytest.approx(stall_s, abs=period)     # flown through
