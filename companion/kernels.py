@@ -50,7 +50,8 @@ def warm_up_flight_kernels(mission, plan, *, file=None) -> float:
     from companion.recording import TickRecorder
 
     out = sys.stderr if file is None else file
-    if not cache_is_warm():
+    cold = not cache_is_warm()
+    if cold:
         print(f"compiling flight kernels, first run only, ~{FIRST_COMPILE_ESTIMATE_S} s "
               f"(cache: {cache_dir()})", file=out, flush=True)
     t0 = time.perf_counter()
@@ -64,4 +65,7 @@ def warm_up_flight_kernels(mission, plan, *, file=None) -> float:
     ids = tuple(v.id for v in mission.vehicles)
     TickRecorder(ids, pilot.leader_id, [], 1.0, capacity_ticks=4).record_rows(
         0.02, plan.phase(0.02), False, rows, cmd)
-    return time.perf_counter() - t0
+    took = time.perf_counter() - t0
+    if cold:
+        print(f"flight kernels compiled in {took:.0f} s", file=out, flush=True)
+    return took

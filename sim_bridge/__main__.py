@@ -163,9 +163,11 @@ def main(argv: list[str] | None = None) -> int:
     from sim_bridge import kernels
     from sim_bridge.bridge import SimBridge
     bridge = SimBridge(cfg)
-    if not kernels.cache_is_warm():
+    cold = not kernels.cache_is_warm()
+    if cold:
         print(f"compiling plant kernels, first run only, ~{kernels.FIRST_COMPILE_ESTIMATE_S} s "
               f"(cache: {kernels.cache_dir()})", flush=True)
+    t_open = time.perf_counter()
     try:
         bridge.open()
     except OSError as err:
@@ -176,6 +178,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.parent_pid is not None:
         threading.Thread(target=_watch_parent, args=(args.parent_pid, stop), daemon=True,
                          name="parent-watch").start()
+    if cold:
+        print(f"plant kernels compiled in {time.perf_counter() - t_open:.0f} s", flush=True)
     for i, ports in enumerate(bridge.ports()):
         print(f"vehicle {i}: sysid {cfg.sysid_base + i}, binds {ports['offboard_local']}, "
               f"sends to {cfg.remote_host}:{ports['offboard_remote']} "
