@@ -410,7 +410,7 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
 
                 if not plant_kernels.cache_is_warm():
                     print(f"sim_bridge: compiling plant kernels, first run only, "
-                          f"~{plant_kernels.FIRST_COMPILE_ESTIMATE_S} s (the plant starts "
+                          f"~{plant_kernels.FIRST_COMPILE_ESTIMATE_S} s or more (the plant starts "
                           f"after)", file=sys.stderr, flush=True)
                 bridge_proc = BridgeProcess(mission_path, speed, local, remote,
                                             Path(out) / "sim_bridge.log", lockstep=lock_fields,

@@ -15,7 +15,8 @@ import time
 import numpy as np
 from numba.core.registry import CPUDispatcher
 
-#: Measured on the 2-core reference machine with another job running (first run only).
+#: One-time compile on an idle 2-core machine (measured 13-14 s; 2-3x that while another
+#: CPU-heavy job runs).
 FIRST_COMPILE_ESTIMATE_S = 15
 
 
@@ -52,7 +53,7 @@ def warm_up_flight_kernels(mission, plan, *, file=None) -> float:
     out = sys.stderr if file is None else file
     cold = not cache_is_warm()
     if cold:
-        print(f"compiling flight kernels, first run only, ~{FIRST_COMPILE_ESTIMATE_S} s "
+        print(f"compiling flight kernels, first run only, ~{FIRST_COMPILE_ESTIMATE_S} s or more "
               f"(cache: {cache_dir()})", file=out, flush=True)
     t0 = time.perf_counter()
     pilot = FormationPilot(mission, plan)

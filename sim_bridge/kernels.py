@@ -14,7 +14,8 @@ import time
 import numpy as np
 from numba.core.registry import CPUDispatcher
 
-#: Measured on the 2-core reference machine with another job running (first run only).
+#: One-time compile on an idle 2-core machine (measured 13-14 s; 2-3x that while another
+#: CPU-heavy job runs).
 FIRST_COMPILE_ESTIMATE_S = 15
 
 
