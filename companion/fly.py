@@ -49,8 +49,8 @@ def sitl_bridge_config(mission: Mission, speed: float, local_base: int, remote_b
                        boot_heading: str = "north", **extra):
     """A `sim_bridge` configuration that emulates the mission's vehicles (sysids, starts,
     local origins, geodetic home = mission origin, airframe, wind, inner loop, boot heading
-    as ``--boot-heading``); the same vehicles ``python -m sim_bridge --mission`` builds.  ``extra``: more BridgeConfig fields
-    (lockstep settings)."""
+    as ``--boot-heading``); the same vehicles ``python -m sim_bridge --mission`` builds.
+    ``extra``: more BridgeConfig fields (lockstep settings)."""
     from sim_bridge.config import BridgeConfig
     from sim_bridge.mission_config import boot_yaws_enu_rad
 
@@ -460,7 +460,8 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                         "stats": bridge_thread.stats()}
         if bridge_thread.setpoint_arrivals is not None:
             bridge_stats["setpoint_arrivals_s"] = bridge_thread.setpoint_arrivals
-    summary = {"command": "fly", "sitl": sitl, "inner_loop": mission.autopilot.inner_loop, "flight_status": result.status.name,
+    summary = {"command": "fly", "sitl": sitl, "inner_loop": mission.autopilot.inner_loop,
+               "flight_status": result.status.name,
                "flight_message": result.message, "mission_time_s": result.mission_time_s,
                "wall_time_s": wall, "vehicle_time_s": vehicle_time,
                "speed_factor": vehicle_time / wall if wall > 0 else None,

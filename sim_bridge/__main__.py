@@ -165,8 +165,8 @@ def main(argv: list[str] | None = None) -> int:
     bridge = SimBridge(cfg)
     cold = not kernels.cache_is_warm()
     if cold:
-        print(f"compiling plant kernels, first run only, ~{kernels.FIRST_COMPILE_ESTIMATE_S} s or more "
-              f"(cache: {kernels.cache_dir()})", flush=True)
+        print(f"compiling plant kernels, first run only, ~{kernels.FIRST_COMPILE_ESTIMATE_S} s "
+              f"or more (cache: {kernels.cache_dir()})", flush=True)
     t_open = time.perf_counter()
     try:
         bridge.open()

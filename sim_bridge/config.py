@@ -55,7 +55,7 @@ class BridgeConfig:
     boot_ready_s: float = 3.0          # PX4 SITL reaches STANDBY ~3 s after its first heartbeat
     seed: int = 0
     wind: dict | None = None           # ``sim_bridge.dynamics.wind_from_config`` mapping
-    inner_loop: str = "px4"            # PX4-faithful; or "aiftsmc" (paper), "px4_pid" (rough PX4-like)
+    inner_loop: str = "px4"            # PX4-faithful; "aiftsmc" (paper), "px4_pid" (rough)
     params: dict = field(default_factory=dict)   # PX4 parameter overrides for every vehicle
     vehicle_params: Any = None         # QuadrotorParams; None: the F450 defaults
 

@@ -31,8 +31,8 @@ def boot_yaws_enu_rad(boot_heading: str | float, mission_yaws_deg) -> tuple[floa
 
 
 def bridge_kwargs_from_mission(path: str | Path, boot_heading: str | float = "north") -> dict:
-    """Vehicles (count, start points, boot yaw (``boot_yaws_enu_rad``), local origins, sysids, ports), home, wind, airframe,
-    inner loop, physics rate and seed of a mission, as ``BridgeConfig`` keyword arguments.
+    """Vehicles (count, start points, boot yaw (``boot_yaws_enu_rad``), local origins, sysids,
+    ports), home, wind, airframe, inner loop, physics rate and seed of a mission, as ``BridgeConfig`` keyword arguments.
 
     Raises ``MissionError`` (from the loader) or ``ValueError`` for layouts the bridge cannot
     serve (sysids or ports that are not consecutive).
