@@ -91,8 +91,8 @@ def _closed_loop(sim_s: float, seed: int = 3):
 
 
 def test_that_a_lockstep_closed_loop_is_reproducible_and_faster_than_real_time():
-    b1, c1, wall1 = _closed_loop(8.0)
-    b2, c2, wall2 = _closed_loop(8.0)
+    b1, c1, _ = _closed_loop(8.0)
+    b2, c2, _ = _closed_loop(8.0)
     assert b1.vehicles[0].commander.armed and b2.vehicles[0].commander.armed
     assert b1.lockstep_timeouts == 0 and b2.lockstep_timeouts == 0
     assert b1.fleet.states[0, 2] == pytest.approx(2.0, abs=0.3)          # the loop closed
