@@ -439,7 +439,12 @@ class VehicleLifecycle:
         elif mtype == "PARAM_VALUE":
             name = codec.param_name(msg.param_id)
             if name in PARAMS_READ:
-                self.params[name] = codec.decode_param_value(msg.param_value, msg.param_type)
+                try:
+                    value = codec.decode_param_value(msg.param_value, msg.param_type)
+                except ValueError:              # a MAV_PARAM_TYPE PX4 never sends: ignore
+                    return
+                if math.isfinite(value):        # int() of NaN / inf would raise in CHECKING
+                    self.params[name] = value
         elif mtype == "HOME_POSITION":
             st.home_seen = True
         elif mtype == "EXTENDED_SYS_STATE":

@@ -164,7 +164,8 @@ class StateEstimator:
         elif mtype == "ATTITUDE_QUATERNION":
             q1, q2, q3, q4 = msg.q1, msg.q2, msg.q3, msg.q4
             n2 = q1 * q1 + q2 * q2 + q3 * q3 + q4 * q4
-            if math.isfinite(n2) and n2 > 0.25:                  # finite, norm > 0.5
+            rates_ok = math.isfinite(msg.rollspeed + msg.pitchspeed + msg.yawspeed)
+            if math.isfinite(n2) and n2 > 0.25 and rates_ok:     # finite, norm > 0.5
                 self._q_frd2ned = (q1, q2, q3, q4)
                 self._rates_frd = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
                 self._t_att_s = t_s

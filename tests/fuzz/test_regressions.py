@@ -1,0 +1,45 @@
+"""Crashes / defects found by the fuzz tests, pinned as plain regression tests."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from _mav_strategies import encode
+from test_companion_rx_fuzz import COMPID, SYSID, Harness
+
+
+def test_param_value_with_unsupported_type_is_ignored():
+    # found: ValueError "unsupported MAV_PARAM_TYPE 0" raised out of VehicleLifecycle.on_message
+    h = Harness()
+    h.feed(b'\xfd\x15\x00\x00\x00\x01\x01\x16\x00\x00\x00\x00\xc0\x7f\x00\x00\x00\x00'
+           b'MPC_THR_HOVERU\xeb')
+    assert "MPC_THR_HOVER" not in h.lc.params
+
+
+def test_param_value_nan_is_ignored():
+    # a NaN COM_OBL_RC_ACT would reach int() in CHECKING (ValueError)
+    h = Harness()
+    h.feed(encode(mavlink.MAVLink_param_value_message,
+                  dict(param_id=b"COM_OBL_RC_ACT", param_value=math.nan, param_type=9,
+                       param_count=1, param_index=0), SYSID, COMPID))
+    assert "COM_OBL_RC_ACT" not in h.lc.params
+
+
+def test_attitude_quaternion_with_nan_rates_is_dropped():
+    # found: q valid but rollspeed/pitchspeed/yawspeed NaN -> NaN body rates in the estimate
+    h = Harness()
+    h.feed(encode(mavlink.MAVLink_local_position_ned_message,
+                  dict(time_boot_ms=0, x=0.0, y=0.0, z=0.0, vx=0.0, vy=0.0, vz=0.0),
+                  SYSID, COMPID))
+    h.feed(encode(mavlink.MAVLink_attitude_quaternion_message,
+                  dict(time_boot_ms=0, q1=1.0, q2=0.0, q3=0.0, q4=0.0, rollspeed=math.nan,
+                       pitchspeed=math.nan, yawspeed=math.nan, repr_offset_q=[0.0] * 4),
+                  SYSID, COMPID))
+    assert not h.est.has_data
+    h.feed(encode(mavlink.MAVLink_attitude_quaternion_message,
+                  dict(time_boot_ms=0, q1=1.0, q2=0.0, q3=0.0, q4=0.0, rollspeed=0.1,
+                       pitchspeed=0.0, yawspeed=0.0, repr_offset_q=[0.0] * 4), SYSID, COMPID))
+    assert h.est.has_data and np.all(np.isfinite(h.est._rates_frd))
