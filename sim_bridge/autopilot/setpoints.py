@@ -85,6 +85,9 @@ def decode_set_attitude_target(msg, t_s: float, mass_kg: float, gravity_m_s2: fl
     normalised thrust 1 for a thrust model linear in the motor command (the ``px4`` inner
     loop, as PX4 SIH: ``thrust_n = T_norm * 4 T_max``); None: the hover model above.
     """
+    if thrust_full_n is None and not (math.isfinite(hover_thrust) and hover_thrust > 0.0):
+        # MPC_THR_HOVER set to 0 / negative over PARAM_SET: no force can be computed
+        raise SetpointRejected("bad_hover_thrust", f"MPC_THR_HOVER = {hover_thrust}")
     mask = AttitudeTargetMask(int(msg.type_mask) & 0xE7)
     attitude = not (mask & AttitudeTargetMask.ATTITUDE_IGNORE)
     body_rates = not (mask & (AttitudeTargetMask.BODY_ROLL_RATE_IGNORE

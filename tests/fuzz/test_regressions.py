@@ -43,3 +43,18 @@ def test_attitude_quaternion_with_nan_rates_is_dropped():
                   dict(time_boot_ms=0, q1=1.0, q2=0.0, q3=0.0, q4=0.0, rollspeed=0.1,
                        pitchspeed=0.0, yawspeed=0.0, repr_offset_q=[0.0] * 4), SYSID, COMPID))
     assert h.est.has_data and np.all(np.isfinite(h.est._rates_frd))
+
+
+def test_sim_bridge_setpoint_after_mpc_thr_hover_zero():
+    # found: PARAM_SET MPC_THR_HOVER = 0, then SET_ATTITUDE_TARGET -> ZeroDivisionError in
+    # decode_set_attitude_target (vehicle.handle); negative values gave a negative force
+    from test_sim_bridge_rx_fuzz import _SETPOINT, GCS
+    from test_sim_bridge_rx_fuzz import Harness as BridgeHarness
+    for hover in (0.0, -0.5):
+        h = BridgeHarness()
+        h.feed(encode(mavlink.MAVLink_param_set_message,
+                      dict(target_system=1, target_component=1, param_id=b"MPC_THR_HOVER",
+                           param_value=hover, param_type=9), GCS, 191))
+        h.feed(_SETPOINT)
+        assert h.v.commander.last_offboard is None
+        assert h.v.stats["setpoint_rejected_bad_hover_thrust"] == 1

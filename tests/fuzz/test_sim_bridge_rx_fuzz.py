@@ -144,3 +144,21 @@ def test_udp_loopback_garbage_then_heartbeat(datagrams):
         ep.close()
     assert all(not isinstance(m, mavlink.MAVLink_bad_data) for m in got)
     assert any(m.get_type() == "HEARTBEAT" and m.get_seq() == 42 for m in got), ep.stats
+
+
+_SETPOINT = encode(mavlink.MAVLink_set_attitude_target_message,
+                   dict(time_boot_ms=0, target_system=SYSID, target_component=1, type_mask=7,
+                        q=[1.0, 0.0, 0.0, 0.0], body_roll_rate=0.0, body_pitch_rate=0.0,
+                        body_yaw_rate=0.0, thrust=0.5), GCS, 191)
+
+
+@given(st.sampled_from([b"MPC_THR_HOVER", b"MPC_THR_MIN", b"COM_OF_LOSS_T"]),
+       st.one_of(st.sampled_from([0.0, -0.0, -0.5, 1e-45, 1e38, -1e38]), st.floats(width=32)))
+def test_param_set_then_setpoint(name, value):
+    """Any PARAM_SET of a thrust-related parameter, then a valid setpoint."""
+    h = Harness()
+    h.feed(encode(mavlink.MAVLink_param_set_message,
+                  dict(target_system=SYSID, target_component=1, param_id=name,
+                       param_value=value, param_type=9), GCS, 191))
+    h.feed(_SETPOINT)
+    h.check()
