@@ -909,6 +909,10 @@ def load_mission(src: str | Path | Mapping[str, Any]) -> Mission:
         text_ = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise MissionError("", f"{path}: cannot read mission file: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        line = path.read_bytes()[:exc.start].count(b"\n") + 1
+        raise MissionError("", f"{path}: line {line}: not UTF-8 text (byte "
+                               f"0x{exc.object[exc.start]:02x} at offset {exc.start})") from exc
     data = _parse_yaml(text_, str(path))
     if data is None:
         raise MissionError("", f"{path}: the mission file is empty")

@@ -84,9 +84,6 @@ def test_field160_mutations(muts):
     _check(doc)
 
 
-@pytest.mark.xfail(raises=UnicodeDecodeError, strict=False, reason="open defect: a "
-                   "non-UTF-8 byte in the file raises UnicodeDecodeError from load_mission (load.py "
-                   "read_text), not MissionError")
 @given(edits=st.lists(st.tuples(st.integers(0, 10**6), st.binary(min_size=0, max_size=3)),
                       min_size=1, max_size=4))
 def test_field160_text_mutations(tmp_path_factory, edits):

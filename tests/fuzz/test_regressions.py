@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
+
+import pytest
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -58,3 +61,16 @@ def test_sim_bridge_setpoint_after_mpc_thr_hover_zero():
         h.feed(_SETPOINT)
         assert h.v.commander.last_offboard is None
         assert h.v.stats["setpoint_rejected_bad_hover_thrust"] == 1
+
+
+def test_that_a_mission_file_with_a_non_utf8_byte_gets_a_mission_error(tmp_path):
+    """Found by test_field160_text_mutations: a stray Latin-1 byte raised UnicodeDecodeError."""
+    from companion.errors import MissionError
+    from companion.mission import load_mission
+
+    text = (Path(__file__).resolve().parents[2] / "missions" / "field160.yaml").read_bytes()
+    bad = tmp_path / "bad.yaml"
+    bad.write_bytes(text.replace(b"name:", b"n\xe4me:", 1))
+    with pytest.raises(MissionError) as err:
+        load_mission(bad)
+    assert "not UTF-8" in str(err.value) and "bad.yaml: line" in str(err.value)
