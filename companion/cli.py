@@ -22,6 +22,10 @@ def _add_inner_loop(p: argparse.ArgumentParser) -> None:
                    help="override autopilot.inner_loop of the mission (the simulated "
                         "autopilot: px4 = PX4's attitude/rate control, the default; aiftsmc = "
                         "the paper's attitude AIFTSMC); the mission file stays unchanged")
+    p.add_argument("--estimator", choices=("auto", "ekf", "ideal"), default=None,
+                   help="override autopilot.estimator of the mission (simulated autopilot's "
+                        "state estimate: ekf = PX4-EKF-like errors, ideal = truth, auto = ekf "
+                        "for the px4 inner loop)")
 
 
 def _add_sim(sub: argparse._SubParsersAction) -> None:

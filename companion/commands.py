@@ -25,6 +25,10 @@ def _with_overrides(mission: Mission, args) -> Mission:
     if kind and kind != mission.autopilot.inner_loop:
         mission = dataclasses.replace(
             mission, autopilot=dataclasses.replace(mission.autopilot, inner_loop=kind))
+    est = getattr(args, "estimator", None)
+    if est and est != mission.autopilot.estimator:
+        mission = dataclasses.replace(
+            mission, autopilot=dataclasses.replace(mission.autopilot, estimator=est))
     return mission
 
 

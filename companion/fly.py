@@ -72,6 +72,7 @@ def sitl_bridge_config(mission: Mission, speed: float, local_base: int, remote_b
         home_lat_deg=o.lat_deg, home_lon_deg=o.lon_deg, home_alt_amsl_m=o.alt_amsl_m,
         physics_rate_hz=mission.autopilot.physics_rate_hz, seed=mission.sim.seed,
         wind=mission.wind.as_config(), inner_loop=mission.autopilot.inner_loop,
+        estimator=mission.autopilot.estimator_kind(),
         vehicle_params=mission.vehicle_params(), params=params, **extra)
 
 
@@ -110,7 +111,7 @@ class BridgeProcess:
                  remote_base: int, log_path: str | Path, *, lockstep: dict | None = None,
                  record_setpoint_arrivals: bool = False, start_timeout_s: float = 300.0,
                  python: str = sys.executable, inner_loop: str | None = None,
-                 boot_heading: str = "north") -> None:
+                 boot_heading: str = "north", estimator: str | None = None) -> None:
         self.mission_path = Path(mission_path)
         self.log_path = Path(log_path)
         self._tmp = tempfile.mkdtemp(prefix="sim_bridge-")
@@ -128,6 +129,8 @@ class BridgeProcess:
                "--parent-pid", str(os.getpid()), "--boot-heading", str(boot_heading)]
         if inner_loop:
             cmd += ["--inner-loop", inner_loop]
+        if estimator:
+            cmd += ["--estimator", estimator]
         if lockstep:
             cmd += ["--lockstep", "--lockstep-period", f"{lockstep['lockstep_period_s']:g}",
                     "--lockstep-timeout", f"{lockstep['lockstep_timeout_s']:g}"]
@@ -416,7 +419,8 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                                             Path(out) / "sim_bridge.log", lockstep=lock_fields,
                                             record_setpoint_arrivals=record_setpoint_arrivals,
                                             inner_loop=mission.autopilot.inner_loop,
-                                            boot_heading=boot_heading)
+                                            boot_heading=boot_heading,
+                                            estimator=mission.autopilot.estimator_kind())
                 stack.callback(bridge_proc.stop)
                 bridge_proc.start()
             print(f"sim_bridge ({mode}): {len(ids)} vehicles, speed "

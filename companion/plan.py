@@ -115,5 +115,9 @@ def fleet_for(mission: Mission):
 
     start = np.array([v.start_enu_m for v in mission.vehicles], dtype=float)
     yaw = np.radians([v.start_yaw_deg for v in mission.vehicles])
+    from sim_bridge.autopilot.estimator import EstimatorConfig
+
     return Fleet(mission.vehicle_params(), wind_for(mission), start, yaw,
-                 inner_loop_for(mission), mission.autopilot.physics_rate_hz)
+                 inner_loop_for(mission), mission.autopilot.physics_rate_hz,
+                 estimator=EstimatorConfig(kind=mission.autopilot.estimator_kind(),
+                                           seed=mission.sim.seed))

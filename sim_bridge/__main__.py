@@ -57,6 +57,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--home", type=float, nargs=3, metavar=("LAT", "LON", "ALT"), default=None)
     p.add_argument("--inner-loop", choices=("aiftsmc", "px4", "px4_pid"), default=None)
     p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--estimator", choices=("auto", "ekf", "ideal"), default=None,
+                   help="state estimate in the telemetry: ekf = PX4-EKF-like errors (PX4's "
+                        "attitude control uses it too), ideal = truth; auto (default): ekf "
+                        "for the px4 inner loop")
     p.add_argument("--boot-ready", type=float, default=3.0, metavar="S",
                    help="simulated seconds until preflight checks pass (PX4 SITL: ~3 s)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
@@ -115,6 +119,8 @@ def config_from_args(args) -> BridgeConfig:
         kw["home_lat_deg"], kw["home_lon_deg"], kw["home_alt_amsl_m"] = args.home
     if args.inner_loop:
         kw["inner_loop"] = args.inner_loop
+    if args.estimator:
+        kw["estimator"] = args.estimator
     params = dict(kw.pop("params", {}))
     params.update(_param_overrides(args.param))
     for key, value in (("remote_base_port", args.remote_base_port), ("sysid_base", args.sysid_base),

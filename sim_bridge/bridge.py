@@ -30,6 +30,7 @@ from collections import Counter
 import numpy as np
 
 from companion import frames
+from sim_bridge.autopilot.estimator import EstimatorConfig
 from sim_bridge.autopilot.inner_loop import InnerLoopConfig
 from sim_bridge.autopilot.telemetry import GCS_RATES_HZ, ONBOARD_RATES_HZ, GeodeticOrigin
 from sim_bridge.autopilot.types import PlantMode
@@ -66,7 +67,8 @@ class SimBridge:
         yaws = np.array(cfg.start_yaws(), dtype=float)
         origins = np.array(cfg.local_origins(), dtype=float)
         self.fleet = Fleet(self.vehicle_params, wind_from_config(wind_cfg), starts, yaws,
-                           InnerLoopConfig(kind=cfg.inner_loop), cfg.physics_rate_hz)
+                           InnerLoopConfig(kind=cfg.inner_loop), cfg.physics_rate_hz,
+                           estimator=EstimatorConfig(kind=cfg.estimator_kind(), seed=cfg.seed))
         self.origin = GeodeticOrigin(cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_amsl_m)
         self._steps_per_tick = int(round(cfg.tick_s * cfg.physics_rate_hz))
         self.vehicles: list[EmulatedVehicle] = []
@@ -348,7 +350,7 @@ class SimBridge:
         self._plant_cmd[i] = cmd
 
     def _update_states(self) -> None:
-        states = self.fleet.states
+        states = self.fleet.estimates      # telemetry reports the estimate, as PX4 does
         t_s = self.t_s
         fleet = self.fleet
         for i, v in enumerate(self.vehicles):

@@ -56,12 +56,16 @@ class BridgeConfig:
     seed: int = 0
     wind: dict | None = None           # ``sim_bridge.dynamics.wind_from_config`` mapping
     inner_loop: str = "px4"            # PX4-faithful; or "aiftsmc" (paper), "px4_pid" (rough PX4-like)
+    estimator: str = "auto"            # telemetry estimate: "ekf" errors, "ideal" truth; auto:
+                                       # ekf for the px4 inner loop (sim_bridge.autopilot.estimator)
     params: dict = field(default_factory=dict)   # PX4 parameter overrides for every vehicle
     vehicle_params: Any = None         # QuadrotorParams; None: the F450 defaults
 
     def __post_init__(self) -> None:
         def bad(key: str, problem: str) -> ValueError:
             return ValueError(f"{key}: {problem}")
+        if self.estimator not in ("auto", "ekf", "ideal"):
+            raise bad("estimator", f"must be auto, ekf or ideal (got {self.estimator!r})")
         if self.n_vehicles < 1:
             raise bad("n_vehicles", f"must be >= 1 (got {self.n_vehicles})")
         if not self.speed > 0:
@@ -94,6 +98,12 @@ class BridgeConfig:
         if self.local_origin_enu_m is not None:
             return [tuple(float(v) for v in p) for p in self.local_origin_enu_m]
         return self.start_positions()
+
+    def estimator_kind(self) -> str:
+        """"ekf" or "ideal" (auto: ekf for the px4 inner loop)."""
+        if self.estimator == "auto":
+            return "ekf" if self.inner_loop == "px4" else "ideal"
+        return self.estimator
 
     def start_yaws(self) -> list[float]:
         if self.start_yaw_rad is not None:

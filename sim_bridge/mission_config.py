@@ -56,6 +56,7 @@ def bridge_kwargs_from_mission(path: str | Path, boot_heading: str | float = "no
         "home_alt_amsl_m": m.field.geodetic_origin.alt_amsl_m,
         "wind": m.wind.as_config(),
         "inner_loop": m.autopilot.inner_loop,
+        "estimator": m.autopilot.estimator,
         "physics_rate_hz": m.autopilot.physics_rate_hz,
         "seed": m.sim.seed,
         "vehicle_params": m.vehicle_params(),

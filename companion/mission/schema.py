@@ -269,6 +269,14 @@ class AutopilotConfig:
     physics_rate_hz: float
     hover_thrust: float | None         # MPC_THR_HOVER in (0, 1); None: read it / derive it
     command_filter_omega_rad_s: float  # critically damped filter -> desired-angle derivatives
+    estimator: str = "auto"            # "auto" (ekf for px4, else ideal) | "ekf" | "ideal"
+
+    def estimator_kind(self) -> str:
+        """The simulated autopilot's estimate: "ekf" (PX4-EKF-like errors,
+        sim_bridge.autopilot.estimator) or "ideal" (the truth)."""
+        if self.estimator == "auto":
+            return "ekf" if self.inner_loop == "px4" else "ideal"
+        return self.estimator
 
 
 @dataclass(frozen=True, slots=True)

@@ -64,7 +64,7 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
     t_limit = min(plan.end_s + _SETTLE_S, mission.sim.duration_limit_s)
     disarmed = [False] * n
     plant = np.full((n, 16), np.nan)
-    rows = fleet.states
+    rows = fleet.estimates
     pilot.reset(0.0, _states_of(rows, 0.0, ids))
     # the compiled path of the pilot (same laws, same floats as pilot.step, see its tests)
     thrust_col, euler_cols = ROW_THRUST, ROW_EULER_D
@@ -74,7 +74,7 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
     n_disarmed = 0
     while t <= t_limit + 1e-9 and n_disarmed < n:
         t = k * dt
-        rows = fleet.states
+        rows = fleet.estimates          # what the autopilot's estimator reports
         out = pilot.step_rows(t, rows)
         phase = plan.phase(t)
         for i in range(n):

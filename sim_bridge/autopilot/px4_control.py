@@ -76,7 +76,9 @@ Y_TQ = 33          # (3) last normalised torque setpoint
 Y_MODE = 36        # mode at the last update (-1: fresh)
 Y_WF = 37          # (3) last filtered rate
 Y_AF = 40          # (3) last filtered angular acceleration
-N_PXM = 44
+Y_EERR = 44        # (3) estimate error (roll, pitch, yaw) [rad] added to the attitude the
+                   # controller sees (sim_bridge.autopilot.estimator); kept by px4_reset
+N_PXM = 47
 
 PX4_RATE_HZ = 250.0
 
@@ -331,7 +333,7 @@ def allocate_px4(thrust: float, tq: np.ndarray, airmode: int, u: np.ndarray,
 @njit(cache=True, fastmath=_FASTMATH)
 def px4_reset(pxm: np.ndarray, x: np.ndarray, pxp: np.ndarray) -> None:
     """Memory of a vehicle at rest in plant state ``x`` (filters at the current rate)."""
-    for j in range(N_PXM):
+    for j in range(Y_EERR):
         pxm[j] = 0.0
     fs = pxp[X_RATE_HZ]
     _, _, _, a1, a2 = biquad_coeffs(fs, pxp[X_GYRO_FC])
@@ -372,7 +374,9 @@ def px4_update(mode: int, sp: np.ndarray, x: np.ndarray, landed: bool, tmax: flo
         pxm[Y_WF + k] = wf
         pxm[Y_AF + k] = af
     if mode == 1:      # MODE_ATTITUDE
-        q0, q1, q2, q3 = euler_to_quat(x[6], x[7], x[8])
+        # PX4 controls on its EKF estimate: the true attitude plus the estimate error
+        q0, q1, q2, q3 = euler_to_quat(x[6] + pxm[Y_EERR], x[7] + pxm[Y_EERR + 1],
+                                       x[8] + pxm[Y_EERR + 2])
         d0, d1, d2, d3 = euler_to_quat(sp[2], sp[3], sp[4])
         attitude_rate_setpoint(q0, q1, q2, q3, d0, d1, d2, d3, pxp, rsp)
     else:              # MODE_RATES: body rates as sent

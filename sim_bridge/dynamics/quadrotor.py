@@ -27,7 +27,8 @@ _FASTMATH = {"contract", "nsz", "arcp", "reassoc", "afn"}
 from sim_bridge.autopilot.inner_loop import (KIND_PX4, MEM_WIDTH, MODE_ATTITUDE, MODE_DISARMED,
                                              MODE_RATES, InnerLoopConfig, inner_loop_step,
                                              reset_memory, wrap_pi)
-from sim_bridge.autopilot.px4_control import (N_PXM, X_RATE_HZ, Y_RSP, Y_TQ, body_to_euler_rates,
+from sim_bridge.autopilot.estimator import EstimateErrors, EstimatorConfig
+from sim_bridge.autopilot.px4_control import (N_PXM, X_RATE_HZ, Y_EERR, Y_RSP, Y_TQ, body_to_euler_rates,
                                               default_px4_param_array, euler_rates_to_body,
                                               px4_inner_step, px4_param_array, px4_reset)
 from sim_bridge.dynamics.params import (P_ARM, P_G, P_JR, P_JX, P_JY, P_JZ, P_KAPPA, P_KF,
@@ -308,6 +309,9 @@ def _fleet_kernel_px4(states, mem, setpoints, landed, accel, motor_cmd, par, pxp
                 landed[i] = 0.0
 
 
+AIRBORNE_RAMP_S = 2.0   # estimate errors fade in over this long after lift-off [s]
+
+
 class Fleet:
     """N quadrotors with their simulated inner loops, wind, ground; stepped in one numba call.
 
@@ -325,12 +329,18 @@ class Fleet:
         Inner-loop selection and gains (default: attitude AIFTSMC).
     physics_rate_hz : float
         RK4 and inner-loop rate (default 1000).
+    estimator : EstimatorConfig, optional
+        Estimate errors (``sim_bridge.autopilot.estimator``): with ``kind="ekf"`` the
+        ``estimates`` rows carry PX4-EKF-like errors and the ``px4`` attitude controller
+        controls on the estimated attitude.  Default: ideal (``estimates`` is the truth); the
+        mission and the bridge turn it on for the ``px4`` inner loop.
     """
 
     def __init__(self, params: QuadrotorParams, wind: WindModel | None,
                  start_pos_enu_m: np.ndarray, start_yaw_rad: np.ndarray,
                  inner_loop: InnerLoopConfig | None = None,
-                 physics_rate_hz: float = 1000.0) -> None:
+                 physics_rate_hz: float = 1000.0,
+                 estimator: EstimatorConfig | None = None) -> None:
         pos = np.atleast_2d(np.asarray(start_pos_enu_m, dtype=float))
         yaw = np.atleast_1d(np.asarray(start_yaw_rad, dtype=float))
         if pos.ndim != 2 or pos.shape[1] != 3:
@@ -373,6 +383,14 @@ class Fleet:
         self._pxm = np.zeros((n, N_PXM))
         for i in range(n):
             px4_reset(self._pxm[i], self._states[i], self._pxp[i])
+        # estimate errors: scaled by an airborne gain (0 on the ground, where SIH adds no IMU
+        # noise with the motors off, ramping to 1 over AIRBORNE_RAMP_S after lift-off)
+        self.estimator = estimator if estimator is not None else EstimatorConfig(kind="ideal")
+        self._est = EstimateErrors(n, self.estimator) if self.estimator.enabled else None
+        self._est_gain = np.zeros(n)
+        self._est_rows = self._states.copy()
+        self._est_ro = self._est_rows.view()
+        self._est_ro.flags.writeable = False
 
     # --- time and state -------------------------------------------------------------------
     @property
@@ -384,6 +402,40 @@ class Fleet:
     def states(self) -> np.ndarray:
         """(N, 16) live packed rows (read-only view; layout in ``state.py``)."""
         return self._states_ro
+
+    @property
+    def estimates(self) -> np.ndarray:
+        """(N, 16) rows as the autopilot's estimator reports them (read-only): the plant rows
+        plus the estimate errors (pos, vel, Euler angles), or ``states`` itself when ideal."""
+        if self._est is None:
+            return self._states_ro
+        return self._est_ro
+
+    def estimate_errors(self) -> np.ndarray:
+        """(N, 9) current errors applied (pos ENU, vel ENU, roll/pitch/yaw) [m, m/s, rad]."""
+        if self._est is None:
+            return np.zeros((self.n_vehicles, 9))
+        return self._est.rows[:, 0:9] * self._est_gain[:, None]
+
+    def _update_estimates(self, dt_s: float) -> None:
+        est = self._est
+        if est is None:
+            return
+        ramp = dt_s / AIRBORNE_RAMP_S
+        g = self._est_gain
+        for i in range(self.n_vehicles):
+            if self._landed[i] > 0.5:
+                g[i] = max(0.0, g[i] - ramp)
+            else:
+                g[i] = min(1.0, g[i] + ramp)
+        est.advance(dt_s)
+        err = est.rows[:, 0:9] * g[:, None]
+        self._est_rows[:] = self._states
+        self._est_rows[:, 0:9] += err
+        for i in range(self.n_vehicles):
+            self._est_rows[i, 8] = wrap_pi(float(self._est_rows[i, 8]))
+        if self._px4:
+            self._pxm[:, Y_EERR:Y_EERR + 3] = err[:, 6:9]
 
     def state(self, i: int) -> VehicleState:
         """Snapshot of vehicle ``i``."""
@@ -397,6 +449,7 @@ class Fleet:
         reset_memory(self._mem[i], self._states[i], self._cfg)
         self._mem[i, 27] = -1.0
         px4_reset(self._pxm[i], self._states[i], self._pxp[i])
+        self._est_rows[i] = self._states[i]
 
     def set_px4_params(self, i: int, get) -> None:
         """Vehicle ``i``'s PX4 parameters for the ``px4`` inner loop; ``get(name)`` returns a
@@ -464,6 +517,7 @@ class Fleet:
                           self._motor_cmd, self._par, self._cfg, self._wind_kind,
                           self._wind_par, self._wind_table, self._k, self.dt_s, n)
         self._k += n
+        self._update_estimates(n * self.dt_s)
 
     # --- telemetry --------------------------------------------------------------------------
     def accel_enu_m_s2(self, i: int) -> np.ndarray:
