@@ -56,7 +56,7 @@ class BridgeConfig:
     seed: int = 0
     wind: dict | None = None           # ``sim_bridge.dynamics.wind_from_config`` mapping
     inner_loop: str = "px4"            # PX4-faithful; or "aiftsmc" (paper), "px4_pid" (rough PX4-like)
-    estimator: str = "auto"            # telemetry estimate: "ekf" errors, "ideal" truth; auto:
+    estimator: str = "ideal"           # telemetry estimate: "ekf" errors, "ideal" truth; auto:
                                        # ekf for the px4 inner loop (sim_bridge.autopilot.estimator)
     params: dict = field(default_factory=dict)   # PX4 parameter overrides for every vehicle
     vehicle_params: Any = None         # QuadrotorParams; None: the F450 defaults

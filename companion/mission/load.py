@@ -689,7 +689,7 @@ def _read_autopilot(value: Any, path: str) -> AutopilotConfig:
         hover_thrust=s.get("hover_thrust", optional(num(gt=0.0, lt=1.0)), None),
         command_filter_omega_rad_s=s.get("command_filter_omega_rad_s", num(gt=0.0, le=1000.0),
                                          25.0),
-        estimator=s.get("estimator", choice(("auto", "ekf", "ideal")), "auto"),
+        estimator=s.get("estimator", choice(("auto", "ekf", "ideal")), "ideal"),
     )
     s.close()
     return a

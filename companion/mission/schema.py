@@ -269,7 +269,8 @@ class AutopilotConfig:
     physics_rate_hz: float
     hover_thrust: float | None         # MPC_THR_HOVER in (0, 1); None: read it / derive it
     command_filter_omega_rad_s: float  # critically damped filter -> desired-angle derivatives
-    estimator: str = "auto"            # "auto" (ekf for px4, else ideal) | "ekf" | "ideal"
+    estimator: str = "ideal"           # "ideal" (default until the controller flies through
+                                       # EKF drift) | "ekf" | "auto" (ekf for px4)
 
     def estimator_kind(self) -> str:
         """The simulated autopilot's estimate: "ekf" (PX4-EKF-like errors,
