@@ -15,7 +15,8 @@ import time
 import numpy as np
 from numba.core.registry import CPUDispatcher
 
-#: Measured on the 2-core reference machine with another job running (first run only).
+#: One-time compile on an idle 2-core machine (measured 13-14 s; 2-3x that while another
+#: CPU-heavy job runs).
 FIRST_COMPILE_ESTIMATE_S = 15
 
 
@@ -50,8 +51,9 @@ def warm_up_flight_kernels(mission, plan, *, file=None) -> float:
     from companion.recording import TickRecorder
 
     out = sys.stderr if file is None else file
-    if not cache_is_warm():
-        print(f"compiling flight kernels, first run only, ~{FIRST_COMPILE_ESTIMATE_S} s "
+    cold = not cache_is_warm()
+    if cold:
+        print(f"compiling flight kernels, first run only, ~{FIRST_COMPILE_ESTIMATE_S} s or more "
               f"(cache: {cache_dir()})", file=out, flush=True)
     t0 = time.perf_counter()
     pilot = FormationPilot(mission, plan)
@@ -64,4 +66,7 @@ def warm_up_flight_kernels(mission, plan, *, file=None) -> float:
     ids = tuple(v.id for v in mission.vehicles)
     TickRecorder(ids, pilot.leader_id, [], 1.0, capacity_ticks=4).record_rows(
         0.02, plan.phase(0.02), False, rows, cmd)
-    return time.perf_counter() - t0
+    took = time.perf_counter() - t0
+    if cold:
+        print(f"flight kernels compiled in {took:.0f} s", file=out, flush=True)
+    return took
