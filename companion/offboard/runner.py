@@ -343,6 +343,7 @@ class _Flight:
         self._last_commands: Mapping[str, tuple[float, Any]] = {}
         self.holds: list[MissionHold] = []
         self._holding = False
+        self._hold_stale = False
 
     def _set_cause(self, status: ExitStatus, message: str,
                    error: CompanionError | None = None) -> None:
@@ -457,7 +458,7 @@ class _Flight:
             hold = None
             if self.mission_t0 is not None:
                 hold = self._advance_mission_time(now, period)
-            if self.mission_t0 is not None and flying and hold is not None \
+            if self.mission_t0 is not None and flying and self._hold_stale \
                     and self._last_commands:
                 commands = self._last_commands      # vehicles' time stood still: same setpoints
             elif self.mission_t0 is not None and flying:
@@ -502,13 +503,15 @@ class _Flight:
     def _advance_mission_time(self, now: float, period: float) -> str | None:
         """Advance ``mission_t`` for this tick; the reason if it was held, else None."""
         prev, self._prev_now = self._prev_now, now
+        self._hold_stale = False
         if prev is None:
             return None
         dt = now - prev
         limit = self.config.max_mission_step_periods * period
         staleness = getattr(self.clock, "staleness_s", None)
         stale = staleness() if staleness is not None else 0.0
-        if stale > self.config.max_stale_periods * period:
+        self._hold_stale = stale > self.config.max_stale_periods * period
+        if self._hold_stale:
             step, why = 0.0, (f"no new vehicle time for {stale:.2f} s (telemetry or plant "
                               f"stalled): mission held, last setpoints repeated")
         elif dt > limit:

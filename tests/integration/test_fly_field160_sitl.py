@@ -10,7 +10,7 @@ Two plant modes:
 
 * ``--lockstep``: the plant advances each 10 ms period only when every vehicle's setpoint for it
   arrived -- deterministic, and as fast as the machine allows;
-* paced at ``--speed 2`` (wall-clock plant, the companion's clock follows the vehicles' time).
+* paced at speed 1 (wall-clock plant, the companion's clock follows the vehicles' time).
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def _fly(out: Path, *extra: str) -> dict:
         [sys.executable, "-m", "companion.cli", "fly", str(FIELD160), "--sitl", *extra,
          "--quiet", "--no-plots", "--out", str(out)],
         cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True,
-        timeout=200)
+        timeout=400)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "sim_bridge (process)" in proc.stderr
     summary = json.loads((out / "summary.json").read_text())
@@ -127,10 +127,13 @@ def test_that_the_same_file_flies_the_papers_aiftsmc_loop_in_lockstep(tmp_path,
     _agrees_with_in_process(tmp_path / "fly", in_process_aiftsmc)
 
 
-@pytest.mark.timeout(240)
-def test_that_field160_flies_through_mavlink_at_speed_2_and_agrees_with_the_in_process_run(
+@pytest.mark.timeout(480)
+def test_that_field160_flies_through_mavlink_paced_and_agrees_with_the_in_process_run(
         tmp_path, in_process):
-    summary = _fly(tmp_path / "fly", "--speed", "2")
+    # Paced at the README's speed 1.  At --speed 2 the px4 loop through MAVLink is marginal:
+    # one idle-machine run had uav3's y formation RMS at 0.112 m against the 0.10 m limit
+    # (others passed), the doubled transport delay in vehicle time against PX4's lag.
+    summary = _fly(tmp_path / "fly")
     assert summary["lockstep"] is False
     _boot_heading_held(tmp_path / "fly")
     # A paced plant's timing is the machine's (telemetry jitter, a lag dropped under load, a

@@ -16,6 +16,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from companion.mission import load_mission
@@ -150,11 +151,17 @@ def test_that_a_companion_read_stall_and_its_telemetry_burst_are_held_not_flown_
     allowed = {ExitStatus.PX4_FAILSAFE, ExitStatus.SAFETY_LANDED} if lost_offboard_s \
         else {ExitStatus.COMPLETED}
     _check(run, tmp_path / "out", allowed)
-    # all of the stall is held where it happened (late ticks, then stale telemetry while the
-    # buffered burst is read), not flown through; more only if the loaded machine adds to it
-    at_stall = [h for h in result.holds if -0.05 <= h.mission_t_s - hook.done_at <= 0.3]
-    held = sum(h.held_s for h in at_stall)
-    assert stall_wall_s * speed * 0.8 <= held <= (stall_wall_s + 0.5) * speed, result.holds
+    # never flown through: mission time advances at most 5 control periods per logged tick
+    t_log = np.unique(run["recorder"].log.to_arrays()["t_s"])
+    steps = np.diff(t_log[t_log <= hook.done_at + 2.0])     # the controller's own ticks
+    assert steps.max() <= 5 * 0.01 + 1e-6, steps.max()
+    if not lost_offboard_s:
+        # all of the stall is held where it happened (late ticks, then stale telemetry while
+        # the buffered burst is read); more only if the loaded machine adds to it.  (Past
+        # PX4's failsafe the socket overflows and the landing follows; only the step bound.)
+        at_stall = [h for h in result.holds if -0.05 <= h.mission_t_s - hook.done_at <= 0.3]
+        held = sum(h.held_s for h in at_stall)
+        assert stall_wall_s * speed * 0.8 <= held <= (stall_wall_s + 0.5) * speed, result.holds
     clock = run["summary"]["vehicle_clock"]
     assert 0.0 < clock["rate"] <= speed, clock       # a loaded plant may run slower
     if not lost_offboard_s:

@@ -67,7 +67,8 @@ def test_that_the_companion_flies_sim_bridge_vehicles_at_speed_and_lands_them():
         assert bridge.error is None, bridge.error
     assert rc == 0 and res["status"] == "COMPLETED", res
     # the clock measured the plant's pace: the declared speed, less if the machine was loaded
-    assert 0.5 * SPEED < res["clock_rate"] <= SPEED + 1e-9
+    # (this driver's clock is not told the declared speed: its fit carries ~0.1 % of noise)
+    assert 0.5 * SPEED < res["clock_rate"] <= SPEED * 1.01
     assert res["mission_time_s"] >= 6.0
     assert all(p == "landed" for p in res["phases"].values())
     assert min(max_up_m) > 1.5, max_up_m
