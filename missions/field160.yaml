@@ -80,6 +80,8 @@ control:
                                # heading: sim 0 = East from start_yaw_deg, --sitl North)
   max_thrust_fraction: 0.9
   min_thrust_fraction: 0.1
+  velocity_blend_omega_rad_s: 3.0   # PX4's EKF velocity made consistent with its position
+                                    # below 3 rad/s (companion/velocity_blend.py, paper-notes)
   position:                    # Table I, same on x/y/z (see docs/notes/mission.md for the rest)
     c1: 1.0
     c2: 2.031
@@ -98,6 +100,7 @@ control:
     leak_per_s: 0.05
     k1_max: 8.0
     k2_max: 5.0
+    adapt_dead_zone_m_s: 0.1   # |s| of estimate noise does not ratchet up k1, k2 (paper-notes)
   attitude:                    # Table I, phi/theta/psi (run by the autopilot's inner loop)
     c1: 1.5
     c2: 12.0

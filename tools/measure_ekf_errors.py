@@ -93,8 +93,11 @@ def figures(err, dt, win_s=1.0):
     k = max(1, int(win_s / dt))
     slow = np.convolve(err, np.ones(k) / k, mode="same")
     fast = err - slow
+    k2 = max(1, int(0.2 / dt))
+    short = err - np.convolve(err, np.ones(k2) / k2, mode="same")
     return dict(mean=err.mean(), rms=math.sqrt(np.mean(err ** 2)), slow_std=(slow - slow.mean()).std(),
-                fast_std=fast.std(), tau_slow=corr_time(slow, dt), max=np.abs(err).max())
+                fast_std=fast[k:-k].std(), tau_slow=corr_time(slow, dt), max=np.abs(err).max(),
+                res02=short[k2:-k2].std())
 
 
 def main(root: Path) -> None:
@@ -110,21 +113,21 @@ def main(root: Path) -> None:
         print(f"== {air}: {t[-1] - t[0]:.0f} s airborne, ATTITUDE {len(att)}, truth {len(truth)}, "
               f"LOCAL_POSITION_NED {len(lpn)} samples; resampled at {1 / dt:.0f} Hz")
         print(f"{'signal':10s} {'mean':>8s} {'rms':>8s} {'slow std':>8s} {'fast std':>8s} "
-              f"{'tau_slow s':>10s} {'max':>8s} {'delay s':>8s}")
+              f"{'tau_slow s':>10s} {'max':>8s} {'delay s':>8s} {'0.2s res':>8s}")
         for j, nm in enumerate(("roll", "pitch", "yaw")):
             tr = np.unwrap(_resample(t, truth[:, 0], np.unwrap(truth[:, 1 + j])))
             es = np.unwrap(_resample(t, att[:, 0], np.unwrap(att[:, 1 + j])))
             f = figures(np.degrees(_wrap(es - tr)), dt)
             d = delay(es, tr, dt)
             print(f"{nm + ' deg':10s} {f['mean']:8.2f} {f['rms']:8.2f} {f['slow_std']:8.2f} "
-                  f"{f['fast_std']:8.2f} {f['tau_slow']:10.2f} {f['max']:8.2f} {d:8.3f}")
+                  f"{f['fast_std']:8.2f} {f['tau_slow']:10.2f} {f['max']:8.2f} {d:8.3f} {f['res02']:8.3f}")
         for j, nm in enumerate(("vn", "ve", "vd")):
             tr = _resample(t, truth[:, 0], truth[:, 4 + j])
             es = _resample(t, lpn[:, 0], lpn[:, 4 + j])
             f = figures(es - tr, dt)
             d = delay(es, tr, dt)
             print(f"{nm + ' m/s':10s} {f['mean']:8.3f} {f['rms']:8.3f} {f['slow_std']:8.3f} "
-                  f"{f['fast_std']:8.3f} {f['tau_slow']:10.2f} {f['max']:8.3f} {d:8.3f}")
+                  f"{f['fast_std']:8.3f} {f['tau_slow']:10.2f} {f['max']:8.3f} {d:8.3f} {f['res02']:8.4f}")
         lat0, lon0 = truth[0, 7], truth[0, 8]
         n = np.radians(truth[:, 7] - lat0) * 6378137.0
         e = np.radians(truth[:, 8] - lon0) * 6378137.0 * math.cos(math.radians(lat0))
@@ -136,7 +139,7 @@ def main(root: Path) -> None:
             err -= err.mean()
             f = figures(err, dt, win_s=1.0)
             print(f"{nm + ' m':10s} {'(offset)':>8s} {f['rms']:8.3f} {f['slow_std']:8.3f} "
-                  f"{f['fast_std']:8.3f} {f['tau_slow']:10.2f} {f['max']:8.3f}")
+                  f"{f['fast_std']:8.3f} {f['tau_slow']:10.2f} {f['max']:8.3f} {'':8s} {f['res02']:8.4f}")
 
 
 if __name__ == "__main__":

@@ -27,7 +27,10 @@ Variants (:class:`PositionSmcParams`): ``sig_mode`` literal ``|e|^a sgn(e)`` or 
 ``sig_smooth``; ``sign_mode`` literal ``sign(s)`` or a ``tanh(s/eps)`` boundary layer in the
 reaching term; ``adaptive_mode`` ``"paper"`` (17), monotone and unbounded, or ``"bounded"``
 (leakage towards the initial gain and projection onto ``[k_init, k_max]`` via
-:func:`companion.formation.sliding.adapt_gain`, adaptation frozen while the command saturates).
+:func:`companion.formation.sliding.adapt_gain`, adaptation frozen while the command saturates);
+``adapt_dead_zone_m_s`` > 0 adapts on ``max(|s| - width, 0)`` instead of ``|s|`` (a dead-zone
+modification: estimate noise alone keeps ``|s|`` at 0.1-0.4 m/s on PX4 and would otherwise
+ratchet the gains up until the command sits at its tilt limit, docs/paper-notes.md).
 The command ``f`` is saturated like an autopilot (:func:`saturate_accel`: vertical first,
 then horizontal within the tilt and total-thrust limits); the integral ``I`` is not advanced on
 an axis whose increment would push that axis deeper into saturation (conditional integration).
@@ -55,6 +58,7 @@ AdaptiveMode = Literal["bounded", "paper"]
 _sig = sliding.sig.py_func
 _sig_smooth = sliding.sig_smooth.py_func
 _adapt_gain = sliding.adapt_gain.py_func
+_dead_zone = sliding.dead_zone.py_func
 
 _ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
@@ -100,6 +104,7 @@ class PositionSmcParams:
     leak_per_s: float = 0.05
     k1_max: float = 8.0
     k2_max: float = 5.0
+    adapt_dead_zone_m_s: float = 0.0
     anti_windup: bool = True
     mass_kg: float = 1.6
     gravity_m_s2: float = 9.8
@@ -125,7 +130,8 @@ class PositionSmcParams:
                 raise bad(name, "must be > 0")
         if not 0.0 < self.alpha < 1.0:
             raise bad("alpha", "must be in (0, 1) (eq. 13)")
-        for name in ("rho1", "rho2", "k1_init", "k2_init", "leak_per_s", "thrust_min_n"):
+        for name in ("rho1", "rho2", "k1_init", "k2_init", "leak_per_s", "thrust_min_n",
+                     "adapt_dead_zone_m_s"):
             if not getattr(self, name) >= 0.0:
                 raise bad(name, "must be >= 0")
         if self.sig_mode not in ("literal", "smooth"):
@@ -178,7 +184,8 @@ class PositionSmcParams:
                          float(self._tanh_sign), self.sign_eps_m_s, float(self._bounded),
                          self.leak_per_s, self.k1_max, self.k2_max, float(self.anti_windup),
                          self.mass_kg, self.gravity_m_s2, dm[0], dm[1], dm[2], self._tan_tilt,
-                         self._acc_min, self._acc_max], dtype=np.float64)
+                         self._acc_min, self._acc_max, self.adapt_dead_zone_m_s],
+                        dtype=np.float64)
 
 
 @dataclass(frozen=True, slots=True)
@@ -330,7 +337,7 @@ def _advance_memory(dt_s: float, s_l: list[float], sg_l: list[float], f_unsat: V
         # that pushes the axis further past its limit (conditional integration).
         if not (saturated and p.anti_windup and (f_unsat[k] - f_sat[k]) * sg < 0.0):
             i_l[k] = integ3[k] + dt_s * sg
-        a = abs(s_l[k])
+        a = _dead_zone(abs(s_l[k]), p.adapt_dead_zone_m_s)
         g1 = 0.0 if freeze_adapt else a * a
         g2 = 0.0 if freeze_adapt else a ** lam1
         if p._bounded:
@@ -419,8 +426,8 @@ def accel_from_thrust_attitude(thrust_n: float, euler_rad: Sequence[float], mass
 (LAW_C1, LAW_C2, LAW_C3, LAW_ALPHA, LAW_LAM, LAW_RHO1, LAW_RHO2, LAW_K1_INIT, LAW_K2_INIT,
  LAW_SMOOTH_SIG, LAW_SIG_EPS, LAW_TANH_SIGN, LAW_SIGN_EPS, LAW_BOUNDED, LAW_LEAK, LAW_K1_MAX,
  LAW_K2_MAX, LAW_ANTI_WINDUP, LAW_MASS, LAW_G, LAW_DM_X, LAW_DM_Y, LAW_DM_Z, LAW_TAN_TILT,
- LAW_ACC_MIN, LAW_ACC_MAX) = range(26)
-LAW_N_PARAMS = 26
+ LAW_ACC_MIN, LAW_ACC_MAX, LAW_DEAD_ZONE) = range(27)
+LAW_N_PARAMS = 27
 
 # law memory row: integral (3), k1_hat (3), k2_hat (3)
 MEM_INTEGRAL, MEM_K1, MEM_K2 = slice(0, 3), slice(3, 6), slice(6, 9)
@@ -571,7 +578,7 @@ def agent_law_kernel(pos, vel, own_off, terms, n_terms, r, yaw_d, dt_s, mem, prm
             sg = sg_l[k]
             if not (saturated and anti and (f_l[k] - fs[k]) * sg < 0.0):
                 mem[k] = mem[k] + dt_s * sg
-            a = abs(s_l[k])
+            a = sliding.dead_zone(abs(s_l[k]), prm[LAW_DEAD_ZONE])
             g1 = 0.0 if freeze_adapt else a * a
             g2 = 0.0 if freeze_adapt else a ** lam1
             if bounded:

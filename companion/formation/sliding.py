@@ -62,3 +62,10 @@ def adapt_gain(k_hat: float, growth: float, rho: float, dt_s: float, leak_per_s:
     if k_new > k_max:
         return k_max
     return k_new
+
+
+@njit(cache=True)
+def dead_zone(a: float, width: float) -> float:
+    """``max(a - width, 0)`` for ``a >= 0``: the part of ``|s|`` above the noise level."""
+    d = a - width
+    return d if d > 0.0 else 0.0

@@ -364,6 +364,7 @@ _POSITION_DEFAULTS: dict[str, Any] = {
     "lambda": 0.5, "k1_init": 2.0, "k2_init": 0.5,
     "sig_mode": "smooth", "sig_eps": 0.02, "sign_mode": "tanh", "sign_eps": 0.02,
     "adaptive": "bounded", "leak_per_s": 0.05, "k1_max": 8.0, "k2_max": 5.0,
+    "adapt_dead_zone_m_s": 0.0,
 }
 _ATTITUDE_DEFAULTS: dict[str, Any] = {
     "c1": 1.5, "c2": 12.0, "c3": 0.2, "alpha": 0.2, "rho1": 2.0, "rho2": 4.0,
@@ -639,6 +640,9 @@ def _read_gains(value: Any, path: str, defaults: Mapping[str, Any]) -> SlidingMo
         k1_max=s.get("k1_max", _POS, d["k1_max"]),
         k2_max=s.get("k2_max", _POS, d["k2_max"]),
     )
+    if "adapt_dead_zone_m_s" in d:              # the position law only
+        kwargs["adapt_dead_zone_m_s"] = s.get("adapt_dead_zone_m_s", num(ge=0.0, le=5.0),
+                                              d["adapt_dead_zone_m_s"])
     s.close()
     if kwargs["adaptive"] == "bounded":
         for key, kmax in (("k1_init", "k1_max"), ("k2_init", "k2_max")):
@@ -667,6 +671,8 @@ def _read_control(value: Any, path: str) -> ControlConfig:
         max_heading_error_deg=s.get("max_heading_error_deg", num(gt=0.0, le=180.0), 10.0),
         max_thrust_fraction=s.get("max_thrust_fraction", num(gt=0.0, le=1.0), 0.9),
         min_thrust_fraction=s.get("min_thrust_fraction", num(ge=0.0, lt=1.0), 0.1),
+        velocity_blend_omega_rad_s=s.get("velocity_blend_omega_rad_s",
+                                         num(ge=0.0, le=50.0), 0.0),
     )
     s.close()
     if c.min_thrust_fraction >= c.max_thrust_fraction:

@@ -246,6 +246,8 @@ class SlidingModeGains:
     leak_per_s: float
     k1_max: float                      # projection ceiling of k1_hat (bounded only)
     k2_max: float                      # projection ceiling of k2_hat (bounded only)
+    adapt_dead_zone_m_s: float = 0.0   # position law only: |s| below this does not adapt
+                                       # the gains (0 = eq. 17 as printed)
 
 
 @dataclass(frozen=True, slots=True)
@@ -261,6 +263,8 @@ class ControlConfig:
                                        # |yaw - yaw setpoint| is below this [deg]
     max_thrust_fraction: float         # collective thrust limit as a fraction of 4*T_max
     min_thrust_fraction: float         # collective thrust floor as a fraction of 4*T_max
+    velocity_blend_omega_rad_s: float = 0.0   # crossover of the velocity/position consistency
+                                       # filter on the autopilot's estimate (0 = off)
 
 
 @dataclass(frozen=True, slots=True)
@@ -418,7 +422,8 @@ class Mission:
         out.update(
             sig_mode=g.sig_mode, sig_eps_m=g.sig_eps, sign_mode=g.sign_mode,
             sign_eps_m_s=g.sign_eps, adaptive_mode=g.adaptive, leak_per_s=g.leak_per_s,
-            k1_max=g.k1_max, k2_max=g.k2_max, mass_kg=vm.mass_kg,
+            k1_max=g.k1_max, k2_max=g.k2_max, adapt_dead_zone_m_s=g.adapt_dead_zone_m_s,
+            mass_kg=vm.mass_kg,
             gravity_m_s2=vm.gravity_m_s2, drag_n_s_m=vm.drag_trans_n_s_m,
             max_tilt_rad=math.radians(c.max_tilt_deg),
             thrust_max_n=t_all * c.max_thrust_fraction,

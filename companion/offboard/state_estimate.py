@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from companion import frames
+from companion.velocity_blend import VelocityBlend
 
 
 class FrameMode(enum.Enum):
@@ -60,7 +61,9 @@ class VehicleStateEstimate:
     vehicle_id : mission id.
     t_s : companion clock time of the newest telemetry used [s].
     pos_enu_m : position [m; mission ENU].
-    vel_enu_m_s : velocity [m/s; mission ENU].
+    vel_enu_m_s : velocity [m/s; mission ENU]: LOCAL_POSITION_NED's, blended with the
+        derivative of its position when the estimator has a velocity blend
+        (:mod:`companion.velocity_blend`).
     acc_enu_m_s2 : acceleration [m/s^2; mission ENU], low-passed difference of the velocity.
     euler_rad : (roll, pitch, yaw) [rad; body FLU in ENU, Z-Y-X, yaw from East CCW].
     body_rate_flu_rad_s : angular rate [rad/s; body FLU].
@@ -88,12 +91,14 @@ class StateEstimator:
         vertical "ground").
     vertical : "ground" or "geodetic" (GEODETIC mode only).
     acc_filter_tau_s : time constant of the acceleration low-pass [s].
+    velocity_blend_omega_rad_s : crossover of :class:`~companion.velocity_blend.VelocityBlend`
+        (0: the reported velocity as it is).
     """
 
     def __init__(self, vehicle_id: str, sysid: int, *, mode: FrameMode = FrameMode.GEODETIC,
                  origin: GeodeticOrigin | None = None, origin_enu_m: Any = None,
                  ground_z_enu_m: float = 0.0, vertical: str = "ground",
-                 acc_filter_tau_s: float = 0.05) -> None:
+                 acc_filter_tau_s: float = 0.05, velocity_blend_omega_rad_s: float = 0.0) -> None:
         if mode is FrameMode.GEODETIC and origin is None:
             raise ValueError(f"{vehicle_id}: FrameMode.GEODETIC needs the mission geodetic origin")
         if mode is FrameMode.CONFIGURED and origin_enu_m is None:
@@ -120,6 +125,9 @@ class StateEstimator:
         self._t_att_s = -math.inf
         self._acc_enu = [0.0, 0.0, 0.0]
         self._vel_prev: tuple[float, float, float, float] | None = None   # (t, v ENU)
+        self._blend = (VelocityBlend(1, velocity_blend_omega_rad_s)
+                       if velocity_blend_omega_rad_s > 0.0 else None)
+        self._vel_enu_blended: np.ndarray | None = None
         self._updates = 0
         self._cached: tuple[int, VehicleStateEstimate] | None = None
 
@@ -159,6 +167,9 @@ class StateEstimator:
                     acc[1] = acc[1] + a * ((vn - prev[2]) / dt - acc[1])
                     acc[2] = acc[2] + a * ((vu - prev[3]) / dt - acc[2])
             self._vel_prev = (t_v, ve, vn, vu)
+            if self._blend is not None:       # in the local frame: the offset is a constant
+                self._vel_enu_blended = self._blend.update(
+                    t_v, frames.ned_to_enu(np.array((x, y, z))), np.array((ve, vn, vu)))[0]
             self._local_ned, self._vel_ned, self._t_local_s = (x, y, z), (vx, vy, vz), t_s
             self._updates += 1
         elif mtype == "ATTITUDE_QUATERNION":
@@ -213,7 +224,8 @@ class StateEstimator:
             vehicle_id=self.vehicle_id,
             t_s=max(self._t_local_s, self._t_att_s),
             pos_enu_m=frames.ned_to_enu(self._local_ned) + self._offset_enu_m,
-            vel_enu_m_s=frames.ned_to_enu(self._vel_ned),
+            vel_enu_m_s=(frames.ned_to_enu(self._vel_ned) if self._vel_enu_blended is None
+                         else self._vel_enu_blended.copy()),
             acc_enu_m_s2=np.array(self._acc_enu),
             euler_rad=np.array(frames.quat_to_euler_zyx(q_flu2enu)),
             body_rate_flu_rad_s=frames.frd_to_flu(self._rates_frd))

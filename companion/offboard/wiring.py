@@ -86,5 +86,7 @@ def estimators_from_mission(mission: Any, mode: FrameMode | None = None,
         sysid = (sysids or {}).get(v.id, v.mavlink.system_id)
         out[v.id] = StateEstimator(v.id, sysid, mode=m, origin=origin,
                                    origin_enu_m=v.origin_enu_m,
-                                   ground_z_enu_m=float(v.start_enu_m[2]))
+                                   ground_z_enu_m=float(v.start_enu_m[2]),
+                                   velocity_blend_omega_rad_s=(
+                                       mission.control.velocity_blend_omega_rad_s))
     return out

@@ -14,6 +14,7 @@ from companion.pilot import ROW_EULER_D, ROW_THRUST, FormationPilot
 from companion.plan import FlightPlan, build_flight_plan, fleet_for
 from companion.recording import TickRecorder
 from companion.report.log import TickLog
+from companion.velocity_blend import VelocityBlend
 
 # After the plan ends, keep simulating this long for touchdown and disarm.
 _SETTLE_S = 5.0
@@ -66,6 +67,8 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
     plant = np.full((n, 16), np.nan)
     rows = fleet.estimates
     pilot.reset(0.0, _states_of(rows, 0.0, ids))
+    # as StateEstimator does on each LOCAL_POSITION_NED (here: every control tick)
+    blend = VelocityBlend(n, mission.control.velocity_blend_omega_rad_s)
     # the compiled path of the pilot (same laws, same floats as pilot.step, see its tests)
     thrust_col, euler_cols = ROW_THRUST, ROW_EULER_D
     wall0 = time.perf_counter()
@@ -75,6 +78,9 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
     while t <= t_limit + 1e-9 and n_disarmed < n:
         t = k * dt
         rows = fleet.estimates          # what the autopilot's estimator reports
+        if blend.omega > 0.0:
+            rows = rows.copy()
+            rows[:, 3:6] = blend.update(t, rows[:, 0:3], rows[:, 3:6])
         out = pilot.step_rows(t, rows)
         phase = plan.phase(t)
         for i in range(n):

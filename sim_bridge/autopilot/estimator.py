@@ -6,13 +6,17 @@ the true plant state, per vehicle, a seeded error that reproduces the figures me
 the px4-sih-responses recordings by ``tools/measure_ekf_errors.py`` (output in
 docs/px4-inner-loop.md, "Estimator realism"):
 
-* a slow part: a first-order Gauss-Markov (Ornstein-Uhlenbeck) process per signal with the
-  measured standard deviation and correlation time (the EKF's attitude/velocity/position
-  drift, >90 % of the error power), started from its stationary distribution;
-* a fast part with the measured residual standard deviation (what a 1 s moving average
-  leaves), also Gauss-Markov with ``fast_tau_s`` = 0.3 s: EKF2 outputs are filtered, not
-  white (white noise at every 10 ms tick gave 5x the tick-to-tick velocity jitter of the real
-  LOCAL_POSITION_NED in the field160 flights).
+* a slow part: the measured drift (>90 % of the error power) with the measured standard
+  deviation and correlation time.  It is a first-order Gauss-Markov (Ornstein-Uhlenbeck)
+  process ``tau_s`` passed through a first-order lag ``smooth_tau_s`` (1.5 s): EKF2's drift is
+  smooth.  A bare OU process is rough at short time scales: its 0.2 s moving-average residual
+  was 6-25x the recording's (position 0.017-0.026 m against 0.001-0.003 m), which put 1.5 m/s^2
+  of jitter into the companion's acceleration commands that real PX4 does not produce;
+* a fast part, Gauss-Markov with ``fast_tau_s`` = 0.3 s, with the standard deviation that
+  makes the model's 1 s and 0.2 s moving-average residuals those of the recording (fitted,
+  within 20 %; EKF2 outputs are filtered, not white: white noise at every 10 ms tick gave 5x
+  the tick-to-tick velocity jitter of the real LOCAL_POSITION_NED in the field160 flights).
+  Both are started from their stationary distribution.
 
 The estimate's delay against truth measured 0-30 ms (one 100 Hz sample or less); it is not
 emulated separately (the telemetry rate and the companion's tick already hold it that long).
@@ -41,16 +45,17 @@ class EstimatorConfig:
     # attitude [rad] roll, pitch, yaw: slow std (incl. the per-vehicle mean), tau, fast std
     att_slow_std: tuple[float, float, float] = (1.1 * _DEG, 0.8 * _DEG, 4.0 * _DEG)
     att_tau_s: tuple[float, float, float] = (3.0, 6.4, 15.5)
-    att_fast_std: tuple[float, float, float] = (0.15 * _DEG, 0.08 * _DEG, 0.06 * _DEG)
+    att_fast_std: tuple[float, float, float] = (0.215 * _DEG, 0.115 * _DEG, 0.079 * _DEG)
     # velocity [m/s] ENU (E, N, U)
     vel_slow_std: tuple[float, float, float] = (0.23, 0.20, 0.18)
     vel_tau_s: tuple[float, float, float] = (2.5, 3.4, 4.6)
-    vel_fast_std: tuple[float, float, float] = (0.03, 0.017, 0.026)
+    vel_fast_std: tuple[float, float, float] = (0.042, 0.023, 0.038)
     # position [m] ENU (offset removed: the EKF origin is arbitrary)
     pos_slow_std: tuple[float, float, float] = (0.155, 0.152, 0.365)
     pos_tau_s: tuple[float, float, float] = (3.1, 4.2, 6.8)
-    pos_fast_std: tuple[float, float, float] = (0.008, 0.007, 0.008)
+    pos_fast_std: tuple[float, float, float] = (0.0089, 0.0082, 0.0037)
     fast_tau_s: float = 0.3
+    smooth_tau_s: float = 1.5
 
     def __post_init__(self) -> None:
         if self.kind not in ("ekf", "ideal"):
@@ -72,12 +77,21 @@ class EstimateErrors:
         self._std = np.array(c.pos_slow_std + c.vel_slow_std + c.att_slow_std, dtype=float)
         self._tau = np.array(c.pos_tau_s + c.vel_tau_s + c.att_tau_s, dtype=float)
         self._fast = np.array(c.pos_fast_std + c.vel_fast_std + c.att_fast_std, dtype=float)
-        self._slow = self._rng.standard_normal((self.n, 9)) * self._std
-        self._fast_x = self._rng.standard_normal((self.n, 9)) * self._fast
+        # slow: OU x1 (tau) -> lag x2 (smooth_tau); x1's std is set so that x2 has ``_std``
+        ts = float(c.smooth_tau_s)
+        self._ratio = self._tau / (self._tau + ts)          # Var(x2) = Var(x1) * ratio
+        self._std1 = self._std / np.sqrt(self._ratio)
+        z = self._rng.standard_normal((3, self.n, 9))
+        self._x1 = z[0] * self._std1
+        # stationary: Cov(x1, x2) = Var(x2), so x2 = ratio * x1 + independent part
+        self._slow = (self._ratio * self._x1
+                      + z[1] * self._std1 * np.sqrt(self._ratio - self._ratio ** 2))
+        self._fast_x = z[2] * self._fast
         self.rows = np.zeros((self.n, 16))
         self._dt = -1.0
         self._phi = np.ones(9)
         self._q = np.zeros(9)
+        self._phi_s = 1.0
         self._phi_f = 1.0
         self._q_f = np.zeros(9)
         self._compose()
@@ -92,10 +106,12 @@ class EstimateErrors:
         if dt_s != self._dt:
             self._dt = dt_s
             self._phi = np.exp(-dt_s / self._tau)
-            self._q = self._std * np.sqrt(1.0 - self._phi ** 2)
+            self._q = self._std1 * np.sqrt(1.0 - self._phi ** 2)
+            self._phi_s = math.exp(-dt_s / self.config.smooth_tau_s)
             self._phi_f = math.exp(-dt_s / self.config.fast_tau_s)
             self._q_f = self._fast * math.sqrt(1.0 - self._phi_f ** 2)
         z = self._rng.standard_normal((self.n, 18))
-        self._slow = self._slow * self._phi + z[:, 0:9] * self._q
+        self._x1 = self._x1 * self._phi + z[:, 0:9] * self._q
+        self._slow = self._slow * self._phi_s + self._x1 * (1.0 - self._phi_s)
         self._fast_x = self._fast_x * self._phi_f + z[:, 9:18] * self._q_f
         self._compose()

@@ -33,3 +33,23 @@ def test_long_run_std_matches_the_configured_slow_plus_fast_std():
 def test_unknown_kind_is_refused():
     with pytest.raises(ValueError):
         EstimatorConfig(kind="kalman")
+
+
+# The recording's moving-average residuals of (estimate - truth), f450, from
+# `python tools/measure_ekf_errors.py` (docs/px4-inner-loop.md): 1 s ("fast std") and 0.2 s.
+_REC_RES_1S = (0.008, 0.007, 0.008, 0.030, 0.017, 0.026, 0.15, 0.08, 0.06)      # pe pn pu ve vn vu r p y
+_REC_RES_02S = (0.0023, 0.0030, 0.0011, 0.0118, 0.0064, 0.0105, 0.067, 0.033, 0.028)
+
+
+def _residual_std(x, k):
+    ma = np.apply_along_axis(lambda c: np.convolve(c, np.ones(k) / k, mode="same"), 0, x)
+    return (x - ma)[k:-k].std(axis=0)
+
+
+def test_short_time_roughness_matches_the_px4_recording():
+    """A bare OU drift is rough at short time scales (0.2 s residual 6-25x the recording's)."""
+    x = _series(3, n_steps=30000)[:, 0, :].copy()          # 300 s of one vehicle
+    x[:, 6:9] = np.degrees(x[:, 6:9])
+    for k, want in ((100, _REC_RES_1S), (20, _REC_RES_02S)):
+        ratio = _residual_std(x, k) / np.array(want)
+        assert np.all((ratio > 0.6) & (ratio < 1.6)), (k, ratio.round(2))

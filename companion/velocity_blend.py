@@ -1,0 +1,72 @@
+"""Make the autopilot's velocity estimate agree with its position estimate.
+
+PX4's EKF2 corrects its position and velocity outputs separately, so over a second or more
+the reported velocity is not the derivative of the reported position: in the field160 flights
+on real PX4 SIH the 1 s averages of d(position)/dt and velocity differ by 0.11-0.19 m/s (std,
+per axis).  The position law reads ``e' = v - v_ref`` and ``e = p - p_ref``; with a velocity
+bias ``b`` it settles at ``e ~ -b (c2 + k1) / (c2 k1)``, about 0.2 m here, and the followers'
+consensus errors add up the biases of their neighbours.
+
+`VelocityBlend` is a second-order complementary filter per axis: a filtered position ``p_f``
+driven by ``v + b`` and pulled towards the measured position, where ``b`` integrates the
+position mismatch.  The output ``v + b`` keeps the reported velocity above ``omega`` (no lag
+added) and follows d(position)/dt below it, so the position estimate the law tracks and the
+velocity it damps with are one consistent signal.  ``omega = 0`` switches it off (output = v).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+DAMPING = 0.8
+# a gap longer than this (telemetry lost, vehicle rebooted) restarts the filter
+MAX_GAP_S = 0.5
+
+
+class VelocityBlend:
+    """Per-row complementary filter for ``n`` vehicles (rows of ``(n, 3)`` arrays, any frame).
+
+    ``update(t_s, pos, vel)`` returns the blended velocity (a new array); rows whose time did
+    not advance return their previous output.  Pure: no clock, no I/O.
+    """
+
+    def __init__(self, n: int, omega_rad_s: float, damping: float = DAMPING) -> None:
+        if not omega_rad_s >= 0.0:
+            raise ValueError(f"velocity blend omega must be >= 0 rad/s, got {omega_rad_s!r}")
+        self.omega = float(omega_rad_s)
+        self.damping = float(damping)
+        self._p = np.zeros((n, 3))
+        self._b = np.zeros((n, 3))
+        self._out = np.zeros((n, 3))
+        self._t = np.full(n, np.nan)
+
+    @property
+    def bias(self) -> np.ndarray:
+        """The current correction ``b`` per row [m/s] (a copy)."""
+        return self._b.copy()
+
+    def update(self, t_s, pos: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        """Feed the position and velocity measured at ``t_s`` (scalar or one time per row)."""
+        pos = np.asarray(pos, dtype=float).reshape(self._p.shape)
+        vel = np.asarray(vel, dtype=float).reshape(self._p.shape)
+        if self.omega == 0.0:
+            return vel.copy()
+        t = np.broadcast_to(np.asarray(t_s, dtype=float), self._t.shape)
+        dt = t - self._t
+        fresh = ~(dt > 0.0)                                  # first sample, or NaN
+        restart = fresh & np.isnan(self._t) | (dt > MAX_GAP_S)
+        step = (dt > 0.0) & ~restart
+        if restart.any():
+            self._p[restart] = pos[restart]
+            self._b[restart] = 0.0
+            self._out[restart] = vel[restart]
+            self._t[restart] = t[restart]
+        if step.any():
+            h = dt[step][:, None]
+            p, b, v = self._p[step], self._b[step], vel[step]
+            e = pos[step] - p
+            self._p[step] = p + h * (v + b) + (2.0 * self.damping * self.omega) * h * e
+            self._b[step] = b + (self.omega * self.omega) * h * e
+            self._out[step] = v + self._b[step]
+            self._t[step] = t[step]
+        return self._out.copy()
