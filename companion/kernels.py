@@ -38,8 +38,10 @@ def cache_is_warm(prefix: str = "companion") -> bool:
 
 
 def cache_dir() -> str:
-    """Where numba keeps the compiled kernels (``NUMBA_CACHE_DIR`` or ``__pycache__``)."""
-    return os.environ.get("NUMBA_CACHE_DIR") or "__pycache__ next to each source file"
+    """Where numba keeps the compiled kernels of this source version (companion._kernel_cache)."""
+    import numba
+
+    return str(numba.config.CACHE_DIR)
 
 
 def warm_up_flight_kernels(mission, plan, *, file=None) -> float:

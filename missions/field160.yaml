@@ -100,7 +100,7 @@ control:
     leak_per_s: 0.05
     k1_max: 8.0
     k2_max: 5.0
-    adapt_dead_zone_m_s: 0.1   # |s| of estimate noise does not ratchet up k1, k2 (paper-notes)
+    adapt_dead_zone_m_s: 0.3   # |s| of estimate noise does not ratchet up k1, k2 (paper-notes)
   attitude:                    # Table I, phi/theta/psi (run by the autopilot's inner loop)
     c1: 1.5
     c2: 12.0

@@ -424,3 +424,31 @@ def test_that_the_mission_defaults_match_the_implementations_defaults(raw160):
     # stays the paper's aiftsmc (Fleet, calibration); every other default must agree
     assert m.autopilot.inner_loop == "px4"
     assert inner.InnerLoopConfig(**m.inner_loop_kwargs()) == inner.InnerLoopConfig(kind="px4")
+
+
+def test_that_the_estimate_robustness_keys_reach_the_law_and_the_estimators(raw160):
+    from companion.formation.position import PositionSmcParams
+    from companion.offboard.wiring import estimators_from_mission
+
+    m = mission_from_dict(copy.deepcopy(raw160))
+    assert m.control.velocity_blend_omega_rad_s == 3.0
+    assert PositionSmcParams(**m.position_smc_kwargs()).adapt_dead_zone_m_s == 0.3
+    est = estimators_from_mission(m)
+    assert all(e._blend is not None and e._blend.omega == 3.0 for e in est.values())
+    d = copy.deepcopy(raw160)
+    del d["control"]["velocity_blend_omega_rad_s"], d["control"]["position"]["adapt_dead_zone_m_s"]
+    m0 = mission_from_dict(d)
+    assert m0.control.velocity_blend_omega_rad_s == 0.0
+    assert PositionSmcParams(**m0.position_smc_kwargs()).adapt_dead_zone_m_s == 0.0
+
+
+def test_that_the_adaptation_dead_zone_is_refused_in_the_attitude_block_and_bounded(raw160):
+    d = copy.deepcopy(raw160)
+    d["control"]["attitude"]["adapt_dead_zone_m_s"] = 0.1
+    _fails(d, "control.attitude.adapt_dead_zone_m_s", "unknown key")
+    d = copy.deepcopy(raw160)
+    d["control"]["position"]["adapt_dead_zone_m_s"] = -0.1
+    _fails(d, "control.position.adapt_dead_zone_m_s", ">= 0")
+    d = copy.deepcopy(raw160)
+    d["control"]["velocity_blend_omega_rad_s"] = "fast"
+    _fails(d, "control.velocity_blend_omega_rad_s")

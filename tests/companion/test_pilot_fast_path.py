@@ -146,7 +146,8 @@ def test_that_step_rows_refuses_time_going_backwards(mission):
     PositionSmcParams(sig_mode="literal", sign_mode="tanh", adaptive_mode="paper",
                       anti_windup=False),
     PositionSmcParams(sign_mode="literal", max_tilt_rad=0.2),
-], ids=["default", "paper", "mixed", "tight-tilt"])
+    PositionSmcParams(adapt_dead_zone_m_s=1.5),
+], ids=["default", "paper", "mixed", "tight-tilt", "dead-zone"])
 def test_that_the_compiled_law_equals_the_pure_functions(params):
     rng = random.Random(11)
     kprm = params.kernel_array()

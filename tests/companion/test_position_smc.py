@@ -231,3 +231,19 @@ def test_that_invalid_params_are_rejected_with_the_field_name():
     with pytest.raises(ValueError, match="thrust_max_n"):
         PositionSmcParams(thrust_max_n=10.0)
     assert PositionSmcParams.paper_literal().lam == 1.2
+
+
+def test_that_the_adaptation_dead_zone_stops_noise_from_ratcheting_the_gains():
+    """|s| kept at ~0.1 m/s by velocity noise raises k1, k2 without a dead zone, not with one."""
+    rng = np.random.default_rng(5)
+    out = {}
+    for width in (0.0, 0.4):
+        p = PositionSmcParams(drag_n_s_m=DRAG, adapt_dead_zone_m_s=width)
+        mem = PositionSmcMemory.initial(p)
+        for i in range(2000):                       # 20 s at 100 Hz, zero true error
+            noise = tuple(rng.normal(0.0, 0.1, 3))
+            _, mem, _ = position_control(i * 0.01, 0.01, _tracking_error(Z3, noise), mem, p)
+        out[width] = np.array(mem.k1_hat + mem.k2_hat)
+    init = np.array([2.0] * 3 + [0.5] * 3)
+    assert np.all(out[0.0] - init > 0.05)
+    assert np.all(out[0.4] - init < 0.01)

@@ -1,0 +1,56 @@
+"""VelocityBlend: a velocity that agrees with the position, without lag on fast changes."""
+import numpy as np
+import pytest
+
+from companion.velocity_blend import VelocityBlend
+
+
+def _run(blend, t, p, v):
+    return np.array([blend.update(tk, pk, vk) for tk, pk, vk in zip(t, p, v)])
+
+
+def test_a_constant_velocity_bias_is_removed_and_the_derivative_of_position_is_kept():
+    t = np.arange(0.0, 20.0, 0.02)                      # 50 Hz, like LOCAL_POSITION_NED
+    true_v = np.stack([0.5 * np.cos(0.3 * t), 0.2 * np.ones_like(t), 0 * t], axis=1)
+    p = np.cumsum(true_v, axis=0) * 0.02
+    bias = np.array([0.2, -0.15, 0.1])
+    out = _run(VelocityBlend(1, 3.0), t, p[:, None, :], (true_v + bias)[:, None, :])[:, 0]
+    late = t > 5.0
+    assert np.abs(out[late] - true_v[late]).max() < 0.01
+    assert np.abs((true_v + bias)[late] - true_v[late]).max() > 0.1   # the input had it
+
+
+def test_a_velocity_step_passes_without_lag_and_position_noise_stays_small():
+    rng = np.random.default_rng(0)
+    t = np.arange(0.0, 10.0, 0.02)
+    v = np.where(t >= 5.0, 1.0, 0.0)
+    p = np.cumsum(v) * 0.02 + rng.normal(0.0, 0.003, t.size)          # 3 mm position noise
+    vv = np.stack([v, 0 * v, 0 * v], 1)[:, None, :]
+    pp = np.stack([p, 0 * p, 0 * p], 1)[:, None, :]
+    out = _run(VelocityBlend(1, 3.0), t, pp, vv)[:, 0, 0]
+    k = np.searchsorted(t, 5.0)
+    assert out[k] == pytest.approx(1.0, abs=0.05)      # the step is there at once
+    assert np.std(out[100:k]) < 0.03                    # 3 mm noise -> < 3 cm/s
+
+
+def test_omega_zero_returns_the_reported_velocity():
+    b = VelocityBlend(2, 0.0)
+    v = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
+    assert np.array_equal(b.update(0.1, np.zeros((2, 3)), v), v)
+
+
+def test_repeated_time_holds_the_output_and_a_long_gap_restarts():
+    b = VelocityBlend(1, 3.0)
+    b.update(0.0, [[0.0, 0.0, 0.0]], [[0.0, 0.0, 0.0]])
+    b.update(0.02, [[0.01, 0.0, 0.0]], [[0.0, 0.0, 0.0]])
+    first = b.update(0.04, [[0.02, 0.0, 0.0]], [[0.0, 0.0, 0.0]])
+    again = b.update(0.04, [[5.0, 5.0, 5.0]], [[9.0, 9.0, 9.0]])
+    assert np.array_equal(first, again)
+    assert np.any(b.bias != 0.0)
+    after_gap = b.update(10.0, [[3.0, 0.0, 0.0]], [[0.7, 0.0, 0.0]])
+    assert np.array_equal(after_gap, [[0.7, 0.0, 0.0]]) and not np.any(b.bias)
+
+
+def test_negative_omega_is_refused():
+    with pytest.raises(ValueError, match="omega"):
+        VelocityBlend(1, -1.0)
