@@ -263,8 +263,9 @@ class _FlyController:
                 for vid, i in self._index.items()}
 
     def after_controller(self, info) -> None:
-        """Ticks after the controller handed over to PX4 (Land): keep the log going, with
-        the plan's landing reference, until every vehicle is landed."""
+        """Ticks after the controller handed over to PX4 (Land): keep the log going (phase
+        ``px4_land``: no setpoints are sent, the metrics leave these rows out), with the plan's
+        landing reference, until every vehicle is landed."""
         from companion.offboard.lifecycle import Phase
 
         t = info.mission_t_s
@@ -275,7 +276,7 @@ class _FlyController:
             self._tick(t, info.states, "landed")
             self._done = True
         elif phases & {Phase.LANDING, Phase.LANDED}:
-            self._tick(t, info.states, "landing")
+            self._tick(t, info.states, "px4_land")
 
 
 def holds_summary(holds) -> dict:

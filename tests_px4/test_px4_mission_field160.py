@@ -35,7 +35,8 @@ from px4sitl import (MAV_STATE_ACTIVE, MAV_STATE_STANDBY, F450_SIH_PARAMS, Px4Fl
 
 ROOT = Path(__file__).resolve().parents[1]
 FIELD160 = ROOT / "missions" / "field160.yaml"
-DOCUMENTED_EXITS = {0: "COMPLETED", 10: "INTERRUPTED", 11: "PREFLIGHT_FAILED", 12: "REJECTED",
+# 1: the flight completed but a requirement check failed (companion.fly.fly_mission)
+DOCUMENTED_EXITS = {0: "COMPLETED", 1: "COMPLETED", 10: "INTERRUPTED", 11: "PREFLIGHT_FAILED", 12: "REJECTED",
                     13: "LINK_LOST", 14: "PX4_FAILSAFE", 15: "SAFETY_LANDED",
                     16: "LAND_TIMEOUT"}          # 17 INTERNAL_ERROR is not a safe ending
 FLY_TIMEOUT_S = 420.0

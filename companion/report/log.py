@@ -34,8 +34,11 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-PHASES: tuple[str, ...] = ("takeoff", "coverage", "landing", "landed")
-"""Mission phases; the ``phase`` column stores the index into this tuple."""
+PHASES: tuple[str, ...] = ("takeoff", "coverage", "landing", "landed", "px4_land")
+"""Mission phases; the ``phase`` column stores the index into this tuple.  ``px4_land``: the
+companion has handed the vehicles to PX4's Land mode (end of mission or a safety landing) and
+sends no setpoints; such rows keep the telemetry, and their command columns are what the law
+would have sent, not flown.  Appended last so that the codes of the others stay the same."""
 
 PHASE_CODE: Mapping[str, int] = {name: i for i, name in enumerate(PHASES)}
 
@@ -67,7 +70,7 @@ COLUMNS: tuple[ColumnSpec, ...] = tuple(
     [
         _C("t_s", "s", "-", "simulation (or vehicle) time of the control tick", True),
         _C("vehicle", "-", "-", "vehicle id (CSV: id string; in memory: index into vehicle_ids)", True),
-        _C("phase", "-", "-", "mission phase: takeoff | coverage | landing | landed "
+        _C("phase", "-", "-", "mission phase: takeoff | coverage | landing | landed | px4_land "
            "(in memory: index into PHASES)", True),
     ]
     + _xyz("pos_enu", "_m", "m", "ENU world", "vehicle position", True)

@@ -30,6 +30,8 @@ CHATTER_CHANNELS = ("thrust_cmd_n", "roll_cmd_rad", "pitch_cmd_rad", "yaw_cmd_ra
                     "torque_cmd_x_n_m", "torque_cmd_y_n_m", "torque_cmd_z_n_m")
 _MOTORS = tuple(f"motor_thrust_{k}_n" for k in (1, 2, 3, 4))
 _LANDED = "landed"
+# rows whose setpoints the companion's law flew (not landed, not handed to PX4's Land mode)
+_CONTROLLED = ("takeoff", "coverage", "landing")
 
 
 # ---------------------------------------------------------------------------------------
@@ -342,7 +344,7 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
     t_max = info.max_thrust_per_motor_n
     for vid, r in rows.items():
         t = t_all[r]
-        flying = phase_all[r] != _LANDED
+        flying = np.isin(phase_all[r], _CONTROLLED)
         win = (t >= t0 + transient) & flying
         # statistics and settling over flying rows only: the landed tail is no control error
         tf, wf = t[flying], win[flying]
@@ -357,7 +359,7 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
         tl = np.arccos(np.clip(cth[air], -1.0, 1.0))
         tilt[vid] = float(np.nanmax(tl)) if tl.size and np.isfinite(tl).any() else math.nan
         ccth = np.cos(col("roll_cmd_rad", r)) * np.cos(col("pitch_cmd_rad", r))
-        ctl = np.arccos(np.clip(ccth[air], -1.0, 1.0))
+        ctl = np.arccos(np.clip(ccth[air & flying], -1.0, 1.0))   # commands that were sent
         tilt_cmd[vid] = (float(np.nanmax(ctl)) if ctl.size and np.isfinite(ctl).any()
                          else math.nan)
         dt_air = float(np.median(np.diff(t))) if t.size > 1 else 0.0
@@ -367,7 +369,8 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
         mmax[vid] = float(np.nanmax(motors)) if np.isfinite(motors).any() else math.nan
         mmin[vid] = float(np.nanmin(motors)) if np.isfinite(motors).any() else math.nan
         tc = col("thrust_cmd_n", r)
-        cmax[vid] = float(np.nanmax(tc)) if np.isfinite(tc).any() else math.nan
+        tcf = tc[flying]
+        cmax[vid] = float(np.nanmax(tcf)) if np.isfinite(tcf).any() else math.nan
         dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
         at_top = np.any(motors >= (1.0 - SAT_REL_TOL) * t_max, axis=1)
         clamped = (np.nan_to_num(col("thrust_clamped", r)) > 0.5) | (
@@ -380,7 +383,7 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
     # leader tracking
     lr = rows[info.leader_id]
     lt = t_all[lr]
-    lwin = (lt >= t0 + transient) & (phase_all[lr] != _LANDED)
+    lwin = (lt >= t0 + transient) & np.isin(phase_all[lr], _CONTROLLED)
     lerr = np.column_stack([col(f"slot_err_{ax}_m", lr) for ax in AXES])[lwin]
     lerr = lerr[np.all(np.isfinite(lerr), axis=1)]
     if lerr.size:

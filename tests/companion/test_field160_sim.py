@@ -1,6 +1,7 @@
 """Tier 3 (in-process): the paper's field160 mission meets issue 8's numbers, computed from the log,
-with either inner loop (px4, the default; the paper's aiftsmc) and with the vehicles booting
-facing North (as PX4 SIH) instead of the mission's East.
+with either inner loop (px4, the default; the paper's aiftsmc), with the vehicles booting
+facing North (as PX4 SIH) instead of the mission's East, and with PX4-EKF-like estimate
+errors (`autopilot.estimator: ekf`, seed 0: the controller sees the estimate, as on PX4).
 
 The metrics come from `companion.report` reading the per-tick log; the runner does not judge
 itself.
@@ -24,18 +25,19 @@ ROOT = Path(__file__).resolve().parents[2]
 FIELD160 = ROOT / "missions" / "field160.yaml"
 
 
-def _variant(inner_loop: str, boot_yaw_deg: float | None):
+def _variant(inner_loop: str, boot_yaw_deg: float | None, estimator: str = "ideal"):
     mission = load_mission(FIELD160)
     mission = dataclasses.replace(mission, autopilot=dataclasses.replace(
-        mission.autopilot, inner_loop=inner_loop))
+        mission.autopilot, inner_loop=inner_loop, estimator=estimator))
     if boot_yaw_deg is not None:
         mission = dataclasses.replace(mission, vehicles=tuple(
             dataclasses.replace(v, start_yaw_deg=boot_yaw_deg) for v in mission.vehicles))
     return mission
 
 
-@pytest.fixture(scope="module", params=[("px4", None), ("aiftsmc", None), ("px4", 90.0)],
-                ids=["px4", "aiftsmc", "px4-north-boot"])
+@pytest.fixture(scope="module", params=[("px4", None), ("aiftsmc", None), ("px4", 90.0),
+                                        ("px4", 90.0, "ekf")],
+                ids=["px4", "aiftsmc", "px4-north-boot", "px4-north-boot-ekf-estimate"])
 def field160(request):
     mission = _variant(*request.param)
     run = run_sim(mission)
@@ -70,7 +72,10 @@ def test_that_field160_meets_every_requirement_of_the_issue(field160):
 
 @pytest.mark.timeout(240)
 def test_that_the_log_has_no_nan_and_the_formation_really_flew_the_field(field160):
-    _, run, info, arrays, _ = field160
+    mission, run, info, arrays, _ = field160
+    # the estimate the log holds is off the truth by 0.37 m (std, vertical) with ekf
+    ekf = mission.autopilot.estimator_kind() == "ekf"
+    z_tol, ground_tol = (0.3, 0.4) if ekf else (0.15, 0.05)
     for name, col in arrays.items():
         if col.dtype.kind == "f" and not name.startswith("form_err"):
             assert np.all(np.isfinite(col)), name
@@ -78,8 +83,9 @@ def test_that_the_log_has_no_nan_and_the_formation_really_flew_the_field(field16
         rows = arrays["vehicle"] == vid
         x, y = arrays["pos_enu_x_m"][rows], arrays["pos_enu_y_m"][rows]
         assert x.max() - x.min() > 15.0 and y.max() - y.min() > 6.0
-        assert arrays["pos_enu_z_m"][rows].max() == pytest.approx(2.0, abs=0.15)
-        assert arrays["pos_enu_z_m"][rows][-1] < 0.05        # back on the ground
+        assert arrays["pos_enu_z_m"][rows].max() == pytest.approx(2.0, abs=z_tol)
+        assert arrays["pos_enu_z_m"][rows][-1] < ground_tol  # back on the ground (estimate)
+    assert run.all_landed                                     # the plant's truth
 
 
 @pytest.mark.timeout(300)

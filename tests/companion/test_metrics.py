@@ -149,3 +149,22 @@ def test_that_a_log_without_phases_fails_the_nan_check():
     from companion.report.metrics import nan_check
 
     assert "a:phase" in nan_check(arr, ("a",))
+
+
+def test_that_rows_after_the_handover_to_px4_land_are_not_judged_as_control():
+    """A drifting on-ground estimate after the companion handed over to PX4's Land mode
+    (phase px4_land) is not a formation or tracking error; the same rows as `landing` are."""
+    base = _synthetic()
+    rms = {}
+    for label in ("landing", "px4_land"):
+        a = {k: np.array(v, copy=True) for k, v in base.items()}
+        late = (a["t_s"] >= 32.0) & (a["phase"] != "landed")
+        a["phase"] = a["phase"].astype(object)
+        a["phase"][late] = label
+        a["form_err_y_m"][late & (a["vehicle"] == "uav2")] = 3.0
+        a["slot_err_x_m"][late & (a["vehicle"] == "uav1")] = 3.0
+        m = compute_metrics(a, _info())
+        rms[label] = (m.formation["uav2"]["y"].rms_m, m.leader_tracking_rms_m)
+        assert m.mission_completed
+    assert rms["px4_land"][0] == 0.0 and rms["px4_land"][1] == pytest.approx(0.05)
+    assert rms["landing"][0] > 0.5 and rms["landing"][1] > 0.5
