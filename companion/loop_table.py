@@ -5,8 +5,10 @@ Prints markdown tables made from runs (nothing typed in):
 * ``changes``: in-process runs (`companion sim`) of the mission with each issue-8 guidance change
   taken back, per inner loop, vehicles booting East (the mission) or North (PX4 SIH), so each
   row shows what one change buys;
+* ``estimate``: the px4 loop with PX4-EKF-like estimate errors (``--estimator ekf``), with
+  each estimate-robustness change (velocity blend, adaptation dead zone) taken back;
 * ``flights`` (``--fly``): the mission as is through MAVLink, ``companion fly --sitl
-  --lockstep`` (vehicles booting North) per inner loop, next to ``companion sim``.
+  --lockstep`` (vehicles booting North) per inner loop and estimate, next to ``companion sim``.
 
 docs/paper-notes.md and the README quote its output.
 """
@@ -46,6 +48,22 @@ def _variants(m):
     ]
 
 
+def _estimate_variants(m):
+    ekf = dataclasses.replace(m, autopilot=dataclasses.replace(
+        m.autopilot, inner_loop="px4", estimator="ekf"))
+    c = ekf.control
+    no_blend = dataclasses.replace(c, velocity_blend_omega_rad_s=0.0)
+    no_dz = dataclasses.replace(c, position=dataclasses.replace(c.position,
+                                                                adapt_dead_zone_m_s=0.0))
+    neither = dataclasses.replace(no_blend, position=no_dz.position)
+    return [
+        ("ekf estimate, this build", ekf),
+        ("ekf estimate, no velocity blend", dataclasses.replace(ekf, control=no_blend)),
+        ("ekf estimate, no adaptation dead zone", dataclasses.replace(ekf, control=no_dz)),
+        ("ekf estimate, neither (before)", dataclasses.replace(ekf, control=neither)),
+    ]
+
+
 def _row(metrics, checks) -> dict:
     form = max((s.rms_m for vid in metrics.follower_ids
                 for s in metrics.formation[vid].values()), default=math.nan)
@@ -70,10 +88,11 @@ def _sim(m) -> dict:
     return _row(metrics, check_requirements(metrics))
 
 
-def _fly(path: Path, loop: str) -> dict:
+def _fly(path: Path, loop: str, estimator: str = "ideal") -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "-m", "companion.cli", "fly", str(path), "--sitl", "--lockstep",
-               "--inner-loop", loop, "--quiet", "--no-plots", "--out", tmp]
+               "--inner-loop", loop, "--estimator", estimator, "--quiet", "--no-plots",
+               "--out", tmp]
         subprocess.run(cmd, capture_output=True, text=True, timeout=600)
         s = json.loads((Path(tmp) / "summary.json").read_text())
     m = s["metrics"]
@@ -115,6 +134,10 @@ def main(argv: list[str] | None = None) -> int:
                                                                     inner_loop=loop))
         for name, v in _variants(m):
             print(_line(loop, name, _sim(v)), flush=True)
+    print(f"\nestimate ({args.mission}, companion sim in-process, px4 loop, boot East):\n")
+    print(_HEAD)
+    for name, v in _estimate_variants(base):
+        print(_line("px4", name, _sim(v)), flush=True)
     if args.fly:
         print(f"\nflights ({args.mission} unchanged):\n")
         print(_HEAD)
@@ -124,6 +147,11 @@ def main(argv: list[str] | None = None) -> int:
             print(_line(loop, "`companion sim`", _sim(m)), flush=True)
             print(_line(loop, "`companion fly --sitl --lockstep` (boot North)",
                         _fly(args.mission, loop)), flush=True)
+        ekf = dataclasses.replace(base, autopilot=dataclasses.replace(
+            base.autopilot, inner_loop="px4", estimator="ekf"))
+        print(_line("px4", "`companion sim --estimator ekf`", _sim(ekf)), flush=True)
+        print(_line("px4", "`companion fly --sitl --lockstep --estimator ekf` (boot North)",
+                    _fly(args.mission, "px4", "ekf")), flush=True)
     return 0
 
 

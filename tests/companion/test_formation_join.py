@@ -133,7 +133,8 @@ def _flown(m):
 @pytest.mark.timeout(240)
 def test_that_the_join_after_the_climb_is_what_keeps_take_off_clear_on_the_px4_loop(mission):
     """Without the join (followers converge from the ground), take-off is where the vehicles
-    come closest and the tilt command rides its clamp for seconds; with it, neither."""
+    come closest and the tilt command rides its clamp longer (2.3 s against 1.4 s since the
+    adaptation dead zone; 3.5 s against 1.4 s before it); with the join, neither."""
     north = tuple(dataclasses.replace(v, start_yaw_deg=90.0) for v in mission.vehicles)
     base = dataclasses.replace(mission, vehicles=north)
     assert base.autopilot.inner_loop == "px4"
@@ -143,5 +144,5 @@ def test_that_the_join_after_the_climb_is_what_keeps_take_off_clear_on_the_px4_l
     assert no_join.min_separation_t_s < 5.0              # closest during take-off
     assert with_join.min_separation_m > no_join.min_separation_m + 0.1
     assert with_join.min_separation_t_s > 10.0
-    assert (max(with_join.tilt_clamp_time_s.values()) + 2.0
+    assert (max(with_join.tilt_clamp_time_s.values()) + 0.5
             < max(no_join.tilt_clamp_time_s.values()))
