@@ -479,6 +479,7 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
     if sitl:
         summary["sitl_mode"] = "thread" if in_thread else "process"
         summary["boot_heading"] = boot_heading
+        summary["plant_estimator"] = mission.autopilot.estimator_kind()
         summary["lockstep"] = lockstep
         line = (f"sim_bridge: {vehicle_time:.1f} s of vehicle time in {wall:.1f} s wall "
                 f"({vehicle_time / max(wall, 1e-9):.2f}x)")

@@ -190,12 +190,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"vehicle {i}: sysid {cfg.sysid_base + i}, binds {ports['offboard_local']}, "
               f"sends to {cfg.remote_host}:{ports['offboard_remote']} "
               f"(client: udpin:0.0.0.0:{ports['offboard_remote']})", flush=True)
+    print(f"inner loop {cfg.inner_loop}, estimate {cfg.estimator_kind()}", flush=True)
     print(f"speed {cfg.speed:g}x{', lockstep' if cfg.lockstep else ''}"
           f"{' (strict)' if cfg.lockstep and cfg.lockstep_strict else ''}; Ctrl-C to stop",
           flush=True)
     if args.ready_file:
         _write_json_atomic(args.ready_file, {"pid": os.getpid(), "ports": bridge.ports(),
-                                             "sysid_base": cfg.sysid_base})
+                                             "sysid_base": cfg.sysid_base,
+                                             "inner_loop": cfg.inner_loop,
+                                             "estimator": cfg.estimator_kind()})
     t0 = time.perf_counter()
     try:
         bridge.run(duration_s=args.duration, stop_event=stop)

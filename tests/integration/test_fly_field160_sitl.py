@@ -119,6 +119,18 @@ def test_that_field160_flies_through_mavlink_in_lockstep_and_agrees_with_the_in_
 
 
 @pytest.mark.timeout(240)
+def test_that_field160_flies_through_mavlink_with_px4_ekf_like_estimate_errors(tmp_path):
+    """The plant reports (and PX4's attitude loop controls on) an estimate with the drift and
+    noise measured on PX4 SIH (`--estimator ekf`); the companion only ever sees that, as on
+    real PX4, and the same file passes every check (deterministic: lockstep, seeded errors)."""
+    summary = _fly(tmp_path / "fly", "--lockstep", "--estimator", "ekf")
+    assert summary["inner_loop"] == "px4" and summary["lockstep"] is True
+    assert summary["plant_estimator"] == "ekf"
+    assert "inner loop px4, estimate ekf" in (tmp_path / "fly" / "sim_bridge.log").read_text()
+    _boot_heading_held(tmp_path / "fly")
+
+
+@pytest.mark.timeout(240)
 def test_that_the_same_file_flies_the_papers_aiftsmc_loop_in_lockstep(tmp_path,
                                                                        in_process_aiftsmc):
     summary = _fly(tmp_path / "fly", "--lockstep", "--inner-loop", "aiftsmc")
