@@ -2,7 +2,10 @@
 
 Three SIH instances set up as the paper's F450 (F450_SIH_PARAMS by PARAM_SET before arming),
 homes at field160's start positions, each booting facing North; then the plain CLI on the
-mission's own URLs (udpin 14540..14542).  One flight per module, judged by two tests:
+mission's own URLs (udpin 14540..14542).  The same with SIH's default airframe (no PARAM_SET)
+and ``missions/examples/field160_sih_default.yaml`` (field160 with a matching
+``vehicle_model``, and the paper's wind accelerations).  One flight per airframe, judged by
+two tests:
 
 * ``test_field160_on_px4_ends_safely_and_records_its_metrics`` -- the safety baseline: the
   process exits by itself with a documented status, writes summary.json, and afterwards no
@@ -11,11 +14,9 @@ mission's own URLs (udpin 14540..14542).  One flight per module, judged by two t
   user-intended mode -- with system_status UNINIT).  The metrics and console are kept in
   ``runs/px4-sitl/field160/`` (``--px4-results``).
 * ``test_field160_on_px4_passes_every_check`` -- strict: COMPLETED and every requirement check
-  of summary.json passes.  This FAILS until the formation controller copes with PX4's inner
-  loop (reference run at f27ef4f: safety landing at 1.8 s, uav3 0.34 m from uav1; at 7fbfab1,
-  after the formation-px4 merge: safety landing at 35-55 s, min separation 0.31-0.56 m
-  uav1-uav3, coverage 35-70 %; docs/px4-sitl.md section 4).  Run it alone with
-  ``-k test_field160_on_px4_passes_every_check``.
+  of summary.json passes (failed at f27ef4f: safety landing at 1.8 s; at 7fbfab1: safety
+  landings at 20-55 s; passes since the estimate-robustness changes, docs/paper-notes.md).
+  ``-k f450`` or ``-k sih_default`` picks one airframe.
 """
 
 from __future__ import annotations
@@ -35,6 +36,10 @@ from px4sitl import (MAV_STATE_ACTIVE, MAV_STATE_STANDBY, F450_SIH_PARAMS, Px4Fl
 
 ROOT = Path(__file__).resolve().parents[1]
 FIELD160 = ROOT / "missions" / "field160.yaml"
+SIH_DEFAULT = ROOT / "missions" / "examples" / "field160_sih_default.yaml"
+# (results name, mission, SIH parameters PARAM_SET before arming: None = SIH's defaults)
+AIRFRAMES = {"f450": ("field160", FIELD160, F450_SIH_PARAMS),
+             "sih_default": ("field160_sih_default", SIH_DEFAULT, None)}
 # 1: the flight completed but a requirement check failed (companion.fly.fly_mission)
 DOCUMENTED_EXITS = {0: "COMPLETED", 1: "COMPLETED", 10: "INTERRUPTED", 11: "PREFLIGHT_FAILED", 12: "REJECTED",
                     13: "LINK_LOST", 14: "PX4_FAILSAFE", 15: "SAFETY_LANDED",
@@ -50,12 +55,13 @@ def _git(*args: str) -> str:
         return ""
 
 
-@pytest.fixture(scope="module")
-def field160_on_px4(px4_build, px4_results):
+@pytest.fixture(scope="module", params=list(AIRFRAMES))
+def field160_on_px4(request, px4_build, px4_results):
     """Fly field160 once against 3 fresh PX4 SIH instances; everything the tests judge."""
     from companion.mission import load_mission
 
-    mission = load_mission(FIELD160)
+    name, mission_path, sih_params = AIRFRAMES[request.param]
+    mission = load_mission(mission_path)
     o = mission.field.geodetic_origin
     homes = []
     for v in mission.vehicles:
@@ -65,7 +71,7 @@ def field160_on_px4(px4_build, px4_results):
     sysids = [v.mavlink.system_id for v in mission.vehicles]
     assert sysids == list(range(1, len(sysids) + 1)), \
         f"PX4 instance i has MAV_SYS_ID i+1; field160 has system ids {sysids}"
-    results = px4_results / "field160"
+    results = px4_results / name
     out = results / "out"
     if out.exists():
         for p in out.iterdir():
@@ -75,8 +81,8 @@ def field160_on_px4(px4_build, px4_results):
     proc = None
     try:
         fleet.start()
-        fleet.prepare(F450_SIH_PARAMS)
-        cmd = [sys.executable, "-m", "companion.cli", "fly", str(FIELD160), "--out", str(out),
+        fleet.prepare(sih_params)
+        cmd = [sys.executable, "-m", "companion.cli", "fly", str(mission_path), "--out", str(out),
                "--quiet", "--no-plots"]
         t0 = time.monotonic()
         proc = subprocess.Popen(cmd, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)),
@@ -108,7 +114,7 @@ def field160_on_px4(px4_build, px4_results):
         (results / "run.json").write_text(json.dumps(dict(
             returncode=proc.returncode, wall_s=wall_s, commit=run["commit"],
             worktree_dirty=run["dirty"], px4_build=str(px4_build),
-            px4_ready_after_s=run["ready_s"], sih_params=F450_SIH_PARAMS,
+            px4_ready_after_s=run["ready_s"], sih_params=sih_params or "SIH defaults",
             homes_lat_lon_alt=homes,
             after_exit=[None if hb is None else dict(
                 base_mode=hb.base_mode, custom_mode=hb.custom_mode,
@@ -172,7 +178,7 @@ def test_field160_on_px4_ends_safely_and_records_its_metrics(field160_on_px4, re
 
 @pytest.mark.timeout(600)
 def test_field160_on_px4_passes_every_check(field160_on_px4):
-    """Strict: expected to FAIL until the formation controller flies PX4's inner loop."""
+    """Strict: COMPLETED, exit 0 and every requirement check passed."""
     run = field160_on_px4
     summary = run["summary"]
     assert summary is not None, f"no summary.json written; {_context(run)}"
