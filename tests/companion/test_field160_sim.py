@@ -98,3 +98,21 @@ def test_that_250_hz_and_1_khz_control_agree_within_5_percent():
     bad = [(i.name, i.rel_diff) for i in cmp.items if not i.passed]
     assert cmp.passed, bad
     assert not math.isnan(cmp.items[0].rel_diff)
+
+
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize("estimator", ["ideal", "ekf"])
+def test_that_field160_on_sihs_default_airframe_meets_every_requirement(estimator):
+    """missions/examples/field160_sih_default.yaml: field160 with PX4 SIH's default airframe
+    (1.0 kg, 5 N motors, 4x the F450's drag), as flown on unmodified PX4 SIH by tests_px4."""
+    mission = load_mission(ROOT / "missions" / "examples" / "field160_sih_default.yaml")
+    assert mission.vehicle_model.mass_kg == 1.0
+    mission = dataclasses.replace(mission, autopilot=dataclasses.replace(
+        mission.autopilot, estimator=estimator))
+    run = run_sim(mission)
+    info = mission_info_from_mission(mission, takeoff_end_s=run.plan.takeoff_end_s,
+                                     landing_start_s=run.plan.landing_start_s)
+    checks = check_requirements(compute_metrics(run.log.to_arrays(), info))
+    failed = [f"{c.name}={c.value} (limit {c.limit})" for c in checks if not c.passed]
+    assert not failed, failed
+    assert run.all_landed
