@@ -55,6 +55,18 @@ def _nan_to_zero(v: float) -> float:
     return 0.0 if math.isnan(v) else v
 
 
+def _int_param(v: float, lo: int, hi: int) -> int | None:
+    """A command parameter as an integer in [lo, hi] (NaN: 0), or None if it is not one (an
+    infinite or huge float would raise in int(), or overflow the field it is echoed in)."""
+    v = _nan_to_zero(v)
+    if not math.isfinite(v) or not lo <= v <= hi:
+        return None
+    return int(v)
+
+
+_MSG_ID_MAX = 0xFFFF        # MESSAGE_INTERVAL.message_id is a uint16
+
+
 def execute(vehicle, link, command: int, p: list[float], t_s: float) -> CommandReply:
     """Run one command on ``vehicle``; ``link`` is the receiving link (its stream schedule)."""
     c = vehicle.commander
@@ -79,14 +91,16 @@ def execute(vehicle, link, command: int, p: list[float], t_s: float) -> CommandR
             return CommandReply(MavResult.ACCEPTED)
         return CommandReply(c.terminate(t_s))
     if command == CMD_SET_MESSAGE_INTERVAL:
-        msg_id = int(_nan_to_zero(p[0]))
-        if msg_id == HEARTBEAT_ID or not link.schedule.known(msg_id) or \
+        msg_id = _int_param(p[0], 0, _MSG_ID_MAX)
+        if msg_id is None or msg_id == HEARTBEAT_ID or not link.schedule.known(msg_id) or \
                 any(_nan_to_zero(p[k]) != 0 for k in (2, 3, 6)) or not math.isfinite(p[1]):
             return CommandReply(MavResult.FAILED)
         link.schedule.set_interval(msg_id, p[1], t_s)
         return CommandReply(MavResult.ACCEPTED)
     if command == CMD_GET_MESSAGE_INTERVAL:
-        msg_id = int(_nan_to_zero(p[0]))
+        msg_id = _int_param(p[0], 0, _MSG_ID_MAX)
+        if msg_id is None:
+            return CommandReply(MavResult.FAILED)
         reply = mavlink.MAVLink_message_interval_message(
             message_id=msg_id, interval_us=link.schedule.interval_us(msg_id))
         return CommandReply(MavResult.ACCEPTED, [reply])
@@ -96,14 +110,18 @@ def execute(vehicle, link, command: int, p: list[float], t_s: float) -> CommandR
         elif command == CMD_GET_HOME_POSITION:
             msg_id = mavlink.MAVLINK_MSG_ID_HOME_POSITION
         else:
-            msg_id = int(_nan_to_zero(p[0]))
+            msg_id = _int_param(p[0], 0, _MSG_ID_MAX)
+            if msg_id is None:
+                return CommandReply(MavResult.DENIED)
         return request_message(vehicle, link, msg_id, p, t_s)
     return CommandReply(MavResult.UNSUPPORTED)
 
 
 def request_message(vehicle, link, msg_id: int, p: list[float], t_s: float) -> CommandReply:
     if msg_id == mavlink.MAVLINK_MSG_ID_MESSAGE_INTERVAL:
-        inner = int(_nan_to_zero(p[1]))
+        inner = _int_param(p[1], 0, _MSG_ID_MAX)
+        if inner is None:
+            return CommandReply(MavResult.DENIED)
         return CommandReply(MavResult.ACCEPTED, [mavlink.MAVLink_message_interval_message(
             message_id=inner, interval_us=link.schedule.interval_us(inner))])
     if msg_id == mavlink.MAVLINK_MSG_ID_PARAM_VALUE or not (
@@ -117,13 +135,16 @@ def request_message(vehicle, link, msg_id: int, p: list[float], t_s: float) -> C
 
 def set_mode_from_command(vehicle, p: list[float], t_s: float) -> CommandReply:
     """MAV_CMD_DO_SET_MODE: p1 base_mode, p2 custom main mode, p3 custom sub mode."""
-    base = int(_nan_to_zero(p[0]))
+    base = _int_param(p[0], 0, 0xFF)
+    main, sub = _int_param(p[1], 0, 0xFF), _int_param(p[2], 0, 0xFF)
+    if base is None or main is None or sub is None:
+        return CommandReply(MavResult.TEMPORARILY_REJECTED, ack_count=2)
     if not base & BaseModeFlag.CUSTOM_MODE_ENABLED:
         # Without the custom flag PX4 maps AUTO -> MISSION and manual flags to manual modes;
         # none of that is supported here (no mission, no RC).
         return CommandReply(MavResult.TEMPORARILY_REJECTED, ack_count=2)
     try:
-        nav = nav_state_from_px4_mode(int(_nan_to_zero(p[1])), int(_nan_to_zero(p[2])))
+        nav = nav_state_from_px4_mode(main, sub)
     except ModeLookupError:
         return CommandReply(MavResult.TEMPORARILY_REJECTED, ack_count=2)
     return CommandReply(_change_mode(vehicle, nav, t_s), ack_count=2)

@@ -98,7 +98,8 @@ class StreamSchedule:
         if msg_id not in self.rates_hz:
             return 0
         hz = self.rates_hz[msg_id]
-        return -1 if hz <= 0 else int(round(1e6 / hz))
+        # int32 on the wire: a period asked for as 3e38 us is reported as the longest one
+        return -1 if hz <= 0 else int(min(round(1e6 / hz), 0x7FFFFFFF))
 
     def due(self, t_s: float) -> list[int]:
         """Ids whose next emission is due at ``t_s``; advances their schedule."""

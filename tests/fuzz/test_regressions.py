@@ -74,3 +74,44 @@ def test_that_a_mission_file_with_a_non_utf8_byte_gets_a_mission_error(tmp_path)
     with pytest.raises(MissionError) as err:
         load_mission(bad)
     assert "not UTF-8" in str(err.value) and "bad.yaml: line" in str(err.value)
+
+
+@pytest.mark.parametrize("command, params", [
+    (510, [math.inf]),            # GET_MESSAGE_INTERVAL: int(inf) raised OverflowError
+    (510, [65536.0]),             # ... message_id 65536 did not fit the reply (encode error)
+    (511, [-math.inf, 1e6]),      # SET_MESSAGE_INTERVAL
+    (512, [math.inf]),            # REQUEST_MESSAGE
+    (512, [244.0, -1e30]),        # REQUEST_MESSAGE(MESSAGE_INTERVAL) of a huge inner id
+    (176, [math.inf, 6.0, 0.0]),  # DO_SET_MODE base mode
+    (176, [1.0, 1e30, 0.0]),      # DO_SET_MODE main mode
+])
+def test_sim_bridge_commands_with_infinite_or_huge_integer_params(command, params):
+    # found by test_truncated_oversized_bad_crc_frames (a derandomized run on the signing
+    # branch reached inputs the main branch's run did not): OverflowError out of
+    # commands.execute, or a reply that could not be encoded; now a refusal ACK
+    from test_sim_bridge_rx_fuzz import GCS
+    from test_sim_bridge_rx_fuzz import Harness as BridgeHarness
+    p = (params + [0.0] * 7)[:7]
+    h = BridgeHarness()
+    h.feed(encode(mavlink.MAVLink_command_long_message,
+                  dict(target_system=1, target_component=1, command=command, confirmation=0,
+                       param1=p[0], param2=p[1], param3=p[2], param4=p[3], param5=p[4],
+                       param6=p[5], param7=p[6]), GCS, 191))
+    h.check()
+    results = [k for k in h.v.stats if k.startswith(f"cmd_{command}_result_")]
+    assert results and all(not k.endswith("_result_0") for k in results), h.v.stats
+
+
+def test_sim_bridge_message_interval_of_a_huge_period_fits_int32():
+    # found: SET_MESSAGE_INTERVAL with a 3e38 us period, then GET_MESSAGE_INTERVAL -> the
+    # MESSAGE_INTERVAL reply's interval_us overflowed int32 (encode error)
+    from test_sim_bridge_rx_fuzz import GCS
+    from test_sim_bridge_rx_fuzz import Harness as BridgeHarness
+    h = BridgeHarness()
+    for command, p1, p2 in ((511, 31.0, 3e38), (510, 31.0, 0.0)):
+        h.feed(encode(mavlink.MAVLink_command_long_message,
+                      dict(target_system=1, target_component=1, command=command,
+                           confirmation=0, param1=p1, param2=p2, param3=0.0, param4=0.0,
+                           param5=0.0, param6=0.0, param7=0.0), GCS, 191))
+    h.check()
+    assert h.v.stats["cmd_510_result_0"] == 1
