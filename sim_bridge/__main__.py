@@ -82,6 +82,13 @@ def _parser() -> argparse.ArgumentParser:
                    help="write the bound ports as JSON once every socket is bound")
     p.add_argument("--parent-pid", type=int, default=None, metavar="PID",
                    help="stop when process PID is no longer this process's parent")
+    p.add_argument("--signing-key-file", default=None, metavar="PATH",
+                   help="MAVLink 2 signing: key every vehicle with this 32-byte key (raw, or 64 "
+                        "hex digits; owner-only permissions); then only correctly signed "
+                        "packets are accepted and everything sent is signed")
+    p.add_argument("--signing-accept-setup", action="store_true",
+                   help="let an unkeyed vehicle take its key from the first SETUP_SIGNING it is "
+                        "sent (PX4 accepts that on USB only: use on a trusted link)")
     p.add_argument("--bench", action="store_true",
                    help="measure speed factor and real-time capacity")
     p.add_argument("-v", "--verbose", action="store_true")
@@ -127,6 +134,10 @@ def config_from_args(args) -> BridgeConfig:
                        ("seed", args.seed), ("tick_s", args.tick)):
         if value is not None:
             kw[key] = value
+    if args.signing_key_file:
+        from companion.transport.signing import load_signing_key
+        kw["signing_key"] = load_signing_key(args.signing_key_file)
+    kw["signing_accept_setup"] = bool(args.signing_accept_setup)
     return BridgeConfig(speed=speed, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period,
                         lockstep_timeout_s=args.lockstep_timeout,
                         lockstep_strict=args.lockstep_strict,
@@ -163,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         cfg = config_from_args(args)
-    except ValueError as err:
+    except ValueError as err:          # SigningKeyError is a ValueError too
         print(f"sim_bridge: {err}", file=sys.stderr)
         return 2
     from sim_bridge import kernels
@@ -190,6 +201,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"vehicle {i}: sysid {cfg.sysid_base + i}, binds {ports['offboard_local']}, "
               f"sends to {cfg.remote_host}:{ports['offboard_remote']} "
               f"(client: udpin:0.0.0.0:{ports['offboard_remote']})", flush=True)
+    if cfg.signing_key is not None:
+        print(f"signing: every vehicle keyed ({cfg.signing_key}); unsigned packets rejected",
+              flush=True)
+    elif cfg.signing_accept_setup:
+        print("signing: vehicles take their key from SETUP_SIGNING", flush=True)
     print(f"speed {cfg.speed:g}x{', lockstep' if cfg.lockstep else ''}"
           f"{' (strict)' if cfg.lockstep and cfg.lockstep_strict else ''}; Ctrl-C to stop",
           flush=True)

@@ -88,7 +88,11 @@ class SimBridge:
                                 self.vehicle_params.gravity_m_s2, starts[i], origins[i],
                                 float(yaws[i]),
                                 self.origin, cfg.boot_ready_s, links, cfg.params,
-                                uid=int(rng.integers(1, 2**63 - 1)))
+                                uid=int(rng.integers(1, 2**63 - 1)),
+                                signing_key=cfg.signing_key,
+                                signing_accept_setup=cfg.signing_accept_setup)
+            for link_id, ep in enumerate(eps):      # PX4: link id = MAVLink instance
+                ep.signing, ep.link_id = v.signing, link_id
             if cfg.inner_loop == "px4":
                 v.thrust_full_n = 4.0 * self.vehicle_params.max_thrust_per_motor_n
             self.vehicles.append(v)

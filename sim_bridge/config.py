@@ -60,6 +60,11 @@ class BridgeConfig:
                                        # ekf for the px4 inner loop (sim_bridge.autopilot.estimator)
     params: dict = field(default_factory=dict)   # PX4 parameter overrides for every vehicle
     vehicle_params: Any = None         # QuadrotorParams; None: the F450 defaults
+    # MAVLink 2 signing (sim_bridge.autopilot.signing_gate): a SigningKey keys every vehicle
+    # from the start; ``signing_accept_setup`` lets an unkeyed vehicle take its key from a
+    # SETUP_SIGNING (PX4 takes it only over USB: the bench, never a radio).
+    signing_key: Any = None
+    signing_accept_setup: bool = False
 
     def __post_init__(self) -> None:
         def bad(key: str, problem: str) -> ValueError:

@@ -37,6 +37,10 @@ class UdpEndpoint:
         self.max_datagram_bytes = max_datagram_bytes
         self.stats: Counter = Counter()
         self.partner_latched = False
+        # MAVLink 2 signing of what this link sends: the vehicle's SigningGate (signs while it
+        # is keyed) and this link's id (PX4: the MAVLink instance number).
+        self.signing = None
+        self.link_id = 0
         self._sock: socket.socket | None = None
         self._enc = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self._parser = self._new_parser()
@@ -75,10 +79,18 @@ class UdpEndpoint:
 
     # --- send -------------------------------------------------------------------------------
 
+    def _sign_next(self) -> None:
+        signer = self.signing.outgoing(self.link_id) if self.signing is not None else None
+        if signer is not None:
+            signer.prepare(self._enc)
+        else:
+            self._enc.signing.sign_outgoing = False
+
     def send(self, msg) -> None:
         """Encode (MAVLink 2, own sysid/compid, per-link sequence) and send to the partner."""
         enc = self._enc
         try:
+            self._sign_next()
             buf = msg.pack(enc)
         except Exception:                                   # noqa: BLE001 - count, never raise
             self.stats["tx_encode_error"] += 1
@@ -98,6 +110,7 @@ class UdpEndpoint:
         size = 0
         for msg in msgs:
             try:
+                self._sign_next()
                 buf = msg.pack(enc)
             except Exception:                               # noqa: BLE001 - count, never raise
                 self.stats["tx_encode_error"] += 1

@@ -19,7 +19,16 @@ receive with a timeout raises :class:`LinkTimeoutError`; it never returns ``None
 
 Every frame sent and received is appended to an optional ``.tlog`` (8-byte big-endian Unix
 time in microseconds + the raw MAVLink frame), the format MAVProxy and
-``pymavlink.mavutil.mavlink_connection(path)`` read.
+``pymavlink.mavutil.mavlink_connection(path)`` read -- except SETUP_SIGNING, which carries the
+signing key in clear and is only counted.
+
+MAVLink 2 signing (:mod:`companion.transport.signing`): with a ``signer`` every frame sent is
+signed; with a ``verifier`` every frame received is judged (``msg.signature_verdict``, counted in
+:attr:`MavLink.signature_counts`).  A system that has sent one correctly signed frame is trusted
+to sign everything: its unsigned or badly signed frames (but RADIO_STATUS and the other
+messages the spec lets through unsigned) are dropped from then on and counted in
+:attr:`MavLink.signature_drops`.  Systems that never sign (PX4 without signing) are not
+filtered: their telemetry arrives as before, marked ``unsigned``.
 """
 
 from __future__ import annotations
@@ -37,6 +46,9 @@ from typing import Any, Callable, Protocol
 from companion.errors import CompanionError, LinkTimeoutError
 from companion.transport import mavlink_codec as codec
 from companion.transport.mavlink_codec import MessageSpec
+from companion.transport.signing import UNSIGNED_ALLOWED_MSG_IDS, Verdict
+
+_SETUP_SIGNING = "setup_signing"
 
 #: Source system id of the companion (distinct from vehicles 1..N, QGC 255 and MAVSDK 245).
 DEFAULT_COMPANION_SYSID = 250
@@ -272,19 +284,27 @@ class MavLink:
         MAV_COMP_ID_ONBOARD_COMPUTER).
     tlog_path : optional .tlog to append both directions to.
     heartbeat_period_s : period of the companion's HEARTBEAT on :meth:`service` [s; clock time].
+    signer : optional :class:`~companion.transport.signing.OutgoingSigner` (signs every frame).
+    verifier : optional :class:`~companion.transport.signing.SignatureVerifier` (module
+        docstring: what happens to the frames it refuses).
     """
 
     def __init__(self, url: str, *, source_system: int = DEFAULT_COMPANION_SYSID,
                  source_component: int = DEFAULT_COMPANION_COMPID,
                  tlog_path: str | os.PathLike[str] | None = None,
-                 heartbeat_period_s: float = 1.0, connect_timeout_s: float = 5.0) -> None:
+                 heartbeat_period_s: float = 1.0, connect_timeout_s: float = 5.0,
+                 signer: Any = None, verifier: Any = None) -> None:
         self.url = url
         self.spec = parse_connection(url)       # fail fast on a malformed string, no I/O
         self.source_system = int(source_system)
         self.source_component = int(source_component)
         self.heartbeat_period_s = float(heartbeat_period_s)
         self._connect_timeout_s = connect_timeout_s
-        self._codec = codec.Codec(self.source_system, self.source_component)
+        self._codec = codec.Codec(self.source_system, self.source_component, signer=signer)
+        self.verifier = verifier
+        self.signing_systems: set[int] = set()      # sent at least one correctly signed frame
+        self.signature_counts: collections.Counter[str] = collections.Counter()
+        self.signature_drops: collections.Counter[str] = collections.Counter()
         self._tlog = TlogWriter(tlog_path) if tlog_path is not None else None
         self._transport: _Transport | None = None
         self._pending: collections.deque[Any] = collections.deque()
@@ -348,7 +368,7 @@ class MavLink:
         transport = self._require()
         frame = self._codec.encode(spec)
         transport.write(frame)
-        if self._tlog is not None:
+        if self._tlog is not None and spec[0] != _SETUP_SIGNING:
             self._tlog.write(frame)
         self.sent_count[spec[0]] += 1
         if self.on_send is not None:
@@ -370,12 +390,27 @@ class MavLink:
             t = time.time()
             for msg in self._codec.parse(chunk):
                 msg._timestamp = t
+                if self.verifier is not None and not self._signature_admits(msg):
+                    continue
                 src = msg.get_srcSystem()
                 self.seen_systems.setdefault(src, set()).add(msg.get_srcComponent())
                 self.received_count[msg.get_type()] += 1
                 if self._tlog is not None:
                     self._tlog.write(bytes(msg.get_msgbuf()), t)
                 self._pending.append(msg)
+
+    def _signature_admits(self, msg: Any) -> bool:
+        verdict = self.verifier.check(msg.get_msgbuf())
+        msg.signature_verdict = verdict
+        self.signature_counts[verdict.value] += 1
+        src = msg.get_srcSystem()
+        if verdict is Verdict.OK:
+            self.signing_systems.add(src)
+            return True
+        if src in self.signing_systems and msg.get_msgId() not in UNSIGNED_ALLOWED_MSG_IDS:
+            self.signature_drops[verdict.value] += 1
+            return False
+        return True
 
     def poll(self) -> list[Any]:
         """All messages that have arrived, without blocking (possibly empty)."""

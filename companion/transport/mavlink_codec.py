@@ -485,30 +485,38 @@ class Codec:
     """Encodes :data:`MessageSpec` s to MAVLink 2 bytes and parses bytes into messages.
 
     One instance per connection (pymavlink keeps the sequence number and the parser state).
-    No I/O: bytes in, bytes out.
+    No I/O: bytes in, bytes out.  With a ``signer``
+    (:class:`companion.transport.signing.OutgoingSigner`) every frame is MAVLink 2 signed.
+    Parsing never checks signatures (the link judges them with its own verifier).
     """
 
-    def __init__(self, source_system: int, source_component: int) -> None:
+    def __init__(self, source_system: int, source_component: int, signer: Any = None) -> None:
         self._mav = _mavlink2.MAVLink(None, srcSystem=int(source_system),
                                       srcComponent=int(source_component))
         self._mav.robust_parsing = True
+        self._parser = _mavlink2.MAVLink(None)     # never keyed: signed frames parse as such
+        self._parser.robust_parsing = True
         self.source_system = int(source_system)
         self.source_component = int(source_component)
+        self.signer = signer
 
     def encode(self, spec: MessageSpec) -> bytes:
-        """Pack a spec into one MAVLink 2 frame."""
+        """Pack a spec into one MAVLink 2 frame (signed if the codec has a signer)."""
         name, fields = spec
         try:
             encoder = getattr(self._mav, f"{name}_encode")
         except AttributeError:
             raise ValueError(f"unknown MAVLink message {name!r}") from None
-        return bytes(encoder(**fields).pack(self._mav))
+        msg = encoder(**fields)
+        if self.signer is not None:
+            self.signer.prepare(self._mav)
+        return bytes(msg.pack(self._mav))
 
     def parse(self, data: bytes) -> list[Any]:
         """Parse bytes (any framing boundary) into messages; corrupt frames are dropped."""
         out = []
         try:
-            msgs = self._mav.parse_buffer(data) or []
+            msgs = self._parser.parse_buffer(data) or []
         except _mavlink2.MAVError:
             msgs = []
         for m in msgs:

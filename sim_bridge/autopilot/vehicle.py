@@ -18,6 +18,7 @@ from sim_bridge.autopilot.commander import Commander
 from sim_bridge.autopilot.params import (HASH_CHECK_NAME, ParamStore, ParamType, decode_bytewise,
                                          hash_check_fields, param_value_fields)
 from sim_bridge.autopilot.setpoints import SetpointRejected, decode_set_attitude_target, target_ok
+from sim_bridge.autopilot.signing_gate import SigningGate
 from sim_bridge.autopilot.telemetry import (GeodeticOrigin, MessageFactory, Snapshot,
                                             StreamSchedule, statustext_chunks)
 from sim_bridge.autopilot.types import VehicleKinematics
@@ -43,7 +44,8 @@ class EmulatedVehicle:
     def __init__(self, index: int, sysid: int, mass_kg: float, gravity_m_s2: float,
                  start_pos_enu_m, local_origin_enu_m, start_yaw_rad: float, origin: GeodeticOrigin,
                  boot_ready_s: float, links: list[VehicleLink],
-                 param_overrides: dict | None = None, uid: int = 0) -> None:
+                 param_overrides: dict | None = None, uid: int = 0,
+                 signing_key=None, signing_accept_setup: bool = False) -> None:
         self.index = index
         self.sysid = sysid
         self.compid = COMPID_AUTOPILOT
@@ -62,6 +64,8 @@ class EmulatedVehicle:
         self.thrust_full_n: float | None = None
         self.stats: Counter = Counter()
         self._text_id = 0
+        self.signing = SigningGate(sysid, self.stats, self.text, key=signing_key,
+                                   accept_setup=signing_accept_setup)
         self.t_s = 0.0
         self.kin = VehicleKinematics(0.0, start_enu.copy(), np.zeros(3),
                                      np.array([0.0, 0.0, start_yaw_rad]), np.zeros(3))
@@ -124,6 +128,8 @@ class EmulatedVehicle:
 
     def handle(self, msg, link: VehicleLink) -> None:
         """Dispatch one decoded message that arrived on ``link``."""
+        if not self.signing.admit(msg):
+            return
         t_s = self.t_s
         mid = msg.get_msgId()
         if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid:

@@ -120,7 +120,6 @@ class Client:
         self.sysid = sysid
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
                                                source_component=190, robust_parsing=True)
-        self.mav = self.conn.mav
         # Tests sometimes stop reading for a while; a small kernel buffer would then drop the
         # very ACK they wait for next.
         self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
@@ -131,6 +130,13 @@ class Client:
         self.window: list = []
         self._last_boot_ms = 0
         self.ack_sim_time_s = 0.0     # vehicle time (last time_boot_ms seen) at the last first-ACK
+
+    @property
+    def mav(self):
+        """The connection's encoder.  Not cached: pymavlink replaces it when it switches to
+        MAVLink 2 on the first MAVLink 2 byte it receives (the first client of a process starts
+        on MAVLink 1), and a cached one would keep sending MAVLink 1, never signed."""
+        return self.conn.mav
 
     def close(self) -> None:
         self.stop_stream()
