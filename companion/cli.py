@@ -70,6 +70,18 @@ def _add_fly(sub: argparse._SubParsersAction) -> None:
                    help="with --sitl: heading the vehicles boot with (are put down with): "
                         "north (default, as PX4 SIH), mission (vehicles[].start_yaw_deg) or a "
                         "compass heading in degrees (0 = North, 90 = East)")
+    p.add_argument("--signing-key-file", type=Path, default=None, metavar="PATH",
+                   help="MAVLink 2 signing key (32 raw bytes or 64 hex digits, owner-only "
+                        "permissions); overrides transport.signing_key_file: every message sent "
+                        "is signed; with --sitl the plant is keyed with it too")
+    p.add_argument("--provision-signing", action="store_true",
+                   help="send each vehicle SETUP_SIGNING with the key before anything else and "
+                        "fly only once it signs with it (a trusted link only: the key crosses "
+                        "it in clear; PX4 takes it over USB only)")
+    p.add_argument("--link-faults", default=None, metavar="SPEC",
+                   help="with --sitl (paced): put sim_bridge.faultproxy between the companion "
+                        "and the plant, e.g. 'loss=5,jitter=20', 'down.loss=30', "
+                        "'outage=30+2', 'reboot=40@1' (python -m sim_bridge.faultproxy --help)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--quiet", action="store_true")
 

@@ -111,7 +111,10 @@ class BridgeProcess:
                  remote_base: int, log_path: str | Path, *, lockstep: dict | None = None,
                  record_setpoint_arrivals: bool = False, start_timeout_s: float = 300.0,
                  python: str = sys.executable, inner_loop: str | None = None,
-                 boot_heading: str = "north", estimator: str | None = None) -> None:
+                 boot_heading: str = "north", estimator: str | None = None,
+                 signing_key_file: str | Path | None = None,
+                 signing_accept_setup: bool = False,
+                 extra_args: tuple[str, ...] = ()) -> None:
         self.mission_path = Path(mission_path)
         self.log_path = Path(log_path)
         self._tmp = tempfile.mkdtemp(prefix="sim_bridge-")
@@ -138,6 +141,11 @@ class BridgeProcess:
                 cmd.append("--lockstep-strict")
         if record_setpoint_arrivals:
             cmd.append("--record-setpoint-arrivals")
+        if signing_key_file is not None:
+            cmd += ["--signing-key-file", str(signing_key_file)]    # the path, never the key
+        if signing_accept_setup:
+            cmd.append("--signing-accept-setup")
+        cmd += list(extra_args)
         self.command = cmd
 
     def start(self) -> BridgeProcess:
@@ -327,6 +335,11 @@ def fly_mission(mission: Mission, args, out: Path) -> int:
         print(line)
     if run.get("bridge_line"):
         print(run["bridge_line"])
+    if run.get("signing_line"):
+        print(run["signing_line"])
+    lf = run["summary"].get("link_faults")
+    if lf:
+        print(link_faults_line(lf))
     status = result.exit_code
     if len(recorder.log) == 0:
         print("no control tick was flown: no log, metrics or plots written")
@@ -362,6 +375,8 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
     in_thread = bool(getattr(args, "sitl_thread", False))
     lockstep = bool(getattr(args, "lockstep", False))
     boot_heading = str(getattr(args, "boot_heading", None) or "north")
+    key_path, signing_key, provision = signing_from_args(mission, args)
+    faults = link_faults_from_args(args, sitl, lockstep, len(mission.vehicles))
     speed = getattr(args, "speed", None)
     if speed is None or speed <= 0:
         speed = math.inf if (lockstep or (speed is not None and speed <= 0)) else 1.0
@@ -384,14 +399,30 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
             config, lifecycle=dataclasses.replace(
                 config.lifecycle, stream_always=True,
                 stream_rates_hz=lockstep_stream_rates(config.lifecycle.stream_rates_hz)))
+    if signing_key is not None:
+        config = dataclasses.replace(config, lifecycle=dataclasses.replace(
+            config.lifecycle, signing_key=signing_key, provision_signing=provision))
     connect = args.connect
     bridge_proc: BridgeProcess | None = None
     bridge_thread = None
+    proxy = None
     with ExitStack() as stack:
         if sitl:
             local, remote = _free_port_blocks(len(ids))
             connect = [f"udpin:127.0.0.1:{remote + i}" for i in range(len(ids))]
-        endpoints = endpoints_from_mission(mission, connect, tlog_dir=out)
+            plant_remote = remote
+            if faults is not None:
+                # the plant sends to the proxy, the proxy to our ports (sim_bridge.faultproxy)
+                from sim_bridge.config import free_udp_port_block
+                from sim_bridge.faultproxy import FaultProxy
+
+                plant_remote = free_udp_port_block(len(ids), start=remote + len(ids) + 10)
+                proxy = FaultProxy(len(ids), plant_remote, remote, faults,
+                                   reboot_hook=lambda i, s: reboot(i, s))
+                proxy.open()
+                stack.callback(proxy.stop)
+        endpoints = endpoints_from_mission(mission, connect, tlog_dir=out,
+                                           signing_key=signing_key)
         if sitl:
             # Bind our ports before the plant starts: none of its telemetry is lost, and a
             # lockstep plant's first period (sent once) reaches us.
@@ -403,9 +434,12 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                 from sim_bridge.bridge import SimBridge
 
                 bcfg = sitl_bridge_config(
-                    mission, speed, local, remote, boot_heading=boot_heading,
-                    record_setpoint_arrivals=record_setpoint_arrivals, **(lock_fields or {}))
+                    mission, speed, local, plant_remote, boot_heading=boot_heading,
+                    record_setpoint_arrivals=record_setpoint_arrivals,
+                    signing_key=None if provision else signing_key,
+                    signing_accept_setup=provision, **(lock_fields or {}))
                 bridge_thread = stack.enter_context(SimBridge(bcfg))
+                reboot = bridge_thread.reboot_vehicle
             else:
                 mission_path = getattr(args, "mission", None)
                 if mission_path is None:
@@ -416,14 +450,24 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                     print(f"sim_bridge: compiling plant kernels, first run only, "
                           f"~{plant_kernels.FIRST_COMPILE_ESTIMATE_S} s or more (the plant starts "
                           f"after)", file=sys.stderr, flush=True)
-                bridge_proc = BridgeProcess(mission_path, speed, local, remote,
+                bridge_proc = BridgeProcess(mission_path, speed, local, plant_remote,
                                             Path(out) / "sim_bridge.log", lockstep=lock_fields,
                                             record_setpoint_arrivals=record_setpoint_arrivals,
                                             inner_loop=mission.autopilot.inner_loop,
                                             boot_heading=boot_heading,
-                                            estimator=mission.autopilot.estimator_kind())
+                                            estimator=mission.autopilot.estimator_kind(),
+                                            signing_key_file=None if provision else key_path,
+                                            signing_accept_setup=provision,
+                                            extra_args=("--control-port", "0") if faults else ())
                 stack.callback(bridge_proc.stop)
                 bridge_proc.start()
+                if faults is not None:
+                    from sim_bridge.faultproxy import control_port_reboot_hook
+
+                    reboot = control_port_reboot_hook(int(bridge_proc.ready["control_port"]))
+            if proxy is not None:
+                proxy.start()
+                print(f"link faults: {faults.text}", file=sys.stderr)
             print(f"sim_bridge ({mode}): {len(ids)} vehicles, speed "
                   f"{'unpaced' if not math.isfinite(speed) else f'{speed:g}x'}"
                   f"{', lockstep' if lockstep else ''}, offboard ports "
@@ -465,12 +509,19 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                         "stats": bridge_thread.stats()}
         if bridge_thread.setpoint_arrivals is not None:
             bridge_stats["setpoint_arrivals_s"] = bridge_thread.setpoint_arrivals
+    signing = signing_summary(signing_key, provision, endpoints, bridge_stats)
+    if proxy is not None:
+        summary_faults = {"spec": faults.text, "proxy": proxy.stats(),
+                          "proxy_error": repr(proxy.error) if proxy.error else None}
+    else:
+        summary_faults = None
     summary = {"command": "fly", "sitl": sitl, "inner_loop": mission.autopilot.inner_loop,
                "flight_status": result.status.name,
                "flight_message": result.message, "mission_time_s": result.mission_time_s,
                "wall_time_s": wall, "vehicle_time_s": vehicle_time,
                "speed_factor": vehicle_time / wall if wall > 0 else None,
-               "mission_holds": holds_summary(result.holds)}
+               "mission_holds": holds_summary(result.holds), "signing": signing,
+               "link_faults": summary_faults}
     if isinstance(clock, VehicleClock):
         summary["vehicle_clock"] = {"rate": clock.rate, "max_rate": clock.max_rate,
                                     "bursts": clock.bursts, "stalls": clock.stalls,
@@ -493,4 +544,100 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
             line += f", companion stalls {clock.stalls}"
     return {"result": result, "recorder": recorder, "plan": plan, "summary": summary,
             "bridge_stats": bridge_stats, "bridge_line": line, "vehicle_time_s": vehicle_time,
-            "wall_time_s": wall}
+            "wall_time_s": wall, "signing_line": signing_line(signing)}
+
+
+def link_faults_line(lf: dict) -> str:
+    """One console line: what the fault proxy did, per direction, summed over vehicles."""
+    tot: dict[str, dict[str, int]] = {"up": {}, "down": {}}
+    for key, st in lf["proxy"].items():
+        if "." not in key:
+            continue
+        d = tot[key.rsplit(".", 1)[1]]
+        for k, n in st.items():
+            d[k] = d.get(k, 0) + n
+    parts = []
+    for d, st in tot.items():
+        lost = sum(n for k, n in st.items() if k.startswith("lost_"))
+        parts.append(f"{d} {st.get('received', 0)} in, {lost} lost, "
+                     f"{st.get('duplicated', 0)} duplicated, {st.get('reordered', 0)} reordered")
+    reboots = lf["proxy"].get("reboots") or []
+    return (f"link faults ({lf['spec']}): " + "; ".join(parts)
+            + (f"; {len(reboots)} reboot(s)" if reboots else ""))
+
+
+def link_faults_from_args(args, sitl: bool, lockstep: bool, n_vehicles: int):
+    """``--link-faults SPEC`` as a :class:`sim_bridge.faultproxy.FaultSpec` (None without)."""
+    text = getattr(args, "link_faults", None)
+    if not text:
+        return None
+    if not sitl or lockstep:
+        raise SitlBridgeError("--link-faults needs --sitl with a paced plant (--speed K, not "
+                              "--lockstep: a lockstep plant would wait out every lost setpoint)")
+    from sim_bridge.faultproxy import parse_fault_spec
+
+    try:
+        spec = parse_fault_spec(text)
+    except ValueError as exc:
+        raise SitlBridgeError(f"--link-faults: {exc}") from None
+    bad = [r.vehicle for r in spec.reboots if r.vehicle >= n_vehicles]
+    if bad:
+        raise SitlBridgeError(f"--link-faults: reboot of vehicle index {bad[0]}, the mission has "
+                              f"{n_vehicles} (0..{n_vehicles - 1})")
+    return spec
+
+
+def signing_from_args(mission: Mission, args) -> tuple[Path | None, object, bool]:
+    """(key file, SigningKey or None, provision?) from ``--signing-key-file`` (else the
+    mission's ``transport.signing_key_file``) and ``--provision-signing``."""
+    from companion.errors import MissionError
+    from companion.transport.signing import load_signing_key
+
+    path = getattr(args, "signing_key_file", None) or mission.transport.signing_key_file
+    provision = bool(getattr(args, "provision_signing", False))
+    if path is None:
+        if provision:
+            raise MissionError("--provision-signing", "needs a key: give --signing-key-file or "
+                                                      "transport.signing_key_file")
+        return None, None, False
+    return Path(path), load_signing_key(path), provision
+
+
+def signing_summary(key, provision: bool, endpoints, bridge_stats: dict | None) -> dict | None:
+    """summary.json's ``signing``: what was signed, what came back signed, what was refused."""
+    if key is None:
+        return None
+    links = {id(e.link): e.link for e in endpoints}.values()
+    received: dict[str, int] = {}
+    dropped: dict[str, int] = {}
+    for lk in links:
+        for k, n in lk.signature_counts.items():
+            received[k] = received.get(k, 0) + n
+        for k, n in lk.signature_drops.items():
+            dropped[k] = dropped.get(k, 0) + n
+    out = {"key_fingerprint": key.fingerprint, "provisioned": provision,
+           "sent_signed": sum(sum(lk.sent_count.values()) for lk in links),
+           "received": received, "dropped": dropped}
+    if bridge_stats is not None:
+        rej: dict[str, int] = {}
+        for counters in bridge_stats.get("stats", {}).values():
+            for k, n in counters.items():
+                if k.startswith("signing_"):
+                    rej[k] = rej.get(k, 0) + n
+        out["plant"] = rej
+    return out
+
+
+def signing_line(signing: dict | None) -> str | None:
+    """One console line about signing (None without a key)."""
+    if signing is None:
+        return None
+    rec = signing["received"]
+    line = (f"signing: key {signing['key_fingerprint']}, {signing['sent_signed']} messages sent "
+            f"signed; received {rec.get('ok', 0)} correctly signed, {rec.get('unsigned', 0)} "
+            f"unsigned, {sum(signing['dropped'].values())} dropped")
+    plant = signing.get("plant")
+    if plant is not None:
+        rejected = sum(n for k, n in plant.items() if k.startswith("signing_rejected"))
+        line += f"; plant accepted {plant.get('signing_accepted', 0)}, rejected {rejected}"
+    return line

@@ -773,7 +773,29 @@ def _read_sim(value: Any, path: str) -> SimConfig:
     return c
 
 
-def _read_transport(value: Any, path: str) -> TransportConfig:
+def _signing_key_path(base_dir: Path | None) -> Conv:
+    """A key file path (relative to the mission file), checked like ``companion fly`` reads it:
+    present, owner-only, 32 bytes.  The key is not kept."""
+    def conv(value: Any, path: str) -> str:
+        from companion.transport.signing import SigningKeyError, load_signing_key
+
+        raw = text()(value, path)
+        try:
+            p = Path(raw).expanduser()
+        except RuntimeError:                 # ~user of an unknown user
+            raise _fail(path, "the home directory in the path is unknown", value) from None
+        if not p.is_absolute() and base_dir is not None:
+            p = base_dir / p
+        try:
+            load_signing_key(p)
+        except SigningKeyError as exc:
+            raise MissionError(path, exc.problem + f" ({p})") from None
+        return str(p)
+
+    return conv
+
+
+def _read_transport(value: Any, path: str, base_dir: Path | None = None) -> TransportConfig:
     s = _Section({} if value is None else value, path)
     c = TransportConfig(
         setpoint_rate_hz=s.get("setpoint_rate_hz", num(ge=5.0, le=250.0), 100.0),
@@ -781,6 +803,7 @@ def _read_transport(value: Any, path: str) -> TransportConfig:
         command_ack_timeout_s=s.get("command_ack_timeout_s", num(gt=0.0, le=30.0), 1.0),
         command_retries=s.get("command_retries", integer(ge=0, le=20), 3),
         configure_streams=s.get("configure_streams", boolean, True),
+        signing_key_file=s.get("signing_key_file", _signing_key_path(base_dir), None),
     )
     s.close()
     return c
@@ -889,7 +912,8 @@ def mission_from_dict(data: Mapping[str, Any], *, source: str | None = None) -> 
     timing = _read_timing(s.raw("timing", None), "timing")
     safety = _read_safety(s.raw("safety", None), "safety")
     sim = _read_sim(s.raw("sim", None), "sim")
-    transport = _read_transport(s.raw("transport", None), "transport")
+    base_dir = Path(source).parent if source else None
+    transport = _read_transport(s.raw("transport", None), "transport", base_dir)
     s.close()
     m = Mission(schema_version=version, name=name, description=description, field=fld,
                 vehicle_model=vehicle_model, vehicles=vehicles, formation=formation,

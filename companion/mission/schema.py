@@ -362,6 +362,9 @@ class TransportConfig:
     command_ack_timeout_s: float
     command_retries: int
     configure_streams: bool = True      # SET_MESSAGE_INTERVAL telemetry set-up before streaming
+    # MAVLink 2 signing key file, resolved against the mission file's directory (checked when
+    # the mission loads; the key itself is read again only by ``companion fly``)
+    signing_key_file: str | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import enum
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -42,6 +43,7 @@ from companion.errors import CompanionError, LinkTimeoutError, OffboardRejectedE
 from companion.transport import mavlink_codec as codec
 from companion.transport.clock import Clock
 from companion.transport.link import Sender
+from companion.transport.signing import Verdict, ticks_from_unix
 from companion.transport.mavlink_codec import (
     MODE_HOLD, MODE_LAND, MODE_OFFBOARD, MavAutopilot, MavCmd, MavLandedState, MavModeFlag,
     MavResult, MavSeverity, MavState, MavType, MessageSpec, Px4Mode, StatusText)
@@ -160,6 +162,14 @@ class LifecycleConfig:
     configure_streams: bool = True
     stream_rates_hz: tuple[tuple[int, float], ...] = DEFAULT_STREAM_RATES_HZ
     restore_streams_on_exit: bool = True  # interval 0 (default rate) for each changed stream
+    # MAVLink 2 signing.  ``signing_key``: the links sign with it, and the lifecycle warns when
+    # the vehicle's HEARTBEAT is not signed with it (a vehicle that does not sign does not check
+    # either: PX4 without signing, or not provisioned).  ``provision_signing``: first send
+    # SETUP_SIGNING with that key, and go on only once a HEARTBEAT signed with it arrives.
+    signing_key: Any = None
+    provision_signing: bool = False
+    provision_period_s: float = 1.0       # SETUP_SIGNING resent this often ...
+    provision_tries: int = 5              # ... this many times before the vehicle is refused
 
     def __post_init__(self) -> None:
         if not (self.mass_kg > 0 and self.gravity_m_s2 > 0):
@@ -167,6 +177,8 @@ class LifecycleConfig:
         if not 2.0 <= self.setpoint_rate_hz <= 250.0:
             raise ValueError(f"setpoint_rate_hz {self.setpoint_rate_hz} outside [2, 250] Hz "
                              "(PX4 needs >= 2 Hz; the companion supports up to 250 Hz)")
+        if self.provision_signing and self.signing_key is None:
+            raise ValueError("provision_signing needs a signing_key")
         for mid, hz in self.stream_rates_hz:
             if int(mid) == 0:
                 raise ValueError("stream_rates_hz: HEARTBEAT (0) cannot be configured "
@@ -193,6 +205,7 @@ class VehicleStatus:
     system_status: int = 0
     heartbeat_count: int = 0
     last_heartbeat_s: float = -math.inf
+    heartbeat_signed: bool = False      # the last HEARTBEAT was correctly signed with our key
     last_message_s: float = -math.inf
     landed_state: int = int(MavLandedState.UNDEFINED)
     sensors_health: int | None = None
@@ -302,6 +315,8 @@ class VehicleLifecycle:
         self._streams_done = False
         self._params_ok = False
         self._streams_restored = False
+        self._setup_signing_sent: list[float] = []     # clock times SETUP_SIGNING was sent
+        self._signing_warned = False
 
     # ----------------------------------------------------------------------------------------
     # public interface
@@ -425,6 +440,7 @@ class VehicleLifecycle:
             st.system_status = msg.system_status
             st.heartbeat_count += 1
             st.last_heartbeat_s = now
+            st.heartbeat_signed = getattr(msg, "signature_verdict", None) is Verdict.OK
             if self._left_offboard_after_s is not None and now > self._left_offboard_after_s \
                     and st.mode != MODE_OFFBOARD:
                 self._out_of_offboard = True
@@ -500,15 +516,46 @@ class VehicleLifecycle:
     # phase handlers
     def _step_connecting(self, now: float) -> None:
         if self.status.heartbeat_count > 0:
+            if self.config.provision_signing and not self._provisioned(now):
+                return
             self._set_phase(Phase.CHECKING, now)
             self._step_checking(now)
         elif now - self._t_phase > self.config.connect_timeout_s:
             self._fail(LinkTimeoutError(f"HEARTBEAT from component {self.compid}",
                                         self.config.connect_timeout_s, system_id=self.sysid), now)
 
+    def _provisioned(self, now: float) -> bool:
+        """SETUP_SIGNING before anything else; True once the vehicle signs with our key."""
+        if self.status.heartbeat_signed:
+            return True
+        sent = self._setup_signing_sent
+        cfg = self.config
+        if sent and now - sent[-1] < cfg.provision_period_s:
+            return False
+        if len(sent) >= cfg.provision_tries:
+            self._fail(VehicleCheckError(
+                self.vehicle_id, "signing",
+                f"system {self.sysid} sent no HEARTBEAT signed with our key after {len(sent)} "
+                "SETUP_SIGNING: it does not sign (PX4 without MAVLink signing) or refused the key "
+                "(PX4 accepts SETUP_SIGNING only over USB; docs/deployment.md)"), now)
+            return False
+        # The spec's initial timestamp: our wall time (the vehicle then rejects anything older
+        # than a minute before it).
+        self._sender.send(codec.encode_setup_signing(
+            self.sysid, self.compid, cfg.signing_key.secret, ticks_from_unix(time.time())))
+        sent.append(now)
+        return False
+
     def _step_checking(self, now: float) -> None:
         st = self.status
         if not self._param_sent:     # first tick in CHECKING: identity checks
+            if self.config.signing_key is not None and not st.heartbeat_signed \
+                    and not self._signing_warned:
+                self._signing_warned = True
+                self.warnings.append(
+                    f"system {self.sysid} does not sign its messages with our key, so it "
+                    "probably does not check ours either: signing protects nothing on this "
+                    "vehicle (provision it: --provision-signing, docs/deployment.md)")
             if st.autopilot != MavAutopilot.PX4:
                 return self._fail(VehicleCheckError(
                     self.vehicle_id, "autopilot",

@@ -19,13 +19,19 @@ from companion.transport.link import MavLink
 
 
 def endpoints_from_mission(mission: Any, connect: Sequence[str] | None = None,
-                           tlog_dir: str | Path | None = None) -> list[VehicleEndpoint]:
+                           tlog_dir: str | Path | None = None,
+                           signing_key: Any = None) -> list[VehicleEndpoint]:
     """One endpoint per mission vehicle; vehicles with the same URL share one link.
 
     ``connect`` (``--connect``, mission order) overrides ``vehicles[i].mavlink.url``; a single
     ``--connect`` is used for every vehicle (one radio / mavlink-router carrying all system ids).
-    Each link logs to ``<tlog_dir>/mavlink-<k>.tlog``.
+    Each link logs to ``<tlog_dir>/mavlink-<k>.tlog``.  With a ``signing_key``
+    (:class:`~companion.transport.signing.SigningKey`) link k signs with link id k + 1 (one
+    timestamp clock for all) and verifies what it receives.
     """
+    from companion.transport.signing import OutgoingSigner, SignatureVerifier, SigningClock
+
+    clock = SigningClock()
     vehicles = mission.vehicles
     if connect:
         if len(connect) not in (1, len(vehicles)):
@@ -41,8 +47,12 @@ def endpoints_from_mission(mission: Any, connect: Sequence[str] | None = None,
             raise MissionError(f"vehicles[{i}].mavlink.url",
                                "no connection string (set it, or use --connect / --sitl)")
         if url not in links:
-            tlog = None if tlog_dir is None else Path(tlog_dir) / f"mavlink-{len(links)}.tlog"
-            links[url] = MavLink(url, tlog_path=tlog)
+            k = len(links)
+            tlog = None if tlog_dir is None else Path(tlog_dir) / f"mavlink-{k}.tlog"
+            signing = {} if signing_key is None else dict(
+                signer=OutgoingSigner(signing_key, k + 1, clock),
+                verifier=SignatureVerifier(signing_key))
+            links[url] = MavLink(url, tlog_path=tlog, **signing)
         out.append(VehicleEndpoint(v.id, v.mavlink.system_id, links[url], v.mavlink.component_id))
     return out
 

@@ -348,6 +348,20 @@ def encode_request_message(target_system: int, target_component: int, message_id
                                (float(message_id), 0, 0, 0, 0, 0, 0), confirmation)
 
 
+def encode_setup_signing(target_system: int, target_component: int, secret_key: bytes,
+                         initial_timestamp: int) -> MessageSpec:
+    """SETUP_SIGNING (256): the 32-byte key and the timestamp [10 us since 2015] to start at.
+
+    The key crosses the link in clear: send it only over a link nobody else can hear (PX4
+    accepts it on USB only); the link never writes it to the .tlog."""
+    key = bytes(secret_key)
+    if len(key) != 32:
+        raise ValueError("SETUP_SIGNING needs a 32-byte key")
+    return ("setup_signing", dict(target_system=int(target_system),
+                                  target_component=int(target_component),
+                                  secret_key=list(key), initial_timestamp=int(initial_timestamp)))
+
+
 #: ``rate_hz`` of :func:`encode_set_message_interval` that stops a stream (interval -1).
 STREAM_OFF = 0.0
 #: ``rate_hz`` of :func:`encode_set_message_interval` that restores the default (interval 0).

@@ -116,6 +116,8 @@ def load_signing_key(path: str | os.PathLike[str]) -> SigningKey:
         raise SigningKeyError(shown, "no such file") from None
     except OSError as exc:
         raise SigningKeyError(shown, f"cannot stat: {exc.strerror or exc}") from None
+    except ValueError:                  # a NUL byte in the path
+        raise SigningKeyError(shown, "not a valid path") from None
     if not stat.S_ISREG(st.st_mode):
         raise SigningKeyError(shown, "not a regular file")
     mode = stat.S_IMODE(st.st_mode)

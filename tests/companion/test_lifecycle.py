@@ -328,3 +328,59 @@ def test_that_heartbeat_or_a_negative_rate_is_refused_in_the_config():
         LifecycleConfig(mass_kg=MASS_KG, stream_rates_hz=((0, 1.0),))
     with pytest.raises(ValueError, match=">= 0"):
         LifecycleConfig(mass_kg=MASS_KG, stream_rates_hz=((31, -5.0),))
+
+
+# --- MAVLink 2 signing: provisioning ------------------------------------------------------------
+
+def _signing_rig(vehicle_signs_after_setup: bool, **cfg) -> Rig:
+    """A Rig whose vehicle's messages count as signed with our key once it got SETUP_SIGNING
+    (the link's verifier is what sets ``signature_verdict``; this fakes its verdict)."""
+    from companion.transport.signing import SigningKey, Verdict
+
+    rig = Rig(signing_key=SigningKey(bytes(range(32))), **cfg)
+    poll = rig.link.poll
+
+    def tagged_poll():
+        msgs = poll()
+        if vehicle_signs_after_setup and rig.sent("setup_signing"):
+            for m in msgs:
+                m.signature_verdict = Verdict.OK
+        return msgs
+
+    rig.link.poll = tagged_poll
+    return rig
+
+
+def test_that_provisioning_sends_setup_signing_first_and_goes_on_once_the_vehicle_signs():
+    rig = _signing_rig(True, provision_signing=True)
+    rig.run_until(lambda lc: lc.phase is Phase.WAIT_POSITION)
+    names = [n for _, (n, _f) in rig.link.sent if n != "heartbeat"]
+    assert names[0] == "setup_signing" and names.count("setup_signing") == 1
+    (t, f), = rig.sent("setup_signing")
+    assert f["target_system"] == 1 and bytes(f["secret_key"]) == bytes(range(32))
+    assert f["initial_timestamp"] > 10 * 365 * 86400 * 100_000      # 10 us since 2015: now
+    assert not any("does not sign" in w for w in rig.lc.warnings)
+
+
+def test_that_a_vehicle_that_never_signs_is_refused_after_the_setup_tries():
+    rig = _signing_rig(False, provision_signing=True)
+    rig.run_until(_terminal)
+    err = rig.lc.failure
+    assert isinstance(err, VehicleCheckError) and err.check == "signing"
+    assert "USB" in str(err) and "5 SETUP_SIGNING" in str(err)
+    times = [t for t, _ in rig.sent("setup_signing")]
+    assert len(times) == 5 and all(b - a >= 1.0 - 1e-9 for a, b in zip(times, times[1:]))
+    assert rig.sent("param_request_read") == [] and rig.sent("command_long") == []
+    assert not rig.px4.armed
+
+
+def test_that_a_key_without_provisioning_warns_about_a_vehicle_that_does_not_sign():
+    rig = _signing_rig(False)
+    rig.run_until(lambda lc: lc.phase is Phase.WAIT_POSITION)
+    assert rig.sent("setup_signing") == []
+    assert sum("does not sign its messages" in w for w in rig.lc.warnings) == 1
+
+
+def test_that_provisioning_needs_a_key():
+    with pytest.raises(ValueError, match="signing_key"):
+        LifecycleConfig(mass_kg=1.0, provision_signing=True)

@@ -178,3 +178,36 @@ def test_that_frames_more_than_a_minute_old_are_stale_and_a_forgery_moves_nothin
     old = _signed_by_pymavlink(KEY, timestamp=t_now + 10, link_id=5)[0]
     now[0] += 61.0
     assert v.check(old) is Verdict.STALE
+
+
+# --- the mission key ----------------------------------------------------------------------------
+
+def _mission_with_key(tmp_path, key_value: str):
+    import yaml
+
+    from companion.mission import load_mission
+
+    root = __import__("pathlib").Path(__file__).resolve().parents[2]
+    doc = yaml.safe_load((root / "missions" / "field160.yaml").read_text())
+    doc["transport"]["signing_key_file"] = key_value
+    path = tmp_path / "m" / "mission.yaml"
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return lambda: load_mission(path)
+
+
+def test_that_the_mission_key_file_is_relative_to_the_mission_and_checked_at_load(tmp_path):
+    from companion.errors import MissionError
+
+    load = _mission_with_key(tmp_path, "keys/fleet.key")
+    with pytest.raises(MissionError) as err:
+        load()
+    assert err.value.path == "transport.signing_key_file" and "no such file" in str(err.value)
+    (tmp_path / "m" / "keys").mkdir()
+    key = write_signing_key(tmp_path / "m" / "keys" / "fleet.key")
+    m = load()
+    assert m.transport.signing_key_file == str(tmp_path / "m" / "keys" / "fleet.key")
+    assert load_signing_key(m.transport.signing_key_file) == key
+    os.chmod(tmp_path / "m" / "keys" / "fleet.key", 0o660)
+    with pytest.raises(MissionError, match=r"transport.signing_key_file: permissions 0660"):
+        load()
