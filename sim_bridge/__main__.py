@@ -89,6 +89,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-accept-setup", action="store_true",
                    help="let an unkeyed vehicle take its key from the first SETUP_SIGNING it is "
                         "sent (PX4 accepts that on USB only: use on a trusted link)")
+    p.add_argument("--control-port", type=int, default=None, metavar="PORT",
+                   help="fault injection: accept {\"reboot\": I, \"silent_s\": S} on "
+                        "127.0.0.1:PORT (0: a free port, reported in --ready-file); see "
+                        "python -m sim_bridge.faultproxy")
     p.add_argument("--bench", action="store_true",
                    help="measure speed factor and real-time capacity")
     p.add_argument("-v", "--verbose", action="store_true")
@@ -138,6 +142,8 @@ def config_from_args(args) -> BridgeConfig:
         from companion.transport.signing import load_signing_key
         kw["signing_key"] = load_signing_key(args.signing_key_file)
     kw["signing_accept_setup"] = bool(args.signing_accept_setup)
+    if args.control_port is not None:
+        kw["control_port"] = args.control_port
     return BridgeConfig(speed=speed, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period,
                         lockstep_timeout_s=args.lockstep_timeout,
                         lockstep_strict=args.lockstep_strict,
@@ -211,7 +217,8 @@ def main(argv: list[str] | None = None) -> int:
           flush=True)
     if args.ready_file:
         _write_json_atomic(args.ready_file, {"pid": os.getpid(), "ports": bridge.ports(),
-                                             "sysid_base": cfg.sysid_base})
+                                             "sysid_base": cfg.sysid_base,
+                                             "control_port": bridge.control_port()})
     t0 = time.perf_counter()
     try:
         bridge.run(duration_s=args.duration, stop_event=stop)
@@ -226,6 +233,7 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(bridge.stats(), indent=1, sort_keys=True))
         if args.stats_file:
             data = {"sim_time_s": bridge.t_s, "wall_time_s": wall,
+                    "reboots": bridge.reboots,
                     "lockstep_timeouts": bridge.lockstep_timeouts,
                     "ticks_behind": bridge.ticks_behind, "stats": bridge.stats()}
             if bridge.setpoint_arrivals is not None:

@@ -20,9 +20,11 @@ deterministic client the run is then reproducible for a seed.
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import selectors
+import socket
 import threading
 import time
 from collections import Counter
@@ -118,6 +120,12 @@ class SimBridge:
             [[] for _ in range(cfg.n_vehicles)] if cfg.record_setpoint_arrivals else None)
         self.wall_start_s = 0.0
         self.ticks_behind = 0
+        # fault injection (sim_bridge.faultproxy): vehicle i is silent (sends nothing, drops
+        # what arrives) until simulated time _silent_until[i], then its time_boot_ms restarts
+        self._silent_until = [-math.inf] * cfg.n_vehicles
+        self.reboots: list[tuple[float, int]] = []          # (simulated time, vehicle index)
+        self._control: socket.socket | None = None
+        self.control_stats: Counter = Counter()
         self._lock = threading.Lock()
         self._update_states()
 
@@ -145,6 +153,12 @@ class SimBridge:
                 for ep, link in eps:
                     ep.open()
                     self._selector.register(ep.fileno(), selectors.EVENT_READ)
+            if self.config.control_port is not None:
+                c = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                self._control = c
+                c.bind(("127.0.0.1", self.config.control_port))    # never beyond this host
+                c.setblocking(False)
+                self._selector.register(c.fileno(), selectors.EVENT_READ)
         except OSError:
             self.close()
             raise
@@ -154,6 +168,9 @@ class SimBridge:
         for eps in self.endpoints:
             for ep, _ in eps:
                 ep.close()
+        if self._control is not None:
+            self._control.close()
+            self._control = None
         if self._selector is not None:
             self._selector.close()
             self._selector = None
@@ -239,13 +256,56 @@ class SimBridge:
         if sel is not None and timeout_s > 0:
             sel.select(timeout_s)
 
+    # --- fault injection ------------------------------------------------------------------------
+
+    def reboot_vehicle(self, i: int, silent_s: float = 0.5) -> None:
+        """Fault injection: vehicle ``i`` goes silent for ``silent_s`` of simulated time, then
+        reports time since a new boot (time_boot_ms from 0).  Only the MAVLink side restarts:
+        the vehicle keeps flying (armed, same mode and stream rates) -- a flight controller that
+        really reboots in the air stops its motors, which no companion can recover."""
+        if not 0 <= i < len(self.vehicles) or not (math.isfinite(silent_s) and silent_s >= 0):
+            raise ValueError(f"reboot_vehicle: no vehicle {i} or bad silent_s {silent_s!r}")
+        t = self.t_s
+        self._silent_until[i] = t + silent_s
+        self.vehicles[i].boot_offset_s = t + silent_s
+        self.vehicles[i]._snapshot = None
+        self.reboots.append((t, i))
+        log.info("vehicle %d: rebooting (silent %.2f s)", i, silent_s)
+
+    def _silent(self, i: int) -> bool:
+        return self.t_s < self._silent_until[i]
+
+    def _serve_control(self) -> None:
+        """Control datagrams (``--control-port``, 127.0.0.1 only): JSON
+        ``{"reboot": i, "silent_s": s}``.  Bad ones are counted and ignored."""
+        c = self._control
+        while c is not None:
+            try:
+                data, _ = c.recvfrom(4096)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            try:
+                req = json.loads(data)
+                self.reboot_vehicle(int(req["reboot"]), float(req.get("silent_s", 0.5)))
+                self.control_stats["reboot"] += 1
+            except (ValueError, TypeError, KeyError, OverflowError):
+                self.control_stats["bad_request"] += 1
+
     def _receive(self) -> None:
         """Handle every pending datagram; replies (ACKs, PARAM_VALUE, ...) go out at once."""
+        if self._control is not None:
+            self._serve_control()
         arrivals = self.setpoint_arrivals
         for i, (v, eps) in enumerate(zip(self.vehicles, self.endpoints)):
             got = False
+            silent = self._silent(i)
             for ep, link in eps:
                 msgs = ep.poll()
+                if silent:
+                    v.stats["rx_dropped_rebooting"] += len(msgs)
+                    continue
                 if msgs and arrivals is not None:
                     t_wall = time.perf_counter()
                     n_before = v.stats["setpoints_accepted"]
@@ -333,7 +393,11 @@ class SimBridge:
         self._update_states()
         t_s = self.t_s
         dt = self.config.tick_s
-        for v, eps in zip(self.vehicles, self.endpoints):
+        for i, (v, eps) in enumerate(zip(self.vehicles, self.endpoints)):
+            if self._silent(i):
+                for _, link in eps:
+                    link.outbox.clear()
+                continue
             v.emit_telemetry(t_s, dt)
             self._flush(eps)
 
@@ -372,6 +436,10 @@ class SimBridge:
                     c[f"{ep.name.split('/')[-1]}.{k}"] += n
             out[f"sysid{v.sysid}"] = dict(c)
         return out
+
+    def control_port(self) -> int | None:
+        """Bound control port (``config.control_port`` 0: a free one), after ``open``."""
+        return self._control.getsockname()[1] if self._control is not None else None
 
     def ports(self) -> list[dict[str, int]]:
         """Bound/target ports per vehicle (after ``open``)."""

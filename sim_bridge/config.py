@@ -65,6 +65,9 @@ class BridgeConfig:
     # SETUP_SIGNING (PX4 takes it only over USB: the bench, never a radio).
     signing_key: Any = None
     signing_accept_setup: bool = False
+    # fault injection: a UDP port on 127.0.0.1 that takes {"reboot": i, "silent_s": s}
+    # (SimBridge.reboot_vehicle); 0: any free port; None: no control port
+    control_port: int | None = None
 
     def __post_init__(self) -> None:
         def bad(key: str, problem: str) -> ValueError:

@@ -131,11 +131,14 @@ class GeodeticOrigin:
 class Snapshot:
     """The vehicle's state at one tick, with frame conversions computed at most once."""
 
-    __slots__ = ("t_s", "pos_enu", "vel_enu", "euler", "euler_rate", "acc_fn", "start_enu",
-                 "origin", "_cache")
+    __slots__ = ("t_s", "stamp_s", "pos_enu", "vel_enu", "euler", "euler_rate", "acc_fn",
+                 "start_enu", "origin", "_cache")
 
-    def __init__(self, t_s, pos_enu, vel_enu, euler, euler_rate, acc_fn, start_enu, origin) -> None:
+    def __init__(self, t_s, pos_enu, vel_enu, euler, euler_rate, acc_fn, start_enu, origin,
+                 boot_offset_s: float = 0.0) -> None:
         self.t_s = t_s
+        # time since the vehicle's (last) boot: what time_boot_ms / time_usec carry
+        self.stamp_s = max(0.0, t_s - boot_offset_s)
         self.pos_enu = pos_enu
         self.vel_enu = vel_enu
         self.euler = euler
@@ -250,20 +253,20 @@ class MessageFactory:
         r, p, y = s.euler_ned
         w = s.rates_frd
         return mavlink.MAVLink_attitude_message(
-            time_boot_ms=_ms(s.t_s), roll=r, pitch=p, yaw=y,
+            time_boot_ms=_ms(s.stamp_s), roll=r, pitch=p, yaw=y,
             rollspeed=w[0], pitchspeed=w[1], yawspeed=w[2])
 
     def attitude_quaternion(self, s: Snapshot):
         q = s.q_frd2ned
         w = s.rates_frd
         return mavlink.MAVLink_attitude_quaternion_message(
-            time_boot_ms=_ms(s.t_s), q1=q[0], q2=q[1], q3=q[2], q4=q[3],
+            time_boot_ms=_ms(s.stamp_s), q1=q[0], q2=q[1], q3=q[2], q4=q[3],
             rollspeed=w[0], pitchspeed=w[1], yawspeed=w[2], repr_offset_q=[0.0, 0.0, 0.0, 0.0])
 
     def local_position_ned(self, s: Snapshot):
         p, v = s.pos_ned_local, s.vel_ned
         return mavlink.MAVLink_local_position_ned_message(
-            time_boot_ms=_ms(s.t_s), x=p[0], y=p[1], z=p[2], vx=v[0], vy=v[1], vz=v[2])
+            time_boot_ms=_ms(s.stamp_s), x=p[0], y=p[1], z=p[2], vx=v[0], vy=v[1], vz=v[2])
 
     def global_position_int(self, s: Snapshot):
         if not self.v.commander.booted(s.t_s):
@@ -272,7 +275,7 @@ class MessageFactory:
         v = s.vel_ned
         rel = s.pos_enu[2] - self.v.commander.home_enu_m[2]
         return mavlink.MAVLink_global_position_int_message(
-            time_boot_ms=_ms(s.t_s), lat=_i32(lat * 1e7), lon=_i32(lon * 1e7),
+            time_boot_ms=_ms(s.stamp_s), lat=_i32(lat * 1e7), lon=_i32(lon * 1e7),
             alt=_i32(alt * 1000), relative_alt=_i32(rel * 1000),
             vx=_i32(v[0] * 100), vy=_i32(v[1] * 100), vz=_i32(v[2] * 100),
             hdg=_cdeg(s.euler_ned[2]))
@@ -283,7 +286,7 @@ class MessageFactory:
         lat, lon, alt = s.geodetic
         v = s.vel_ned
         return mavlink.MAVLink_gps_raw_int_message(
-            time_usec=_us(s.t_s), fix_type=3, lat=_i32(lat * 1e7), lon=_i32(lon * 1e7),
+            time_usec=_us(s.stamp_s), fix_type=3, lat=_i32(lat * 1e7), lon=_i32(lon * 1e7),
             alt=_i32(alt * 1000), eph=70, epv=110,
             vel=min(65535, int(math.hypot(v[0], v[1]) * 100)),
             cog=int(math.degrees(math.atan2(v[1], v[0])) * 100) % 36000, satellites_visible=10,
@@ -295,7 +298,7 @@ class MessageFactory:
         alt = self.v.origin.alt_amsl_m + s.pos_enu[2]
         pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
         return mavlink.MAVLink_highres_imu_message(
-            time_usec=_us(s.t_s), xacc=a[0], yacc=a[1], zacc=a[2],
+            time_usec=_us(s.stamp_s), xacc=a[0], yacc=a[1], zacc=a[2],
             xgyro=w[0], ygyro=w[1], zgyro=w[2], xmag=0.0, ymag=0.0, zmag=0.0,
             abs_pressure=pressure_hpa, diff_pressure=0.0, pressure_alt=alt, temperature=15.0,
             fields_updated=0x1A3F, id=0)
@@ -304,7 +307,7 @@ class MessageFactory:
         c = self.v.commander
         amsl = self.v.origin.alt_amsl_m + s.pos_enu[2]
         return mavlink.MAVLink_altitude_message(
-            time_usec=_us(s.t_s), altitude_monotonic=amsl, altitude_amsl=amsl,
+            time_usec=_us(s.stamp_s), altitude_monotonic=amsl, altitude_amsl=amsl,
             altitude_local=-s.pos_ned_local[2], altitude_relative=s.pos_enu[2] - c.home_enu_m[2],
             altitude_terrain=math.nan, bottom_clearance=s.pos_enu[2] - c.ground_z_m)
 
@@ -324,12 +327,12 @@ class MessageFactory:
             q = frames.q_flu2enu_to_q_frd2ned(frames.euler_zyx_to_quat(*c.att_sp_euler_enu))
         r = c.rates_sp_frd
         return mavlink.MAVLink_attitude_target_message(
-            time_boot_ms=_ms(c.att_sp_t_s), type_mask=0, q=[float(x) for x in q],
+            time_boot_ms=_ms(max(0.0, c.att_sp_t_s - self.v.boot_offset_s)), type_mask=0, q=[float(x) for x in q],
             body_roll_rate=r[0], body_pitch_rate=r[1], body_yaw_rate=r[2],
             thrust=float(c.att_sp_thrust_norm))
 
     def timesync(self, s: Snapshot):
-        return mavlink.MAVLink_timesync_message(tc1=0, ts1=_us(s.t_s) * 1000)
+        return mavlink.MAVLink_timesync_message(tc1=0, ts1=_us(s.stamp_s) * 1000)
 
     def battery_status(self, s: Snapshot):
         return mavlink.MAVLink_battery_status_message(
@@ -349,7 +352,7 @@ class MessageFactory:
         return mavlink.MAVLink_home_position_message(
             latitude=_i32(lat * 1e7), longitude=_i32(lon * 1e7), altitude=_i32(alt * 1000),
             x=local[0], y=local[1], z=local[2], q=[1.0, 0.0, 0.0, 0.0],
-            approach_x=0.0, approach_y=0.0, approach_z=0.0, time_usec=_us(s.t_s))
+            approach_x=0.0, approach_y=0.0, approach_z=0.0, time_usec=_us(s.stamp_s))
 
     def autopilot_version(self, s: Snapshot):
         return mavlink.MAVLink_autopilot_version_message(

@@ -67,6 +67,8 @@ class EmulatedVehicle:
         self.signing = SigningGate(sysid, self.stats, self.text, key=signing_key,
                                    accept_setup=signing_accept_setup)
         self.t_s = 0.0
+        # simulated time [s] of the last (fault-injected) reboot: time_boot_ms restarts there
+        self.boot_offset_s = 0.0
         self.kin = VehicleKinematics(0.0, start_enu.copy(), np.zeros(3),
                                      np.array([0.0, 0.0, start_yaw_rad]), np.zeros(3))
         self._acc_fn = lambda: np.array([0.0, 0.0, gravity_m_s2])
@@ -93,7 +95,8 @@ class EmulatedVehicle:
         if self._snapshot is None:
             k = self.kin
             self._snapshot = Snapshot(self.t_s, k.pos_enu_m, k.vel_enu_m_s, k.euler_rad,
-                                      k.euler_rate_rad_s, self._acc_fn, self.start_enu, self.origin)
+                                      k.euler_rate_rad_s, self._acc_fn, self.start_enu, self.origin,
+                                      self.boot_offset_s)
         return self._snapshot
 
     # --- outgoing ---------------------------------------------------------------------------
@@ -164,7 +167,7 @@ class EmulatedVehicle:
                     target_component=msg.get_srcComponent()))
         elif mid == mavlink.MAVLINK_MSG_ID_TIMESYNC:
             if msg.tc1 == 0:
-                tc1 = int(t_s * 1e6 + 1e-3) * 1000
+                tc1 = int(max(0.0, t_s - self.boot_offset_s) * 1e6 + 1e-3) * 1000
                 link.outbox.append(mavlink.MAVLink_timesync_message(tc1=tc1, ts1=msg.ts1))
         else:
             self.stats["rx_ignored_" + msg.get_type()] += 1
