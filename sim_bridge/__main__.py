@@ -82,6 +82,17 @@ def _parser() -> argparse.ArgumentParser:
                    help="write the bound ports as JSON once every socket is bound")
     p.add_argument("--parent-pid", type=int, default=None, metavar="PID",
                    help="stop when process PID is no longer this process's parent")
+    p.add_argument("--signing-key-file", default=None, metavar="PATH",
+                   help="MAVLink 2 signing: key every vehicle with this 32-byte key (raw, or 64 "
+                        "hex digits; owner-only permissions); then only correctly signed "
+                        "packets are accepted and everything sent is signed")
+    p.add_argument("--signing-accept-setup", action="store_true",
+                   help="let an unkeyed vehicle take its key from the first SETUP_SIGNING it is "
+                        "sent (PX4 accepts that on USB only: use on a trusted link)")
+    p.add_argument("--control-port", type=int, default=None, metavar="PORT",
+                   help="fault injection: accept {\"reboot\": I, \"silent_s\": S} on "
+                        "127.0.0.1:PORT (0: a free port, reported in --ready-file); see "
+                        "python -m sim_bridge.faultproxy")
     p.add_argument("--bench", action="store_true",
                    help="measure speed factor and real-time capacity")
     p.add_argument("-v", "--verbose", action="store_true")
@@ -127,6 +138,12 @@ def config_from_args(args) -> BridgeConfig:
                        ("seed", args.seed), ("tick_s", args.tick)):
         if value is not None:
             kw[key] = value
+    if args.signing_key_file:
+        from companion.transport.signing import load_signing_key
+        kw["signing_key"] = load_signing_key(args.signing_key_file)
+    kw["signing_accept_setup"] = bool(args.signing_accept_setup)
+    if args.control_port is not None:
+        kw["control_port"] = args.control_port
     return BridgeConfig(speed=speed, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period,
                         lockstep_timeout_s=args.lockstep_timeout,
                         lockstep_strict=args.lockstep_strict,
@@ -163,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         cfg = config_from_args(args)
-    except ValueError as err:
+    except ValueError as err:          # SigningKeyError is a ValueError too
         print(f"sim_bridge: {err}", file=sys.stderr)
         return 2
     from sim_bridge import kernels
@@ -191,6 +208,11 @@ def main(argv: list[str] | None = None) -> int:
               f"sends to {cfg.remote_host}:{ports['offboard_remote']} "
               f"(client: udpin:0.0.0.0:{ports['offboard_remote']})", flush=True)
     print(f"inner loop {cfg.inner_loop}, estimate {cfg.estimator_kind()}", flush=True)
+    if cfg.signing_key is not None:
+        print(f"signing: every vehicle keyed ({cfg.signing_key}); unsigned packets rejected",
+              flush=True)
+    elif cfg.signing_accept_setup:
+        print("signing: vehicles take their key from SETUP_SIGNING", flush=True)
     print(f"speed {cfg.speed:g}x{', lockstep' if cfg.lockstep else ''}"
           f"{' (strict)' if cfg.lockstep and cfg.lockstep_strict else ''}; Ctrl-C to stop",
           flush=True)
@@ -198,7 +220,8 @@ def main(argv: list[str] | None = None) -> int:
         _write_json_atomic(args.ready_file, {"pid": os.getpid(), "ports": bridge.ports(),
                                              "sysid_base": cfg.sysid_base,
                                              "inner_loop": cfg.inner_loop,
-                                             "estimator": cfg.estimator_kind()})
+                                             "estimator": cfg.estimator_kind(),
+                                             "control_port": bridge.control_port()})
     t0 = time.perf_counter()
     try:
         bridge.run(duration_s=args.duration, stop_event=stop)
@@ -213,6 +236,7 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(bridge.stats(), indent=1, sort_keys=True))
         if args.stats_file:
             data = {"sim_time_s": bridge.t_s, "wall_time_s": wall,
+                    "reboots": bridge.reboots,
                     "lockstep_timeouts": bridge.lockstep_timeouts,
                     "ticks_behind": bridge.ticks_behind, "stats": bridge.stats()}
             if bridge.setpoint_arrivals is not None:

@@ -348,6 +348,20 @@ def encode_request_message(target_system: int, target_component: int, message_id
                                (float(message_id), 0, 0, 0, 0, 0, 0), confirmation)
 
 
+def encode_setup_signing(target_system: int, target_component: int, secret_key: bytes,
+                         initial_timestamp: int) -> MessageSpec:
+    """SETUP_SIGNING (256): the 32-byte key and the timestamp [10 us since 2015] to start at.
+
+    The key crosses the link in clear: send it only over a link nobody else can hear (PX4
+    accepts it on USB only); the link never writes it to the .tlog."""
+    key = bytes(secret_key)
+    if len(key) != 32:
+        raise ValueError("SETUP_SIGNING needs a 32-byte key")
+    return ("setup_signing", dict(target_system=int(target_system),
+                                  target_component=int(target_component),
+                                  secret_key=list(key), initial_timestamp=int(initial_timestamp)))
+
+
 #: ``rate_hz`` of :func:`encode_set_message_interval` that stops a stream (interval -1).
 STREAM_OFF = 0.0
 #: ``rate_hz`` of :func:`encode_set_message_interval` that restores the default (interval 0).
@@ -485,30 +499,38 @@ class Codec:
     """Encodes :data:`MessageSpec` s to MAVLink 2 bytes and parses bytes into messages.
 
     One instance per connection (pymavlink keeps the sequence number and the parser state).
-    No I/O: bytes in, bytes out.
+    No I/O: bytes in, bytes out.  With a ``signer``
+    (:class:`companion.transport.signing.OutgoingSigner`) every frame is MAVLink 2 signed.
+    Parsing never checks signatures (the link judges them with its own verifier).
     """
 
-    def __init__(self, source_system: int, source_component: int) -> None:
+    def __init__(self, source_system: int, source_component: int, signer: Any = None) -> None:
         self._mav = _mavlink2.MAVLink(None, srcSystem=int(source_system),
                                       srcComponent=int(source_component))
         self._mav.robust_parsing = True
+        self._parser = _mavlink2.MAVLink(None)     # never keyed: signed frames parse as such
+        self._parser.robust_parsing = True
         self.source_system = int(source_system)
         self.source_component = int(source_component)
+        self.signer = signer
 
     def encode(self, spec: MessageSpec) -> bytes:
-        """Pack a spec into one MAVLink 2 frame."""
+        """Pack a spec into one MAVLink 2 frame (signed if the codec has a signer)."""
         name, fields = spec
         try:
             encoder = getattr(self._mav, f"{name}_encode")
         except AttributeError:
             raise ValueError(f"unknown MAVLink message {name!r}") from None
-        return bytes(encoder(**fields).pack(self._mav))
+        msg = encoder(**fields)
+        if self.signer is not None:
+            self.signer.prepare(self._mav)
+        return bytes(msg.pack(self._mav))
 
     def parse(self, data: bytes) -> list[Any]:
         """Parse bytes (any framing boundary) into messages; corrupt frames are dropped."""
         out = []
         try:
-            msgs = self._mav.parse_buffer(data) or []
+            msgs = self._parser.parse_buffer(data) or []
         except _mavlink2.MAVError:
             msgs = []
         for m in msgs:
