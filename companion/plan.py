@@ -92,7 +92,10 @@ def apf_params_for(mission: Mission) -> ApfParams:
 
 def position_params_for(mission: Mission) -> PositionSmcParams:
     """Position AIFTSMC gains and vehicle limits of the mission."""
-    return PositionSmcParams(**mission.position_smc_kwargs())
+    from companion.formation.baselines import law_params_kwargs
+
+    return PositionSmcParams(**law_params_kwargs(mission.control.law,
+                                                 mission.position_smc_kwargs()))
 
 
 def inner_loop_for(mission: Mission):

@@ -125,11 +125,14 @@ class PositionSmcParams:
         def bad(name: str, why: str) -> ValueError:
             return ValueError(f"PositionSmcParams.{name} {why}, got {getattr(self, name)!r}")
 
-        for name in ("c1", "c2", "c3", "lam", "mass_kg", "gravity_m_s2", "thrust_max_n"):
+        for name in ("c1", "c2", "c3", "mass_kg", "gravity_m_s2", "thrust_max_n"):
             if not getattr(self, name) > 0.0:
                 raise bad(name, "must be > 0")
-        if not 0.0 < self.alpha < 1.0:
-            raise bad("alpha", "must be in (0, 1) (eq. 13)")
+        # alpha = 1 and lam = 0 are the linear baseline (companion.formation.baselines)
+        if not 0.0 < self.alpha <= 1.0:
+            raise bad("alpha", "must be in (0, 1] (eq. 13; 1 = linear integral)")
+        if not self.lam >= 0.0:
+            raise bad("lam", "must be >= 0 (0 = constant switching gain)")
         for name in ("rho1", "rho2", "k1_init", "k2_init", "leak_per_s", "thrust_min_n",
                      "adapt_dead_zone_m_s"):
             if not getattr(self, name) >= 0.0:

@@ -21,6 +21,7 @@ import yaml
 
 from companion.errors import MissionError
 from companion.mission import geometry
+from companion.mission.schema import LAWS
 from companion.mission.schema import (
     ADAPTIVE_MODES,
     INNER_LOOPS,
@@ -673,6 +674,7 @@ def _read_control(value: Any, path: str) -> ControlConfig:
         min_thrust_fraction=s.get("min_thrust_fraction", num(ge=0.0, lt=1.0), 0.1),
         velocity_blend_omega_rad_s=s.get("velocity_blend_omega_rad_s",
                                          num(ge=0.0, le=50.0), 0.0),
+        law=s.get("law", choice(LAWS), "aiftsmc"),
     )
     s.close()
     if c.min_thrust_fraction >= c.max_thrust_fraction:

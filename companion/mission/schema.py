@@ -27,6 +27,7 @@ SIG_MODES = ("smooth", "literal")
 SIGN_MODES = ("tanh", "literal")
 ADAPTIVE_MODES = ("bounded", "paper")
 INNER_LOOPS = ("aiftsmc", "px4", "px4_pid")
+LAWS = ("aiftsmc", "linear_smc", "pid", "px4_position")   # control.law, docs/campaign.md
 WIND_MODELS = ("paper", "none", "constant", "gusts", "dryden_like")
 LINK_LOSS_ACTIONS = ("hold", "land")
 
@@ -265,6 +266,7 @@ class ControlConfig:
     min_thrust_fraction: float         # collective thrust floor as a fraction of 4*T_max
     velocity_blend_omega_rad_s: float = 0.0   # crossover of the velocity/position consistency
                                        # filter on the autopilot's estimate (0 = off)
+    law: str = "aiftsmc"               # position law, companion.formation.baselines.LAWS
 
 
 @dataclass(frozen=True, slots=True)

@@ -13,6 +13,7 @@ from companion.mission.schema import Mission
 from companion.pilot import ROW_EULER_D, ROW_THRUST, FormationPilot
 from companion.plan import FlightPlan, build_flight_plan, fleet_for
 from companion.recording import TickRecorder
+from companion.sim.setpoint_paths import Px4PositionSetpoints, SetpointDelay
 from companion.report.log import TickLog
 from companion.velocity_blend import VelocityBlend
 
@@ -40,14 +41,18 @@ def _states_of(rows: np.ndarray, t_s: float, ids) -> dict[str, AgentState]:
 
 
 def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=None,
-            record: bool = True) -> SimRun:
+            record: bool = True, fleet=None, setpoint_delay_s: float = 0.0) -> SimRun:
     """Fly ``mission`` in-process from take-off to disarm.
 
     ``progress``: an object with ``update(sim_t_s)`` (e.g. `SimProgress`), or None.
+    ``fleet``: a plant built by the caller instead of ``fleet_for(mission)`` (a vehicle, wind
+    or estimate that differs from the controller's model: `companion campaign`).  ``setpoint_delay_s``:
+    each setpoint reaches the plant this much later (rounded to whole control ticks).
     """
     plan = build_flight_plan(mission)
     pilot = FormationPilot(mission, plan)
-    fleet = fleet_for(mission)
+    if fleet is None:
+        fleet = fleet_for(mission)
     physics_hz = fleet.physics_rate_hz
     rate = float(control_rate_hz or mission.control.rate_hz)
     n_sub = int(round(physics_hz / rate))
@@ -71,6 +76,8 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
     blend = VelocityBlend(n, mission.control.velocity_blend_omega_rad_s)
     # the compiled path of the pilot (same laws, same floats as pilot.step, see its tests)
     thrust_col, euler_cols = ROW_THRUST, ROW_EULER_D
+    px4_pos = Px4PositionSetpoints(mission, n) if mission.control.law == "px4_position" else None
+    delay = SetpointDelay(n, int(round(setpoint_delay_s / dt)))
     wall0 = time.perf_counter()
     k = 0
     t = 0.0
@@ -82,6 +89,8 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
             rows = rows.copy()
             rows[:, 3:6] = blend.update(t, rows[:, 0:3], rows[:, 3:6])
         out = pilot.step_rows(t, rows)
+        if px4_pos is not None:         # PX4's position control flies the references
+            px4_pos.apply(dt, rows, out)
         phase = plan.phase(t)
         for i in range(n):
             if disarmed[i]:
@@ -91,7 +100,11 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
                 disarmed[i] = True
                 n_disarmed += 1
                 continue
-            fleet.set_setpoint(i, out[i, thrust_col], out[i, euler_cols])
+            if delay.ticks:
+                thrust_i, euler_i = delay.push(i, out[i, thrust_col], out[i, euler_cols])
+                fleet.set_setpoint(i, thrust_i, euler_i)
+            else:
+                fleet.set_setpoint(i, out[i, thrust_col], out[i, euler_cols])
         if record:
             _plant_internals(fleet, t, plant)
             recorder.record_rows(t, "landed" if n_disarmed == n else phase, plan.spraying(t),
