@@ -82,6 +82,23 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
                    action="append", default=None, help="run only these parts")
 
 
+def _add_campaign(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("campaign", help="Monte Carlo campaign: field conditions x position laws "
+                                        "on Dask (docs/campaign.md)")
+    p.add_argument("campaign", type=Path)
+    p.add_argument("--out", type=Path, default=None,
+                   help="output directory (default runs/<campaign name>-campaign); rerunning "
+                        "into it flies only the flights it does not hold yet")
+    p.add_argument("--workers", type=int, default=2,
+                   help="worker processes of the local Dask cluster (default 2)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on an existing Dask cluster (e.g. tcp://10.0.0.5:8786) instead")
+    p.add_argument("--max-flights", type=int, default=None,
+                   help="fly at most this many new flights, then summarise")
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="companion",
@@ -92,6 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_check(sub)
     _add_fly(sub)
     _add_bench(sub)
+    _add_campaign(sub)
     return parser
 
 
@@ -107,6 +125,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "fly":
             from companion.commands import fly_command
             return fly_command(args)
+        if args.command == "campaign":
+            from companion.campaign.command import campaign_command
+            return campaign_command(args)
         if args.command == "bench":
             from companion.bench import bench_command
             return bench_command(args)

@@ -1,0 +1,1 @@
+"""`companion campaign`: Monte Carlo sweeps of field conditions x position laws, on Dask."""

@@ -1,0 +1,134 @@
+"""One campaign flight: a work item dict -> one result row (parameters + every metric).
+
+Runs in a Dask worker (or in-process): imports only what a flight needs, deterministic from
+the item.  The controllers' mission is the campaign's mission with ``control.law`` set; the
+plant is built here from the drawn conditions (`run_sim(..., fleet=...)`): the controllers
+keep the mission's vehicle model, so a heavier or lighter plant is a model mismatch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+# Every check of `check_requirements` whose failure means an unsafe or unfinished flight,
+# not only a missed accuracy goal.
+SAFETY_CHECKS = ("mission_completed", "min_separation", "obstacle_clearance", "nan_columns",
+                 "max_tilt", "max_motor_thrust")
+
+
+def _scaled_estimator(kind: str, scale: float, seed: int):
+    from sim_bridge.autopilot.estimator import EstimatorConfig
+
+    base = EstimatorConfig(kind="ekf" if kind == "ekf" else "ideal", seed=seed)
+    if kind != "ekf":
+        return base
+    kw = {f.name: tuple(scale * v for v in getattr(base, f.name))
+          for f in dataclasses.fields(base) if f.name.endswith("_std")}
+    return dataclasses.replace(base, **kw)
+
+
+def _wind_table(mission, item: dict[str, Any], horizon_s: float):
+    """The mission's paper wind x wind_scale + Dryden-like turbulence + gusts, one table."""
+    from sim_bridge.dynamics import wind as w
+
+    dt = 0.01
+    n = int(math.ceil(horizon_s / dt)) + 2
+    cfg = mission.wind.as_config()
+    seed = int(item["flight_seed"])
+    table = np.zeros((n, 6))
+    if cfg["model"] != "none":
+        base = w.wind_from_config(cfg)
+        for j in range(n):
+            f, tau = base.force_torque(j * dt)
+            table[j, 0:3] = f
+            table[j, 3:6] = tau
+        table *= float(item["wind_scale"])
+    ts = float(item["turbulence_scale"])
+    if ts > 0.0:
+        d = w.dryden_like_wind(seed=seed + 1, horizon_s=horizon_s + 1.0, table_dt_s=dt)
+        table += ts * d.table[:n]
+    gs = float(item["gust_scale"])
+    if gs > 0.0:
+        g = w.gust_wind(seed=seed + 2, horizon_s=horizon_s + 1.0, table_dt_s=dt)
+        table += gs * g.table[:n]
+    return w.KernelWind("campaign", w.WIND_TABLE, np.array([dt]), table)
+
+
+def build_fleet(mission, item: dict[str, Any], horizon_s: float):
+    from companion.plan import inner_loop_for
+    from sim_bridge.dynamics.quadrotor import Fleet
+
+    params = mission.vehicle_params()
+    params = dataclasses.replace(params, mass_kg=params.mass_kg * float(item["mass_factor"]))
+    start = np.array([v.start_enu_m for v in mission.vehicles], dtype=float)
+    offs = item["heading_offsets_deg"]
+    yaw = np.radians([v.start_yaw_deg + offs[i % len(offs)]
+                      for i, v in enumerate(mission.vehicles)])
+    est = _scaled_estimator(item["estimator"], float(item["estimator_scale"]),
+                            int(item["flight_seed"]))
+    return Fleet(params, _wind_table(mission, item, horizon_s), start, yaw,
+                 inner_loop_for(mission), mission.autopilot.physics_rate_hz, estimator=est)
+
+
+def run_flight(item: dict[str, Any]) -> dict[str, Any]:
+    """Fly one work item; never raises for a flight that goes wrong (the row says why)."""
+    from companion.mission.load import load_mission
+    from companion.plan import build_flight_plan
+    from companion.report import check_requirements, compute_metrics, mission_info_from_mission
+    from companion.sim.runner import run_sim
+
+    wall0 = time.perf_counter()
+    m0 = load_mission(item["mission_path"])
+    sim = m0.sim
+    if item.get("duration_limit_s"):
+        sim = dataclasses.replace(sim, duration_limit_s=float(item["duration_limit_s"]))
+    mission = dataclasses.replace(m0, sim=sim,
+                                  control=dataclasses.replace(m0.control, law=item["controller"]))
+    row: dict[str, Any] = {k: v for k, v in item.items()
+                           if k not in ("mission_path", "heading_offsets_deg")}
+    row["heading_spread_deg"] = float(max(abs(v) for v in
+                                          item["heading_offsets_deg"][:len(mission.vehicles)]))
+    try:
+        plan = build_flight_plan(mission)
+        horizon = min(plan.end_s + 10.0, sim.duration_limit_s + 10.0)
+        run = run_sim(mission, fleet=build_fleet(mission, item, horizon),
+                      setpoint_delay_s=float(item["setpoint_delay_s"]))
+        info = mission_info_from_mission(mission, takeoff_end_s=run.plan.takeoff_end_s,
+                                         landing_start_s=run.plan.landing_start_s)
+        metrics = compute_metrics(run.log.to_arrays(), info)
+        checks = check_requirements(metrics)
+        row.update(_metric_columns(metrics, checks))
+        row["sim_time_s"] = run.sim_time_s
+        row["error"] = ""
+    except Exception as exc:            # a flight that cannot go on is a failed flight
+        row.update(all_passed=False, safety_failed=True, checks_passed=0, n_checks=0,
+                   failed_checks="exception", error=f"{type(exc).__name__}: {exc}")
+    row["wall_s"] = time.perf_counter() - wall0
+    return row
+
+
+def _metric_columns(m, checks) -> dict[str, Any]:
+    failed = [c.name for c in checks if not c.passed]
+    fol = m.follower_ids
+    form = [m.formation[v][a].rms_m for v in fol for a in ("x", "y", "z")]
+    return dict(
+        all_passed=not failed,
+        safety_failed=any(name.split("[")[0] in SAFETY_CHECKS for name in failed),
+        checks_passed=len(checks) - len(failed), n_checks=len(checks),
+        failed_checks=";".join(failed),
+        mission_completed=bool(m.mission_completed),
+        formation_rms_worst_m=max(form) if form else math.nan,
+        formation_rms_mean_m=float(np.mean(form)) if form else math.nan,
+        leader_rms_m=m.leader_tracking_rms_m, leader_max_m=m.leader_tracking_max_m,
+        min_separation_m=m.min_separation_m,
+        min_clearance_m=min(m.min_obstacle_clearance_m.values(), default=math.nan),
+        coverage_pct=100.0 * m.coverage_fraction,
+        max_tilt_deg=math.degrees(max(m.max_tilt_rad.values(), default=math.nan)),
+        tilt_clamp_time_s=max(m.tilt_clamp_time_s.values(), default=0.0),
+        max_motor_thrust_n=max(m.max_motor_thrust_n.values(), default=math.nan),
+        thrust_saturation_time_s=max(m.thrust_saturation_time_s.values(), default=0.0))

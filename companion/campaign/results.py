@@ -1,0 +1,95 @@
+"""The campaign's result file: one CSV row per finished flight, appended as flights finish.
+
+Restartable: a row is written whole and flushed when its flight ends, so after an
+interruption the file holds every finished flight (a torn last line is cut off on reopen)
+and `ResultsFile.done_ids` tells the runner which flights not to fly again.  The file's
+first line names the campaign digest; a different campaign refuses to append to it.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from pathlib import Path
+from typing import Any
+
+from companion.errors import CompanionError
+
+COLUMNS = (
+    "flight_id", "controller", "index", "flight_seed", "duration_limit_s",
+    "wind_scale", "turbulence_scale", "gust_scale", "mass_factor", "estimator",
+    "estimator_scale", "setpoint_delay_s", "heading_spread_deg",
+    "all_passed", "safety_failed", "checks_passed", "n_checks", "failed_checks",
+    "mission_completed", "formation_rms_worst_m", "formation_rms_mean_m", "leader_rms_m",
+    "leader_max_m", "min_separation_m", "min_clearance_m", "coverage_pct", "max_tilt_deg",
+    "tilt_clamp_time_s", "max_motor_thrust_n", "thrust_saturation_time_s", "sim_time_s",
+    "wall_s", "error")
+_DIGEST_PREFIX = "# campaign "
+
+
+class CampaignMismatch(CompanionError):
+    exit_code = 2
+
+
+class ResultsFile:
+    def __init__(self, path: Path, digest: str) -> None:
+        self.path = Path(path)
+        self.digest = digest
+        self.done_ids: set[str] = set()
+        if self.path.exists() and self.path.stat().st_size > 0:
+            self._reopen()
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with self.path.open("w", newline="") as f:
+                f.write(f"{_DIGEST_PREFIX}{digest}\n")
+                f.write(_line(dict(zip(COLUMNS, COLUMNS))))
+
+    def _reopen(self) -> None:
+        data = self.path.read_bytes()
+        first = data.split(b"\n", 1)[0].decode()
+        if first != f"{_DIGEST_PREFIX}{self.digest}":
+            raise CampaignMismatch(f"{self.path} holds results of another campaign ({first!r}, "
+                                   f"this one is {self.digest}): choose another --out")
+        if not data.endswith(b"\n"):             # torn last row of an interrupted run
+            data = data[:data.rfind(b"\n") + 1]
+            self.path.write_bytes(data)
+        for row in read_rows(self.path):
+            self.done_ids.add(row["flight_id"])
+
+    def append(self, row: dict[str, Any]) -> None:
+        with self.path.open("a", newline="") as f:
+            f.write(_line(row))
+            f.flush()
+        self.done_ids.add(str(row["flight_id"]))
+
+
+def _line(row: dict[str, Any]) -> str:
+    buf = io.StringIO()
+    csv.writer(buf).writerow([_fmt(row.get(c, "")) for c in COLUMNS])
+    return buf.getvalue().replace("\r\n", "\n")
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else repr(v)
+    return str(v)
+
+
+def read_rows(path: Path) -> list[dict[str, Any]]:
+    """Rows with numbers as floats and booleans as bool."""
+    lines = [ln for ln in Path(path).read_text().splitlines() if not ln.startswith("#")]
+    out = []
+    for r in csv.DictReader(lines):
+        row: dict[str, Any] = {}
+        for k, v in r.items():
+            if v in ("True", "False"):
+                row[k] = v == "True"
+            else:
+                try:
+                    row[k] = float(v) if k not in ("flight_id", "controller", "estimator",
+                                                   "failed_checks", "error") else v
+                except ValueError:
+                    row[k] = v
+        out.append(row)
+    return out

@@ -1,0 +1,151 @@
+"""Campaign file (YAML, version 1) -> frozen `CampaignSpec`; flight parameters per index.
+
+Every flight index draws its conditions from ``numpy.random.default_rng([seed, index])``, the
+same for every controller (common random numbers: controllers are compared on identical
+conditions, so paired differences are meaningful), and each flight is deterministic from them.
+Keys are documented in docs/campaign.md.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from companion.errors import MissionError
+from companion.mission.load import _Section, _fail, boolean, choice, integer, num, optional
+from companion.mission.schema import LAWS
+
+Range = tuple[float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class Ranges:
+    """Uniform ranges of the swept conditions (see docs/campaign.md)."""
+
+    wind_scale: Range = (0.0, 2.0)            # x the mission's paper wind (force and torque)
+    turbulence_scale: Range = (0.0, 1.0)      # x dryden_like_wind's default sigmas
+    gust_scale: Range = (0.0, 1.0)            # x gust_wind's default amplitudes
+    mass_factor: Range = (0.8, 1.2)           # plant mass / the controllers' model mass
+    estimator_scale: Range = (0.0, 1.5)       # x the PX4-EKF-like error stds
+    ideal_estimate_fraction: float = 0.2      # share of flights with the ideal estimate
+    setpoint_delay_s: Range = (0.0, 0.08)
+    start_heading_spread_deg: float = 30.0    # boot heading: mission's +- U(0, spread)
+
+
+@dataclass(frozen=True, slots=True)
+class CampaignSpec:
+    name: str
+    mission_path: str                         # resolved, absolute
+    controllers: tuple[str, ...]
+    flights_per_controller: int
+    seed: int
+    flight_duration_limit_s: float | None     # truncate every flight (smoke campaigns)
+    ranges: Ranges
+
+    def digest(self) -> str:
+        """Identity of the campaign: results written for another digest are not reused."""
+        d = asdict(self)
+        d["mission_sha256"] = hashlib.sha256(Path(self.mission_path).read_bytes()).hexdigest()
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+    def flights(self) -> list[dict[str, Any]]:
+        """Every work item, each a plain dict (sent to Dask workers).  Index-major: a
+        campaign cut short (``--max-flights``, an interruption) holds complete pairs."""
+        out = []
+        for k in range(self.flights_per_controller):
+            for law in self.controllers:
+                out.append(dict(flight_id=f"{law}-{k:05d}", controller=law, index=k,
+                                mission_path=self.mission_path,
+                                duration_limit_s=self.flight_duration_limit_s,
+                                **draw_conditions(self.seed, k, self.ranges)))
+        return out
+
+
+def draw_conditions(seed: int, index: int, r: Ranges) -> dict[str, Any]:
+    """The conditions of flight ``index`` (identical for every controller)."""
+    rng = np.random.default_rng([int(seed), int(index)])
+
+    def u(rg: Range) -> float:
+        return float(rng.uniform(rg[0], rg[1]))
+
+    ideal = bool(rng.uniform() < r.ideal_estimate_fraction)
+    est = u(r.estimator_scale)
+    c = dict(flight_seed=int(rng.integers(0, 2**31 - 1)),
+             wind_scale=u(r.wind_scale), turbulence_scale=u(r.turbulence_scale),
+             gust_scale=u(r.gust_scale), mass_factor=u(r.mass_factor),
+             estimator="ideal" if ideal else "ekf", estimator_scale=0.0 if ideal else est,
+             setpoint_delay_s=u(r.setpoint_delay_s))
+    c["heading_offsets_deg"] = [float(v) for v in rng.uniform(-r.start_heading_spread_deg,
+                                                              r.start_heading_spread_deg, 8)]
+    return c
+
+
+def _range(lo: float, hi: float):
+    def conv(value: Any, path: str) -> Range:
+        if not (isinstance(value, (list, tuple)) and len(value) == 2):
+            raise _fail(path, "must be [low, high]", value)
+        a = num(ge=lo, le=hi)(value[0], f"{path}[0]")
+        b = num(ge=lo, le=hi)(value[1], f"{path}[1]")
+        if a > b:
+            raise _fail(path, "low must be <= high", value)
+        return (a, b)
+    return conv
+
+
+def _controllers(value: Any, path: str) -> tuple[str, ...]:
+    if not (isinstance(value, list) and value):
+        raise _fail(path, f"must be a non-empty list of {', '.join(LAWS)}", value)
+    out = tuple(choice(LAWS)(v, f"{path}[{i}]") for i, v in enumerate(value))
+    if len(set(out)) != len(out):
+        raise _fail(path, "lists a controller twice", value)
+    return out
+
+
+def load_campaign(path: str | Path) -> CampaignSpec:
+    """Read and validate a campaign file; errors name the key path."""
+    path = Path(path)
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise MissionError("(document)", f"{path}: not valid YAML: {exc}") from exc
+    s = _Section(raw, "")
+    version = s.get("version", integer(ge=1, le=1))
+    del version
+    name = s.get("name", lambda v, p: str(v), path.stem)
+    mission = s.get("mission", lambda v, p: str(v))
+    mission_path = (path.parent / mission).resolve()
+    if not mission_path.is_file():
+        raise _fail("mission", f"no such file {mission_path}", mission)
+    rs = _Section(s.raw("ranges", {}) or {}, "ranges")
+    d = Ranges()
+    ranges = Ranges(
+        wind_scale=rs.get("wind_scale", _range(0.0, 5.0), d.wind_scale),
+        turbulence_scale=rs.get("turbulence_scale", _range(0.0, 5.0), d.turbulence_scale),
+        gust_scale=rs.get("gust_scale", _range(0.0, 5.0), d.gust_scale),
+        mass_factor=rs.get("mass_factor", _range(0.5, 1.5), d.mass_factor),
+        estimator_scale=rs.get("estimator_scale", _range(0.0, 5.0), d.estimator_scale),
+        ideal_estimate_fraction=rs.get("ideal_estimate_fraction", num(ge=0.0, le=1.0),
+                                       d.ideal_estimate_fraction),
+        setpoint_delay_s=rs.get("setpoint_delay_s", _range(0.0, 0.5), d.setpoint_delay_s),
+        start_heading_spread_deg=rs.get("start_heading_spread_deg", num(ge=0.0, le=180.0),
+                                        d.start_heading_spread_deg))
+    rs.close()
+    spec = CampaignSpec(
+        name=name, mission_path=str(mission_path),
+        controllers=s.get("controllers", _controllers, LAWS),
+        flights_per_controller=s.get("flights_per_controller", integer(ge=1, le=100000)),
+        seed=s.get("seed", integer(ge=0, le=2**31 - 1), 0),
+        flight_duration_limit_s=s.get("flight_duration_limit_s", optional(num(gt=0.0, le=3600.0)),
+                                      None),
+        ranges=ranges)
+    s.close()
+    return spec
+
+
+__all__ = ["CampaignSpec", "Ranges", "draw_conditions", "load_campaign", "boolean"]
