@@ -1,4 +1,4 @@
-"""`companion` command line: sim, check, fly, bench.
+"""`companion` command line: sim, check, fly, bench, campaign.
 
 Library code raises; only this module turns errors into messages and exit codes.
 """

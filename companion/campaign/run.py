@@ -39,7 +39,7 @@ def _client(scheduler: str | None, workers: int):
         return Client(scheduler, timeout="30s"), None
     # one single-threaded process per worker: the flights are CPU-bound numba/Python
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, worker_dashboard_address=None)
+                           dashboard_address=":0")    # any free port: never clash with another cluster
     return Client(cluster), cluster
 
 

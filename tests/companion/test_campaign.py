@@ -18,7 +18,10 @@ from companion.cli import main
 from companion.errors import MissionError
 
 ROOT = Path(__file__).resolve().parents[2]
-SMOKE = ROOT / "missions" / "campaigns" / "smoke.yaml"
+SMOKE = ROOT / "campaigns" / "smoke.yaml"
+
+
+_COMPARED = ("formation_rms_worst_m", "leader_rms_m", "min_separation_m", "max_tilt_deg")
 
 
 def _write(tmp_path: Path, body: str) -> Path:
@@ -66,11 +69,11 @@ def test_conditions_are_deterministic_in_range_and_shared_by_the_controllers():
 
 
 def test_a_flight_is_deterministic_from_its_item():
-    item = dict(load_campaign(SMOKE).flights()[3], duration_limit_s=4.0)
+    item = load_campaign(SMOKE).flights()[3]
     a, b = run_flight(item), run_flight(item)
     assert a["error"] == "" and a["controller"] == "px4_position"
-    for key in ("formation_rms_worst_m", "leader_rms_m", "min_separation_m", "max_tilt_deg"):
-        assert a[key] == b[key]
+    for key in _COMPARED:
+        assert math.isfinite(a[key]) and a[key] == b[key], key
 
 
 def test_results_file_resumes_cuts_a_torn_row_and_refuses_another_campaign(tmp_path):
@@ -146,11 +149,11 @@ def test_campaign_on_an_existing_scheduler(tmp_path, warm_kernels):
         controllers: [aiftsmc, pid]
         flights_per_controller: 2
         seed: 5
-        flight_duration_limit_s: 3.0
+        flight_duration_limit_s: 12.0
         """)
     spec = load_campaign(c)
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
-                      dashboard_address=None, scheduler_port=0) as cluster:
+                      dashboard_address=":0", scheduler_port=0) as cluster:
         run = run_campaign(spec, tmp_path / "out", scheduler=cluster.scheduler_address,
                            progress=False)
         assert run.flown == 4 and run.workers == 1
@@ -160,4 +163,5 @@ def test_campaign_on_an_existing_scheduler(tmp_path, warm_kernels):
     # the same flights in this process give the same numbers as on the cluster's worker
     local = run_flight(spec.flights()[0])
     got = next(r for r in rows if r["flight_id"] == local["flight_id"])
-    assert got["leader_rms_m"] == local["leader_rms_m"]
+    for key in _COMPARED:
+        assert math.isfinite(local[key]) and got[key] == local[key], key

@@ -2,7 +2,7 @@
 # field160 mission (take-off and the start of the join), all conditions swept.
 version: 1
 name: smoke
-mission: ../field160.yaml
+mission: ../missions/field160.yaml
 controllers: [aiftsmc, linear_smc, pid, px4_position]
 flights_per_controller: 5
 seed: 13

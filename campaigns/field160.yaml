@@ -3,7 +3,7 @@
 # for every controller.
 version: 1
 name: field160
-mission: ../field160.yaml
+mission: ../missions/field160.yaml
 controllers: [aiftsmc, linear_smc, pid, px4_position]
 flights_per_controller: 200
 seed: 13
