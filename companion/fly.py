@@ -358,6 +358,12 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
     from companion.report.console import SimProgress
     from companion.transport.clock import LockstepClock, VehicleClock, WallClock
 
+    if mission.control.law == "px4_position":
+        # would otherwise fly the AIFTSMC silently (docs/campaign.md, "Not done")
+        from companion.errors import MissionError
+        raise MissionError("control.law", "px4_position flies in-process only (companion sim, "
+                                          "companion campaign): sending "
+                                          "SET_POSITION_TARGET_LOCAL_NED is not built yet")
     sitl = bool(getattr(args, "sitl", False))
     in_thread = bool(getattr(args, "sitl_thread", False))
     lockstep = bool(getattr(args, "lockstep", False))

@@ -104,7 +104,7 @@ def _f(v: float, nd: int = 3) -> str:
 
 def markdown(summary: dict[str, Any]) -> str:
     per = summary["controllers"]
-    lines = ["| controller | flights | all checks failed: rate [95 % CI] | safety failed: rate "
+    lines = ["| controller | flights | fails a check: rate [95 % CI] | safety failure: rate "
              "[95 % CI] | " + " | ".join(f"{lab}: mean [95 % CI] / median"
                                           for lab, _ in METRICS.values()) + " |",
              "|---" * (3 + len(METRICS)) + "|"]

@@ -92,3 +92,13 @@ def _fly(law: str):
 def test_each_baseline_flies_field160_to_the_end(law, failing):
     run, failed = _fly(law)
     assert failed == failing            # includes mission_completed: every vehicle landed
+
+
+def test_px4_position_is_refused_by_companion_fly_before_anything_starts(tmp_path):
+    from companion.fly import fly_run
+
+    m0 = load_mission("missions/field160.yaml")
+    m = dataclasses.replace(m0, control=dataclasses.replace(m0.control, law="px4_position"))
+    with pytest.raises(MissionError) as err:
+        fly_run(m, None, tmp_path)
+    assert str(err.value).startswith("control.law")
