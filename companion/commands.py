@@ -40,8 +40,8 @@ def check_command(args) -> int:
     plan = build_flight_plan(mission)
     cov = plan.coverage
     print(f"mission {mission.name!r} (schema v{mission.schema_version}) from {args.mission}: OK")
-    print(f"  field: {len(mission.field.boundary_enu_m)} vertices, {mission.field.area_m2:.1f} m^2, "
-          f"working height {mission.field.working_height_m} m, swath {mission.field.swath_width_m} m")
+    for line in field_lines(mission):
+        print(line)
     print(f"  coverage: {cov.n_lanes} lanes, spacing {cov.lane_spacing_m:.2f} m, heading "
           f"{math.degrees(cov.lane_direction_rad):.1f} deg, path {cov.length_m:.1f} m")
     print(f"  timeline: take-off 0-{plan.takeoff_end_s:.1f} s, coverage "
@@ -59,6 +59,28 @@ def check_command(args) -> int:
           f"{mission.autopilot.inner_loop} at {mission.autopilot.physics_rate_hz:g} Hz, "
           f"wind {mission.wind.model}")
     return 0
+
+
+def field_lines(mission: Mission) -> list[str]:
+    """`companion check`'s field description: shape, area (m^2 and ha), holes, and for a field
+    from a file where it came from and the bound of its WGS-84 -> ENU conversion."""
+    f = mission.field
+    area = f.sprayable_area_m2
+    holes = (f", {len(f.holes_enu_m)} hole(s) of {f.holes_area_m2:.1f} m^2 (no-fly, no-spray)"
+             if f.holes_enu_m else "")
+    lines = [f"  field: {len(f.boundary_enu_m)} vertices, area {area:.1f} m^2 = "
+             f"{area / 10_000.0:.4f} ha{holes}, working height {f.working_height_m} m, "
+             f"swath {f.swath_width_m} m"]
+    src = f.source
+    if src is not None:
+        lines.append(f"  field file: {src.file} ({src.format}), {src.feature}, WGS-84 -> mission "
+                     f"ENU with pymap3d at ({f.geodetic_origin.lat_deg:.7f}, "
+                     f"{f.geodetic_origin.lon_deg:.7f}, {f.geodetic_origin.alt_amsl_m:g} m)")
+        lines.append(f"  conversion error bound: {src.conversion_error_m * 1000:.3f} mm "
+                     f"horizontal (tangent plane vs WGS-84 geodesics), ground up to "
+                     f"{src.ground_drop_m * 1000:.3f} mm below the plane, flight-path frame "
+                     f"(companion.frames) within {src.flight_frame_difference_m * 1000:.3f} mm")
+    return lines
 
 
 def write_outputs(out: Path, log, mission: Mission, plan, extra: dict, *, plots: bool,

@@ -15,6 +15,7 @@ from companion.mission.schema import (
     AutopilotConfig,
     ControlConfig,
     Field,
+    FieldSource,
     Formation,
     FormationOffset,
     GeodeticOrigin,
@@ -35,7 +36,7 @@ from companion.mission.schema import (
 
 __all__ = [
     "SCHEMA_VERSION", "MissionError", "load_mission", "mission_from_dict",
-    "vehicle_model_defaults", "Mission", "Field", "GeodeticOrigin", "VehicleModel",
+    "vehicle_model_defaults", "Mission", "Field", "FieldSource", "GeodeticOrigin", "VehicleModel",
     "VehicleSpec", "MavlinkEndpoint", "Formation", "FormationOffset", "GraphEdge", "Obstacle",
     "GuidanceConfig", "SlidingModeGains", "ControlConfig", "AutopilotConfig", "WindConfig",
     "TimingConfig", "SafetyConfig", "SimConfig", "TransportConfig",

@@ -34,6 +34,7 @@ from companion.mission.schema import (
     AutopilotConfig,
     ControlConfig,
     Field,
+    FieldSource,
     Formation,
     FormationOffset,
     GeodeticOrigin,
@@ -381,17 +382,12 @@ _ANY = num()
 
 
 # --------------------------------------------------------------------------- sections
-def _read_field(value: Any, path: str) -> Field:
-    s = _Section(value, path)
-    bpath = s.sub("boundary_enu_m")
-    pts_raw = _list(s.get("boundary_enu_m", lambda v, _p: v), bpath, min_len=3)
-    pts = tuple(vector(2, _ANY)(p, f"{bpath}[{i}]") for i, p in enumerate(pts_raw))
-    working = s.get("working_height_m", num(gt=0.0, le=100.0))
-    swath = s.get("swath_width_m", num(gt=0.0, le=50.0))
-    overlap = s.get("lane_overlap_m", num(ge=0.0), 0.0)
-    if overlap >= swath:
-        raise _fail(s.sub("lane_overlap_m"),
-                    f"must be smaller than field.swath_width_m ({swath:g})", overlap)
+def _ring(value: Any, path: str) -> tuple:
+    pts_raw = _list(value, path, min_len=3)
+    return tuple(vector(2, _ANY)(p, f"{path}[{i}]") for i, p in enumerate(pts_raw))
+
+
+def _read_origin(s: _Section) -> GeodeticOrigin:
     if s.has("geodetic_origin"):
         g = _Section(s.data["geodetic_origin"], s.sub("geodetic_origin"))
         origin = GeodeticOrigin(
@@ -400,14 +396,96 @@ def _read_field(value: Any, path: str) -> Field:
             alt_amsl_m=g.get("alt_amsl_m", num(ge=-500.0, le=9000.0)),
         )
         g.close()
+        return origin
+    return GeodeticOrigin(**_SITL_HOME)
+
+
+def _feature_selector(value: Any, path: str):
+    if isinstance(value, bool) or not isinstance(value, (str, int)):
+        raise _fail(path, f"must be a feature name (string) or index (integer), not "
+                          f"{_kind(value)}", value)
+    if isinstance(value, int) and value < 0:
+        raise _fail(path, "must be >= 0", value)
+    return value
+
+
+def _import_boundary(value: Any, path: str, origin: GeodeticOrigin, base_dir: Path):
+    """``field.boundary``: a file name, or {file, feature, obstacle_height_m,
+    obstacle_influence_distance_m}; returns (FieldImport, height default, influence default)."""
+    from companion.fields.import_field import FieldImportError, import_field
+
+    spec = {"file": value} if isinstance(value, str) else value
+    b = _Section(spec, path, what="a file name or a mapping {file, feature, ...}")
+    fname = b.get("file", text())
+    feature = b.get("feature", optional(_feature_selector), None)
+    height = b.get("obstacle_height_m", num(gt=0.0, le=500.0), 5.0)
+    infl = b.get("obstacle_influence_distance_m", num(gt=0.0, le=100.0), 1.5)
+    b.close()
+    file_path = Path(fname) if Path(fname).is_absolute() else base_dir / fname
+    try:
+        imp = import_field(file_path, origin, feature=feature, display_path=fname)
+    except FieldImportError as exc:
+        raise MissionError(path, str(exc)) from None
+    return imp, height, infl
+
+
+def _read_field(value: Any, path: str, base_dir: Path) -> tuple[Field, tuple[Obstacle, ...]]:
+    """The field section; also the obstacles that came with a boundary file."""
+    s = _Section(value, path)
+    origin = _read_origin(s)
+    has_file, has_enu = s.has("boundary"), s.has("boundary_enu_m")
+    if has_file and has_enu:
+        raise MissionError(s.sub("boundary"), "give either boundary (a GeoJSON, KML or "
+                                              "QGroundControl .plan file) or boundary_enu_m, "
+                                              "not both")
+    if not has_file and not has_enu:
+        raise MissionError(s.sub("boundary_enu_m"), "required key is missing (or give "
+                                                    "boundary: a field file)")
+    bpath = s.sub("boundary" if has_file else "boundary_enu_m")
+    source, file_obstacles = None, ()
+    if has_file:
+        imp, height, infl = _import_boundary(s.data["boundary"], bpath, origin, base_dir)
+        pts, holes = imp.boundary_enu_m, list(imp.holes_enu_m)
+        err = imp.error
+        source = FieldSource(file=imp.file, format=imp.format, feature=imp.feature,
+                             boundary_lat_lon_deg=imp.boundary_lat_lon_deg,
+                             holes_lat_lon_deg=imp.holes_lat_lon_deg,
+                             conversion_error_m=err.horizontal_m, ground_drop_m=err.vertical_m,
+                             flight_frame_difference_m=err.flight_frame_m)
+        file_obstacles = tuple(Obstacle(
+            id=o.id, center_enu_m=o.center_enu_m, radius_m=o.radius_m,
+            height_m=o.height_m if o.height_m is not None else height,
+            influence_distance_m=(o.influence_distance_m if o.influence_distance_m is not None
+                                  else infl)) for o in imp.obstacles)
     else:
-        origin = GeodeticOrigin(**_SITL_HOME)
+        pts = _ring(s.data["boundary_enu_m"], bpath)
+        holes = []
+    hpath = s.sub("holes_enu_m")
+    for k, h in enumerate(_list(s.get("holes_enu_m", lambda v, _p: v, []), hpath)):
+        holes.append(_ring(h, f"{hpath}[{k}]"))
+    working = s.get("working_height_m", num(gt=0.0, le=100.0))
+    swath = s.get("swath_width_m", num(gt=0.0, le=50.0))
+    overlap = s.get("lane_overlap_m", num(ge=0.0), 0.0)
+    clearance = s.get("hole_clearance_m", num(ge=0.0, le=10.0), 0.3)
+    if overlap >= swath:
+        raise _fail(s.sub("lane_overlap_m"),
+                    f"must be smaller than field.swath_width_m ({swath:g})", overlap)
     s.close()
     problem = geometry.polygon_problem(pts)
     if problem is not None:
         raise MissionError(bpath, problem)
-    return Field(boundary_enu_m=pts, working_height_m=working, swath_width_m=swath,
-                 lane_overlap_m=overlap, geodetic_origin=origin)
+    if holes:
+        from companion.fields.import_field import holes_problem
+
+        problem = holes_problem(pts, holes)
+        if problem is not None:
+            where = f"{source.file} {source.feature}: " if source is not None else ""
+            raise MissionError(hpath if source is None else bpath, where + problem)
+    fld = Field(boundary_enu_m=pts, working_height_m=working, swath_width_m=swath,
+                lane_overlap_m=overlap, geodetic_origin=origin,
+                holes_enu_m=tuple(tuple(h) for h in holes), hole_clearance_m=clearance,
+                source=source)
+    return fld, file_obstacles
 
 
 def _read_vehicle_model(value: Any, path: str) -> VehicleModel:
@@ -575,6 +653,18 @@ def _read_obstacles(value: Any, path: str) -> tuple[Obstacle, ...]:
         ))
         s.close()
     return tuple(out)
+
+
+def _merge_file_obstacles(obstacles: tuple[Obstacle, ...],
+                          from_file: tuple[Obstacle, ...]) -> tuple[Obstacle, ...]:
+    """The mission's obstacles followed by the boundary file's points (ids must differ)."""
+    ids = {o.id for o in obstacles}
+    for o in from_file:
+        if o.id in ids:
+            raise MissionError("field.boundary", f"the field file's obstacle {o.id!r} has the id "
+                                                 "of an obstacle in obstacles; rename one")
+        ids.add(o.id)
+    return obstacles + from_file
 
 
 def _read_guidance(value: Any, path: str) -> GuidanceConfig:
@@ -787,6 +877,26 @@ def _read_transport(value: Any, path: str) -> TransportConfig:
 
 
 # --------------------------------------------------------------------------- cross-checks
+def _check_field_fits_formation(m: Mission) -> None:
+    """A field narrower everywhere than the formation's sprayed width cannot be flown."""
+    from companion.fields.import_field import widest_inscribed_circle_m
+
+    fld = m.field
+    offs = [o.offset_enu_m for o in m.formation.offsets]
+    span = max((math.dist(a[:2], b[:2]) for a in offs for b in offs), default=0.0)
+    need = span + fld.swath_width_m
+    have = widest_inscribed_circle_m(fld.boundary_enu_m, fld.holes_enu_m)
+    if have < need:
+        src = fld.source
+        where = f"{src.file} {src.feature}: " if src is not None else ""
+        minus = " minus its holes" if fld.holes_enu_m else ""
+        raise MissionError("field.boundary" if src is not None else "field.boundary_enu_m",
+                           f"{where}too small for the formation: the widest circle that fits "
+                           f"in the field{minus} is {have:.2f} m across, the formation needs "
+                           f"{need:.2f} m (vehicles {span:.2f} m apart plus a "
+                           f"{fld.swath_width_m:g} m swath)")
+
+
 def _cross_check(m: Mission) -> None:
     safety, fld = m.safety, m.field
     # formation: distinct places, at least min_separation_m apart
@@ -802,6 +912,7 @@ def _cross_check(m: Mission) -> None:
                 raise _fail(p, f"{b.vehicle_id} is {d:.3g} m from {a.vehicle_id}, closer than "
                                f"safety.min_separation_m ({safety.min_separation_m:g})",
                             list(b.offset_enu_m))
+    _check_field_fits_formation(m)
     # start positions: apart, inside the geofence, not inside an obstacle
     vs = m.vehicles
     for i, a in enumerate(vs):
@@ -877,11 +988,13 @@ def mission_from_dict(data: Mapping[str, Any], *, source: str | None = None) -> 
                                       f"version {SCHEMA_VERSION}", version)
     name = s.get("name", text(ident=False))
     description = s.get("description", text(allow_empty=True), "")
-    fld = _read_field(s.get("field", lambda v, _p: v), "field")
+    base_dir = Path(source).resolve().parent if source else Path.cwd()
+    fld, file_obstacles = _read_field(s.get("field", lambda v, _p: v), "field", base_dir)
     vehicle_model = _read_vehicle_model(s.raw("vehicle_model", None), "vehicle_model")
     vehicles = _read_vehicles(s.get("vehicles", lambda v, _p: v), "vehicles")
     formation = _read_formation(s.get("formation", lambda v, _p: v), "formation", vehicles)
     obstacles = _read_obstacles(s.raw("obstacles", None), "obstacles")
+    obstacles = _merge_file_obstacles(obstacles, file_obstacles)
     guidance = _read_guidance(s.raw("guidance", None), "guidance")
     control = _read_control(s.raw("control", None), "control")
     autopilot = _read_autopilot(s.raw("autopilot", None), "autopilot")

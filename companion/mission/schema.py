@@ -41,14 +41,32 @@ class GeodeticOrigin:
 
 
 @dataclass(frozen=True, slots=True)
+class FieldSource:
+    """Where an imported field came from (``field.boundary``: a GeoJSON, KML or QGC file)."""
+
+    file: str                          # as written in the mission (relative to it)
+    format: str                        # "geojson" | "kml" | "qgc_plan"
+    feature: str                       # "feature 0 ('north plot')"
+    boundary_lat_lon_deg: tuple[Vec2, ...]
+    holes_lat_lon_deg: tuple[tuple[Vec2, ...], ...]
+    conversion_error_m: float          # horizontal bound: planar vs WGS-84 geodesics [m]
+    ground_drop_m: float               # largest drop of the ground below the ENU plane [m]
+    flight_frame_difference_m: float   # pymap3d ENU vs companion.frames (flight path) [m]
+
+
+@dataclass(frozen=True, slots=True)
 class Field:
-    """The crop field: a simple polygon in mission ENU plus spraying geometry."""
+    """The crop field: a simple polygon in mission ENU (with holes: no-fly, no-spray zones)
+    plus spraying geometry."""
 
     boundary_enu_m: tuple[Vec2, ...]   # (K, 2) vertices, implicitly closed, either orientation
     working_height_m: float            # flight/spray height above ground [m; ENU z]
     swath_width_m: float               # spray swath of one vehicle [m]
     lane_overlap_m: float              # overlap between neighbouring swaths [m]
     geodetic_origin: GeodeticOrigin
+    holes_enu_m: tuple[tuple[Vec2, ...], ...] = ()   # inside the boundary, apart [m; ENU]
+    hole_clearance_m: float = 0.3      # planned tracks keep this far out of every hole [m]
+    source: FieldSource | None = None  # set when the boundary came from a file
 
     @property
     def signed_area_m2(self) -> float:
@@ -61,8 +79,24 @@ class Field:
 
     @property
     def area_m2(self) -> float:
-        """Enclosed area [m^2]."""
+        """Area enclosed by the boundary [m^2] (holes included)."""
         return abs(self.signed_area_m2)
+
+    @property
+    def holes_area_m2(self) -> float:
+        """Area of the holes [m^2]."""
+        out = 0.0
+        for h in self.holes_enu_m:
+            acc = 0.0
+            for (x0, y0), (x1, y1) in zip(h, h[1:] + h[:1]):
+                acc += x0 * y1 - x1 * y0
+            out += abs(0.5 * acc)
+        return out
+
+    @property
+    def sprayable_area_m2(self) -> float:
+        """Field minus holes [m^2] (obstacle footprints not subtracted)."""
+        return self.area_m2 - self.holes_area_m2
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,0 +1,12 @@
+"""Real fields: boundaries drawn in WGS-84 (GeoJSON, KML, QGroundControl .plan) brought into
+the mission's local ENU frame with a maintained geodesy library (pymap3d), with holes
+(no-fly / no-spray zones) and point obstacles (trees with a radius).
+
+``companion.fields.readers`` parses the files into WGS-84 features, ``companion.fields.geodesy``
+converts and bounds the conversion error, ``companion.fields.import_field`` validates the
+result and names the file and feature in every error.
+"""
+
+from companion.fields.import_field import FieldImport, ImportedObstacle, import_field
+
+__all__ = ["FieldImport", "ImportedObstacle", "import_field"]
