@@ -7,15 +7,15 @@ the plant and the inner loop lives here, so `companion sim` and `companion fly` 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from companion.formation.position import PositionSmcParams
 from companion.guidance.apf import ApfParams, CylinderObstacle
-from companion.guidance.coverage import (
-    CoveragePlan, formation_band, lane_direction_rad, lane_spacing_for, plan_coverage,
-)
+from companion.guidance.coverage import CoveragePlan
+from companion.guidance.field_coverage import plan_field_coverage
 from companion.guidance.reference import PathReference, mission_path
 from companion.mission.schema import Mission
 
@@ -53,8 +53,13 @@ class FlightPlan:
         return "landed"
 
     def spraying(self, t_s: float) -> bool:
-        """Spray on during the coverage phase (lanes and the turns between them)."""
+        """Spray on during the coverage phase (lanes and the turns between them): the
+        whole-phase flag of missions without a ``spray`` section."""
         return self.coverage_start_s <= t_s < self.landing_start_s
+
+    def on_lane(self, t_s: float) -> bool:
+        """The leader's nominal point is on a lane (not a turn, transit, take-off, landing)."""
+        return self.path.tag_at(t_s) == "lane"
 
 
 def apf_obstacles_for(mission: Mission) -> tuple[CylinderObstacle, ...]:
@@ -63,15 +68,24 @@ def apf_obstacles_for(mission: Mission) -> tuple[CylinderObstacle, ...]:
                                   o.influence_distance_m) for o in mission.obstacles)
 
 
+def coverage_plan_for(mission: Mission) -> CoveragePlan:
+    """The lanes of the mission's field (any simple polygon with holes, see
+    `companion.guidance.field_coverage`); the heading is guidance.lane_heading_deg or the one
+    with the fewest turns."""
+    f, g = mission.field, mission.guidance
+    offsets_xy = [(o.offset_enu_m[0], o.offset_enu_m[1]) for o in mission.formation.offsets]
+    heading = None if g.lane_heading_deg is None else math.radians(g.lane_heading_deg)
+    return plan_field_coverage(
+        f.boundary_enu_m, f.holes_enu_m, offsets_xy_enu_m=offsets_xy,
+        swath_width_m=f.swath_width_m, lane_overlap_m=f.lane_overlap_m, lane_direction=heading,
+        edge_overlap_m=g.edge_overlap_m, end_overshoot_m=g.end_overshoot_m,
+        hole_clearance_m=f.hole_clearance_m, start_xy_enu_m=mission.leader.start_enu_m[:2],
+        key_path="field.boundary" if f.source is not None else "field.boundary_enu_m")
+
+
 def build_flight_plan(mission: Mission) -> FlightPlan:
     """Coverage plan for the leader's slot and the time-parameterised leader path."""
-    offsets_xy = [(o.offset_enu_m[0], o.offset_enu_m[1]) for o in mission.formation.offsets]
-    cov_kw = mission.guidance.coverage_kwargs()
-    cov_kw["lane_direction"] = lane_direction_rad(cov_kw["lane_direction"],
-                                                  np.asarray(mission.field.boundary_enu_m))
-    band = formation_band(offsets_xy, mission.field.swath_width_m, cov_kw["lane_direction"])
-    spacing = lane_spacing_for(band, mission.field.lane_overlap_m)
-    coverage = plan_coverage(mission.field.boundary_enu_m, spacing, band_m=band, **cov_kw)
+    coverage = coverage_plan_for(mission)
     g = mission.guidance
     path = mission_path(coverage, mission.leader.start_enu_m,
                         working_height_m=mission.field.working_height_m,

@@ -12,12 +12,12 @@ clipped to the band strip), plus ``end_overshoot_m`` at both ends; consecutive l
 no turning coordinate when their lengths differ: the join first runs along the line of the
 shorter lane, so the path never leaves the field's lane extents (no overflight of a notch).
 
-Non-convex fields.  A field is accepted when every lane line meets it in one interval
-("monotone in the sweep direction", e.g. an L-shape swept along either side).  Otherwise
-(U-shapes opening across the lanes, combs) the lane ends would have to jump across a gap and
-the plan would spray outside the field or miss the far branch, so `plan_coverage` refuses the
-field with a `MissionError` naming the offending vertices; split such a field into monotone
-parts (or choose another ``lane_direction``).  Boustrophedon cell decomposition is an open item.
+Non-convex fields.  `plan_coverage` plans one piece: a field every lane line meets in one
+interval ("monotone in the sweep direction", e.g. an L-shape swept along either side).  It
+refuses any other field (U-shapes opening across the lanes, combs) with a `MissionError`
+naming the offending vertices.  Missions are planned by
+`companion.guidance.field_coverage.plan_field_coverage`, which calls this for a monotone
+field without holes and otherwise decomposes the field into boustrophedon cells.
 """
 
 from __future__ import annotations
@@ -61,6 +61,13 @@ class CoveragePlan:
     band_m: tuple[float, float]
     boundary_enu_m: np.ndarray
     area_m2: float
+    # what each waypoint segment is: "lane" (a pass over the field: spray candidate), "turn"
+    # (join between two lanes of a cell), "transit" (between cells, inside the field and
+    # outside the holes)
+    segment_kinds: tuple[str, ...] = ()
+    holes_enu_m: tuple[np.ndarray, ...] = ()       # (M, 2) each [m; ENU]
+    cells_enu_m: tuple[np.ndarray, ...] = ()       # boustrophedon cells, outer rings [m; ENU]
+    warnings: tuple[str, ...] = ()
 
     @property
     def n_lanes(self) -> int:
@@ -280,19 +287,39 @@ def plan_coverage(boundary_enu_m, lane_spacing_m: float, *, band_m: tuple[float,
             raise MissionError(key_path, f"lane at v={v:.3f} m misses the field")
         extents.append([float(piece[:, 0].min()) - end_overshoot_m,
                         float(piece[:, 0].max()) + end_overshoot_m])
-    order = list(range(len(lanes_v)))
-    forward_first = True
+    rev, forward_first = False, True
     if start_xy_enu_m is not None:
         s_uv = _to_uv(np.asarray(start_xy_enu_m, float).reshape(1, 2), th)[0]
-        cands = []
-        for rev in (False, True):
-            k0 = order[-1] if rev else order[0]
-            for fwd in (True, False):
-                u0 = extents[k0][0] if fwd else extents[k0][1]
-                cands.append((math.hypot(u0 - s_uv[0], lanes_v[k0] - s_uv[1]), rev, fwd))
-        _, rev, forward_first = min(cands)
-        if rev:
-            order = order[::-1]
+        _, rev, forward_first = _nearest_entry(lanes_v, extents, s_uv)
+    lanes_uv, wps_uv, kinds = serpentine_uv(lanes_v, extents, rev, forward_first)
+    lanes_xy = _from_uv(lanes_uv, th)
+    wps = _from_uv(np.array(wps_uv), th)
+    return CoveragePlan(waypoints_xy_enu_m=wps, lanes_xy_enu_m=lanes_xy,
+                        lane_spacing_m=float(spacing), lane_direction_rad=th,
+                        band_m=(lo, hi), boundary_enu_m=pts,
+                        area_m2=float(abs(signed_area(pts.tolist()))),
+                        segment_kinds=tuple(kinds))
+
+
+def _nearest_entry(lanes_v, extents, s_uv) -> tuple[float, bool, bool]:
+    """(distance, reversed lane order, first lane forward) of the lane-end corner nearest to
+    the point ``s_uv`` (the first or last lane, either end)."""
+    cands = []
+    for rev in (False, True):
+        k0 = len(lanes_v) - 1 if rev else 0
+        for fwd in (True, False):
+            u0 = extents[k0][0] if fwd else extents[k0][1]
+            cands.append((math.hypot(u0 - s_uv[0], lanes_v[k0] - s_uv[1]), rev, fwd))
+    return min(cands)
+
+
+def serpentine_uv(lanes_v, extents, rev: bool, forward_first: bool):
+    """Boustrophedon through lanes at cross-track ``lanes_v`` with along-track ``extents``
+    ([u0, u1] each), in reversed order if ``rev``, the first lane run towards +u if
+    ``forward_first``.  Returns (lanes (n, 2, 2), waypoints [(u, v)], segment kinds)."""
+    order = list(range(len(lanes_v)))
+    if rev:
+        order = order[::-1]
     dirs = [(forward_first if i % 2 == 0 else not forward_first) for i in range(len(order))]
     lanes_uv = []
     for i, k in enumerate(order):
@@ -305,20 +332,19 @@ def plan_coverage(boundary_enu_m, lane_spacing_m: float, *, band_m: tuple[float,
     # out along-track, cross first and run out along lane i+1's line; if further in, run
     # back along lane i first.  Either way only already-planned (in-field) lines are reused.
     wps_uv = [lanes_uv[0, 0], lanes_uv[0, 1]]
+    kinds = ["lane"]
     for i in range(len(lanes_uv) - 1):
         (ue, ve), (us, vs) = lanes_uv[i, 1], lanes_uv[i + 1, 0]
         outward = (us - ue) if dirs[i] else (ue - us)
         if outward > 1e-9:
             wps_uv.append(np.array([ue, vs]))
+            kinds.append("turn")
         elif outward < -1e-9:
             wps_uv.append(np.array([us, ve]))
+            kinds.append("turn")
         wps_uv.extend([lanes_uv[i + 1, 0], lanes_uv[i + 1, 1]])
-    lanes_xy = _from_uv(lanes_uv, th)
-    wps = _from_uv(np.array(wps_uv), th)
-    return CoveragePlan(waypoints_xy_enu_m=wps, lanes_xy_enu_m=lanes_xy,
-                        lane_spacing_m=float(spacing), lane_direction_rad=th,
-                        band_m=(lo, hi), boundary_enu_m=pts,
-                        area_m2=float(abs(signed_area(pts.tolist()))))
+        kinds.extend(["turn", "lane"])
+    return lanes_uv, wps_uv, kinds
 
 
 # --------------------------------------------------------------------------- coverage
@@ -404,7 +430,8 @@ def _inside_polygon(px: np.ndarray, py: np.ndarray, pts: np.ndarray) -> np.ndarr
 
 
 def swath_coverage_map(boundary_enu_m, tracks_xy_enu_m, swath_width_m: float,
-                       exclude_discs=None, cell_m: float = 0.05) -> CoverageMap:
+                       exclude_discs=None, cell_m: float = 0.05,
+                       exclude_polygons=()) -> CoverageMap:
     """Rasterised swath coverage of a field.
 
     Parameters
@@ -417,6 +444,7 @@ def swath_coverage_map(boundary_enu_m, tracks_xy_enu_m, swath_width_m: float,
     exclude_discs : obstacle footprints removed from the field: (M, 3) ``[cx, cy, r]`` rows
         or obstacle records (``center_xy_enu_m``/``center_enu_m`` and ``radius_m``).
     cell_m : raster cell size [m]; the error of the fraction is about perimeter*cell/area.
+    exclude_polygons : holes of the field ((K, 2) rings [m; ENU]) removed from its area.
     """
     pts = validate_boundary(boundary_enu_m)
     if not (math.isfinite(swath_width_m) and swath_width_m > 0.0):
@@ -432,6 +460,8 @@ def swath_coverage_map(boundary_enu_m, tracks_xy_enu_m, swath_width_m: float,
     field = _inside_polygon(gx, gy, pts)
     for dx, dy, r in _discs(exclude_discs):
         field &= (gx - dx) ** 2 + (gy - dy) ** 2 > r * r
+    for hole in exclude_polygons:
+        field &= ~_inside_polygon(gx, gy, np.asarray(hole, dtype=float))
     grid = np.zeros((ny, nx), dtype=np.bool_)
     if isinstance(tracks_xy_enu_m, np.ndarray) and tracks_xy_enu_m.ndim == 2:
         tracks_xy_enu_m = [tracks_xy_enu_m]
@@ -447,7 +477,9 @@ def swath_coverage_map(boundary_enu_m, tracks_xy_enu_m, swath_width_m: float,
 
 
 def swath_coverage_fraction(boundary_enu_m, tracks_xy_enu_m, swath_width_m: float,
-                            exclude_discs=None, cell_m: float = 0.05) -> float:
-    """Covered fraction of the field area (obstacle footprints excluded); see `swath_coverage_map`."""
+                            exclude_discs=None, cell_m: float = 0.05,
+                            exclude_polygons=()) -> float:
+    """Covered fraction of the field area (obstacle footprints and holes excluded); see
+    `swath_coverage_map`."""
     return swath_coverage_map(boundary_enu_m, tracks_xy_enu_m, swath_width_m,
-                              exclude_discs, cell_m).fraction
+                              exclude_discs, cell_m, exclude_polygons).fraction

@@ -60,11 +60,14 @@ class PathReference:
         components [m/s]; a segment's peak speed is the largest that respects both.
     max_accel_m_s2, max_jerk_m_s3 : along-path bounds.
     holds : optional {waypoint index: hold time [s]}: wait (still) at that waypoint.
+    tags : optional (N-1,) label of each segment (e.g. the coverage plan's "lane" / "turn" /
+        "transit"), read back with :meth:`tag_at`; holds get the tag "hold".
     """
 
     def __init__(self, waypoints_enu_m, phases=None, *, cruise_speed_m_s: float = 1.0,
                  vertical_speed_m_s: float = 0.5, max_accel_m_s2: float = 1.0,
-                 max_jerk_m_s3: float = 2.0, holds: dict[int, float] | None = None) -> None:
+                 max_jerk_m_s3: float = 2.0, holds: dict[int, float] | None = None,
+                 tags=None) -> None:
         wp = np.asarray(waypoints_enu_m, dtype=float)
         if wp.ndim != 2 or wp.shape[1] != 3 or wp.shape[0] < 1 or not np.all(np.isfinite(wp)):
             raise ValueError(f"waypoints_enu_m must be a finite (N>=1, 3) array, got {wp.shape}")
@@ -76,14 +79,19 @@ class PathReference:
         names = list(phases) if phases is not None else ["path"] * (len(wp) - 1)
         if len(names) != len(wp) - 1:
             raise ValueError(f"phases needs {len(wp) - 1} names, got {len(names)}")
+        tag_list = list(tags) if tags is not None else [""] * (len(wp) - 1)
+        if len(tag_list) != len(wp) - 1:
+            raise ValueError(f"tags needs {len(wp) - 1} labels, got {len(tag_list)}")
         holds = dict(holds or {})
-        # segment table: t0, T, p0, u, V, Ta, L, phase
+        # segment table: t0, T, p0, u, V, Ta, L, phase (and a tag per segment)
         self._t0: list[float] = []
         self._seg: list[tuple] = []
+        self._tags: list[str] = []
         t = 0.0
 
-        def add(p0, u, length, v, t_a, dur, phase):
+        def add(p0, u, length, v, t_a, dur, phase, tag=""):
             nonlocal t
+            self._tags.append(tag)
             self._t0.append(float(t))
             self._seg.append((tuple(float(c) for c in p0), tuple(float(c) for c in u),
                               float(length), float(v), float(t_a), float(dur), phase))
@@ -92,7 +100,7 @@ class PathReference:
         for i in range(len(wp)):
             if i in holds and holds[i] > 0.0:
                 ph = names[i - 1] if i > 0 else (names[0] if names else "path")
-                add(wp[i], (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, float(holds[i]), ph)
+                add(wp[i], (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, float(holds[i]), ph, "hold")
             if i == len(wp) - 1:
                 break
             d = wp[i + 1] - wp[i]
@@ -104,7 +112,7 @@ class PathReference:
             v_lim = min(cruise_speed_m_s / hz if hz > 1e-12 else math.inf,
                         vertical_speed_m_s / abs(u[2]) if abs(u[2]) > 1e-12 else math.inf)
             v, t_a, dur = _profile_time(length, v_lim, max_accel_m_s2, max_jerk_m_s3)
-            add(wp[i], u, length, v, t_a, dur, names[i])
+            add(wp[i], u, length, v, t_a, dur, names[i], tag_list[i])
         self.duration_s = t
         self._end = tuple(wp[-1])
         self._start = tuple(wp[0])
@@ -132,6 +140,12 @@ class PathReference:
             return "done"
         k = bisect.bisect_right(self._t0, t_s) - 1
         return self._seg[k][6]
+
+    def tag_at(self, t_s: float) -> str:
+        """Tag of the segment flown at ``t_s`` ("" outside the path or untagged)."""
+        if t_s < 0.0 or t_s >= self.duration_s or not self._seg:
+            return ""
+        return self._tags[bisect.bisect_right(self._t0, t_s) - 1]
 
     def sample_tuple(self, t_s: float) -> tuple[float, ...]:
         """(x, y, z, vx, vy, vz, ax, ay, az) at ``t_s`` as plain floats (held before 0 and
@@ -192,6 +206,9 @@ def mission_path(plan: CoveragePlan, start_pos_enu_m, *, working_height_m: float
     cov = [(float(p[0]), float(p[1]), h) for p in plan.waypoints_xy_enu_m]
     wps = [tuple(s), (s[0], s[1], h), cov[0]] + cov[1:] + [(cov[-1][0], cov[-1][1], land_z_m)]
     names = ["takeoff", "transit"] + ["coverage"] * (len(cov) - 1) + ["landing"]
+    kinds = list(plan.segment_kinds) or ["lane"] * (len(cov) - 1)
+    tags = ["takeoff", "transit"] + kinds + ["landing"]
     return PathReference(wps, names, cruise_speed_m_s=cruise_speed_m_s,
                          vertical_speed_m_s=vertical_speed_m_s, max_accel_m_s2=max_accel_m_s2,
-                         max_jerk_m_s3=max_jerk_m_s3, holds={1: hover_after_takeoff_s})
+                         max_jerk_m_s3=max_jerk_m_s3, holds={1: hover_after_takeoff_s},
+                         tags=tags)

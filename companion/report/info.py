@@ -56,6 +56,11 @@ class MissionInfo:
     transient_s: float = 10.0
     tilt_clamp_rad: float = math.nan   # control.max_tilt_deg: clamp of the commanded tilt
     extra: dict = field(default_factory=dict, compare=False)  # free-form, e.g. control rate
+    # holes of the field [m; ENU]: no-fly, no-spray, not part of the sprayable area
+    holes_enu_m: tuple[tuple[tuple[float, float], ...], ...] = ()
+    # True when the mission commands the spray per vehicle (a spray section): then spraying
+    # outside the sprayable area is a checked failure
+    spray_gated: bool = False
 
     def __post_init__(self) -> None:
         b = tuple((float(x), float(y)) for x, y in np.asarray(self.field_boundary_enu_m, float))
@@ -67,6 +72,8 @@ class MissionInfo:
         object.__setattr__(self, "vehicle_ids", tuple(str(v) for v in self.vehicle_ids))
         obs = tuple(o if isinstance(o, ObstacleInfo) else ObstacleInfo(*o) for o in self.obstacles)
         object.__setattr__(self, "obstacles", obs)
+        object.__setattr__(self, "holes_enu_m", tuple(
+            tuple((float(x), float(y)) for x, y in np.asarray(h, float)) for h in self.holes_enu_m))
         if self.leader_id not in self.vehicle_ids:
             raise ValueError(f"leader_id {self.leader_id!r} not in vehicle_ids {self.vehicle_ids}")
         if not self.swath_width_m > 0 or not self.max_thrust_per_motor_n > 0:
@@ -76,6 +83,11 @@ class MissionInfo:
     def boundary_array(self) -> np.ndarray:
         """Field polygon as a ``(K, 2)`` float array [m; ENU]."""
         return np.asarray(self.field_boundary_enu_m, dtype=float)
+
+    @property
+    def hole_arrays(self) -> list[np.ndarray]:
+        """Holes as ``(M, 2)`` float arrays [m; ENU]."""
+        return [np.asarray(h, dtype=float) for h in self.holes_enu_m]
 
     @property
     def follower_ids(self) -> tuple[str, ...]:
@@ -105,4 +117,6 @@ def mission_info_from_mission(mission, *, takeoff_end_s: float | None = None,
         name=str(mission.name),
         transient_s=float(getattr(mission.timing, "transient_s", 10.0)),
         tilt_clamp_rad=math.radians(float(mission.control.max_tilt_deg)),
+        holes_enu_m=tuple(tuple(h) for h in getattr(mission.field, "holes_enu_m", ())),
+        spray_gated=getattr(mission, "spray", None) is not None,
     )

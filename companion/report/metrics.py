@@ -258,7 +258,7 @@ def _resample(track: np.ndarray, spacing_m: float) -> np.ndarray:
 
 def coverage_raster(arrays: LogArrays, info: MissionInfo, resolution_m: float | None = None,
                     method: str = "auto") -> CoverageRaster:
-    """Rasterize the sprayed area over the field polygon minus obstacle footprints.
+    """Rasterize the sprayed area over the field polygon minus holes and obstacle footprints.
 
     A cell is sprayed when its centre lies within ``swath/2`` of a spraying track (a
     capsule around each contiguous spraying stretch).  ``method``: ``"guidance"`` uses
@@ -278,7 +278,8 @@ def coverage_raster(arrays: LogArrays, info: MissionInfo, resolution_m: float | 
         else:
             discs = [(o.center_enu_m[0], o.center_enu_m[1], o.radius_m) for o in info.obstacles]
             cm = swath_coverage_map(info.boundary_array, tracks, info.swath_width_m,
-                                    exclude_discs=discs or None, cell_m=res)
+                                    exclude_discs=discs or None, cell_m=res,
+                                    exclude_polygons=info.hole_arrays)
             return CoverageRaster(cm.covered, cm.field, cm.x0_m, cm.y0_m, cm.cell_m,
                                   "guidance.swath_coverage_map")
     elif method != "report":
@@ -302,6 +303,8 @@ def _report_raster(tracks: list[np.ndarray], info: MissionInfo, res: float) -> C
     for ob in info.obstacles:
         eligible &= np.hypot(pts[:, 0] - ob.center_enu_m[0],
                              pts[:, 1] - ob.center_enu_m[1]) > ob.radius_m
+    for hole in info.hole_arrays:
+        eligible &= ~MplPath(hole).contains_points(pts)
     covered = np.zeros(pts.shape[0], dtype=bool)
     tracks = [_resample(tr, res / 2.0) for tr in tracks if tr.shape[0]]
     if tracks:

@@ -223,6 +223,10 @@ def plot_coverage(arrays: LogArrays, d: _Data, path: Path, dpi: int) -> Path:
     poly = d.info.boundary_array
     closed = np.vstack([poly, poly[:1]])
     ax.plot(closed[:, 0], closed[:, 1], color="darkgreen", lw=1.5, label="field boundary")
+    for k, hole in enumerate(d.info.hole_arrays):
+        hc = np.vstack([hole, hole[:1]])
+        ax.plot(hc[:, 0], hc[:, 1], color="navy", lw=1.2,
+                label="hole (no-fly, no-spray)" if k == 0 else None)
     for k, ob in enumerate(d.info.obstacles):
         ax.add_patch(Circle(ob.center_enu_m, ob.radius_m, color="0.3", alpha=0.7,
                             label="obstacle" if k == 0 else None))
@@ -237,7 +241,7 @@ def plot_coverage(arrays: LogArrays, d: _Data, path: Path, dpi: int) -> Path:
     ax.set_ylabel("y (North) [m]")
     ax.grid(True, alpha=0.35)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    ax.set_title(f"Coverage map: {100 * r.fraction:.2f} % of the field sprayed "
+    ax.set_title(f"Coverage map: {100 * r.fraction:.2f} % of the sprayable field sprayed "
                  f"(swath {d.info.swath_width_m:g} m, raster {r.resolution_m:g} m)")
     fig.savefig(path, dpi=dpi)
     return path
