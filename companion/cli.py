@@ -45,6 +45,14 @@ def _add_check(sub: argparse._SubParsersAction) -> None:
     p.add_argument("mission", type=Path)
 
 
+def _add_plan(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("plan", help="write the planned lanes and the field as QGroundControl "
+                                    ".plan files (survey + geofence) and GeoJSON")
+    p.add_argument("mission", type=Path)
+    p.add_argument("--out", type=Path, default=None,
+                   help="output directory (default runs/<mission name>-plan)")
+
+
 def _add_fly(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("fly", help="fly a mission through MAVLink (PX4, PX4 SITL or --sitl)")
     p.add_argument("mission", type=Path)
@@ -70,6 +78,9 @@ def _add_fly(sub: argparse._SubParsersAction) -> None:
                    help="with --sitl: heading the vehicles boot with (are put down with): "
                         "north (default, as PX4 SIH), mission (vehicles[].start_yaw_deg) or a "
                         "compass heading in degrees (0 = North, 90 = East)")
+    p.add_argument("--gcs-port", type=int, default=None, metavar="PORT",
+                   help="with --sitl: the plant also sends each vehicle's telemetry to "
+                        "127.0.0.1:PORT, for QGroundControl (it listens on 14550)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--quiet", action="store_true")
 
@@ -90,6 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     _add_sim(sub)
     _add_check(sub)
+    _add_plan(sub)
     _add_fly(sub)
     _add_bench(sub)
     return parser
@@ -101,6 +113,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "check":
             from companion.commands import check_command
             return check_command(args)
+        if args.command == "plan":
+            from companion.commands import plan_command
+            return plan_command(args)
         if args.command == "sim":
             from companion.commands import sim_command
             return sim_command(args)

@@ -61,6 +61,26 @@ def check_command(args) -> int:
     return 0
 
 
+def plan_command(args) -> int:
+    """Write the operator's view of the plan: QGroundControl .plan files and GeoJSON."""
+    from companion.export import write_plan_files
+    from companion.plan import build_flight_plan
+
+    mission = load_mission(args.mission)
+    out = _out_dir(args, mission, "plan")
+    plan = build_flight_plan(mission)
+    paths = write_plan_files(mission, out, plan)
+    cov = plan.coverage
+    print(f"mission {mission.name!r}: {cov.n_lanes} lanes in {max(1, len(cov.cells_enu_m))} "
+          f"cell(s), heading {math.degrees(cov.lane_direction_rad):.1f} deg, path "
+          f"{cov.length_m:.1f} m")
+    for p in paths:
+        print(f"  wrote {p}")
+    for w in cov.warnings:
+        print(f"  warning: {w}")
+    return 0
+
+
 def field_lines(mission: Mission) -> list[str]:
     """`companion check`'s field description: shape, area (m^2 and ha), holes, and for a field
     from a file where it came from and the bound of its WGS-84 -> ENU conversion."""
@@ -102,7 +122,8 @@ def write_outputs(out: Path, log, mission: Mission, plan, extra: dict, *, plots:
     if completed is not None:
         metrics = dataclasses.replace(metrics,
                                       mission_completed=metrics.mission_completed and completed)
-    checks = check_requirements(metrics)
+    checks = check_requirements(metrics, spray_gated=info.spray_gated,
+                                has_holes=bool(info.holes_enu_m))
     log.to_csv(out / "log.csv")
     summary = {"mission": mission.name, **extra, "metrics": metrics.to_dict(),
                "checks": [{"name": c.name, "value": c.value, "limit": c.limit,

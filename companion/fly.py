@@ -27,9 +27,10 @@ import numpy as np
 from companion.errors import CompanionError
 from companion.formation.agent import AgentState
 from companion.mission.schema import Mission
-from companion.pilot import ROW_EULER_D, ROW_THRUST, FormationPilot
+from companion.pilot import ROW_EULER_D, ROW_REF_POS, ROW_THRUST, FormationPilot
 from companion.plan import build_flight_plan
 from companion.recording import TickRecorder
+from companion.spray import SprayGate
 
 _ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,7 +47,7 @@ class SitlBridgeError(CompanionError):
 
 
 def sitl_bridge_config(mission: Mission, speed: float, local_base: int, remote_base: int,
-                       boot_heading: str = "north", **extra):
+                       boot_heading: str = "north", gcs_port: int | None = None, **extra):
     """A `sim_bridge` configuration that emulates the mission's vehicles (sysids, starts,
     local origins, geodetic home = mission origin, airframe, wind, inner loop, boot heading
     as ``--boot-heading``); the same vehicles ``python -m sim_bridge --mission`` builds.
@@ -65,7 +66,7 @@ def sitl_bridge_config(mission: Mission, speed: float, local_base: int, remote_b
     return BridgeConfig(
         n_vehicles=len(mission.vehicles), speed=speed, local_base_port=local_base,
         remote_base_port=remote_base, remote_host="127.0.0.1", bind_host="127.0.0.1",
-        gcs_remote_port=None, sysid_base=sysids[0],
+        gcs_remote_port=gcs_port or None, gcs_local_base_port=0, sysid_base=sysids[0],
         start_pos_enu_m=tuple(tuple(v.start_enu_m) for v in mission.vehicles),
         start_yaw_rad=boot_yaws_enu_rad(boot_heading, [v.start_yaw_deg for v in mission.vehicles]),
         local_origin_enu_m=tuple(tuple(v.origin_enu_m) for v in mission.vehicles),
@@ -111,7 +112,8 @@ class BridgeProcess:
                  remote_base: int, log_path: str | Path, *, lockstep: dict | None = None,
                  record_setpoint_arrivals: bool = False, start_timeout_s: float = 300.0,
                  python: str = sys.executable, inner_loop: str | None = None,
-                 boot_heading: str = "north", estimator: str | None = None) -> None:
+                 boot_heading: str = "north", estimator: str | None = None,
+                 gcs_port: int | None = None) -> None:
         self.mission_path = Path(mission_path)
         self.log_path = Path(log_path)
         self._tmp = tempfile.mkdtemp(prefix="sim_bridge-")
@@ -124,9 +126,11 @@ class BridgeProcess:
         cmd = [python, "-m", "sim_bridge", "--mission", str(self.mission_path),
                "--speed", speed_arg, "--base-port", str(local_base),
                "--remote-base-port", str(remote_base), "--remote-host", "127.0.0.1",
-               "--bind-host", "127.0.0.1", "--gcs-port", "0",
+               "--bind-host", "127.0.0.1", "--gcs-port", str(int(gcs_port or 0)),
                "--ready-file", str(self.ready_path), "--stats-file", str(self.stats_path),
                "--parent-pid", str(os.getpid()), "--boot-heading", str(boot_heading)]
+        if gcs_port:
+            cmd += ["--gcs-base-port", "0"]       # bind the GCS links anywhere free
         if inner_loop:
             cmd += ["--inner-loop", inner_loop]
         if estimator:
@@ -225,6 +229,8 @@ class _FlyController:
         self.pilot = FormationPilot(mission, plan)
         self.plan = plan
         self.recorder = recorder
+        self.gate = SprayGate(mission, plan)
+        self.spray_on = np.zeros(len(mission.vehicles), dtype=bool)
         self.ids = self.pilot.vehicle_ids
         self._index = {vid: i for i, vid in enumerate(self.ids)}
         self._rows = np.full((len(self.ids), 9), np.nan)    # last state per vehicle (pos, vel,
@@ -251,14 +257,21 @@ class _FlyController:
             self._started = True
         out = self.pilot.step_rows(t_s, rows)
         self.last_t_s = t_s
-        self.recorder.record_rows(t_s, phase or self.plan.phase(t_s),
-                                  phase is None and self.plan.spraying(t_s), rows, out)
+        if phase is None:
+            ref = out[:, ROW_REF_POS.start:ROW_REF_POS.start + 2]
+            self.spray_on = self.gate.decide(t_s, rows[:, 0:2], rows[:, 3:5], ref)
+        else:
+            self.spray_on = np.zeros(len(self.ids), dtype=bool)
+        self.recorder.record_rows(t_s, phase or self.plan.phase(t_s), self.spray_on, rows, out)
         return out
 
     def __call__(self, t_s: float, states):
         out = self._tick(t_s, states, None)
         if out is None:
             return {}
+        if self.gate.gated:      # the lifecycle sends the spray command on each change
+            return {vid: (float(out[i, ROW_THRUST]), out[i, ROW_EULER_D].copy(),
+                          bool(self.spray_on[i])) for vid, i in self._index.items()}
         return {vid: (float(out[i, ROW_THRUST]), out[i, ROW_EULER_D].copy())
                 for vid, i in self._index.items()}
 
@@ -362,6 +375,9 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
     in_thread = bool(getattr(args, "sitl_thread", False))
     lockstep = bool(getattr(args, "lockstep", False))
     boot_heading = str(getattr(args, "boot_heading", None) or "north")
+    gcs_port = getattr(args, "gcs_port", None)
+    if gcs_port is not None and not sitl:
+        raise SitlBridgeError("--gcs-port needs --sitl (it is the plant's GCS link)")
     speed = getattr(args, "speed", None)
     if speed is None or speed <= 0:
         speed = math.inf if (lockstep or (speed is not None and speed <= 0)) else 1.0
@@ -403,7 +419,7 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                 from sim_bridge.bridge import SimBridge
 
                 bcfg = sitl_bridge_config(
-                    mission, speed, local, remote, boot_heading=boot_heading,
+                    mission, speed, local, remote, boot_heading=boot_heading, gcs_port=gcs_port,
                     record_setpoint_arrivals=record_setpoint_arrivals, **(lock_fields or {}))
                 bridge_thread = stack.enter_context(SimBridge(bcfg))
             else:
@@ -421,7 +437,8 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                                             record_setpoint_arrivals=record_setpoint_arrivals,
                                             inner_loop=mission.autopilot.inner_loop,
                                             boot_heading=boot_heading,
-                                            estimator=mission.autopilot.estimator_kind())
+                                            estimator=mission.autopilot.estimator_kind(),
+                                            gcs_port=gcs_port)
                 stack.callback(bridge_proc.stop)
                 bridge_proc.start()
             print(f"sim_bridge ({mode}): {len(ids)} vehicles, speed "
@@ -462,7 +479,8 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
         bridge_stats = {"sim_time_s": bridge_thread.t_s,
                         "lockstep_timeouts": bridge_thread.lockstep_timeouts,
                         "ticks_behind": bridge_thread.ticks_behind,
-                        "stats": bridge_thread.stats()}
+                        "stats": bridge_thread.stats(),
+                        "payload_records": bridge_thread.payload_records()}
         if bridge_thread.setpoint_arrivals is not None:
             bridge_stats["setpoint_arrivals_s"] = bridge_thread.setpoint_arrivals
     summary = {"command": "fly", "sitl": sitl, "inner_loop": mission.autopilot.inner_loop,
@@ -471,6 +489,9 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                "wall_time_s": wall, "vehicle_time_s": vehicle_time,
                "speed_factor": vehicle_time / wall if wall > 0 else None,
                "mission_holds": holds_summary(result.holds)}
+    sprays = {vid: o.spray for vid, o in result.vehicles.items() if o.spray is not None}
+    if sprays:
+        summary["spray_commands"] = sprays
     if isinstance(clock, VehicleClock):
         summary["vehicle_clock"] = {"rate": clock.rate, "max_rate": clock.max_rate,
                                     "bursts": clock.bursts, "stalls": clock.stalls,
@@ -486,6 +507,8 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
             summary["bridge_lockstep_timeouts"] = bridge_stats.get("lockstep_timeouts")
             # times the paced plant fell > 50 ms behind and let simulated time stand still
             summary["plant_lag_drops"] = bridge_stats.get("ticks_behind")
+            if bridge_stats.get("payload_records") and sprays:
+                summary["plant_payload_records"] = bridge_stats["payload_records"]
             if lockstep:
                 line += f", plant lockstep timeouts {bridge_stats.get('lockstep_timeouts')}"
         if lockstep:

@@ -24,6 +24,7 @@ def cache_is_warm(prefix: str = "companion") -> bool:
     """True if every cached kernel of the imported ``prefix`` modules has an on-disk index."""
     import companion.pilot  # noqa: F401 - imports every flight kernel
     import companion.recording  # noqa: F401
+    import companion.spray  # noqa: F401
 
     for name, mod in list(sys.modules.items()):
         if name != prefix and not name.startswith(prefix + "."):
@@ -68,6 +69,11 @@ def warm_up_flight_kernels(mission, plan, *, file=None) -> float:
     ids = tuple(v.id for v in mission.vehicles)
     TickRecorder(ids, pilot.leader_id, [], 1.0, capacity_ticks=4).record_rows(
         0.02, plan.phase(0.02), False, rows, cmd)
+    from companion.spray import _gate_kernel
+
+    z = np.zeros((len(ids), 2))
+    _gate_kernel(z, z, z, 0.0, 0.0, z, np.zeros((3, 2)), np.array([0, 3], dtype=np.int64),
+                 0.0, 1.0, np.zeros(len(ids), dtype=np.bool_))
     took = time.perf_counter() - t0
     if cold:
         print(f"flight kernels compiled in {took:.0f} s", file=out, flush=True)

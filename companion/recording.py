@@ -58,7 +58,8 @@ _I_SPRAY = COL["spraying"]
 @njit(cache=True)
 def _record_kernel(blk, phase_code, spraying, states, state_cols, prow, row_src, row_dst,
                    form_src, form_dst, leader, thrust_full, obs, plant, plant_cols, has_plant):
-    """Fill one tick's log block (N, n_columns) from (N, 9) states and pilot rows."""
+    """Fill one tick's log block (N, n_columns) from (N, 9) states and pilot rows;
+    ``spraying``: (N,) boom state per vehicle (1.0 on)."""
     n = blk.shape[0]
     for i in range(n):
         blk[i, _PHASE] = phase_code
@@ -92,7 +93,7 @@ def _record_kernel(blk, phase_code, spraying, states, state_cols, prow, row_src,
                 if d < best:
                     best = d
         blk[i, _I_NEAREST_VEH] = best
-        blk[i, _I_SPRAY] = spraying
+        blk[i, _I_SPRAY] = spraying[i]
 
 
 class TickRecorder:
@@ -109,6 +110,7 @@ class TickRecorder:
         self._leader_index = self.vehicle_ids.index(leader_id)
         self._no_plant = np.zeros((len(self.vehicle_ids), len(_PLANT_COLS)))
         self._prow = np.full((len(self.vehicle_ids), _pl.ROW_COLS), np.nan)
+        self._spray = np.zeros(len(self.vehicle_ids))
 
     def _nearest_obstacle(self, x: float, y: float) -> float:
         if not self._obs:
@@ -120,10 +122,11 @@ class TickRecorder:
                 best = d
         return best
 
-    def record(self, t_s: float, phase: str, spraying: bool, states: np.ndarray,
+    def record(self, t_s: float, phase: str, spraying, states: np.ndarray,
                outputs: Mapping[str, PilotOutput], plant: np.ndarray | None = None) -> None:
-        """``states``: (N, 9) pos, vel, euler [ENU/FLU]; ``plant``: (N, 16) plant internals
-        (torque demand, motor thrusts, attitude sliding surfaces, wind) or None (MAVLink runs)."""
+        """``states``: (N, 9) pos, vel, euler [ENU/FLU]; ``spraying``: one flag for the fleet
+        or (N,) flags, one per vehicle; ``plant``: (N, 16) plant internals (torque demand,
+        motor thrusts, attitude sliding surfaces, wind) or None (MAVLink runs)."""
         prow = self._prow
         for i, vid in enumerate(self.vehicle_ids):
             out = outputs[vid]
@@ -142,11 +145,13 @@ class TickRecorder:
             r[_pl.ROW_GAINS] = np.ravel(c.adaptive_gains)
         self.record_rows(t_s, phase, spraying, states, prow, plant)
 
-    def record_rows(self, t_s: float, phase: str, spraying: bool, states: np.ndarray,
+    def record_rows(self, t_s: float, phase: str, spraying, states: np.ndarray,
                     pilot_rows: np.ndarray, plant: np.ndarray | None = None) -> None:
         """:meth:`record` for `FormationPilot.step_rows` output (one compiled call)."""
         blk = self.log.new_tick(t_s)
-        _record_kernel(blk, float(PHASE_CODE[phase]), 1.0 if spraying else 0.0,
+        spray = self._spray
+        spray[:] = spraying
+        _record_kernel(blk, float(PHASE_CODE[phase]), spray,
                        states, _STATE_COLS, pilot_rows,
                        _ROW_SRC, _ROW_DST, _FORM_SRC, _FORM_DST, self._leader_index,
                        self._thrust_full, self._obs_arr,

@@ -211,7 +211,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.stats_file:
             data = {"sim_time_s": bridge.t_s, "wall_time_s": wall,
                     "lockstep_timeouts": bridge.lockstep_timeouts,
-                    "ticks_behind": bridge.ticks_behind, "stats": bridge.stats()}
+                    "ticks_behind": bridge.ticks_behind, "stats": bridge.stats(),
+                    "payload_records": bridge.payload_records()}
             if bridge.setpoint_arrivals is not None:
                 data["setpoint_arrivals_s"] = bridge.setpoint_arrivals
             _write_json_atomic(args.stats_file, data)

@@ -369,6 +369,11 @@ class SimBridge:
             out[f"sysid{v.sysid}"] = dict(c)
         return out
 
+    def payload_records(self) -> dict[str, list[dict]]:
+        """Per vehicle: every DO_SET_ACTUATOR / DO_SET_SERVO received (plant time, params,
+        arm state, MAV_RESULT), see ``sim_bridge.autopilot.payload``."""
+        return {f"sysid{v.sysid}": list(v.payload.records) for v in self.vehicles}
+
     def ports(self) -> list[dict[str, int]]:
         """Bound/target ports per vehicle (after ``open``)."""
         return [{ep.name.split('/')[-1] + "_local": ep.local_port for ep, _ in eps}

@@ -27,6 +27,7 @@ from companion.mission.schema import (
     SafetyConfig,
     SimConfig,
     SlidingModeGains,
+    SprayConfig,
     TimingConfig,
     TransportConfig,
     VehicleModel,
@@ -39,5 +40,5 @@ __all__ = [
     "vehicle_model_defaults", "Mission", "Field", "FieldSource", "GeodeticOrigin", "VehicleModel",
     "VehicleSpec", "MavlinkEndpoint", "Formation", "FormationOffset", "GraphEdge", "Obstacle",
     "GuidanceConfig", "SlidingModeGains", "ControlConfig", "AutopilotConfig", "WindConfig",
-    "TimingConfig", "SafetyConfig", "SimConfig", "TransportConfig",
+    "TimingConfig", "SafetyConfig", "SimConfig", "TransportConfig", "SprayConfig",
 ]

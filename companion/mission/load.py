@@ -29,6 +29,8 @@ from companion.mission.schema import (
     SCHEMA_VERSION,
     SIG_MODES,
     SIGN_MODES,
+    SPRAY_COMMAND_KEYS,
+    SPRAY_COMMANDS,
     WIND_MODEL_KEYS,
     WIND_MODELS,
     AutopilotConfig,
@@ -46,6 +48,7 @@ from companion.mission.schema import (
     SafetyConfig,
     SimConfig,
     SlidingModeGains,
+    SprayConfig,
     TimingConfig,
     TransportConfig,
     VehicleModel,
@@ -863,6 +866,35 @@ def _read_sim(value: Any, path: str) -> SimConfig:
     return c
 
 
+def _read_spray(value: Any, path: str) -> SprayConfig | None:
+    if value is None:
+        return None
+    s = _Section(value, path)
+    command = s.get("command", choice(SPRAY_COMMANDS), "do_set_actuator")
+    allowed = SPRAY_COMMAND_KEYS[command]
+    unit = num(ge=-1.0, le=1.0)
+    pwm = num(ge=500.0, le=2500.0)
+    spec: dict[str, tuple[Conv, Any]] = {
+        "actuator": (integer(ge=1, le=6), 1), "actuator_set": (integer(ge=0, le=255), 0),
+        "on_value": (unit, 1.0), "off_value": (unit, -1.0),
+        "servo_instance": (integer(ge=1, le=255), 9),
+        "on_pwm_us": (pwm, 1900.0), "off_pwm_us": (pwm, 1100.0),
+    }
+    vals = {key: (s.get(key, conv, dflt) if key in allowed else dflt)
+            for key, (conv, dflt) in spec.items()}
+    c = SprayConfig(command=command, **vals,
+                    min_ground_speed_m_s=s.get("min_ground_speed_m_s", num(ge=0.0, le=20.0), 0.3),
+                    detour_off_m=s.get("detour_off_m", num(gt=0.0, le=10.0), 0.5))
+    s.close(allowed_note=f" for spray command '{command}'")
+    on_off = (c.on_value, c.off_value) if command == "do_set_actuator" else (c.on_pwm_us,
+                                                                           c.off_pwm_us)
+    if on_off[0] == on_off[1]:
+        key = "off_value" if command == "do_set_actuator" else "off_pwm_us"
+        raise _fail(s.sub(key), "must differ from the on value (the boom would never switch)",
+                    on_off[1])
+    return c
+
+
 def _read_transport(value: Any, path: str) -> TransportConfig:
     s = _Section({} if value is None else value, path)
     c = TransportConfig(
@@ -976,7 +1008,7 @@ def _cross_check(m: Mission) -> None:
 # --------------------------------------------------------------------------- entry points
 _TOP_KEYS = ("schema_version", "name", "description", "field", "vehicle_model", "vehicles",
              "formation", "obstacles", "guidance", "control", "autopilot", "wind", "timing",
-             "safety", "sim", "transport")
+             "safety", "sim", "transport", "spray")
 
 
 def mission_from_dict(data: Mapping[str, Any], *, source: str | None = None) -> Mission:
@@ -1003,12 +1035,13 @@ def mission_from_dict(data: Mapping[str, Any], *, source: str | None = None) -> 
     safety = _read_safety(s.raw("safety", None), "safety")
     sim = _read_sim(s.raw("sim", None), "sim")
     transport = _read_transport(s.raw("transport", None), "transport")
+    spray = _read_spray(s.raw("spray", None), "spray")
     s.close()
     m = Mission(schema_version=version, name=name, description=description, field=fld,
                 vehicle_model=vehicle_model, vehicles=vehicles, formation=formation,
                 obstacles=obstacles, guidance=guidance, control=control, autopilot=autopilot,
                 wind=wind, timing=timing, safety=safety, sim=sim, transport=transport,
-                source=source)
+                source=source, spray=spray)
     _cross_check(m)
     return m
 

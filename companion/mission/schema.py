@@ -29,6 +29,7 @@ ADAPTIVE_MODES = ("bounded", "paper")
 INNER_LOOPS = ("aiftsmc", "px4", "px4_pid")
 WIND_MODELS = ("paper", "none", "constant", "gusts", "dryden_like")
 LINK_LOSS_ACTIONS = ("hold", "land")
+SPRAY_COMMANDS = ("do_set_actuator", "do_set_servo")
 
 
 @dataclass(frozen=True, slots=True)
@@ -399,6 +400,36 @@ class TransportConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class SprayConfig:
+    """The spray boom of every vehicle and when it is on (``spray`` section).
+
+    On only while the leader's nominal point is on a lane, the vehicle is over the field and
+    outside every hole, flies at least ``min_ground_speed_m_s`` and is off its lane track
+    by less than ``detour_off_m`` (obstacle detours); switched with MAVLink as PX4 sprayers
+    are: ``do_set_actuator`` (MAV_CMD_DO_SET_ACTUATOR 187: param ``actuator`` = the value, the
+    output that has "Peripheral via Actuator Set <actuator>" as its function) or
+    ``do_set_servo`` (MAV_CMD_DO_SET_SERVO 183: servo ``servo_instance``, PWM)."""
+
+    command: str                       # see SPRAY_COMMANDS
+    actuator: int                      # do_set_actuator: 1..6 (param1..param6)
+    actuator_set: int                  # do_set_actuator: param7, index of the set of six
+    on_value: float                    # do_set_actuator: [-1, 1]
+    off_value: float
+    servo_instance: int                # do_set_servo: param1
+    on_pwm_us: float                   # do_set_servo: param2 [us]
+    off_pwm_us: float
+    min_ground_speed_m_s: float        # below this the boom is off [m/s]
+    detour_off_m: float                # off while farther than this from the lane track [m]
+
+
+# Keys each spray command accepts besides the gating keys.
+SPRAY_COMMAND_KEYS: dict[str, tuple[str, ...]] = {
+    "do_set_actuator": ("actuator", "actuator_set", "on_value", "off_value"),
+    "do_set_servo": ("servo_instance", "on_pwm_us", "off_pwm_us"),
+}
+
+
+@dataclass(frozen=True, slots=True)
 class Mission:
     """A validated mission (``load_mission`` is the only intended constructor)."""
 
@@ -419,6 +450,7 @@ class Mission:
     sim: SimConfig
     transport: TransportConfig
     source: str | None = None          # file it was loaded from, if any
+    spray: SprayConfig | None = None   # None: no spray section, "spraying" = coverage phase
 
     @property
     def leader(self) -> VehicleSpec:

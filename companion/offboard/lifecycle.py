@@ -160,6 +160,9 @@ class LifecycleConfig:
     configure_streams: bool = True
     stream_rates_hz: tuple[tuple[int, float], ...] = DEFAULT_STREAM_RATES_HZ
     restore_streams_on_exit: bool = True  # interval 0 (default rate) for each changed stream
+    # The spray boom (mission ``spray`` section): switched with the mission's MAVLink command
+    # while FLYING (``set_spray``), off first whenever the vehicle leaves FLYING.
+    spray: Any = None                     # companion.mission.schema.SprayConfig or None
 
     def __post_init__(self) -> None:
         if not (self.mass_kg > 0 and self.gravity_m_s2 > 0):
@@ -302,6 +305,12 @@ class VehicleLifecycle:
         self._streams_done = False
         self._params_ok = False
         self._streams_restored = False
+        self.spray = None
+        if config.spray is not None:
+            from companion.offboard.spray_channel import SprayChannel
+
+            self.spray = SprayChannel(self.sysid, self.compid, config.spray, sender,
+                                      config.ack_timeout_s, config.command_retries)
 
     # ----------------------------------------------------------------------------------------
     # public interface
@@ -387,6 +396,11 @@ class VehicleLifecycle:
                         lambda c: codec.encode_set_mode(self.sysid, self.compid, MODE_HOLD, c),
                         lambda: self._hb_after_ack() and self.status.mode == MODE_HOLD, now)
 
+    def set_spray(self, on: bool) -> None:
+        """The gate's boom state for this tick (acted on only while FLYING)."""
+        if self.spray is not None and self.phase is Phase.FLYING:
+            self.spray.want(on, self._clock.now_s())
+
     def link_silent(self, now_s: float) -> bool:
         """No message from this vehicle for ``link_timeout_s`` (after it was heard)."""
         return (self.status.heartbeat_count > 0
@@ -429,6 +443,8 @@ class VehicleLifecycle:
                     and st.mode != MODE_OFFBOARD:
                 self._out_of_offboard = True
         elif mtype == "COMMAND_ACK":
+            if self.spray is not None and self.spray.on_ack(msg, now):
+                return
             self._on_ack(msg, now)
         elif mtype == "STATUSTEXT":
             for text in self._statustext.feed(now, msg.get_srcSystem(), msg.get_srcComponent(),
@@ -495,6 +511,8 @@ class VehicleLifecycle:
         handler(now)
         if self._cmd is not None and not self._cmd.done:
             self._service_cmd(now)
+        if self.spray is not None:
+            self.spray.service(now)
 
     # ----------------------------------------------------------------------------------------
     # phase handlers
@@ -821,6 +839,9 @@ class VehicleLifecycle:
     def _set_phase(self, phase: Phase, now: float) -> None:
         if phase is self.phase:
             return
+        if self.spray is not None and self.phase is Phase.FLYING:
+            # first of all: no spraying while PX4 (or a hold / landing) has the vehicle
+            self.spray.force_off(now, f"leaving formation flight: {phase.value}")
         self.phase = phase
         self._t_phase = now
         self.history.append((now, phase))

@@ -38,11 +38,12 @@ from companion.transport.link import LinkOpenError, MavLink, wait_any_readable
 
 ControllerStep = Callable[[float, Mapping[str, VehicleStateEstimate]],
                           Mapping[str, tuple[float, Any]]]
-"""``controller_step(t_s, states) -> {vehicle_id: (thrust_n, euler_d_rad (3,))}``.
+"""``controller_step(t_s, states) -> {vehicle_id: (thrust_n, euler_d_rad (3,)[, spray_on])}``.
 
 ``t_s`` is mission time [s] (0 when all vehicles are armed); ``states`` holds every vehicle with
 an estimate; commands are collective thrust [N] and desired (roll, pitch, yaw) [rad; body FLU in
-ENU].  Vehicles missing from the returned mapping get a level hover setpoint."""
+ENU], optionally the spray boom state (sent by the lifecycle as the mission's spray command on
+a change).  Vehicles missing from the returned mapping get a level hover setpoint."""
 
 
 class ExitStatus(enum.Enum):
@@ -149,6 +150,7 @@ class VehicleOutcome:
     setpoints_sent: int
     warnings: tuple[str, ...]
     history: tuple[tuple[float, str], ...]
+    spray: Mapping[str, Any] | None = None      # SprayChannel.summary() when spraying
 
 
 @dataclass(frozen=True, slots=True)
@@ -484,6 +486,8 @@ class _Flight:
                 cmd = commands.get(vid)
                 if cmd is not None:
                     lc.stream(cmd[0], cmd[1])
+                    if len(cmd) > 2:
+                        lc.set_spray(bool(cmd[2]))
                 else:
                     lc.stream()
             for lk in self.links:
@@ -644,7 +648,8 @@ class _Flight:
             outcomes[vid] = VehicleOutcome(
                 vid, lc.sysid, lc.phase, None if lc.failure is None else str(lc.failure),
                 lc.end_reason, lc.setpoints_sent, tuple(lc.warnings),
-                tuple((t, p.value) for t, p in lc.history))
+                tuple((t, p.value) for t, p in lc.history),
+                None if lc.spray is None else lc.spray.summary())
         if self.cause is None:
             status, message, error = (ExitStatus.INTERNAL_ERROR,
                                       "flight loop ended without a recorded cause", None)

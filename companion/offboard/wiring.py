@@ -57,7 +57,7 @@ def runner_config_from_mission(mission: Any, setpoint_rate_hz: float | None = No
         ack_timeout_s=tr.command_ack_timeout_s, command_retries=tr.command_retries,
         link_timeout_s=sf.link_timeout_s, land_timeout_s=mission.timing.land_timeout_s,
         hover_thrust_override=mission.autopilot.hover_thrust,
-        configure_streams=tr.configure_streams)
+        configure_streams=tr.configure_streams, spray=getattr(mission, "spray", None))
     safety = SafetyLimits(
         geofence_enu_m=tuple(tuple(p) for p in mission.field.boundary_enu_m),
         geofence_margin_m=sf.geofence_margin_m, max_altitude_m=sf.max_altitude_m,

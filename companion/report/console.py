@@ -146,6 +146,9 @@ def summary_lines(metrics: Metrics) -> list[tuple[str, str]]:
                    f"{_fmt(m.tilt_clamp_time_s.get(k, math.nan))} s"
                    for k, v in m.max_tilt_rad.items())),
         ("thrust chattering (TV/s)", ", ".join(f"{k} {_fmt(v)} N/s" for k, v in chat.items())),
+        ("spraying (boom on)", ", ".join(
+            f"{k} {v:.1f} s over {m.sprayed_length_m.get(k, 0.0):.1f} m, switched on "
+            f"{m.spray_switches.get(k, 0)} times" for k, v in m.spray_on_time_s.items())),
     ]
 
 

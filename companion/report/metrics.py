@@ -82,6 +82,12 @@ class Metrics:
     max_tilt_cmd_rad: Mapping[str, float] = field(default_factory=dict)
     tilt_clamp_rad: float = math.nan
     tilt_clamp_time_s: Mapping[str, float] = field(default_factory=dict)
+    # spraying per vehicle (the log's `spraying` column) and where it happened
+    spray_on_time_s: Mapping[str, float] = field(default_factory=dict)
+    spray_switches: Mapping[str, int] = field(default_factory=dict)   # times switched on
+    sprayed_length_m: Mapping[str, float] = field(default_factory=dict)
+    spray_outside_max_m: float = 0.0   # farthest sprayed sample outside field-minus-holes [m]
+    hole_intrusion_max_m: float = 0.0  # deepest airborne sample inside a hole [m] (0: never)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready nested dict; non-finite floats become ``None``."""
@@ -410,6 +416,7 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
                     sep, pair, sep_t = float(d[k]), (ids[i], ids[j]), float(al.t_s[air_ticks][k])
 
     cov, method = _coverage(a, info)
+    spray = _spray_metrics(a, info, rows, t_air)
     return Metrics(
         n_rows=int(t_all.size), t_start_s=t0, t_end_s=t_end, t_airborne_s=t_air,
         mission_time_s=float(mission_time), mission_completed=completed,
@@ -423,8 +430,47 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
         motor_floor_time_s=floor_t, chattering_per_s=chatter,
         nan_columns=tuple(nan_check(a, ids)), follower_ids=info.follower_ids,
         max_tilt_cmd_rad=tilt_cmd, tilt_clamp_rad=float(info.tilt_clamp_rad),
-        tilt_clamp_time_s=clamp_t,
+        tilt_clamp_time_s=clamp_t, **spray,
     )
+
+
+def _spray_metrics(arrays: LogArrays, info: MissionInfo, rows, t_air: float) -> dict:
+    """On time, switches and sprayed track length per vehicle; how far outside the sprayable
+    area (field minus holes) a sprayed sample was; how deep into a hole any vehicle flew."""
+    import shapely
+    from shapely.geometry import Polygon
+
+    x, y = np.asarray(arrays["pos_enu_x_m"], float), np.asarray(arrays["pos_enu_y_m"], float)
+    z = np.asarray(arrays["pos_enu_z_m"], float)
+    t = np.asarray(arrays["t_s"], float)
+    spr = np.nan_to_num(np.asarray(arrays["spraying"], float)) > 0.5
+    holes = [Polygon(h) for h in info.hole_arrays]
+    sprayable = Polygon(info.boundary_array, [h.exterior.coords for h in holes])
+    on_t, switches, length = {}, {}, {}
+    for vid, r in rows.items():
+        on = spr[r]
+        dt = float(np.median(np.diff(t[r]))) if r.size > 1 else 0.0
+        on_t[vid] = float(np.count_nonzero(on) * dt)
+        switches[vid] = int(np.count_nonzero(np.diff(on.astype(np.int8)) == 1) + int(on[:1].any()))
+        both = on[1:] & on[:-1]
+        length[vid] = float(np.sum(np.hypot(np.diff(x[r]), np.diff(y[r]))[both]))
+    outside = 0.0
+    fin = spr & np.isfinite(x) & np.isfinite(y)      # a NaN row is the nan check's business
+    if fin.any():
+        xs, ys = x[fin], y[fin]
+        out = ~shapely.contains_xy(sprayable, xs, ys)
+        if out.any():
+            outside = float(np.max(shapely.distance(sprayable, shapely.points(xs[out],
+                                                                              ys[out]))))
+    depth = 0.0
+    air = (t >= t_air) & np.isfinite(x) & np.isfinite(y) & (z > AIRBORNE_Z_M)
+    for h in holes:
+        inside = shapely.contains_xy(h, x[air], y[air])
+        if inside.any():
+            pts = shapely.points(x[air][inside], y[air][inside])
+            depth = max(depth, float(np.max(shapely.distance(h.exterior, pts))))
+    return {"spray_on_time_s": on_t, "spray_switches": switches, "sprayed_length_m": length,
+            "spray_outside_max_m": outside, "hole_intrusion_max_m": depth}
 
 
 def _coverage(arrays: LogArrays, info: MissionInfo) -> tuple[float, str]:
@@ -490,6 +536,10 @@ class Thresholds:
     min_obstacle_clearance_m: float = 0.3
     min_separation_m: float = 0.7
     min_coverage_fraction: float = 0.99
+    # missions with a spray section: no sample sprayed farther outside the field (or inside a
+    # hole) than one control period at 5 m/s; and no vehicle inside a hole (no-fly)
+    max_spray_outside_m: float = 0.05
+    max_hole_intrusion_m: float = 0.0
     max_formation_rms_m: float = 0.10
     max_leader_tracking_rms_m: float = 0.15
     max_tilt_rad: float = math.radians(15.0)
@@ -515,14 +565,24 @@ def _chk(name: str, value: float, op: str, limit: float, unit: str) -> Check:
     return Check(name, v, float(limit), bool(ok), op, unit)
 
 
-def check_requirements(metrics: Metrics, thresholds: Thresholds = Thresholds()) -> list[Check]:
-    """Evaluate the issue's requirements; the CLI exits non-zero if any fails."""
+def check_requirements(metrics: Metrics, thresholds: Thresholds = Thresholds(), *,
+                       spray_gated: bool = False, has_holes: bool = False) -> list[Check]:
+    """Evaluate the issue's requirements; the CLI exits non-zero if any fails.
+
+    ``spray_gated`` (the mission has a spray section) adds the no-spraying-outside check,
+    ``has_holes`` the no-fly check of the holes."""
     m, th = metrics, thresholds
     out = [_chk("mission_completed", 1.0 if m.mission_completed else 0.0, "==", 1.0, "")]
     for vid, c in m.min_obstacle_clearance_m.items():
         out.append(_chk(f"obstacle_clearance[{vid}]", c, ">=", th.min_obstacle_clearance_m, "m"))
     out.append(_chk("min_separation", m.min_separation_m, ">=", th.min_separation_m, "m"))
     out.append(_chk("coverage", 100 * m.coverage_fraction, ">=", 100 * th.min_coverage_fraction, "%"))
+    if spray_gated:
+        out.append(_chk("spray_outside_field", m.spray_outside_max_m, "<=",
+                        th.max_spray_outside_m, "m"))
+    if has_holes:
+        out.append(_chk("hole_intrusion", m.hole_intrusion_max_m, "<=",
+                        th.max_hole_intrusion_m, "m"))
     for vid in m.follower_ids:
         for ax in AXES:
             out.append(_chk(f"formation_rms[{vid}.{ax}]", m.formation[vid][ax].rms_m, "<",

@@ -241,7 +241,7 @@ def plot_coverage(arrays: LogArrays, d: _Data, path: Path, dpi: int) -> Path:
     ax.set_ylabel("y (North) [m]")
     ax.grid(True, alpha=0.35)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    ax.set_title(f"Coverage map: {100 * r.fraction:.2f} % of the sprayable field sprayed "
+    ax.set_title(f"Coverage: {100 * r.fraction:.2f} % of the sprayable field "
                  f"(swath {d.info.swath_width_m:g} m, raster {r.resolution_m:g} m)")
     fig.savefig(path, dpi=dpi)
     return path

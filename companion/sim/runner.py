@@ -10,10 +10,11 @@ import numpy as np
 
 from companion.formation.agent import AgentState
 from companion.mission.schema import Mission
-from companion.pilot import ROW_EULER_D, ROW_THRUST, FormationPilot
+from companion.pilot import ROW_EULER_D, ROW_REF_POS, ROW_THRUST, FormationPilot
 from companion.plan import FlightPlan, build_flight_plan, fleet_for
 from companion.recording import TickRecorder
 from companion.report.log import TickLog
+from companion.spray import SprayGate
 from companion.velocity_blend import VelocityBlend
 
 # After the plan ends, keep simulating this long for touchdown and disarm.
@@ -67,6 +68,8 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
     plant = np.full((n, 16), np.nan)
     rows = fleet.estimates
     pilot.reset(0.0, _states_of(rows, 0.0, ids))
+    gate = SprayGate(mission, plan)
+    ref_cols = slice(ROW_REF_POS.start, ROW_REF_POS.start + 2)
     # as StateEstimator does on each LOCAL_POSITION_NED (here: every control tick)
     blend = VelocityBlend(n, mission.control.velocity_blend_omega_rad_s)
     # the compiled path of the pilot (same laws, same floats as pilot.step, see its tests)
@@ -94,7 +97,8 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
             fleet.set_setpoint(i, out[i, thrust_col], out[i, euler_cols])
         if record:
             _plant_internals(fleet, t, plant)
-            recorder.record_rows(t, "landed" if n_disarmed == n else phase, plan.spraying(t),
+            spraying = gate.decide(t, rows[:, 0:2], rows[:, 3:5], out[:, ref_cols])
+            recorder.record_rows(t, "landed" if n_disarmed == n else phase, spraying,
                                  rows[:, 0:9], out, plant)
         if progress is not None:
             progress.update(t)

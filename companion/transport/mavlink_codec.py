@@ -52,6 +52,8 @@ class MavCmd(IntEnum):
     NAV_LAND = 21
     NAV_TAKEOFF = 22
     DO_SET_MODE = 176
+    DO_SET_SERVO = 183
+    DO_SET_ACTUATOR = 187
     COMPONENT_ARM_DISARM = 400
     SET_MESSAGE_INTERVAL = 511
     REQUEST_MESSAGE = 512
@@ -339,6 +341,27 @@ def encode_land(target_system: int, target_component: int, confirmation: int = 0
     """NAV_LAND (21) at the current position (all params NaN)."""
     return encode_command_long(target_system, target_component, MavCmd.NAV_LAND, (),
                                confirmation)
+
+
+def encode_set_actuator(target_system: int, target_component: int, actuator: int,
+                        value: float, actuator_set: int = 0,
+                        confirmation: int = 0) -> MessageSpec:
+    """DO_SET_ACTUATOR (187): param ``actuator`` (1..6) = ``value`` in [-1, 1], the other five
+    NaN (PX4: leave those outputs unchanged), param7 the index of the set of six (PX4 maps
+    param N to the output whose function is "Peripheral via Actuator Set N")."""
+    if not 1 <= actuator <= 6:
+        raise ValueError(f"actuator must be 1..6, got {actuator}")
+    p = [math.nan] * 6
+    p[actuator - 1] = float(value)
+    return encode_command_long(target_system, target_component, MavCmd.DO_SET_ACTUATOR,
+                               p + [float(actuator_set)], confirmation)
+
+
+def encode_set_servo(target_system: int, target_component: int, instance: int, pwm_us: float,
+                     confirmation: int = 0) -> MessageSpec:
+    """DO_SET_SERVO (183): servo ``instance`` to ``pwm_us`` (params 3-7 zero)."""
+    return encode_command_long(target_system, target_component, MavCmd.DO_SET_SERVO,
+                               (float(instance), float(pwm_us), 0, 0, 0, 0, 0), confirmation)
 
 
 def encode_request_message(target_system: int, target_component: int, message_id: int,

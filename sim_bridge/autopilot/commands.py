@@ -12,6 +12,9 @@ own sysid/compid.  The ACK is addressed to the sender.  Results as measured on P
 510 GET_MESSAGE_INTERVAL               MESSAGE_INTERVAL, then 0
 512 REQUEST_MESSAGE, 520, 410          the message first, then 0; 2 DENIED if not available
 185 DO_FLIGHTTERMINATION               2 DENIED while disarmed
+187 DO_SET_ACTUATOR                    0 always (PX4 Commander answers it unconditionally;
+                                       the values go to "Peripheral via Actuator Set 1..6")
+183 DO_SET_SERVO                       3 UNSUPPORTED (PX4 handles it only as a mission item)
 anything else                          3 UNSUPPORTED
 =====================================  ===================================================
 """
@@ -40,6 +43,8 @@ CMD_REQUEST_MESSAGE = mavlink.MAV_CMD_REQUEST_MESSAGE          # 512
 CMD_REQUEST_AUTOPILOT_CAPABILITIES = mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES  # 520
 CMD_GET_HOME_POSITION = mavlink.MAV_CMD_GET_HOME_POSITION      # 410
 CMD_DO_FLIGHTTERMINATION = mavlink.MAV_CMD_DO_FLIGHTTERMINATION  # 185
+CMD_DO_SET_ACTUATOR = mavlink.MAV_CMD_DO_SET_ACTUATOR          # 187
+CMD_DO_SET_SERVO = mavlink.MAV_CMD_DO_SET_SERVO                # 183
 
 
 @dataclass(slots=True)
@@ -78,6 +83,8 @@ def execute(vehicle, link, command: int, p: list[float], t_s: float) -> CommandR
         if _nan_to_zero(p[0]) < 0.5:
             return CommandReply(MavResult.ACCEPTED)
         return CommandReply(c.terminate(t_s))
+    if command in (CMD_DO_SET_ACTUATOR, CMD_DO_SET_SERVO):
+        return CommandReply(vehicle.payload.command(command, p, t_s, c.armed))
     if command == CMD_SET_MESSAGE_INTERVAL:
         msg_id = int(_nan_to_zero(p[0]))
         if msg_id == HEARTBEAT_ID or not link.schedule.known(msg_id) or \

@@ -17,6 +17,7 @@ from sim_bridge.autopilot import commands
 from sim_bridge.autopilot.commander import Commander
 from sim_bridge.autopilot.params import (HASH_CHECK_NAME, ParamStore, ParamType, decode_bytewise,
                                          hash_check_fields, param_value_fields)
+from sim_bridge.autopilot.payload import PayloadOutputs
 from sim_bridge.autopilot.setpoints import SetpointRejected, decode_set_attitude_target, target_ok
 from sim_bridge.autopilot.telemetry import (GeodeticOrigin, MessageFactory, Snapshot,
                                             StreamSchedule, statustext_chunks)
@@ -70,6 +71,7 @@ class EmulatedVehicle:
         self.commander = Commander(self.params, mass_kg, gravity_m_s2, start_enu,
                                    start_yaw_rad, origin.alt_amsl_m, boot_ready_s, self.text)
         self.factory = MessageFactory(self)
+        self.payload = PayloadOutputs()
 
     # --- state in ---------------------------------------------------------------------------
 

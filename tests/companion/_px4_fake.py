@@ -57,6 +57,7 @@ class Px4Script:
     # HEARTBEAT and ids it has no stream for); a MAV_RESULT forces that answer for every one.
     message_interval_result: int | None = None
     answer_message_interval: bool = True  # False: SET_MESSAGE_INTERVAL gets no COMMAND_ACK
+    answer_spray: bool = True           # False: DO_SET_ACTUATOR gets no COMMAND_ACK
 
 
 class FakePx4:
@@ -78,6 +79,7 @@ class FakePx4:
         self.last_thrust = 0.0
         self.landed_since_s: float | None = None
         self.took_off = False
+        self.actuator_commands: list[tuple[float, list[float]]] = []
         self.failsafe_done = False
         self.t_s = 0.0
         self._next: dict[str, float] = {}
@@ -218,6 +220,12 @@ class FakePx4:
             if int(msg.param1) == 242:
                 self._home()
             self._ack(cmd, MavResult.ACCEPTED, src)
+        elif cmd == codec.MavCmd.DO_SET_ACTUATOR:
+            # PX4 Commander answers it unconditionally; the values drive the outputs of
+            # "Peripheral via Actuator Set 1..6"
+            self.actuator_commands.append((t, [getattr(msg, f"param{k}") for k in range(1, 8)]))
+            if self.s.answer_spray:
+                self._ack(cmd, MavResult.ACCEPTED, src)
         else:
             self._ack(cmd, MavResult.UNSUPPORTED, src)
 

@@ -175,3 +175,22 @@ def test_that_takeoff_also_flies_with_the_px4_style_pid_inner_loop():
         c.recv("GLOBAL_POSITION_INT", 20, lambda m: abs(m.relative_alt - 2500) < 100)
         att = c.recv("ATTITUDE")
         assert abs(att.roll) < 0.05 and abs(att.pitch) < 0.05
+
+
+def test_that_do_set_actuator_is_accepted_and_recorded_and_do_set_servo_is_unsupported():
+    """PX4's Commander ACCEPTs DO_SET_ACTUATOR unconditionally (its values go to the outputs of
+    "Peripheral via Actuator Set 1..6", NaN = unchanged) and knows no DO_SET_SERVO command."""
+    with running_bridge() as (bridge, (c,)):
+        c.wait_ready()
+        assert c.command_result_retried(mavlink.MAV_CMD_DO_SET_ACTUATOR, NAN, 0.75, NAN, NAN,
+                                        NAN, NAN, 0) == mavlink.MAV_RESULT_ACCEPTED
+        assert c.command_result_retried(mavlink.MAV_CMD_DO_SET_ACTUATOR, 1.0, NAN, NAN, NAN,
+                                        NAN, NAN, 0) == mavlink.MAV_RESULT_ACCEPTED
+        assert c.command_result_retried(mavlink.MAV_CMD_DO_SET_SERVO, 9, 1900) == \
+            mavlink.MAV_RESULT_UNSUPPORTED
+        payload = bridge.vehicles[0].payload
+        assert payload.value(1) == 1.0 and payload.value(2) == 0.75   # NaN kept set 2's value
+        recs = bridge.payload_records()["sysid1"]
+        assert [(r["command"], r["result"]) for r in recs][-3:] == [(187, 0), (187, 0), (183, 3)]
+        assert recs[-2]["params"][:2] == [1.0, None] and not recs[-2]["armed"]
+        assert recs[-2]["t_s"] >= recs[-3]["t_s"] > 0.0
