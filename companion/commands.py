@@ -86,10 +86,11 @@ def field_lines(mission: Mission) -> list[str]:
     from a file where it came from and the bound of its WGS-84 -> ENU conversion."""
     f = mission.field
     area = f.sprayable_area_m2
-    holes = (f", {len(f.holes_enu_m)} hole(s) of {f.holes_area_m2:.1f} m^2 (no-fly, no-spray)"
+    holes = (f" minus {len(f.holes_enu_m)} hole(s) of {f.holes_area_m2:.1f} m^2 (no-fly, "
+             f"no-spray): sprayable area {area:.1f} m^2 = {area / 10_000.0:.4f} ha"
              if f.holes_enu_m else "")
-    lines = [f"  field: {len(f.boundary_enu_m)} vertices, area {area:.1f} m^2 = "
-             f"{area / 10_000.0:.4f} ha{holes}, working height {f.working_height_m} m, "
+    lines = [f"  field: {len(f.boundary_enu_m)} vertices, area {f.area_m2:.1f} m^2 = "
+             f"{f.area_m2 / 10_000.0:.4f} ha{holes}, working height {f.working_height_m} m, "
              f"swath {f.swath_width_m} m"]
     src = f.source
     if src is not None:

@@ -213,9 +213,11 @@ def test_that_companion_check_prints_area_in_m2_and_ha_and_the_error_bound(capsy
     assert main(["check", str(HOFACKER)]) == 0
     out = capsys.readouterr().out
     m = load_mission(HOFACKER)
-    area = m.field.sprayable_area_m2
-    assert f"area {area:.1f} m^2 = {area / 1e4:.4f} ha" in out
-    assert "1 hole(s)" in out and "fields/hofacker.geojson (geojson)" in out
+    f = m.field
+    assert f"area {f.area_m2:.1f} m^2 = {f.area_m2 / 1e4:.4f} ha minus 1 hole(s) of " \
+           f"{f.holes_area_m2:.1f} m^2 (no-fly, no-spray): sprayable area " \
+           f"{f.sprayable_area_m2:.1f} m^2 = {f.sprayable_area_m2 / 1e4:.4f} ha" in out
+    assert "fields/hofacker.geojson (geojson)" in out
     assert f"conversion error bound: {m.field.source.conversion_error_m * 1000:.3f} mm" in out
 
 
