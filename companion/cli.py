@@ -45,6 +45,14 @@ def _add_check(sub: argparse._SubParsersAction) -> None:
     p.add_argument("mission", type=Path)
 
 
+def _add_plan(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("plan", help="write the planned lanes and the field as QGroundControl "
+                                    ".plan files (survey + geofence) and GeoJSON")
+    p.add_argument("mission", type=Path)
+    p.add_argument("--out", type=Path, default=None,
+                   help="output directory (default runs/<mission name>-plan)")
+
+
 def _add_fly(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("fly", help="fly a mission through MAVLink (PX4, PX4 SITL or --sitl)")
     p.add_argument("mission", type=Path)
@@ -82,6 +90,9 @@ def _add_fly(sub: argparse._SubParsersAction) -> None:
                    help="with --sitl (paced): put sim_bridge.faultproxy between the companion "
                         "and the plant, e.g. 'loss=5,jitter=20', 'down.loss=30', "
                         "'outage=30+2', 'reboot=40@1' (python -m sim_bridge.faultproxy --help)")
+    p.add_argument("--gcs-port", type=int, default=None, metavar="PORT",
+                   help="with --sitl: the plant also sends each vehicle's telemetry to "
+                        "127.0.0.1:PORT, for QGroundControl (it listens on 14550)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--quiet", action="store_true")
 
@@ -119,6 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     _add_sim(sub)
     _add_check(sub)
+    _add_plan(sub)
     _add_fly(sub)
     _add_bench(sub)
     _add_campaign(sub)
@@ -131,6 +143,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "check":
             from companion.commands import check_command
             return check_command(args)
+        if args.command == "plan":
+            from companion.commands import plan_command
+            return plan_command(args)
         if args.command == "sim":
             from companion.commands import sim_command
             return sim_command(args)

@@ -27,9 +27,10 @@ import numpy as np
 from companion.errors import CompanionError
 from companion.formation.agent import AgentState
 from companion.mission.schema import Mission
-from companion.pilot import ROW_EULER_D, ROW_THRUST, FormationPilot
+from companion.pilot import ROW_EULER_D, ROW_REF_POS, ROW_THRUST, FormationPilot
 from companion.plan import build_flight_plan
 from companion.recording import TickRecorder
+from companion.spray import SprayGate
 
 _ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,7 +47,7 @@ class SitlBridgeError(CompanionError):
 
 
 def sitl_bridge_config(mission: Mission, speed: float, local_base: int, remote_base: int,
-                       boot_heading: str = "north", **extra):
+                       boot_heading: str = "north", gcs_port: int | None = None, **extra):
     """A `sim_bridge` configuration that emulates the mission's vehicles (sysids, starts,
     local origins, geodetic home = mission origin, airframe, wind, inner loop, boot heading
     as ``--boot-heading``); the same vehicles ``python -m sim_bridge --mission`` builds.
@@ -65,7 +66,7 @@ def sitl_bridge_config(mission: Mission, speed: float, local_base: int, remote_b
     return BridgeConfig(
         n_vehicles=len(mission.vehicles), speed=speed, local_base_port=local_base,
         remote_base_port=remote_base, remote_host="127.0.0.1", bind_host="127.0.0.1",
-        gcs_remote_port=None, sysid_base=sysids[0],
+        gcs_remote_port=gcs_port or None, gcs_local_base_port=0, sysid_base=sysids[0],
         start_pos_enu_m=tuple(tuple(v.start_enu_m) for v in mission.vehicles),
         start_yaw_rad=boot_yaws_enu_rad(boot_heading, [v.start_yaw_deg for v in mission.vehicles]),
         local_origin_enu_m=tuple(tuple(v.origin_enu_m) for v in mission.vehicles),
@@ -114,7 +115,8 @@ class BridgeProcess:
                  boot_heading: str = "north", estimator: str | None = None,
                  signing_key_file: str | Path | None = None,
                  signing_accept_setup: bool = False,
-                 extra_args: tuple[str, ...] = ()) -> None:
+                 extra_args: tuple[str, ...] = (),
+                 gcs_port: int | None = None) -> None:
         self.mission_path = Path(mission_path)
         self.log_path = Path(log_path)
         self._tmp = tempfile.mkdtemp(prefix="sim_bridge-")
@@ -127,9 +129,11 @@ class BridgeProcess:
         cmd = [python, "-m", "sim_bridge", "--mission", str(self.mission_path),
                "--speed", speed_arg, "--base-port", str(local_base),
                "--remote-base-port", str(remote_base), "--remote-host", "127.0.0.1",
-               "--bind-host", "127.0.0.1", "--gcs-port", "0",
+               "--bind-host", "127.0.0.1", "--gcs-port", str(int(gcs_port or 0)),
                "--ready-file", str(self.ready_path), "--stats-file", str(self.stats_path),
                "--parent-pid", str(os.getpid()), "--boot-heading", str(boot_heading)]
+        if gcs_port:
+            cmd += ["--gcs-base-port", "0"]       # bind the GCS links anywhere free
         if inner_loop:
             cmd += ["--inner-loop", inner_loop]
         if estimator:
@@ -233,6 +237,8 @@ class _FlyController:
         self.pilot = FormationPilot(mission, plan)
         self.plan = plan
         self.recorder = recorder
+        self.gate = SprayGate(mission, plan)
+        self.spray_on = np.zeros(len(mission.vehicles), dtype=bool)
         self.ids = self.pilot.vehicle_ids
         self._index = {vid: i for i, vid in enumerate(self.ids)}
         self._rows = np.full((len(self.ids), 9), np.nan)    # last state per vehicle (pos, vel,
@@ -259,14 +265,21 @@ class _FlyController:
             self._started = True
         out = self.pilot.step_rows(t_s, rows)
         self.last_t_s = t_s
-        self.recorder.record_rows(t_s, phase or self.plan.phase(t_s),
-                                  phase is None and self.plan.spraying(t_s), rows, out)
+        if phase is None:
+            ref = out[:, ROW_REF_POS.start:ROW_REF_POS.start + 2]
+            self.spray_on = self.gate.decide(t_s, rows[:, 0:2], rows[:, 3:5], ref)
+        else:
+            self.spray_on = np.zeros(len(self.ids), dtype=bool)
+        self.recorder.record_rows(t_s, phase or self.plan.phase(t_s), self.spray_on, rows, out)
         return out
 
     def __call__(self, t_s: float, states):
         out = self._tick(t_s, states, None)
         if out is None:
             return {}
+        if self.gate.gated:      # the lifecycle sends the spray command on each change
+            return {vid: (float(out[i, ROW_THRUST]), out[i, ROW_EULER_D].copy(),
+                          bool(self.spray_on[i])) for vid, i in self._index.items()}
         return {vid: (float(out[i, ROW_THRUST]), out[i, ROW_EULER_D].copy())
                 for vid, i in self._index.items()}
 
@@ -383,6 +396,9 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
     boot_heading = str(getattr(args, "boot_heading", None) or "north")
     key_path, signing_key, provision = signing_from_args(mission, args)
     faults = link_faults_from_args(args, sitl, lockstep, len(mission.vehicles))
+    gcs_port = getattr(args, "gcs_port", None)
+    if gcs_port is not None and not sitl:
+        raise SitlBridgeError("--gcs-port needs --sitl (it is the plant's GCS link)")
     speed = getattr(args, "speed", None)
     if speed is None or speed <= 0:
         speed = math.inf if (lockstep or (speed is not None and speed <= 0)) else 1.0
@@ -441,6 +457,7 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
 
                 bcfg = sitl_bridge_config(
                     mission, speed, local, plant_remote, boot_heading=boot_heading,
+                    gcs_port=gcs_port,
                     record_setpoint_arrivals=record_setpoint_arrivals,
                     signing_key=None if provision else signing_key,
                     signing_accept_setup=provision, **(lock_fields or {}))
@@ -464,7 +481,8 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                                             estimator=mission.autopilot.estimator_kind(),
                                             signing_key_file=None if provision else key_path,
                                             signing_accept_setup=provision,
-                                            extra_args=("--control-port", "0") if faults else ())
+                                            extra_args=("--control-port", "0") if faults else (),
+                                            gcs_port=gcs_port)
                 stack.callback(bridge_proc.stop)
                 bridge_proc.start()
                 if faults is not None:
@@ -512,7 +530,8 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
         bridge_stats = {"sim_time_s": bridge_thread.t_s,
                         "lockstep_timeouts": bridge_thread.lockstep_timeouts,
                         "ticks_behind": bridge_thread.ticks_behind,
-                        "stats": bridge_thread.stats()}
+                        "stats": bridge_thread.stats(),
+                        "payload_records": bridge_thread.payload_records()}
         if bridge_thread.setpoint_arrivals is not None:
             bridge_stats["setpoint_arrivals_s"] = bridge_thread.setpoint_arrivals
     signing = signing_summary(signing_key, provision, endpoints, bridge_stats)
@@ -528,6 +547,9 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                "speed_factor": vehicle_time / wall if wall > 0 else None,
                "mission_holds": holds_summary(result.holds), "signing": signing,
                "link_faults": summary_faults}
+    sprays = {vid: o.spray for vid, o in result.vehicles.items() if o.spray is not None}
+    if sprays:
+        summary["spray_commands"] = sprays
     if isinstance(clock, VehicleClock):
         summary["vehicle_clock"] = {"rate": clock.rate, "max_rate": clock.max_rate,
                                     "bursts": clock.bursts, "stalls": clock.stalls,
@@ -544,6 +566,8 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
             summary["bridge_lockstep_timeouts"] = bridge_stats.get("lockstep_timeouts")
             # times the paced plant fell > 50 ms behind and let simulated time stand still
             summary["plant_lag_drops"] = bridge_stats.get("ticks_behind")
+            if bridge_stats.get("payload_records") and sprays:
+                summary["plant_payload_records"] = bridge_stats["payload_records"]
             if lockstep:
                 line += f", plant lockstep timeouts {bridge_stats.get('lockstep_timeouts')}"
         if lockstep:

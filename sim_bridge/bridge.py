@@ -441,6 +441,11 @@ class SimBridge:
         """Bound control port (``config.control_port`` 0: a free one), after ``open``."""
         return self._control.getsockname()[1] if self._control is not None else None
 
+    def payload_records(self) -> dict[str, list[dict]]:
+        """Per vehicle: every DO_SET_ACTUATOR / DO_SET_SERVO received (plant time, params,
+        arm state, MAV_RESULT), see ``sim_bridge.autopilot.payload``."""
+        return {f"sysid{v.sysid}": list(v.payload.records) for v in self.vehicles}
+
     def ports(self) -> list[dict[str, int]]:
         """Bound/target ports per vehicle (after ``open``)."""
         return [{ep.name.split('/')[-1] + "_local": ep.local_port for ep, _ in eps}

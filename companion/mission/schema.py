@@ -30,6 +30,7 @@ INNER_LOOPS = ("aiftsmc", "px4", "px4_pid")
 LAWS = ("aiftsmc", "linear_smc", "pid", "px4_position")   # control.law, docs/campaign.md
 WIND_MODELS = ("paper", "none", "constant", "gusts", "dryden_like")
 LINK_LOSS_ACTIONS = ("hold", "land")
+SPRAY_COMMANDS = ("do_set_actuator", "do_set_servo")
 
 
 @dataclass(frozen=True, slots=True)
@@ -42,14 +43,32 @@ class GeodeticOrigin:
 
 
 @dataclass(frozen=True, slots=True)
+class FieldSource:
+    """Where an imported field came from (``field.boundary``: a GeoJSON, KML or QGC file)."""
+
+    file: str                          # as written in the mission (relative to it)
+    format: str                        # "geojson" | "kml" | "qgc_plan"
+    feature: str                       # "feature 0 ('north plot')"
+    boundary_lat_lon_deg: tuple[Vec2, ...]
+    holes_lat_lon_deg: tuple[tuple[Vec2, ...], ...]
+    conversion_error_m: float          # horizontal bound: planar vs WGS-84 geodesics [m]
+    ground_drop_m: float               # largest drop of the ground below the ENU plane [m]
+    flight_frame_difference_m: float   # pymap3d ENU vs companion.frames (flight path) [m]
+
+
+@dataclass(frozen=True, slots=True)
 class Field:
-    """The crop field: a simple polygon in mission ENU plus spraying geometry."""
+    """The crop field: a simple polygon in mission ENU (with holes: no-fly, no-spray zones)
+    plus spraying geometry."""
 
     boundary_enu_m: tuple[Vec2, ...]   # (K, 2) vertices, implicitly closed, either orientation
     working_height_m: float            # flight/spray height above ground [m; ENU z]
     swath_width_m: float               # spray swath of one vehicle [m]
     lane_overlap_m: float              # overlap between neighbouring swaths [m]
     geodetic_origin: GeodeticOrigin
+    holes_enu_m: tuple[tuple[Vec2, ...], ...] = ()   # inside the boundary, apart [m; ENU]
+    hole_clearance_m: float = 0.3      # planned tracks keep this far out of every hole [m]
+    source: FieldSource | None = None  # set when the boundary came from a file
 
     @property
     def signed_area_m2(self) -> float:
@@ -62,8 +81,24 @@ class Field:
 
     @property
     def area_m2(self) -> float:
-        """Enclosed area [m^2]."""
+        """Area enclosed by the boundary [m^2] (holes included)."""
         return abs(self.signed_area_m2)
+
+    @property
+    def holes_area_m2(self) -> float:
+        """Area of the holes [m^2]."""
+        out = 0.0
+        for h in self.holes_enu_m:
+            acc = 0.0
+            for (x0, y0), (x1, y1) in zip(h, h[1:] + h[:1]):
+                acc += x0 * y1 - x1 * y0
+            out += abs(0.5 * acc)
+        return out
+
+    @property
+    def sprayable_area_m2(self) -> float:
+        """Field minus holes [m^2] (obstacle footprints not subtracted)."""
+        return self.area_m2 - self.holes_area_m2
 
 
 @dataclass(frozen=True, slots=True)
@@ -370,6 +405,36 @@ class TransportConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class SprayConfig:
+    """The spray boom of every vehicle and when it is on (``spray`` section).
+
+    On only while the leader's nominal point is on a lane, the vehicle is over the field and
+    outside every hole, flies at least ``min_ground_speed_m_s`` and is off its lane track
+    by less than ``detour_off_m`` (obstacle detours); switched with MAVLink as PX4 sprayers
+    are: ``do_set_actuator`` (MAV_CMD_DO_SET_ACTUATOR 187: param ``actuator`` = the value, the
+    output that has "Peripheral via Actuator Set <actuator>" as its function) or
+    ``do_set_servo`` (MAV_CMD_DO_SET_SERVO 183: servo ``servo_instance``, PWM)."""
+
+    command: str                       # see SPRAY_COMMANDS
+    actuator: int                      # do_set_actuator: 1..6 (param1..param6)
+    actuator_set: int                  # do_set_actuator: param7, index of the set of six
+    on_value: float                    # do_set_actuator: [-1, 1]
+    off_value: float
+    servo_instance: int                # do_set_servo: param1
+    on_pwm_us: float                   # do_set_servo: param2 [us]
+    off_pwm_us: float
+    min_ground_speed_m_s: float        # below this the boom is off [m/s]
+    detour_off_m: float                # off while farther than this from the lane track [m]
+
+
+# Keys each spray command accepts besides the gating keys.
+SPRAY_COMMAND_KEYS: dict[str, tuple[str, ...]] = {
+    "do_set_actuator": ("actuator", "actuator_set", "on_value", "off_value"),
+    "do_set_servo": ("servo_instance", "on_pwm_us", "off_pwm_us"),
+}
+
+
+@dataclass(frozen=True, slots=True)
 class Mission:
     """A validated mission (``load_mission`` is the only intended constructor)."""
 
@@ -390,6 +455,7 @@ class Mission:
     sim: SimConfig
     transport: TransportConfig
     source: str | None = None          # file it was loaded from, if any
+    spray: SprayConfig | None = None   # None: no spray section, "spraying" = coverage phase
 
     @property
     def leader(self) -> VehicleSpec:

@@ -170,6 +170,9 @@ class LifecycleConfig:
     provision_signing: bool = False
     provision_period_s: float = 1.0       # SETUP_SIGNING resent this often ...
     provision_tries: int = 5              # ... this many times before the vehicle is refused
+    # The spray boom (mission ``spray`` section): switched with the mission's MAVLink command
+    # while FLYING (``set_spray``), off first whenever the vehicle leaves FLYING.
+    spray: Any = None                     # companion.mission.schema.SprayConfig or None
 
     def __post_init__(self) -> None:
         if not (self.mass_kg > 0 and self.gravity_m_s2 > 0):
@@ -317,6 +320,12 @@ class VehicleLifecycle:
         self._streams_restored = False
         self._setup_signing_sent: list[float] = []     # clock times SETUP_SIGNING was sent
         self._signing_warned = False
+        self.spray = None
+        if config.spray is not None:
+            from companion.offboard.spray_channel import SprayChannel
+
+            self.spray = SprayChannel(self.sysid, self.compid, config.spray, sender,
+                                      config.ack_timeout_s, config.command_retries)
 
     # ----------------------------------------------------------------------------------------
     # public interface
@@ -402,6 +411,11 @@ class VehicleLifecycle:
                         lambda c: codec.encode_set_mode(self.sysid, self.compid, MODE_HOLD, c),
                         lambda: self._hb_after_ack() and self.status.mode == MODE_HOLD, now)
 
+    def set_spray(self, on: bool) -> None:
+        """The gate's boom state for this tick (acted on only while FLYING)."""
+        if self.spray is not None and self.phase is Phase.FLYING:
+            self.spray.want(on, self._clock.now_s())
+
     def link_silent(self, now_s: float) -> bool:
         """No message from this vehicle for ``link_timeout_s`` (after it was heard)."""
         return (self.status.heartbeat_count > 0
@@ -445,6 +459,8 @@ class VehicleLifecycle:
                     and st.mode != MODE_OFFBOARD:
                 self._out_of_offboard = True
         elif mtype == "COMMAND_ACK":
+            if self.spray is not None and self.spray.on_ack(msg, now):
+                return
             self._on_ack(msg, now)
         elif mtype == "STATUSTEXT":
             for text in self._statustext.feed(now, msg.get_srcSystem(), msg.get_srcComponent(),
@@ -511,6 +527,8 @@ class VehicleLifecycle:
         handler(now)
         if self._cmd is not None and not self._cmd.done:
             self._service_cmd(now)
+        if self.spray is not None:
+            self.spray.service(now)
 
     # ----------------------------------------------------------------------------------------
     # phase handlers
@@ -868,6 +886,9 @@ class VehicleLifecycle:
     def _set_phase(self, phase: Phase, now: float) -> None:
         if phase is self.phase:
             return
+        if self.spray is not None and self.phase is Phase.FLYING:
+            # first of all: no spraying while PX4 (or a hold / landing) has the vehicle
+            self.spray.force_off(now, f"leaving formation flight: {phase.value}")
         self.phase = phase
         self._t_phase = now
         self.history.append((now, phase))
