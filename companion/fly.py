@@ -115,6 +115,7 @@ class BridgeProcess:
                  signing_key_file: str | Path | None = None,
                  signing_accept_setup: bool = False,
                  extra_args: tuple[str, ...] = ()) -> None:
+        self.name = "sim_bridge"
         self.mission_path = Path(mission_path)
         self.log_path = Path(log_path)
         self._tmp = tempfile.mkdtemp(prefix="sim_bridge-")
@@ -160,7 +161,7 @@ class BridgeProcess:
                                              stderr=subprocess.STDOUT, env=env,
                                              start_new_session=True)
             except OSError as exc:
-                raise SitlBridgeError(f"cannot start sim_bridge ({self.command[0]}): {exc}") \
+                raise SitlBridgeError(f"cannot start {self.name} ({self.command[0]}): {exc}") \
                     from exc
         try:
             deadline = time.monotonic() + self.start_timeout_s
@@ -171,11 +172,11 @@ class BridgeProcess:
                 rc = self.proc.poll()
                 if rc is not None:
                     raise SitlBridgeError(
-                        f"sim_bridge exited with status {rc} before binding its ports "
+                        f"{self.name} exited with status {rc} before binding its ports "
                         f"(log {self.log_path}):\n{self._log_tail()}")
                 if time.monotonic() > deadline:
                     raise SitlBridgeError(
-                        f"sim_bridge did not bind its ports within {self.start_timeout_s:g} s "
+                        f"{self.name} did not bind its ports within {self.start_timeout_s:g} s "
                         f"(log {self.log_path}):\n{self._log_tail()}")
                 time.sleep(0.02)
         except BaseException:
@@ -219,6 +220,30 @@ class BridgeProcess:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+class FaultProxyProcess(BridgeProcess):
+    """``python -m sim_bridge.faultproxy`` as a child process of ``companion fly --sitl
+    --link-faults`` (its own process: in ours it would take the interpreter from the flight
+    loop at every datagram).  Same start / stop / stats as :class:`BridgeProcess`."""
+
+    def __init__(self, n: int, listen_base: int, target_base: int, spec_text: str,
+                 log_path: str | Path, control_port: int | None = None,
+                 python: str = sys.executable) -> None:
+        self.name = "faultproxy"
+        self.log_path = Path(log_path)
+        self._tmp = tempfile.mkdtemp(prefix="faultproxy-")
+        self.ready_path = Path(self._tmp) / "ready.json"
+        self.stats_path = Path(self._tmp) / "stats.json"
+        self.start_timeout_s = 60.0
+        self.proc = None
+        self.ready = None
+        self.command = [python, "-m", "sim_bridge.faultproxy", "--vehicles", str(n),
+                        "--listen-base", str(listen_base), "--target-base", str(target_base),
+                        "--faults", spec_text, "--ready-file", str(self.ready_path),
+                        "--stats-file", str(self.stats_path), "--parent-pid", str(os.getpid())]
+        if control_port is not None:
+            self.command += ["--control-port", str(control_port)]
 
 
 class _FlyController:
@@ -414,13 +439,8 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
             if faults is not None:
                 # the plant sends to the proxy, the proxy to our ports (sim_bridge.faultproxy)
                 from sim_bridge.config import free_udp_port_block
-                from sim_bridge.faultproxy import FaultProxy
 
                 plant_remote = free_udp_port_block(len(ids), start=remote + len(ids) + 10)
-                proxy = FaultProxy(len(ids), plant_remote, remote, faults,
-                                   reboot_hook=lambda i, s: reboot(i, s))
-                proxy.open()
-                stack.callback(proxy.stop)
         endpoints = endpoints_from_mission(mission, connect, tlog_dir=out,
                                            signing_key=signing_key)
         if sitl:
@@ -437,9 +457,10 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                     mission, speed, local, plant_remote, boot_heading=boot_heading,
                     record_setpoint_arrivals=record_setpoint_arrivals,
                     signing_key=None if provision else signing_key,
-                    signing_accept_setup=provision, **(lock_fields or {}))
+                    signing_accept_setup=provision, control_port=0 if faults else None,
+                    **(lock_fields or {}))
                 bridge_thread = stack.enter_context(SimBridge(bcfg))
-                reboot = bridge_thread.reboot_vehicle
+                control_port = bridge_thread.control_port()
             else:
                 mission_path = getattr(args, "mission", None)
                 if mission_path is None:
@@ -461,11 +482,12 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                                             extra_args=("--control-port", "0") if faults else ())
                 stack.callback(bridge_proc.stop)
                 bridge_proc.start()
-                if faults is not None:
-                    from sim_bridge.faultproxy import control_port_reboot_hook
-
-                    reboot = control_port_reboot_hook(int(bridge_proc.ready["control_port"]))
-            if proxy is not None:
+                control_port = bridge_proc.ready.get("control_port")
+            if faults is not None:
+                # fault times count from here: the plant is up, the pre-flight about to start
+                proxy = FaultProxyProcess(len(ids), plant_remote, remote, faults.text,
+                                          Path(out) / "faultproxy.log", control_port)
+                stack.callback(proxy.stop)
                 proxy.start()
                 print(f"link faults: {faults.text}", file=sys.stderr)
             print(f"sim_bridge ({mode}): {len(ids)} vehicles, speed "
@@ -510,11 +532,12 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
         if bridge_thread.setpoint_arrivals is not None:
             bridge_stats["setpoint_arrivals_s"] = bridge_thread.setpoint_arrivals
     signing = signing_summary(signing_key, provision, endpoints, bridge_stats)
+    summary_faults = None
     if proxy is not None:
-        summary_faults = {"spec": faults.text, "proxy": proxy.stats(),
-                          "proxy_error": repr(proxy.error) if proxy.error else None}
-    else:
-        summary_faults = None
+        stats = proxy.stats()
+        summary_faults = {"spec": faults.text, "proxy": stats or {},
+                          "proxy_error": None if stats is not None else
+                          f"the fault proxy wrote no counters (log {proxy.log_path})"}
     summary = {"command": "fly", "sitl": sitl, "inner_loop": mission.autopilot.inner_loop,
                "flight_status": result.status.name,
                "flight_message": result.message, "mission_time_s": result.mission_time_s,

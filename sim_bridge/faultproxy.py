@@ -38,8 +38,10 @@ import heapq
 import itertools
 import json
 import math
+import os
 import random
 import selectors
+import signal
 import socket
 import sys
 import threading
@@ -478,6 +480,12 @@ class FaultProxy:
             for d in DIRECTIONS:
                 st = dict(p.models[d].stats)
                 st["sent"] = p.sent[d]
+                # still delayed / held back when asked (at the end: dropped by the stop)
+                st["pending"] = sum(1 for e in self._heap if e[3] is p and e[4] == d) + \
+                    len(p.held[d])
+                for k in (f"{d}_send_error", "up_no_vehicle_yet"):
+                    if p.sent[k] and (d == "up" or k.startswith(d)):
+                        st[k] = p.sent[k]
                 out[f"vehicle{p.index}.{d}"] = st
         out["reboots"] = list(self.reboots_done)
         return out
@@ -513,6 +521,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S s")
     p.add_argument("--stats-file", default=None, metavar="PATH",
                    help="write the counters as JSON on exit")
+    p.add_argument("--ready-file", default=None, metavar="PATH",
+                   help="write {\"pid\": ...} once every socket is bound")
+    p.add_argument("--parent-pid", type=int, default=None, metavar="PID",
+                   help="stop when PID is no longer this process's parent")
     return p
 
 
@@ -530,8 +542,20 @@ def main(argv: list[str] | None = None) -> int:
     print(f"faultproxy: {args.vehicles} link(s), vehicles -> {args.listen_base}.., client on "
           f"{args.target_host}:{args.target_base}..; faults: {args.faults}", flush=True)
     stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
     if args.duration is not None:
         threading.Timer(args.duration, stop.set).start()
+    if args.parent_pid is not None:
+        def watch() -> None:
+            while not stop.wait(0.25):
+                if os.getppid() != args.parent_pid:
+                    stop.set()
+        threading.Thread(target=watch, daemon=True).start()
+    if args.ready_file:
+        tmp = f"{args.ready_file}.tmp{os.getpid()}"
+        with open(tmp, "w") as f:
+            json.dump({"pid": os.getpid()}, f)
+        os.replace(tmp, args.ready_file)
     try:
         proxy.run(stop)
     except KeyboardInterrupt:
@@ -541,8 +565,10 @@ def main(argv: list[str] | None = None) -> int:
         proxy.close()
         text = json.dumps(stats, indent=1, sort_keys=True)
         if args.stats_file:
-            with open(args.stats_file, "w") as f:
+            tmp = f"{args.stats_file}.tmp{os.getpid()}"
+            with open(tmp, "w") as f:
                 f.write(text)
+            os.replace(tmp, args.stats_file)
         print(text)
     return 0
 

@@ -40,7 +40,9 @@ def test_that_a_short_field160_flight_with_5_percent_loss_and_20_ms_jitter_compl
         for d in ("up", "down"):
             st = lf["proxy"][f"vehicle{i}.{d}"]
             assert st["received"] > 500 and st["lost_random"] > 0.02 * st["received"], (i, d, st)
-            assert st["sent"] == st["received"] - st["lost_random"]
+            # every datagram accounted for: sent, or still delayed when the proxy stopped
+            unsent = st["pending"] + st.get(f"{d}_send_error", 0) + st.get("up_no_vehicle_yet", 0)
+            assert st["sent"] + unsent == st["received"] - st["lost_random"], st
 
 
 @pytest.mark.timeout(60)

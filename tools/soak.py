@@ -1,0 +1,135 @@
+"""Soak: fly field160 again and again in one process, with link faults drawn at random, until
+the flights add up to the asked vehicle time; report that nothing was lost and nothing grew.
+
+    python tools/soak.py --vehicle-minutes 60 --speed 10        # the issue's hour
+    python tools/soak.py --vehicle-minutes 5 --speed 10         # the short version
+
+Every flight is ``companion fly missions/field160.yaml --sitl --speed S --link-faults SPEC``
+run through :func:`companion.fly.fly_run` in *this* process (the plant is a fresh child process
+each time), so a leak in the companion -- memory, sockets, files, threads -- accumulates here.
+Per flight: the fault spec, the outcome, the log rows the recorder holds (expected) against the
+rows written to log.csv (read back), formation RMS and separation.  At the start, after the
+first flight (kernels loaded, caches warm) and at the end: resident memory, open file
+descriptors and threads.  One summary file: ``<out>/soak-summary.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import shutil
+import sys
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+# Faults a flight may meet (one drawn per flight, with its own seed).  Severities that a
+# healthy link can live with, and some it cannot (the flight must then land safely).
+FAULTS = ["seed={s}", "loss=5,jitter=20,seed={s}", "loss=15,seed={s}", "dup=10,seed={s}",
+          "reorder=5,seed={s}", "burst=10/0.5,seed={s}", "down.loss=30,seed={s}",
+          "latency=30,jitter=30,seed={s}", "outage=20+0.5,seed={s}", "outage=20+3,seed={s}",
+          "reboot=20@1/0.5,seed={s}"]
+
+
+def _process_usage() -> dict:
+    rss_kb = 0
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            rss_kb = int(line.split()[1])
+    return {"rss_mb": round(rss_kb / 1024.0, 1), "open_fds": len(os.listdir("/proc/self/fd")),
+            "threads": threading.active_count()}
+
+
+def _fly_once(k: int, spec: str, speed: float, out: Path) -> dict:
+    from companion.commands import write_outputs
+    from companion.fly import fly_run
+    from companion.mission import load_mission
+    from companion.offboard.runner import ExitStatus
+    from companion.report import TickLog
+
+    mission = load_mission(ROOT / "missions" / "field160.yaml")
+    args = argparse.Namespace(mission=ROOT / "missions" / "field160.yaml", sitl=True,
+                              sitl_thread=False, lockstep=False, speed=speed, connect=None,
+                              setpoint_rate_hz=None, quiet=True, no_plots=True,
+                              link_faults=spec)
+    t0 = time.monotonic()
+    run = fly_run(mission, args, out)
+    result, recorder = run["result"], run["recorder"]
+    expected = len(recorder.log)
+    written = 0
+    row = {"flight": k, "spec": spec, "status": result.status.name, "message": result.message,
+           "mission_time_s": round(result.mission_time_s, 2),
+           "vehicle_time_s": round(run["vehicle_time_s"], 2), "wall_s": 0.0,
+           "rows_expected": expected}
+    if expected:
+        metrics, checks, _ = write_outputs(out, recorder.log, mission, run["plan"],
+                                           run["summary"], plots=False,
+                                           completed=result.status is ExitStatus.COMPLETED)
+        written = len(TickLog.from_csv(out / "log.csv"))
+        worst = max((metrics.formation[f][ax].rms_m for f in metrics.follower_ids
+                     for ax in metrics.formation[f]), default=None)
+        row.update(checks_passed=sum(bool(c.passed) for c in checks), checks=len(checks),
+                   worst_formation_rms_m=worst, min_separation_m=metrics.min_separation_m)
+    row["rows_written"] = written
+    row["wall_s"] = round(time.monotonic() - t0, 1)
+    return row
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--vehicle-minutes", type=float, default=60.0,
+                   help="stop once the flights' vehicle time adds up to this")
+    p.add_argument("--speed", type=float, default=10.0)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--out", type=Path, default=ROOT / "runs" / "soak")
+    p.add_argument("--keep", action="store_true", help="keep every flight's directory")
+    args = p.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    rng = random.Random(args.seed)
+    usage = {"start": _process_usage()}
+    flights: list[dict] = []
+    vehicle_s = 0.0
+    t0 = time.monotonic()
+    k = 0
+    while vehicle_s < 60.0 * args.vehicle_minutes:
+        spec = rng.choice(FAULTS).format(s=rng.randrange(1000))
+        out = args.out / f"flight-{k:03d}"
+        row = _fly_once(k, spec, args.speed, out)
+        flights.append(row)
+        vehicle_s += row["vehicle_time_s"]
+        if k == 0:
+            usage["after_first_flight"] = _process_usage()
+        print(f"[{time.strftime('%H:%M:%S')}] flight {k}: {spec}: {row['status']}, "
+              f"{row['rows_written']}/{row['rows_expected']} rows, "
+              f"{vehicle_s / 60:.1f}/{args.vehicle_minutes:g} vehicle min, "
+              f"{_process_usage()}", flush=True)
+        if not args.keep:
+            shutil.rmtree(out, ignore_errors=True)
+        k += 1
+    usage["end"] = _process_usage()
+    outcomes: dict[str, int] = {}
+    for f in flights:
+        outcomes[f["status"]] = outcomes.get(f["status"], 0) + 1
+    summary = {
+        "command": " ".join(["python", "tools/soak.py"] + (argv if argv is not None
+                                                            else sys.argv[1:])),
+        "speed": args.speed, "seed": args.seed, "flights": len(flights),
+        "vehicle_time_s": round(vehicle_s, 1), "wall_time_s": round(time.monotonic() - t0, 1),
+        "outcomes": outcomes,
+        "rows_expected": sum(f["rows_expected"] for f in flights),
+        "rows_written": sum(f["rows_written"] for f in flights),
+        "flights_with_lost_rows": [f["flight"] for f in flights
+                                   if f["rows_written"] != f["rows_expected"]],
+        "usage": usage, "per_flight": flights}
+    (args.out / "soak-summary.json").write_text(json.dumps(summary, indent=1, default=str))
+    print(json.dumps({k: v for k, v in summary.items() if k != "per_flight"}, indent=1))
+    return 0 if not summary["flights_with_lost_rows"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
