@@ -228,7 +228,7 @@ class FaultProxyProcess(BridgeProcess):
     loop at every datagram).  Same start / stop / stats as :class:`BridgeProcess`."""
 
     def __init__(self, n: int, listen_base: int, target_base: int, spec_text: str,
-                 log_path: str | Path, control_port: int | None = None,
+                 log_path: str | Path, control_port: int | None = None, speed: float = 1.0,
                  python: str = sys.executable) -> None:
         self.name = "faultproxy"
         self.log_path = Path(log_path)
@@ -241,7 +241,8 @@ class FaultProxyProcess(BridgeProcess):
         self.command = [python, "-m", "sim_bridge.faultproxy", "--vehicles", str(n),
                         "--listen-base", str(listen_base), "--target-base", str(target_base),
                         "--faults", spec_text, "--ready-file", str(self.ready_path),
-                        "--stats-file", str(self.stats_path), "--parent-pid", str(os.getpid())]
+                        "--stats-file", str(self.stats_path), "--parent-pid", str(os.getpid()),
+                        "--speed", f"{speed:g}"]
         if control_port is not None:
             self.command += ["--control-port", str(control_port)]
 
@@ -486,7 +487,7 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
             if faults is not None:
                 # fault times count from here: the plant is up, the pre-flight about to start
                 proxy = FaultProxyProcess(len(ids), plant_remote, remote, faults.text,
-                                          Path(out) / "faultproxy.log", control_port)
+                                          Path(out) / "faultproxy.log", control_port, speed)
                 stack.callback(proxy.stop)
                 proxy.start()
                 print(f"link faults: {faults.text}", file=sys.stderr)
@@ -594,8 +595,9 @@ def link_faults_from_args(args, sitl: bool, lockstep: bool, n_vehicles: int):
     text = getattr(args, "link_faults", None)
     if not text:
         return None
-    if not sitl or lockstep:
-        raise SitlBridgeError("--link-faults needs --sitl with a paced plant (--speed K, not "
+    speed = getattr(args, "speed", None)
+    if not sitl or lockstep or (speed is not None and speed <= 0):
+        raise SitlBridgeError("--link-faults needs --sitl with a paced plant (--speed K > 0, not "
                               "--lockstep: a lockstep plant would wait out every lost setpoint)")
     from sim_bridge.faultproxy import parse_fault_spec
 

@@ -7,7 +7,9 @@ listened); the proxy forwards that to ``target_host:target_base + i`` (where the
 listens) from a socket of its own, and forwards what the client answers back to the address the
 vehicle sent from.  *down* is vehicle -> client (telemetry), *up* is client -> vehicle
 (setpoints, commands).  Faults act on whole datagrams (sim_bridge packs a tick's telemetry into
-one) and on wall time.
+one).  Their times and durations are vehicle time: with ``speed`` K (the plant's ``--speed``)
+a 20 ms latency is 20 ms / K of wall time and an outage at 40 s comes 40 s / K after the start,
+so a row of the fault table means the same flight at any speed.
 
 Per direction, in this order: an outage window or a loss burst drops everything; otherwise a
 datagram is lost with ``loss_pct``; a kept one is delayed by ``latency_ms`` plus a uniform
@@ -306,13 +308,17 @@ class FaultProxy:
 
     ``listen_base`` + i is where vehicle i sends, ``target_base`` + i where the client listens.
     ``reboot_hook(vehicle_index, silent_s)`` carries out :class:`Reboot` s (sim_bridge's
-    ``SimBridge.reboot_vehicle`` or its control port).  ``clock`` is injectable (monotonic s).
+    ``SimBridge.reboot_vehicle`` or its control port).  ``speed``: vehicle seconds per wall
+    second (fault times are vehicle time).  ``clock`` is injectable (monotonic wall s).
     """
 
     def __init__(self, n: int, listen_base: int, target_base: int, spec: FaultSpec, *,
                  listen_host: str = "127.0.0.1", target_host: str = "127.0.0.1",
                  reboot_hook: Callable[[int, float], None] | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, speed: float = 1.0) -> None:
+        if not (math.isfinite(speed) and speed > 0):
+            raise ValueError(f"speed {speed!r}: the fault proxy needs a paced plant (> 0, finite)")
+        self.speed = float(speed)
         if spec.reboots and reboot_hook is None:
             raise ValueError("the fault spec reboots a vehicle but nothing can carry it out "
                              "(no reboot hook / sim_bridge control port)")
@@ -393,7 +399,7 @@ class FaultProxy:
         try:
             while not stop.is_set():
                 now = self._clock()
-                self._do_reboots(now - self._t0)
+                self._do_reboots((now - self._t0) * self.speed)
                 self._release_due(now)
                 timeout = 0.05
                 if self._heap:
@@ -416,16 +422,17 @@ class FaultProxy:
             now = self._clock()
             if direction == "down":
                 p.vehicle_addr = addr
-            d = p.models[direction].decide(now - self._t0)
+            k = self.speed
+            d = p.models[direction].decide((now - self._t0) * k)      # vehicle time
             arrival = next(self._arrivals)
             delays = d.delays_s
             if d.hold and delays:
-                max_hold_s = p.models[direction].f.reorder_max_hold_ms * 1e-3
+                max_hold_s = p.models[direction].f.reorder_max_hold_ms * 1e-3 / k
                 p.held[direction].append([d.hold, now + max_hold_s, arrival, data])
                 delays = delays[1:]             # a duplicate of it still goes the normal way
             for delay in delays:
-                heapq.heappush(self._heap, (now + delay, next(self._seq), arrival, p, direction,
-                                            data))
+                heapq.heappush(self._heap, (now + delay / k, next(self._seq), arrival, p,
+                                            direction, data))
 
     def _send(self, p: _Pair, direction: str, data: bytes) -> None:
         try:
@@ -518,7 +525,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--target-host", default="127.0.0.1")
     p.add_argument("--control-port", type=int, default=None,
                    help="sim_bridge's --control-port, for reboot=...")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S s")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="the plant's --speed: fault times are vehicle seconds (wall = / speed)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after S wall seconds")
     p.add_argument("--stats-file", default=None, metavar="PATH",
                    help="write the counters as JSON on exit")
     p.add_argument("--ready-file", default=None, metavar="PATH",
@@ -534,7 +544,7 @@ def main(argv: list[str] | None = None) -> int:
         spec = parse_fault_spec(args.faults)
         hook = control_port_reboot_hook(args.control_port) if args.control_port else None
         proxy = FaultProxy(args.vehicles, args.listen_base, args.target_base, spec,
-                           target_host=args.target_host, reboot_hook=hook)
+                           target_host=args.target_host, reboot_hook=hook, speed=args.speed)
         proxy.open()
     except (ValueError, OSError) as exc:
         print(f"faultproxy: {exc}", file=sys.stderr)

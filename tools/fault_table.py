@@ -6,12 +6,14 @@ status and message, the formation RMS (worst follower axis) and the minimum sepa
 log, the proxy's counters, the mission-time holds, the companion's warnings, and from the
 .tlogs whether every vehicle ended disarmed on the ground and none was disarmed in the air.
 
-    python tools/fault_table.py                      # every row, --speed 1 (about 2 min each)
-    python tools/fault_table.py --only loss --only outage --speed 2
+    python tools/fault_table.py --speed 0.5          # every row (about 3.5 min each)
+    python tools/fault_table.py --only loss --only outage --speed 1
     python tools/fault_table.py --markdown runs/fault-table/results.json   # the table again
 
-Fault times (outage, reboot) count from the proxy's start, which is just before the
-companion's pre-flight (~5-8 s): 40 s is mid-coverage.  Results: runs/fault-table/<row>/ and
+Fault times and durations are vehicle time (the proxy scales them by --speed); outage and
+reboot times count from the proxy's start, just before the companion's pre-flight (~5-8 s):
+40 s is mid-coverage.  Half real time (--speed 0.5) leaves the paced companion and plant
+room on a shared 2-core machine: a neighbour's load then does not add stalls of its own.  Results: runs/fault-table/<row>/ and
 runs/fault-table/results.json.
 """
 
@@ -34,10 +36,11 @@ ROWS: list[tuple[str, str, str, tuple[str, ...]]] = [
     ("none", "no faults", "seed=1", ()),
     ("loss", "loss 5 %", "loss=5,seed=1", ()),
     ("loss", "loss 20 %", "loss=20,seed=1", ()),
-    ("loss", "loss 40 %", "loss=40,seed=1", ()),
+    ("loss", "loss 20 %, command_retries 10", "loss=20,seed=1", ("RETRIES10",)),
+    ("loss", "loss 40 %, command_retries 10", "loss=40,seed=1", ("RETRIES10",)),
+    ("latency", "latency 10 + jitter 10 ms", "latency=10,jitter=10,seed=1", ()),
     ("latency", "latency 20 + jitter 20 ms", "latency=20,jitter=20,seed=1", ()),
     ("latency", "latency 50 + jitter 50 ms", "latency=50,jitter=50,seed=1", ()),
-    ("latency", "latency 100 + jitter 100 ms", "latency=100,jitter=100,seed=1", ()),
     ("reorder", "reorder 5 %", "reorder=5,seed=1", ()),
     ("reorder", "reorder 20 %", "reorder=20,seed=1", ()),
     ("dup", "duplicate 10 %", "dup=10,seed=1", ()),
@@ -52,7 +55,7 @@ ROWS: list[tuple[str, str, str, tuple[str, ...]]] = [
     ("reboot", "reboot uav2, silent 0.5 s", "reboot=40@1/0.5,seed=1", ()),
     ("reboot", "reboot uav1 (leader), silent 0.5 s", "reboot=40@0/0.5,seed=1", ()),
     ("reboot", "reboot uav2, silent 2 s", "reboot=40@1/2,seed=1", ()),
-    ("signed", "signed: loss 5 % + jitter 20 ms", "loss=5,jitter=20,seed=1", ("SIGNED",)),
+    ("signed", "signed: loss 5 % + jitter 10 ms", "loss=5,jitter=10,seed=1", ("SIGNED",)),
     ("signed", "signed: duplicate 10 %", "dup=10,seed=1", ("SIGNED",)),
     ("signed", "signed: reorder 5 %", "reorder=5,seed=1", ("SIGNED",)),
 ]
@@ -119,7 +122,15 @@ def _proxy_lost(lf: dict | None) -> str:
 def run_row(group: str, name: str, spec: str, extra: tuple[str, ...], speed: float,
             key_file: Path) -> dict:
     out = OUT / _slug(name)
-    args = [sys.executable, "-m", "companion.cli", "fly", str(MISSION), "--sitl",
+    mission = MISSION
+    if "RETRIES10" in extra:        # the mission's remedy for a lossy link: more retries
+        import yaml
+
+        doc = yaml.safe_load(MISSION.read_text())
+        doc["transport"]["command_retries"] = 10
+        mission = OUT / "field160-retries10.yaml"
+        mission.write_text(yaml.safe_dump(doc, sort_keys=False))
+    args = [sys.executable, "-m", "companion.cli", "fly", str(mission), "--sitl",
             "--speed", f"{speed:g}", "--link-faults", spec, "--quiet", "--no-plots",
             "--out", str(out)]
     if "SIGNED" in extra:
