@@ -117,6 +117,7 @@ class BridgeProcess:
                  signing_accept_setup: bool = False,
                  extra_args: tuple[str, ...] = (),
                  gcs_port: int | None = None) -> None:
+        self.name = "sim_bridge"
         self.mission_path = Path(mission_path)
         self.log_path = Path(log_path)
         self._tmp = tempfile.mkdtemp(prefix="sim_bridge-")
@@ -164,7 +165,7 @@ class BridgeProcess:
                                              stderr=subprocess.STDOUT, env=env,
                                              start_new_session=True)
             except OSError as exc:
-                raise SitlBridgeError(f"cannot start sim_bridge ({self.command[0]}): {exc}") \
+                raise SitlBridgeError(f"cannot start {self.name} ({self.command[0]}): {exc}") \
                     from exc
         try:
             deadline = time.monotonic() + self.start_timeout_s
@@ -175,11 +176,11 @@ class BridgeProcess:
                 rc = self.proc.poll()
                 if rc is not None:
                     raise SitlBridgeError(
-                        f"sim_bridge exited with status {rc} before binding its ports "
+                        f"{self.name} exited with status {rc} before binding its ports "
                         f"(log {self.log_path}):\n{self._log_tail()}")
                 if time.monotonic() > deadline:
                     raise SitlBridgeError(
-                        f"sim_bridge did not bind its ports within {self.start_timeout_s:g} s "
+                        f"{self.name} did not bind its ports within {self.start_timeout_s:g} s "
                         f"(log {self.log_path}):\n{self._log_tail()}")
                 time.sleep(0.02)
         except BaseException:
@@ -223,6 +224,31 @@ class BridgeProcess:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+class FaultProxyProcess(BridgeProcess):
+    """``python -m sim_bridge.faultproxy`` as a child process of ``companion fly --sitl
+    --link-faults`` (its own process: in ours it would take the interpreter from the flight
+    loop at every datagram).  Same start / stop / stats as :class:`BridgeProcess`."""
+
+    def __init__(self, n: int, listen_base: int, target_base: int, spec_text: str,
+                 log_path: str | Path, control_port: int | None = None, speed: float = 1.0,
+                 python: str = sys.executable) -> None:
+        self.name = "faultproxy"
+        self.log_path = Path(log_path)
+        self._tmp = tempfile.mkdtemp(prefix="faultproxy-")
+        self.ready_path = Path(self._tmp) / "ready.json"
+        self.stats_path = Path(self._tmp) / "stats.json"
+        self.start_timeout_s = 60.0
+        self.proc = None
+        self.ready = None
+        self.command = [python, "-m", "sim_bridge.faultproxy", "--vehicles", str(n),
+                        "--listen-base", str(listen_base), "--target-base", str(target_base),
+                        "--faults", spec_text, "--ready-file", str(self.ready_path),
+                        "--stats-file", str(self.stats_path), "--parent-pid", str(os.getpid()),
+                        "--speed", f"{speed:g}"]
+        if control_port is not None:
+            self.command += ["--control-port", str(control_port)]
 
 
 class _FlyController:
@@ -436,13 +462,8 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
             if faults is not None:
                 # the plant sends to the proxy, the proxy to our ports (sim_bridge.faultproxy)
                 from sim_bridge.config import free_udp_port_block
-                from sim_bridge.faultproxy import FaultProxy
 
                 plant_remote = free_udp_port_block(len(ids), start=remote + len(ids) + 10)
-                proxy = FaultProxy(len(ids), plant_remote, remote, faults,
-                                   reboot_hook=lambda i, s: reboot(i, s))
-                proxy.open()
-                stack.callback(proxy.stop)
         endpoints = endpoints_from_mission(mission, connect, tlog_dir=out,
                                            signing_key=signing_key)
         if sitl:
@@ -460,9 +481,10 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                     gcs_port=gcs_port,
                     record_setpoint_arrivals=record_setpoint_arrivals,
                     signing_key=None if provision else signing_key,
-                    signing_accept_setup=provision, **(lock_fields or {}))
+                    signing_accept_setup=provision, control_port=0 if faults else None,
+                    **(lock_fields or {}))
                 bridge_thread = stack.enter_context(SimBridge(bcfg))
-                reboot = bridge_thread.reboot_vehicle
+                control_port = bridge_thread.control_port()
             else:
                 mission_path = getattr(args, "mission", None)
                 if mission_path is None:
@@ -485,11 +507,12 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                                             gcs_port=gcs_port)
                 stack.callback(bridge_proc.stop)
                 bridge_proc.start()
-                if faults is not None:
-                    from sim_bridge.faultproxy import control_port_reboot_hook
-
-                    reboot = control_port_reboot_hook(int(bridge_proc.ready["control_port"]))
-            if proxy is not None:
+                control_port = bridge_proc.ready.get("control_port")
+            if faults is not None:
+                # fault times count from here: the plant is up, the pre-flight about to start
+                proxy = FaultProxyProcess(len(ids), plant_remote, remote, faults.text,
+                                          Path(out) / "faultproxy.log", control_port, speed)
+                stack.callback(proxy.stop)
                 proxy.start()
                 print(f"link faults: {faults.text}", file=sys.stderr)
             print(f"sim_bridge ({mode}): {len(ids)} vehicles, speed "
@@ -535,11 +558,12 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
         if bridge_thread.setpoint_arrivals is not None:
             bridge_stats["setpoint_arrivals_s"] = bridge_thread.setpoint_arrivals
     signing = signing_summary(signing_key, provision, endpoints, bridge_stats)
+    summary_faults = None
     if proxy is not None:
-        summary_faults = {"spec": faults.text, "proxy": proxy.stats(),
-                          "proxy_error": repr(proxy.error) if proxy.error else None}
-    else:
-        summary_faults = None
+        stats = proxy.stats()
+        summary_faults = {"spec": faults.text, "proxy": stats or {},
+                          "proxy_error": None if stats is not None else
+                          f"the fault proxy wrote no counters (log {proxy.log_path})"}
     summary = {"command": "fly", "sitl": sitl, "inner_loop": mission.autopilot.inner_loop,
                "flight_status": result.status.name,
                "flight_message": result.message, "mission_time_s": result.mission_time_s,
@@ -602,8 +626,9 @@ def link_faults_from_args(args, sitl: bool, lockstep: bool, n_vehicles: int):
     text = getattr(args, "link_faults", None)
     if not text:
         return None
-    if not sitl or lockstep:
-        raise SitlBridgeError("--link-faults needs --sitl with a paced plant (--speed K, not "
+    speed = getattr(args, "speed", None)
+    if not sitl or lockstep or (speed is not None and speed <= 0):
+        raise SitlBridgeError("--link-faults needs --sitl with a paced plant (--speed K > 0, not "
                               "--lockstep: a lockstep plant would wait out every lost setpoint)")
     from sim_bridge.faultproxy import parse_fault_spec
 
