@@ -1,6 +1,7 @@
 """companion: APF guidance + AIFTSMC formation control of PX4 quadrotors over MAVLink."""
 
-from companion import _kernel_cache
+# Importing flightcore points numba's cache at this source version's directory before any
+# kernel of the companion is defined (flightcore.kernel_cache).
+from flightcore import KERNEL_CACHE_DIR
 
-#: where this version's compiled kernels are cached (see companion._kernel_cache)
-KERNEL_CACHE_DIR = _kernel_cache.configure()
+__all__ = ["KERNEL_CACHE_DIR"]

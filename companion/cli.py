@@ -1,4 +1,4 @@
-"""`companion` command line: sim, check, fly, bench.
+"""`companion` command line: sim, check, fly, bench, sitl-config.
 
 Library code raises; only this module turns errors into messages and exit codes.
 """
@@ -9,12 +9,23 @@ import argparse
 import sys
 from pathlib import Path
 
-from companion.errors import CompanionError
+from flightcore.errors import FlightError
 
 EXIT_OK = 0
 EXIT_REQUIREMENTS_FAILED = 1
 EXIT_USAGE = 2
 EXIT_MISSION_ERROR = 3
+
+
+def _boot_heading(text: str) -> str:
+    """``--boot-heading``: north, mission or a finite compass heading in degrees."""
+    from sim_bridge.config import boot_yaws_enu_rad
+
+    try:
+        boot_yaws_enu_rad(text, [0.0])
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
 
 
 def _add_inner_loop(p: argparse.ArgumentParser) -> None:
@@ -67,6 +78,7 @@ def _add_fly(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--setpoint-rate-hz", type=float, default=None)
     _add_inner_loop(p)
     p.add_argument("--boot-heading", default="north", metavar="north|mission|DEG",
+                   type=_boot_heading,
                    help="with --sitl: heading the vehicles boot with (are put down with): "
                         "north (default, as PX4 SIH), mission (vehicles[].start_yaw_deg) or a "
                         "compass heading in degrees (0 = North, 90 = East)")
@@ -82,6 +94,20 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
                    action="append", default=None, help="run only these parts")
 
 
+def _add_sitl_config(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sitl-config",
+                       help="write the sim_bridge plant configuration of a mission (JSON), "
+                            "for `python -m sim_bridge --config FILE`")
+    p.add_argument("mission", type=Path)
+    p.add_argument("-o", "--output", type=Path, default=None,
+                   help="file to write (default: standard output)")
+    _add_inner_loop(p)
+    p.add_argument("--boot-heading", default="north", metavar="north|mission|DEG",
+                   type=_boot_heading,
+                   help="heading the vehicles boot with: north (default, as PX4 SIH), mission "
+                        "(vehicles[].start_yaw_deg) or a compass heading in degrees")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="companion",
@@ -92,6 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_check(sub)
     _add_fly(sub)
     _add_bench(sub)
+    _add_sitl_config(sub)
     return parser
 
 
@@ -110,7 +137,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "bench":
             from companion.bench import bench_command
             return bench_command(args)
-    except CompanionError as exc:
+        if args.command == "sitl-config":
+            from companion.commands import sitl_config_command
+            return sitl_config_command(args)
+    except FlightError as exc:      # CompanionError, and the plant's ConfigError (--sitl)
         print(f"companion {args.command}: error: {exc}", file=sys.stderr)
         return getattr(exc, "exit_code", EXIT_MISSION_ERROR)
     except FileNotFoundError as exc:

@@ -1,4 +1,5 @@
-"""The `check`, `sim` and `fly` sub-commands (argument handling -> library calls -> output)."""
+"""The `check`, `sim`, `fly` and `sitl-config` sub-commands (argument handling -> library calls
+-> output)."""
 
 from __future__ import annotations
 
@@ -133,3 +134,25 @@ def fly_command(args) -> int:
     mission = _with_overrides(load_mission(args.mission), args)
     out = _out_dir(args, mission, "fly")
     return fly_mission(mission, args, out)
+
+
+def sitl_config_command(args) -> int:
+    """Write the sim_bridge configuration of the mission (`python -m sim_bridge --config`)."""
+    from companion.plant import bridge_config_for, url_base_port
+
+    mission = _with_overrides(load_mission(args.mission), args)
+    fields = {}
+    port = url_base_port(mission)
+    if port is not None:
+        fields["remote_base_port"] = port
+    cfg = bridge_config_for(mission, boot_heading=args.boot_heading, **fields)
+    text = json.dumps(cfg.to_dict(), indent=1) + "\n"
+    if args.output is None:
+        sys.stdout.write(text)
+    else:
+        args.output.write_text(text)
+        print(f"wrote {args.output}: {cfg.n_vehicles} vehicles, sysids "
+              f"{[cfg.sysid(i) for i in range(cfg.n_vehicles)]}, clients bind "
+              f"{cfg.remote_base_port}..{cfg.remote_base_port + cfg.n_vehicles - 1}",
+              file=sys.stderr)
+    return 0

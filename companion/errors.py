@@ -1,12 +1,15 @@
 """Exception hierarchy of the companion (style rule 10: specific exceptions at the boundary).
 
-Everything the companion raises on purpose derives from :class:`CompanionError`, so a caller
-can catch the whole family with one clause, while each subclass also derives from the
+Everything the companion raises on purpose derives from :class:`CompanionError` (itself a
+:class:`flightcore.errors.FlightError`, the root shared with the plant), so a caller can catch
+the whole family with one clause, while each subclass also derives from the
 built-in exception a generic caller would expect (``ValueError`` for bad input,
 ``TimeoutError`` for a silent link).  Library code raises; it never prints and carries on.
 """
 
 from __future__ import annotations
+
+from flightcore.errors import ConfigError, FlightError
 
 __all__ = [
     "CompanionError",
@@ -17,32 +20,17 @@ __all__ = [
 ]
 
 
-class CompanionError(Exception):
+class CompanionError(FlightError):
     """Base class of every error the companion raises deliberately."""
 
 
-class MissionError(CompanionError, ValueError):
+class MissionError(CompanionError, ConfigError):
     """A mission file (or mission dict) is invalid.
 
     The message always starts with the YAML key path of the offending value, then says
     what is wrong, then what was found: ``"vehicle_model.mass_kg: must be > 0 (got -1.6)"``.
-
-    Attributes
-    ----------
-    path : str
-        Dotted key path with list indices (``"vehicles[1].mavlink.system_id"``); ``""``
-        for the document itself (e.g. a YAML syntax error).
-    problem : str
-        The message without the path prefix.
+    ``path`` and ``problem`` as in :class:`flightcore.errors.ConfigError`.
     """
-
-    def __init__(self, path: str, problem: str) -> None:
-        self.path = path
-        self.problem = problem
-        super().__init__(f"{path}: {problem}" if path else problem)
-
-    def __reduce__(self):  # keep pickling (multiprocessing) working with the 2-arg init
-        return (type(self), (self.path, self.problem))
 
 
 class LinkTimeoutError(CompanionError, TimeoutError):

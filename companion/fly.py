@@ -3,8 +3,8 @@
 The FormationPilot of `companion sim` is the controller of the offboard fleet runner.  With
 ``--sitl`` the built-in `sim_bridge` plant serves the mission's vehicles (same airframe, wind and
 inner loop as `companion sim`) on free UDP ports: by default as a separate process
-(``python -m sim_bridge --mission ...``, so plant and companion do not share one GIL), or in a
-thread of this process (``--sitl-thread``).  ``--lockstep`` makes the plant advance one control
+(``python -m sim_bridge --config ...``, so plant and companion do not share one GIL), or in a
+thread of this process (``--sitl-thread``); see :mod:`companion.sitl`.  ``--lockstep`` makes the plant advance one control
 period only when every vehicle's setpoint for it arrived, and the companion's clock advance
 only with the plant's telemetry: deterministic for a seed, as fast as the machine allows.
 """
@@ -12,205 +12,26 @@ only with the plant's telemetry: deterministic for a seed, as fast as the machin
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import os
-import subprocess
 import sys
-import tempfile
 import time
 from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
 
-from companion.errors import CompanionError
 from companion.formation.agent import AgentState
 from companion.mission.schema import Mission
 from companion.pilot import ROW_EULER_D, ROW_THRUST, FormationPilot
 from companion.plan import build_flight_plan
 from companion.recording import TickRecorder
-
-_ROOT = Path(__file__).resolve().parents[1]
+from companion.sitl import (LOCKSTEP_PLANT_TIMEOUT_S, BridgeProcess,  # noqa: F401 - re-exported
+                            SitlBridgeError, free_port_blocks, lockstep_bridge_fields,
+                            sitl_bridge_config)
 
 #: The lockstep companion waits this long [wall s] for a period's telemetry before it runs on
-#: at wall rate; the plant waits this long for a period's setpoints.
+#: at wall rate (the plant's wait: companion.sitl.LOCKSTEP_PLANT_TIMEOUT_S).
 LOCKSTEP_STALL_S = 10.0
-LOCKSTEP_PLANT_TIMEOUT_S = 5.0
-
-
-class SitlBridgeError(CompanionError):
-    """The ``--sitl`` plant could not be started (nothing was armed)."""
-
-    exit_code = 11      # ExitStatus.PREFLIGHT_FAILED
-
-
-def sitl_bridge_config(mission: Mission, speed: float, local_base: int, remote_base: int,
-                       boot_heading: str = "north", **extra):
-    """A `sim_bridge` configuration that emulates the mission's vehicles (sysids, starts,
-    local origins, geodetic home = mission origin, airframe, wind, inner loop, boot heading
-    as ``--boot-heading``); the same vehicles ``python -m sim_bridge --mission`` builds.
-    ``extra``: more BridgeConfig fields (lockstep settings)."""
-    from sim_bridge.config import BridgeConfig
-    from sim_bridge.mission_config import boot_yaws_enu_rad
-
-    sysids = [v.mavlink.system_id for v in mission.vehicles]
-    if sysids != list(range(sysids[0], sysids[0] + len(sysids))):
-        raise ValueError("--sitl needs consecutive system ids in mission order "
-                         f"(got {sysids})")
-    o = mission.field.geodetic_origin
-    params = {}
-    if mission.autopilot.hover_thrust is not None:
-        params["MPC_THR_HOVER"] = mission.autopilot.hover_thrust
-    return BridgeConfig(
-        n_vehicles=len(mission.vehicles), speed=speed, local_base_port=local_base,
-        remote_base_port=remote_base, remote_host="127.0.0.1", bind_host="127.0.0.1",
-        gcs_remote_port=None, sysid_base=sysids[0],
-        start_pos_enu_m=tuple(tuple(v.start_enu_m) for v in mission.vehicles),
-        start_yaw_rad=boot_yaws_enu_rad(boot_heading, [v.start_yaw_deg for v in mission.vehicles]),
-        local_origin_enu_m=tuple(tuple(v.origin_enu_m) for v in mission.vehicles),
-        home_lat_deg=o.lat_deg, home_lon_deg=o.lon_deg, home_alt_amsl_m=o.alt_amsl_m,
-        physics_rate_hz=mission.autopilot.physics_rate_hz, seed=mission.sim.seed,
-        wind=mission.wind.as_config(), inner_loop=mission.autopilot.inner_loop,
-        estimator=mission.autopilot.estimator_kind(),
-        vehicle_params=mission.vehicle_params(), params=params, **extra)
-
-
-def _free_port_blocks(n: int) -> tuple[int, int]:
-    from sim_bridge.config import free_udp_port_block
-
-    a = free_udp_port_block(n, start=21000)
-    b = free_udp_port_block(n, start=a + n + 10)
-    return a, b
-
-
-def lockstep_bridge_fields(period_s: float) -> dict:
-    """BridgeConfig fields of the strict lockstep that ``--sitl --lockstep`` runs."""
-    period_ms = period_s * 1000.0
-    if abs(period_ms - round(period_ms)) > 1e-6 or round(period_ms) % 10:
-        raise SitlBridgeError(
-            f"--lockstep needs a setpoint period that is a multiple of 10 ms (the plant's "
-            f"ATTITUDE stream, which paces the companion, is 100 Hz); got {period_ms:g} ms")
-    return dict(lockstep=True, lockstep_strict=True, lockstep_period_s=period_s,
-                lockstep_timeout_s=LOCKSTEP_PLANT_TIMEOUT_S)
-
-
-class BridgeProcess:
-    """``python -m sim_bridge --mission MISSION`` as a child process of ``companion fly --sitl``.
-
-    :meth:`start` launches it in its own session (a Ctrl-C on the terminal reaches only the
-    companion, which must keep the plant running while it lands the vehicles) and waits until
-    every socket is bound (``--ready-file``); if it exits or times out first,
-    :class:`SitlBridgeError` carries the end of its log.  :meth:`stop` sends SIGTERM, waits, and
-    kills it if needed.  The child also watches its parent (``--parent-pid``) and exits when the
-    companion is gone, so it never outlives it.  Output goes to ``log_path``; on exit the child
-    writes its counters to :attr:`stats_path` (read with :meth:`stats`).
-    """
-
-    def __init__(self, mission_path: str | Path, speed: float, local_base: int,
-                 remote_base: int, log_path: str | Path, *, lockstep: dict | None = None,
-                 record_setpoint_arrivals: bool = False, start_timeout_s: float = 300.0,
-                 python: str = sys.executable, inner_loop: str | None = None,
-                 boot_heading: str = "north", estimator: str | None = None) -> None:
-        self.mission_path = Path(mission_path)
-        self.log_path = Path(log_path)
-        self._tmp = tempfile.mkdtemp(prefix="sim_bridge-")
-        self.ready_path = Path(self._tmp) / "ready.json"
-        self.stats_path = Path(self._tmp) / "stats.json"
-        self.start_timeout_s = start_timeout_s
-        self.proc: subprocess.Popen | None = None
-        self.ready: dict | None = None
-        speed_arg = "0" if not math.isfinite(speed) else f"{speed:g}"
-        cmd = [python, "-m", "sim_bridge", "--mission", str(self.mission_path),
-               "--speed", speed_arg, "--base-port", str(local_base),
-               "--remote-base-port", str(remote_base), "--remote-host", "127.0.0.1",
-               "--bind-host", "127.0.0.1", "--gcs-port", "0",
-               "--ready-file", str(self.ready_path), "--stats-file", str(self.stats_path),
-               "--parent-pid", str(os.getpid()), "--boot-heading", str(boot_heading)]
-        if inner_loop:
-            cmd += ["--inner-loop", inner_loop]
-        if estimator:
-            cmd += ["--estimator", estimator]
-        if lockstep:
-            cmd += ["--lockstep", "--lockstep-period", f"{lockstep['lockstep_period_s']:g}",
-                    "--lockstep-timeout", f"{lockstep['lockstep_timeout_s']:g}"]
-            if lockstep.get("lockstep_strict"):
-                cmd.append("--lockstep-strict")
-        if record_setpoint_arrivals:
-            cmd.append("--record-setpoint-arrivals")
-        self.command = cmd
-
-    def start(self) -> BridgeProcess:
-        """Launch and wait until the plant's sockets are bound."""
-        self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(
-            [str(_ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-        with open(self.log_path, "ab") as log:
-            try:
-                self.proc = subprocess.Popen(self.command, stdin=subprocess.DEVNULL, stdout=log,
-                                             stderr=subprocess.STDOUT, env=env,
-                                             start_new_session=True)
-            except OSError as exc:
-                raise SitlBridgeError(f"cannot start sim_bridge ({self.command[0]}): {exc}") \
-                    from exc
-        try:
-            deadline = time.monotonic() + self.start_timeout_s
-            while True:
-                if self.ready_path.exists():
-                    self.ready = json.loads(self.ready_path.read_text())
-                    return self
-                rc = self.proc.poll()
-                if rc is not None:
-                    raise SitlBridgeError(
-                        f"sim_bridge exited with status {rc} before binding its ports "
-                        f"(log {self.log_path}):\n{self._log_tail()}")
-                if time.monotonic() > deadline:
-                    raise SitlBridgeError(
-                        f"sim_bridge did not bind its ports within {self.start_timeout_s:g} s "
-                        f"(log {self.log_path}):\n{self._log_tail()}")
-                time.sleep(0.02)
-        except BaseException:
-            self.stop()
-            raise
-
-    def _log_tail(self, n: int = 15) -> str:
-        try:
-            lines = self.log_path.read_text(errors="replace").splitlines()
-        except OSError:
-            return "(no log)"
-        return "\n".join(lines[-n:]) or "(empty log)"
-
-    def stop(self, timeout_s: float = 5.0) -> int | None:
-        """SIGTERM, wait, SIGKILL if still running; return the exit status (idempotent)."""
-        p = self.proc
-        if p is None:
-            return None
-        if p.poll() is None:
-            p.terminate()
-            try:
-                p.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout_s)
-        return p.returncode
-
-    @property
-    def running(self) -> bool:
-        return self.proc is not None and self.proc.poll() is None
-
-    def stats(self) -> dict | None:
-        """The child's exit report (sim/wall time, lockstep timeouts, counters), if written."""
-        try:
-            return json.loads(self.stats_path.read_text())
-        except (OSError, ValueError):
-            return None
-
-    def __enter__(self) -> BridgeProcess:
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
 
 class _FlyController:
@@ -389,7 +210,7 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
     bridge_thread = None
     with ExitStack() as stack:
         if sitl:
-            local, remote = _free_port_blocks(len(ids))
+            local, remote = free_port_blocks(len(ids))
             connect = [f"udpin:127.0.0.1:{remote + i}" for i in range(len(ids))]
         endpoints = endpoints_from_mission(mission, connect, tlog_dir=out)
         if sitl:
@@ -399,29 +220,21 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                 lk.connect()
                 stack.callback(lk.close)
             mode = "thread" if in_thread else "process"
+            bcfg = sitl_bridge_config(
+                mission, speed, local, remote, boot_heading=boot_heading,
+                record_setpoint_arrivals=record_setpoint_arrivals, **(lock_fields or {}))
             if in_thread:
                 from sim_bridge.bridge import SimBridge
 
-                bcfg = sitl_bridge_config(
-                    mission, speed, local, remote, boot_heading=boot_heading,
-                    record_setpoint_arrivals=record_setpoint_arrivals, **(lock_fields or {}))
                 bridge_thread = stack.enter_context(SimBridge(bcfg))
             else:
-                mission_path = getattr(args, "mission", None)
-                if mission_path is None:
-                    raise SitlBridgeError("--sitl in a process needs the mission file path")
                 from sim_bridge import kernels as plant_kernels
 
                 if not plant_kernels.cache_is_warm():
                     print(f"sim_bridge: compiling plant kernels, first run only, "
                           f"~{plant_kernels.FIRST_COMPILE_ESTIMATE_S} s or more (the plant starts "
                           f"after)", file=sys.stderr, flush=True)
-                bridge_proc = BridgeProcess(mission_path, speed, local, remote,
-                                            Path(out) / "sim_bridge.log", lockstep=lock_fields,
-                                            record_setpoint_arrivals=record_setpoint_arrivals,
-                                            inner_loop=mission.autopilot.inner_loop,
-                                            boot_heading=boot_heading,
-                                            estimator=mission.autopilot.estimator_kind())
+                bridge_proc = BridgeProcess(bcfg, Path(out) / "sim_bridge.log")
                 stack.callback(bridge_proc.stop)
                 bridge_proc.start()
             print(f"sim_bridge ({mode}): {len(ids)} vehicles, speed "

@@ -1,8 +1,8 @@
 """From a validated Mission to the objects that fly it: the flight plan and the module parameters.
 
-Everything that turns mission keys into constructor arguments of guidance, formation control,
-the plant and the inner loop lives here, so `companion sim` and `companion fly` (and its
-`--sitl` plant) are built from the same numbers.
+Everything that turns mission keys into constructor arguments of guidance and formation
+control lives here, so `companion sim` and `companion fly` are built from the same numbers; the
+simulated plant and its inner loop are configured in :mod:`companion.plant`.
 """
 
 from __future__ import annotations
@@ -93,31 +93,3 @@ def apf_params_for(mission: Mission) -> ApfParams:
 def position_params_for(mission: Mission) -> PositionSmcParams:
     """Position AIFTSMC gains and vehicle limits of the mission."""
     return PositionSmcParams(**mission.position_smc_kwargs())
-
-
-def inner_loop_for(mission: Mission):
-    """The autopilot inner loop (`sim_bridge.autopilot.inner_loop.InnerLoopConfig`)."""
-    from sim_bridge.autopilot.inner_loop import InnerLoopConfig
-
-    return InnerLoopConfig(**mission.inner_loop_kwargs())
-
-
-def wind_for(mission: Mission):
-    """The disturbance model (`sim_bridge.dynamics.wind`)."""
-    from sim_bridge.dynamics.wind import wind_from_config
-
-    return wind_from_config(mission.wind.as_config())
-
-
-def fleet_for(mission: Mission):
-    """The in-process plant for all vehicles of the mission."""
-    from sim_bridge.dynamics.quadrotor import Fleet
-
-    start = np.array([v.start_enu_m for v in mission.vehicles], dtype=float)
-    yaw = np.radians([v.start_yaw_deg for v in mission.vehicles])
-    from sim_bridge.autopilot.estimator import EstimatorConfig
-
-    return Fleet(mission.vehicle_params(), wind_for(mission), start, yaw,
-                 inner_loop_for(mission), mission.autopilot.physics_rate_hz,
-                 estimator=EstimatorConfig(kind=mission.autopilot.estimator_kind(),
-                                           seed=mission.sim.seed))

@@ -4,7 +4,7 @@
 Names are imported lazily so that ``import sim_bridge.dynamics`` stays light.
 """
 
-import companion  # noqa: F401 - sets the numba cache directory before any kernel is defined
+import flightcore  # noqa: F401 - sets the numba cache directory before any kernel is defined
 
 _LAZY = {"SimBridge": "sim_bridge.bridge", "BridgeConfig": "sim_bridge.config",
          "free_udp_port_block": "sim_bridge.config"}

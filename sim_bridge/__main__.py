@@ -4,11 +4,13 @@ Examples::
 
     python -m sim_bridge --vehicles 3          # PX4 SITL ports: clients udpin:0.0.0.0:14540+i
     python -m sim_bridge --vehicles 3 --speed 10 --lockstep
-    python -m sim_bridge --mission missions/field160.yaml --speed 5
+    companion sitl-config missions/field160.yaml -o field160-plant.json
+    python -m sim_bridge --config field160-plant.json --speed 5
     python -m sim_bridge --bench
 
-``companion fly --sitl`` runs it as a subprocess with ``--mission``, free ports, ``--ready-file``,
-``--stats-file`` and ``--parent-pid``.
+``companion fly --sitl`` runs it as a subprocess with ``--config`` (the plant configuration it
+wrote for the mission, ports and lockstep included), ``--ready-file``, ``--stats-file`` and
+``--parent-pid``.  Options given on the command line override the configuration file.
 """
 
 from __future__ import annotations
@@ -23,36 +25,43 @@ import sys
 import threading
 import time
 
-from sim_bridge.config import BridgeConfig
+from flightcore.errors import ConfigError
+from sim_bridge.config import BridgeConfig, boot_yaws_enu_rad, load_config_file
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m sim_bridge", description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--vehicles", type=int, default=None, help="number of vehicles (default 1)")
-    p.add_argument("--speed", type=float, default=1.0,
-                   help="simulated seconds per wall second (0 or inf: as fast as possible)")
+    p.add_argument("--speed", type=float, default=None,
+                   help="simulated seconds per wall second (default 1; 0 or inf: as fast as "
+                        "possible)")
     p.add_argument("--lockstep", action="store_true",
                    help="advance each control period only when every streaming vehicle's "
                         "setpoint arrived")
-    p.add_argument("--lockstep-period", type=float, default=0.01, metavar="S")
-    p.add_argument("--lockstep-timeout", type=float, default=0.25, metavar="S", help="wall seconds")
+    p.add_argument("--lockstep-period", type=float, default=None, metavar="S",
+                   help="control period the lockstep waits on (default 0.01)")
+    p.add_argument("--lockstep-timeout", type=float, default=None, metavar="S",
+                   help="wall seconds to wait for a period's setpoints (default 0.25)")
     p.add_argument("--lockstep-strict", action="store_true",
                    help="with --lockstep: wait for every vehicle from the first period on "
                         "(one client paces the whole run; it must stream in every phase)")
-    p.add_argument("--lockstep-start-timeout", type=float, default=60.0, metavar="S",
-                   help="strict lockstep: wall seconds to wait for each vehicle's first setpoint")
+    p.add_argument("--lockstep-start-timeout", type=float, default=None, metavar="S",
+                   help="strict lockstep: wall seconds to wait for each vehicle's first "
+                        "setpoint (default 60)")
     p.add_argument("--tick", type=float, default=None, metavar="S",
                    help="autopilot/telemetry tick [sim s] (default 0.005)")
-    p.add_argument("--base-port", type=int, default=14580,
-                   help="vehicle i binds BASE+i (PX4: 14580)")
+    p.add_argument("--base-port", type=int, default=None,
+                   help="vehicle i binds BASE+i (default as PX4: 14580)")
     p.add_argument("--remote-base-port", type=int, default=None,
                    help="vehicle i sends to REMOTE+i (PX4: 14540; clients bind it)")
-    p.add_argument("--remote-host", default="127.0.0.1")
-    p.add_argument("--bind-host", default="0.0.0.0", help="address the vehicle ports bind")
-    p.add_argument("--gcs-port", type=int, default=14550, help="GCS link target port; 0 disables")
-    p.add_argument("--gcs-base-port", type=int, default=18570,
-                   help="GCS link local port base (PX4: 18570)")
+    p.add_argument("--remote-host", default=None, help="where vehicles send (default 127.0.0.1)")
+    p.add_argument("--bind-host", default=None,
+                   help="address the vehicle ports bind (default 0.0.0.0)")
+    p.add_argument("--gcs-port", type=int, default=None,
+                   help="GCS link target port (default 14550); 0 disables")
+    p.add_argument("--gcs-base-port", type=int, default=None,
+                   help="GCS link local port base (default as PX4: 18570)")
     p.add_argument("--sysid-base", type=int, default=None)
     p.add_argument("--home", type=float, nargs=3, metavar=("LAT", "LON", "ALT"), default=None)
     p.add_argument("--inner-loop", choices=("aiftsmc", "px4", "px4_pid"), default=None)
@@ -61,16 +70,20 @@ def _parser() -> argparse.ArgumentParser:
                    help="state estimate in the telemetry: ekf = PX4-EKF-like errors (PX4's "
                         "attitude control uses it too), ideal = truth; auto (default): ekf "
                         "for the px4 inner loop")
-    p.add_argument("--boot-ready", type=float, default=3.0, metavar="S",
-                   help="simulated seconds until preflight checks pass (PX4 SITL: ~3 s)")
+    p.add_argument("--boot-ready", type=float, default=None, metavar="S",
+                   help="simulated seconds until preflight checks pass (default as PX4 SITL: "
+                        "3 s)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="PX4 parameter override for every vehicle (repeatable)")
-    p.add_argument("--mission", default=None,
-                   help="mission YAML: vehicles, start points, wind, home")
-    p.add_argument("--boot-heading", default="north", metavar="north|mission|DEG",
-                   help="heading every vehicle boots with: north (default, as PX4 SIH), "
-                        "mission (its vehicles[].start_yaw_deg, ENU from East) or a compass "
-                        "heading in degrees (0 = North, 90 = East)")
+    p.add_argument("--config", default=None, metavar="FILE",
+                   help="plant configuration (JSON; vehicles, start points, wind, home, "
+                        "airframe): `companion sitl-config MISSION -o FILE` writes it for a "
+                        "mission")
+    p.add_argument("--mission", default=None, help=argparse.SUPPRESS)  # removed: a clear error
+    p.add_argument("--boot-heading", default=None, metavar="north|DEG",
+                   help="heading every vehicle boots with: north (as PX4 SIH; the default "
+                        "without --config) or a compass heading in degrees (0 = North, "
+                        "90 = East); default with --config: the file's start_yaw_rad")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after S simulated seconds")
     p.add_argument("--stats", action="store_true", help="print rx/tx counters on exit")
@@ -98,44 +111,57 @@ def _param_overrides(items: list[str]) -> dict:
     return out
 
 
+#: command-line option -> BridgeConfig field, applied over the configuration file when given
+_OVERRIDES = (("lockstep_period", "lockstep_period_s"), ("lockstep_timeout", "lockstep_timeout_s"),
+              ("lockstep_start_timeout", "lockstep_start_timeout_s"),
+              ("base_port", "local_base_port"), ("remote_base_port", "remote_base_port"),
+              ("remote_host", "remote_host"), ("bind_host", "bind_host"),
+              ("gcs_base_port", "gcs_local_base_port"), ("boot_ready", "boot_ready_s"),
+              ("sysid_base", "sysid_base"), ("seed", "seed"), ("tick", "tick_s"),
+              ("inner_loop", "inner_loop"), ("estimator", "estimator"))
+
+MISSION_REMOVED = ("--mission: sim_bridge no longer reads mission files; write the plant "
+                   "configuration of a mission with `companion sitl-config MISSION -o "
+                   "plant.json` and pass --config plant.json")
+
+
 def config_from_args(args) -> BridgeConfig:
-    kw: dict = {}
+    """The plant configuration: ``--config`` (or the defaults), then the options given."""
     if args.mission:
-        from sim_bridge.mission_config import bridge_kwargs_from_mission
-        kw.update(bridge_kwargs_from_mission(args.mission, args.boot_heading))
+        raise ConfigError("--mission", MISSION_REMOVED.split(": ", 1)[1])
+    base = load_config_file(args.config) if args.config else None
+    kw: dict = base.to_dict() if base is not None else {}
     if args.vehicles is not None:
-        if "start_pos_enu_m" in kw and len(kw["start_pos_enu_m"]) != args.vehicles:
-            raise SystemExit(f"--vehicles {args.vehicles} disagrees with the mission's "
-                             f"{len(kw['start_pos_enu_m'])} vehicles")
+        if base is not None and base.n_vehicles != args.vehicles:
+            raise SystemExit(f"--vehicles {args.vehicles} disagrees with the configuration's "
+                             f"{base.n_vehicles} vehicles")
         kw["n_vehicles"] = args.vehicles
-    kw.setdefault("n_vehicles", 1)
-    if not args.mission and args.boot_heading != "north":
-        from sim_bridge.mission_config import boot_yaws_enu_rad
-        if args.boot_heading == "mission":
-            raise SystemExit("--boot-heading mission needs --mission")
-        kw["start_yaw_rad"] = boot_yaws_enu_rad(args.boot_heading, [0.0] * kw["n_vehicles"])
-    speed = args.speed if args.speed and args.speed > 0 else math.inf
+    n = kw.setdefault("n_vehicles", 1)
+    if args.boot_heading is not None:
+        if str(args.boot_heading).strip().lower() == "mission":
+            raise SystemExit("--boot-heading mission: the mission's headings are in the "
+                             "configuration `companion sitl-config --boot-heading mission` "
+                             "writes; pass that with --config")
+        kw["start_yaw_rad"] = boot_yaws_enu_rad(args.boot_heading, [0.0] * n)
+    if args.speed is not None:
+        kw["speed"] = args.speed if args.speed > 0 else math.inf
     if args.home:
         kw["home_lat_deg"], kw["home_lon_deg"], kw["home_alt_amsl_m"] = args.home
-    if args.inner_loop:
-        kw["inner_loop"] = args.inner_loop
-    if args.estimator:
-        kw["estimator"] = args.estimator
-    params = dict(kw.pop("params", {}))
-    params.update(_param_overrides(args.param))
-    for key, value in (("remote_base_port", args.remote_base_port), ("sysid_base", args.sysid_base),
-                       ("seed", args.seed), ("tick_s", args.tick)):
+    if args.gcs_port is not None:
+        kw["gcs_remote_port"] = args.gcs_port or None
+    for flag in ("lockstep", "lockstep_strict", "record_setpoint_arrivals"):
+        if getattr(args, flag):
+            kw[flag] = True
+    for opt, key in _OVERRIDES:
+        value = getattr(args, opt)
         if value is not None:
             kw[key] = value
-    return BridgeConfig(speed=speed, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period,
-                        lockstep_timeout_s=args.lockstep_timeout,
-                        lockstep_strict=args.lockstep_strict,
-                        lockstep_start_timeout_s=args.lockstep_start_timeout,
-                        record_setpoint_arrivals=args.record_setpoint_arrivals,
-                        local_base_port=args.base_port, bind_host=args.bind_host,
-                        remote_host=args.remote_host, gcs_remote_port=args.gcs_port or None,
-                        gcs_local_base_port=args.gcs_base_port, boot_ready_s=args.boot_ready,
-                        params=params, **kw)
+    if args.sysid_base is not None:
+        kw["sysids"] = None                 # --sysid-base numbers the vehicles from there
+    params = dict(kw.get("params") or {})
+    params.update(_param_overrides(args.param))
+    kw["params"] = params
+    return BridgeConfig.from_dict(kw, args.config or "options")
 
 
 def _write_json_atomic(path: str, data) -> None:
@@ -187,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     if cold:
         print(f"plant kernels compiled in {time.perf_counter() - t_open:.0f} s", flush=True)
     for i, ports in enumerate(bridge.ports()):
-        print(f"vehicle {i}: sysid {cfg.sysid_base + i}, binds {ports['offboard_local']}, "
+        print(f"vehicle {i}: sysid {cfg.sysid(i)}, binds {ports['offboard_local']}, "
               f"sends to {cfg.remote_host}:{ports['offboard_remote']} "
               f"(client: udpin:0.0.0.0:{ports['offboard_remote']})", flush=True)
     print(f"speed {cfg.speed:g}x{', lockstep' if cfg.lockstep else ''}"
@@ -195,7 +221,8 @@ def main(argv: list[str] | None = None) -> int:
           flush=True)
     if args.ready_file:
         _write_json_atomic(args.ready_file, {"pid": os.getpid(), "ports": bridge.ports(),
-                                             "sysid_base": cfg.sysid_base})
+                                             "sysids": [cfg.sysid(i)
+                                                        for i in range(cfg.n_vehicles)]})
     t0 = time.perf_counter()
     try:
         bridge.run(duration_s=args.duration, stop_event=stop)

@@ -29,7 +29,7 @@ from collections import Counter
 
 import numpy as np
 
-from companion import frames
+from flightcore import frames
 from sim_bridge.autopilot.estimator import EstimatorConfig
 from sim_bridge.autopilot.inner_loop import InnerLoopConfig
 from sim_bridge.autopilot.telemetry import GCS_RATES_HZ, ONBOARD_RATES_HZ, GeodeticOrigin
@@ -75,7 +75,7 @@ class SimBridge:
         self.endpoints: list[list[tuple[UdpEndpoint, VehicleLink]]] = []
         rng = np.random.default_rng(cfg.seed)
         for i in range(cfg.n_vehicles):
-            sysid = cfg.sysid_base + i
+            sysid = cfg.sysid(i)
             links = [VehicleLink("offboard", ONBOARD_RATES_HZ)]
             eps = [UdpEndpoint(f"vehicle{i}/offboard", cfg.local_base_port + i, cfg.remote_host,
                                cfg.remote_base_port + i, sysid, bind_host=cfg.bind_host)]

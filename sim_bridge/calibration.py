@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion import frames
+from flightcore import frames
 
 FIXTURE_DIR = Path(__file__).resolve().parent.parent / "tests" / "fixtures" / "px4_sih"
 AIRFRAMES = ("f450", "default_airframe")
@@ -36,7 +36,7 @@ R2D = 180.0 / math.pi
 
 def sih_airframe(sih: dict):
     """``QuadrotorParams`` of a PX4 SIH quadrotor X from its SIH_* parameters."""
-    from sim_bridge.dynamics.params import QuadrotorParams
+    from flightcore.vehicle import QuadrotorParams
 
     t_max = float(sih["SIH_T_MAX"])
     return QuadrotorParams(

@@ -1,12 +1,23 @@
-"""Configuration of a ``SimBridge`` run (frozen, validated)."""
+"""Configuration of a ``SimBridge`` run (frozen, validated), and its JSON file form.
+
+A plant configuration file (``python -m sim_bridge --config FILE``) is the JSON object of
+:meth:`BridgeConfig.to_dict`.  The plant does not read missions: the companion maps a mission
+to this configuration (``companion.plant``, ``companion sitl-config``).
+"""
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 import random
 import socket
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
+
+from flightcore.errors import ConfigError
+from flightcore.vehicle import QuadrotorParams
 
 # PX4 SIH default home (SIH_LOC_LAT0 / LON0 / H0).
 PX4_SIH_HOME = (47.397742, 8.545594, 489.4)
@@ -16,7 +27,8 @@ PX4_SIH_HOME = (47.397742, 8.545594, 489.4)
 class BridgeConfig:
     """Everything a bridge run needs; defaults reproduce PX4 SITL's port layout.
 
-    Vehicle i has sysid ``sysid_base + i``, compid 1, binds ``local_base_port + i`` and sends to
+    Vehicle i has sysid ``sysids[i]`` (default ``sysid_base + i``), compid 1, binds
+    ``local_base_port + i`` and sends to
     ``remote_host:remote_base_port + i`` (clients: ``udpin:0.0.0.0:14540+i``).  With
     ``gcs_remote_port`` set, each vehicle also has a GCS link bound to
     ``gcs_local_base_port + i`` (0: any free port) sending to that port (QGC listens on 14550).
@@ -43,6 +55,7 @@ class BridgeConfig:
     gcs_remote_port: int | None = 14550
     gcs_local_base_port: int = 18570
     sysid_base: int = 1
+    sysids: tuple[int, ...] | None = None     # one per vehicle, any order; None: sysid_base + i
     start_pos_enu_m: tuple[tuple[float, float, float], ...] | None = None
     start_yaw_rad: tuple[float, ...] | None = None
     local_origin_enu_m: tuple[tuple[float, float, float], ...] | None = None  # default: start
@@ -59,11 +72,11 @@ class BridgeConfig:
     estimator: str = "ideal"           # telemetry estimate: "ekf" errors, "ideal" truth; auto:
                                        # ekf for the px4 inner loop (sim_bridge.autopilot.estimator)
     params: dict = field(default_factory=dict)   # PX4 parameter overrides for every vehicle
-    vehicle_params: Any = None         # QuadrotorParams; None: the F450 defaults
+    vehicle_params: QuadrotorParams | None = None   # None: the F450 defaults
 
     def __post_init__(self) -> None:
-        def bad(key: str, problem: str) -> ValueError:
-            return ValueError(f"{key}: {problem}")
+        def bad(key: str, problem: str) -> ConfigError:
+            return ConfigError(key, problem)
         if self.estimator not in ("auto", "ekf", "ideal"):
             raise bad("estimator", f"must be auto, ekf or ideal (got {self.estimator!r})")
         if self.n_vehicles < 1:
@@ -85,8 +98,21 @@ class BridgeConfig:
             raise bad("local_origin_enu_m", f"needs {self.n_vehicles} entries")
         if self.start_yaw_rad is not None and len(self.start_yaw_rad) != self.n_vehicles:
             raise bad("start_yaw_rad", f"needs {self.n_vehicles} entries")
-        if self.sysid_base < 1 or self.sysid_base + self.n_vehicles - 1 > 254:
-            raise bad("sysid_base", "sysids must stay within 1..254")
+        if self.sysids is None:
+            if self.sysid_base < 1 or self.sysid_base + self.n_vehicles - 1 > 254:
+                raise bad("sysid_base", "sysids must stay within 1..254")
+        else:
+            if len(self.sysids) != self.n_vehicles:
+                raise bad("sysids", f"needs {self.n_vehicles} entries (got {len(self.sysids)})")
+            if any(isinstance(s, bool) or not isinstance(s, int) or not 1 <= s <= 254
+                   for s in self.sysids):
+                raise bad("sysids", f"must be integers in 1..254 (got {list(self.sysids)})")
+            if len(set(self.sysids)) != len(self.sysids):
+                raise bad("sysids", f"must be distinct (got {list(self.sysids)})")
+
+    def sysid(self, i: int) -> int:
+        """MAVLink system id of vehicle ``i``."""
+        return self.sysids[i] if self.sysids is not None else self.sysid_base + i
 
     def start_positions(self) -> list[tuple[float, float, float]]:
         if self.start_pos_enu_m is not None:
@@ -113,6 +139,108 @@ class BridgeConfig:
     def offboard_port(self, i: int) -> int:
         """Port a client binds for vehicle i (``udpin:0.0.0.0:<port>``)."""
         return self.remote_base_port + i
+
+    # --- the JSON file form ---------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every field as JSON values (tuples as lists, ``vehicle_params`` as its fields);
+        :meth:`from_dict` restores an equal configuration (floats round-trip exactly)."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            val = getattr(self, f.name)
+            if f.name == "vehicle_params" and val is not None:
+                val = {k.name: _jsonable(getattr(val, k.name)) for k in dataclasses.fields(val)}
+            out[f.name] = _jsonable(val)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Any, source: str = "config") -> BridgeConfig:
+        """The configuration of a :meth:`to_dict` mapping (absent keys keep their defaults).
+        Raises :class:`ConfigError` naming ``source`` and the key for an unknown key or a bad
+        value."""
+        if not isinstance(data, dict):
+            raise ConfigError(source, f"must be a JSON object (got {type(data).__name__})")
+        fields = {f.name for f in dataclasses.fields(cls)}
+        kw: dict[str, Any] = {}
+        for key, val in data.items():
+            if key not in fields:
+                raise ConfigError(f"{source}.{key}", f"unknown key (known: {sorted(fields)})")
+            if key == "vehicle_params" and val is not None:
+                val = _vehicle_params(val, f"{source}.{key}")
+            elif isinstance(val, list):
+                val = _tuples(val)
+            kw[key] = val
+        try:
+            return cls(**kw)
+        except ConfigError as exc:
+            raise ConfigError(f"{source}.{exc.path}", exc.problem) from None
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(source, str(exc)) from None
+
+    def write_json(self, path: str | Path) -> None:
+        """Write :meth:`to_dict` to ``path`` (``python -m sim_bridge --config`` reads it)."""
+        Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n")
+
+
+def load_config_file(path: str | Path) -> BridgeConfig:
+    """The :class:`BridgeConfig` of a JSON configuration file (:meth:`BridgeConfig.write_json`)."""
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text())
+    except OSError as exc:
+        raise ConfigError(str(p), f"cannot read: {exc.strerror or exc}") from None
+    except ValueError as exc:
+        raise ConfigError(str(p), f"not JSON: {exc}") from None
+    return BridgeConfig.from_dict(data, str(p))
+
+
+def _jsonable(val: Any) -> Any:
+    if isinstance(val, tuple):
+        return [_jsonable(v) for v in val]
+    if isinstance(val, dict):
+        return {k: _jsonable(v) for k, v in val.items()}
+    return val
+
+
+def _tuples(val: Any) -> Any:
+    return tuple(_tuples(v) for v in val) if isinstance(val, list) else val
+
+
+def _vehicle_params(val: Any, path: str) -> QuadrotorParams:
+    if not isinstance(val, dict):
+        raise ConfigError(path, f"must be an object of QuadrotorParams fields (got {val!r})")
+    names = {f.name for f in dataclasses.fields(QuadrotorParams)}
+    for key in val:
+        if key not in names:
+            raise ConfigError(f"{path}.{key}", f"unknown key (known: {sorted(names)})")
+    try:
+        return QuadrotorParams(**{k: _tuples(v) for k, v in val.items()})
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(path, str(exc)) from None
+
+
+def boot_yaws_enu_rad(boot_heading: str | float, mission_yaws_deg) -> tuple[float, ...]:
+    """Boot yaw of each vehicle [rad; ENU, from East CCW] for a ``--boot-heading`` value.
+
+    ``"north"``: every vehicle faces North (PX4 SIH boots that way, whatever the mission
+    says); ``"mission"``: the given start yaws (``vehicles[].start_yaw_deg`` of a mission;
+    ENU, 0 = East); a number or numeric string: a compass heading in degrees (0 = North,
+    90 = East, clockwise), the way a vehicle is put down on a field.
+    """
+    n = len(mission_yaws_deg)
+    spec = str(boot_heading).strip().lower()
+    if spec == "north":
+        return (math.pi / 2,) * n
+    if spec == "mission":
+        return tuple(math.radians(float(v)) for v in mission_yaws_deg)
+    try:
+        compass = float(spec)
+    except ValueError:
+        raise ValueError(f"boot heading: expected north, mission or a compass heading in "
+                         f"degrees, got {boot_heading!r}") from None
+    if not math.isfinite(compass):
+        raise ValueError(f"boot heading: must be finite, got {boot_heading!r}")
+    return (math.radians(90.0 - compass),) * n
 
 
 def free_udp_port_block(n: int, start: int | None = None, stop: int = 60000,

@@ -338,7 +338,7 @@ def vehicle_model_defaults() -> dict[str, Any]:
     try:
         import dataclasses
 
-        from sim_bridge.dynamics import params as _params
+        from flightcore import vehicle as _params
     except ImportError:
         return out
     cls = getattr(_params, "QuadrotorParams", None)

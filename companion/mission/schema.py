@@ -447,6 +447,6 @@ class Mission:
     def vehicle_params(self):
         """The airframe as ``sim_bridge.dynamics.params.QuadrotorParams``."""
         # lazy import: the companion core does not need the plant to load a mission
-        from sim_bridge.dynamics.params import QuadrotorParams
+        from flightcore.vehicle import QuadrotorParams
 
         return QuadrotorParams(**self.vehicle_model.as_dict())

@@ -11,7 +11,8 @@ import numpy as np
 from companion.formation.agent import AgentState
 from companion.mission.schema import Mission
 from companion.pilot import ROW_EULER_D, ROW_THRUST, FormationPilot
-from companion.plan import FlightPlan, build_flight_plan, fleet_for
+from companion.plan import FlightPlan, build_flight_plan
+from companion.plant import fleet_for
 from companion.recording import TickRecorder
 from companion.report.log import TickLog
 from companion.velocity_blend import VelocityBlend

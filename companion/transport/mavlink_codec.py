@@ -23,6 +23,8 @@ import numpy as np
 from pymavlink.dialects.v20 import common as _mavlink2
 
 from companion import frames
+from flightcore.px4_modes import (MODE_HOLD, MODE_LAND, MODE_OFFBOARD, MODE_RTL,  # noqa: F401
+                                  Px4AutoSubMode, Px4MainMode, Px4Mode)
 
 MessageSpec: TypeAlias = tuple[str, dict[str, Any]]
 """(pymavlink message name in lower case, keyword fields) -- a message as data."""
@@ -158,79 +160,7 @@ class MavSeverity(IntEnum):
     DEBUG = 7
 
 
-class Px4MainMode(IntEnum):
-    """PX4 main mode (px4_custom_mode.h)."""
-
-    MANUAL = 1
-    ALTCTL = 2
-    POSCTL = 3
-    AUTO = 4
-    ACRO = 5
-    OFFBOARD = 6
-    STABILIZED = 7
-    RATTITUDE_LEGACY = 8
-    SIMPLE = 9
-    TERMINATION = 10
-    ALTITUDE_CRUISE = 11
-
-
-class Px4AutoSubMode(IntEnum):
-    """PX4 sub mode of main mode AUTO."""
-
-    READY = 1
-    TAKEOFF = 2
-    LOITER = 3
-    MISSION = 4
-    RTL = 5
-    LAND = 6
-    FOLLOW_TARGET = 8
-    PRECLAND = 9
-    VTOL_TAKEOFF = 10
-
-
-@dataclass(frozen=True, slots=True)
-class Px4Mode:
-    """A PX4 flight mode as (main mode, sub mode).
-
-    ``custom_mode = main_mode << 16 | sub_mode << 24`` (PX4's ``union px4_custom_mode`` read as a
-    little-endian uint32: bytes reserved, reserved, main, sub).
-    """
-
-    main: int
-    sub: int = 0
-
-    @property
-    def custom_mode(self) -> int:
-        """HEARTBEAT.custom_mode of this mode."""
-        return (int(self.main) & 0xFF) << 16 | (int(self.sub) & 0xFF) << 24
-
-    @classmethod
-    def from_custom_mode(cls, custom_mode: int) -> "Px4Mode":
-        """Decode HEARTBEAT.custom_mode."""
-        return cls((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
-
-    @property
-    def name(self) -> str:
-        """PX4-style name, e.g. ``OFFBOARD``, ``AUTO.LAND``, or ``UNKNOWN(main,sub)``."""
-        try:
-            main = Px4MainMode(self.main)
-        except ValueError:
-            return f"UNKNOWN({self.main},{self.sub})"
-        if main is Px4MainMode.AUTO:
-            try:
-                return f"AUTO.{Px4AutoSubMode(self.sub).name}"
-            except ValueError:
-                return f"AUTO.UNKNOWN({self.sub})"
-        return main.name
-
-    def __str__(self) -> str:
-        return self.name
-
-
-MODE_OFFBOARD = Px4Mode(Px4MainMode.OFFBOARD, 0)
-MODE_HOLD = Px4Mode(Px4MainMode.AUTO, Px4AutoSubMode.LOITER)
-MODE_LAND = Px4Mode(Px4MainMode.AUTO, Px4AutoSubMode.LAND)
-MODE_RTL = Px4Mode(Px4MainMode.AUTO, Px4AutoSubMode.RTL)
+# PX4 flight modes: one table shared with the plant (flightcore.px4_modes).
 
 
 # --- thrust normalisation ----------------------------------------------------------------------

@@ -27,8 +27,8 @@ from numba import njit
 # LLVM fast-math subset without nnan/ninf (the paper variant uses k_max = inf).
 _FASTMATH = {"contract", "nsz", "arcp", "reassoc", "afn"}
 
-from companion.formation.sliding import adapt_gain, sig_smooth
-from sim_bridge.dynamics.params import (P_ARM, P_JR, P_JX, P_JY, P_JZ, P_KAPPA, P_KF, P_KPHI,
+from flightcore.sliding import adapt_gain, sig_smooth
+from flightcore.vehicle import (P_ARM, P_JR, P_JX, P_JY, P_JZ, P_KAPPA, P_KF, P_KPHI,
                                         P_KPSI, P_KTHETA, P_TMAX, QuadrotorParams)
 
 MODE_DISARMED = 0

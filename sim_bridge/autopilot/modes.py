@@ -1,6 +1,7 @@
 """PX4 flight modes as they appear on the wire (HEARTBEAT custom_mode / base_mode).
 
-Sources: PX4 ``px4_custom_mode.h`` (``custom_mode = main_mode << 16 | sub_mode << 24``),
+Sources: PX4 ``px4_custom_mode.h`` (``custom_mode = main_mode << 16 | sub_mode << 24``,
+the table in :mod:`flightcore.px4_modes`),
 ``streams/HEARTBEAT.hpp`` (base_mode flags) and the SITL captures in
 ``docs/notes/sim_bridge.md`` (disarmed Hold 0x1d, armed 0x9d, Offboard 0x01 / 0x11 / 0x91).
 """
@@ -10,28 +11,12 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
-
-class MainMode(enum.IntEnum):
-    """PX4 main modes (``PX4_CUSTOM_MAIN_MODE_*``)."""
-
-    MANUAL = 1
-    ALTCTL = 2
-    POSCTL = 3
-    AUTO = 4
-    ACRO = 5
-    OFFBOARD = 6
-    STABILIZED = 7
+from flightcore.px4_modes import Px4AutoSubMode, Px4MainMode, decode_custom_mode, encode_custom_mode
 
 
-class AutoSubMode(enum.IntEnum):
-    """PX4 AUTO sub modes (``PX4_CUSTOM_SUB_MODE_AUTO_*``)."""
-
-    READY = 1
-    TAKEOFF = 2
-    LOITER = 3
-    MISSION = 4
-    RTL = 5
-    LAND = 6
+#: PX4 main modes and AUTO sub modes: the table the companion decodes with too.
+MainMode = Px4MainMode
+AutoSubMode = Px4AutoSubMode
 
 
 class BaseModeFlag(enum.IntFlag):
@@ -83,8 +68,7 @@ class NavState(enum.Enum):
     @property
     def custom_mode(self) -> int:
         """PX4 ``custom_mode`` word: main mode in byte 2, sub mode in byte 3."""
-        main, sub = self.value
-        return (int(main) << 16) | (int(sub) << 24)
+        return encode_custom_mode(*self.value)
 
     @property
     def is_auto(self) -> bool:
@@ -125,7 +109,7 @@ def nav_state_from_px4_mode(main_mode: int, sub_mode: int) -> NavState:
 
 def nav_state_from_custom_mode(custom_mode: int) -> NavState:
     """NavState of a ``custom_mode`` word (SET_MODE message)."""
-    return nav_state_from_px4_mode((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
+    return nav_state_from_px4_mode(*decode_custom_mode(custom_mode))
 
 
 @dataclass(frozen=True, slots=True)

@@ -4,7 +4,7 @@
 ``sim_bridge.autopilot`` imports ``params`` from here while ``quadrotor`` imports the inner loop.
 """
 
-from sim_bridge.dynamics.params import QuadrotorParams
+from flightcore.vehicle import QuadrotorParams
 from sim_bridge.dynamics.state import (EUL, EUL_RATE, MOTOR, POS, STATE_WIDTH, VEL,
                                        VehicleState, pack, unpack)
 from sim_bridge.dynamics.wind import WindModel, wind_from_config

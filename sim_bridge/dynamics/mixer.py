@@ -27,7 +27,7 @@ import math
 import numpy as np
 from numba import njit
 
-from sim_bridge.dynamics.params import P_ARM, P_KAPPA, P_KF, QuadrotorParams
+from flightcore.vehicle import P_ARM, P_KAPPA, P_KF, QuadrotorParams
 
 SIGN_ROLL = np.array([-1.0, 1.0, 1.0, -1.0])
 SIGN_PITCH = np.array([1.0, -1.0, 1.0, -1.0])

@@ -31,7 +31,7 @@ from sim_bridge.autopilot.estimator import EstimateErrors, EstimatorConfig
 from sim_bridge.autopilot.px4_control import (N_PXM, X_RATE_HZ, Y_EERR, Y_RSP, Y_TQ, body_to_euler_rates,
                                               default_px4_param_array, euler_rates_to_body,
                                               px4_inner_step, px4_param_array, px4_reset)
-from sim_bridge.dynamics.params import (P_ARM, P_G, P_JR, P_JX, P_JY, P_JZ, P_KAPPA, P_KF,
+from flightcore.vehicle import (P_ARM, P_G, P_JR, P_JX, P_JY, P_JZ, P_KAPPA, P_KF,
                                         P_KPHI, P_KPSI, P_KTHETA, P_KWX, P_KWY, P_KWZ, P_KX,
                                         P_KY, P_KZ, P_MASS, P_TAU_M, P_TMAX, QuadrotorParams)
 from sim_bridge.dynamics.state import STATE_WIDTH, VehicleState, pack, unpack

@@ -28,7 +28,7 @@ from typing import Any, Protocol
 import numpy as np
 from numba import njit
 
-from companion.errors import MissionError
+from flightcore.errors import ConfigError
 
 WIND_NONE = 0
 WIND_PAPER = 1
@@ -194,14 +194,14 @@ def wind_from_config(cfg: dict | None, path: str = "wind") -> KernelWind:
     """Build a model from a mission ``wind`` mapping, e.g. ``{"model": "paper",
     "torque_scale": [1, 1, 0.3]}``.  The other keys are the keyword arguments of the
     matching constructor (``paper_wind``, ``constant_wind``, ``gust_wind``,
-    ``dryden_like_wind``).  Errors are :class:`MissionError` naming the key path."""
+    ``dryden_like_wind``).  Errors are :class:`flightcore.errors.ConfigError` naming the key path."""
     if cfg is None:
         return no_wind()
     if not isinstance(cfg, dict):
-        raise MissionError(path, f"must be a mapping (got {type(cfg).__name__})")
+        raise ConfigError(path, f"must be a mapping (got {type(cfg).__name__})")
     model = cfg.get("model", "none")
     if model not in _BUILDERS:
-        raise MissionError(f"{path}.model", f"must be one of {sorted(_BUILDERS)} (got {model!r})")
+        raise ConfigError(f"{path}.model", f"must be one of {sorted(_BUILDERS)} (got {model!r})")
     builder = _BUILDERS[model]
     allowed = set(builder.__code__.co_varnames[:builder.__code__.co_argcount])
     kwargs = {}
@@ -209,23 +209,23 @@ def wind_from_config(cfg: dict | None, path: str = "wind") -> KernelWind:
         if key == "model":
             continue
         if key not in allowed:
-            raise MissionError(f"{path}.{key}",
+            raise ConfigError(f"{path}.{key}",
                                f"unknown key for model {model!r} (allowed: {sorted(allowed)})")
         if key in _VECTOR_KEYS:
             arr = np.asarray(value, dtype=float) if isinstance(value, (list, tuple)) else None
             if arr is None or arr.shape != (3,) or not np.all(np.isfinite(arr)):
-                raise MissionError(f"{path}.{key}", f"must be a list of 3 finite numbers (got {value!r})")
+                raise ConfigError(f"{path}.{key}", f"must be a list of 3 finite numbers (got {value!r})")
             value = arr
         elif key == "duration_s":
             if not (isinstance(value, (list, tuple)) and len(value) == 2):
-                raise MissionError(f"{path}.{key}", f"must be [min_s, max_s] (got {value!r})")
+                raise ConfigError(f"{path}.{key}", f"must be [min_s, max_s] (got {value!r})")
         elif key == "seed":
             if not isinstance(value, int) or isinstance(value, bool):
-                raise MissionError(f"{path}.{key}", f"must be an integer (got {value!r})")
+                raise ConfigError(f"{path}.{key}", f"must be an integer (got {value!r})")
         elif isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0:
-            raise MissionError(f"{path}.{key}", f"must be a number > 0 (got {value!r})")
+            raise ConfigError(f"{path}.{key}", f"must be a number > 0 (got {value!r})")
         kwargs[key] = value
     try:
         return builder(**kwargs)
     except ValueError as exc:
-        raise MissionError(path, str(exc)) from exc
+        raise ConfigError(path, str(exc)) from exc

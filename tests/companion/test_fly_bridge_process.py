@@ -3,11 +3,14 @@ clear error (and leaves nothing running)."""
 
 from __future__ import annotations
 
+import socket
 from pathlib import Path
 
 import pytest
 
 from companion.fly import BridgeProcess, SitlBridgeError, lockstep_bridge_fields
+from companion.mission import load_mission
+from companion.sitl import sitl_bridge_config
 from sim_bridge.config import free_udp_port_block
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -18,7 +21,8 @@ FIELD160 = ROOT / "missions" / "field160.yaml"
 def test_that_the_bridge_process_binds_its_ports_and_stops_on_request(tmp_path):
     local = free_udp_port_block(3)
     remote = free_udp_port_block(3, start=local + 10)
-    bp = BridgeProcess(FIELD160, 1.0, local, remote, tmp_path / "sim_bridge.log")
+    cfg = sitl_bridge_config(load_mission(FIELD160), 1.0, local, remote)
+    bp = BridgeProcess(cfg, tmp_path / "sim_bridge.log")
     with bp:
         assert bp.running
         assert [p["offboard_local"] for p in bp.ready["ports"]] == [local, local + 1, local + 2]
@@ -31,9 +35,14 @@ def test_that_the_bridge_process_binds_its_ports_and_stops_on_request(tmp_path):
 
 @pytest.mark.timeout(90)
 def test_that_a_bridge_that_cannot_start_is_a_clear_error(tmp_path):
-    bp = BridgeProcess(tmp_path / "missing.yaml", 1.0, 30000, 30010, tmp_path / "b.log")
-    with pytest.raises(SitlBridgeError, match="exited with status"):
-        bp.start()
+    local = free_udp_port_block(3)
+    remote = free_udp_port_block(3, start=local + 10)
+    cfg = sitl_bridge_config(load_mission(FIELD160), 1.0, local, remote)
+    bp = BridgeProcess(cfg, tmp_path / "b.log")
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", local + 1))          # the plant's second port is in use
+        with pytest.raises(SitlBridgeError, match="exited with status 1"):
+            bp.start()
     assert not bp.running
 
 

@@ -27,7 +27,7 @@ from companion.pilot import (
     ROW_FORM_ERR, ROW_FORM_ERR_RATE, ROW_GAINS, ROW_REF_ACC, ROW_REF_POS, ROW_REF_VEL, ROW_S,
     ROW_SATURATED, ROW_THRUST, ROW_TRACK_ERR, FormationPilot,
 )
-from companion.plan import fleet_for
+from companion.plant import fleet_for
 from companion.recording import TickRecorder
 from companion.sim.runner import _plant_internals
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from companion.errors import MissionError
+from flightcore.errors import ConfigError
 from sim_bridge.dynamics import ATTITUDE, Fleet, QuadrotorParams, VehicleState, wind_from_config
 from sim_bridge.dynamics.mixer import mixer_matrix
 from sim_bridge.dynamics.wind import dryden_like_wind, gust_wind, paper_wind
@@ -62,7 +62,7 @@ def test_that_wind_from_config_builds_every_model_and_the_fleet_reports_it():
     ({"model": "dryden_like", "correlation_time_s": -1.0}, "wind.correlation_time_s"),
 ])
 def test_that_bad_wind_config_fails_with_its_key_path(cfg, path):
-    with pytest.raises(MissionError) as info:
+    with pytest.raises(ConfigError) as info:
         wind_from_config(cfg)
     assert str(info.value).startswith(path)
 

@@ -1,13 +1,15 @@
 """Where numba caches the compiled kernels: a directory per version of the kernel sources.
 
 numba keys each cached kernel on its own source file only.  A kernel that calls a kernel of
-another file (the pilot tick calls ``formation.position.agent_law_kernel``; the plant calls
-``formation.sliding``) has the callee compiled into it, so after an edit or an upgrade of the
-callee's file numba silently loads the old machine code.  Seen here: the pilot's cached tick
-kept the previous position law after ``position.py`` changed.  So the cache lives in
-``<base>/<hash of every .py file of companion and sim_bridge>``; any source change starts a
-fresh directory.  ``<base>`` is ``$NUMBA_CACHE_DIR`` if set, else the user cache directory
-(``$XDG_CACHE_HOME`` or ``~/.cache``) ``/companion-numba``.  Old directories can be deleted.
+another file (the pilot tick calls ``companion.formation.position.agent_law_kernel``; the
+plant's attitude AIFTSMC and the position law call ``flightcore.sliding``) has the callee
+compiled into it, so after an edit or an upgrade of the callee's file numba silently loads the
+old machine code.  Seen here: the pilot's cached tick kept the previous position law after
+``position.py`` changed.  So the cache lives in ``<base>/<hash of every .py file of
+flightcore, companion and sim_bridge>`` (every package whose kernels can be inlined into
+another's); any source change starts a fresh directory.  ``<base>`` is ``$NUMBA_CACHE_DIR``
+if set, else the user cache directory (``$XDG_CACHE_HOME`` or ``~/.cache``)
+``/companion-numba``.  Old directories can be deleted.
 """
 
 from __future__ import annotations
@@ -17,11 +19,11 @@ import os
 from pathlib import Path
 
 _ROOT = Path(__file__).resolve().parent.parent
-_PACKAGES = ("companion", "sim_bridge")
+_PACKAGES = ("flightcore", "companion", "sim_bridge")
 
 
 def source_hash() -> str:
-    """16 hex digits over the paths and bytes of every ``.py`` file of both packages."""
+    """16 hex digits over the paths and bytes of every ``.py`` file of the three packages."""
     h = hashlib.sha256()
     for pkg in _PACKAGES:
         for f in sorted((_ROOT / pkg).rglob("*.py")):
