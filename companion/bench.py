@@ -5,13 +5,13 @@ Benchmarks print numbers; nothing here asserts a speed (machines are noisy).
 
 from __future__ import annotations
 
-import copy
 import statistics
 import time
 from pathlib import Path
 
 import yaml
 
+from companion.bench_missions import n_vehicle_mission
 from companion.mission import load_mission, mission_from_dict
 
 
@@ -46,32 +46,6 @@ def bench_sim(mission_path: Path, repeats: int) -> None:
               f"{len(mission.vehicles)} vehicles)")
 
 
-def _n_vehicle_mission(base: dict, n: int, duration_s: float) -> dict:
-    """The base mission with n vehicles in a line (1 m apart, chain graph), cut at duration_s."""
-    d = copy.deepcopy(base)
-    leader = d["vehicles"][0]
-    vehicles, offsets, receive = [], {}, {}
-    for k in range(n):
-        vid = f"uav{k + 1}"
-        side = (k + 1) // 2 * (1 if k % 2 else -1)
-        v = copy.deepcopy(leader)
-        v["id"] = vid
-        v["role"] = "leader" if k == 0 else "follower"
-        v["start_enu_m"] = [leader["start_enu_m"][0], leader["start_enu_m"][1] + side * 1.0, 0.01]
-        v["mavlink"] = {"system_id": k + 1}
-        vehicles.append(v)
-        offsets[vid] = [0.0, float(side), 0.0]
-        if k > 0:
-            prev = "uav1" if k <= 2 else f"uav{k - 1}"
-            receive[vid] = {prev: 1.0}
-    d["vehicles"] = vehicles
-    d["formation"] = {"offsets_enu_m": offsets, "receive_from": receive}
-    d["obstacles"] = []
-    d.setdefault("sim", {})["duration_limit_s"] = duration_s
-    d.setdefault("safety", {})["geofence_margin_m"] = float(n)
-    return d
-
-
 def bench_scaling(mission_path: Path, repeats: int, counts=(3, 10, 30, 100),
                   duration_s: float = 10.0) -> None:
     """How the in-process cost grows with the number of vehicles."""
@@ -81,7 +55,7 @@ def bench_scaling(mission_path: Path, repeats: int, counts=(3, 10, 30, 100),
     print(f"scaling (first {duration_s:g} s of the mission, no obstacles, per-tick log on):")
     ref = None
     for n in counts:
-        mission = mission_from_dict(_n_vehicle_mission(base, n, duration_s))
+        mission = mission_from_dict(n_vehicle_mission(base, n, duration_s))
         walls = _median_runs(lambda: run_sim(mission).wall_time_s, max(1, repeats // 2))
         wall = statistics.median(walls)
         steps = int(round(duration_s * mission.autopilot.physics_rate_hz)) * n
@@ -153,17 +127,11 @@ def bench_command(args) -> int:
     if "scaling" in parts:
         bench_scaling(args.mission, args.repeats)
     if "bridge" in parts:
-        try:
-            from sim_bridge.bench import run_bench
-        except ImportError as exc:
-            print(f"bridge: not available ({exc})")
-        else:
-            run_bench()
+        from sim_bridge.bench import run_bench
+
+        run_bench()
     if "fly" in parts:
-        try:
-            from companion.fly_bench import bench_fly
-        except ImportError as exc:
-            print(f"fly: not available ({exc})")
-        else:
-            bench_fly(args.mission, args.repeats)
+        from companion.fly_bench import bench_fly
+
+        bench_fly(args.mission, args.repeats)
     return 0

@@ -129,7 +129,7 @@ def fly_mission(mission: Mission, args, out: Path) -> int:
     ``args``: the `fly` sub-command's namespace (``mission`` path, ``sitl``, ``sitl_thread``,
     ``lockstep``, ``speed``, ``connect``, ``setpoint_rate_hz``, ``quiet``, ``no_plots``).
     """
-    from companion.commands import write_outputs
+    from companion.report.outputs import write_outputs
     from companion.report.console import print_metrics_table
 
     sitl = bool(getattr(args, "sitl", False))

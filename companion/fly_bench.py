@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from companion.bench_missions import n_vehicle_mission
 from companion.mission import load_mission
 
 
@@ -105,13 +106,11 @@ def bench_speed(mission_path: Path, repeats: int, speed: float = 10.0) -> None:
 
 def bench_jitter(mission_path: Path, counts=(3, 10, 20), duration_s: float = 10.0) -> None:
     """(b): setpoint period at the plant, real time, for several fleet sizes."""
-    from companion.bench import _n_vehicle_mission
-
     base = yaml.safe_load(Path(mission_path).read_text())
     with tempfile.TemporaryDirectory(prefix="fly-bench-missions-") as tmp:
         for n in counts:
             path = Path(tmp) / f"fleet{n}.yaml"
-            path.write_text(yaml.safe_dump(_n_vehicle_mission(base, n, duration_s + 10.0)))
+            path.write_text(yaml.safe_dump(n_vehicle_mission(base, n, duration_s + 10.0)))
             run = _fly(path, speed=1.0, mission_duration_s=duration_s)
             nominal = 1.0 / run["rate_hz"]
             periods, rates = [], []

@@ -116,3 +116,55 @@ def test_that_loading_and_planning_a_mission_loads_no_plant_module():
         "print(json.dumps(sorted(sys.modules)))")
     assert "companion.pilot" in loaded and "flightcore.vehicle" in loaded
     assert [m for m in loaded if m.split(".")[0] == "sim_bridge"] == []
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_that_the_cycle_finder_finds_a_circle():
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_that_no_modules_import_each_other_in_a_circle():
+    # a package __init__ importing its own submodules is not a circle
+    graph = {m: {t for t in ts if not m.startswith(t + ".")} for m, ts in GRAPH.items()}
+    assert _cycles(graph) == []
+
+
+@pytest.mark.parametrize("module", ["companion.bench", "companion.fly_bench",
+                                    "companion.commands", "companion.fly", "companion.cli",
+                                    "sim_bridge.bridge", "flightcore.frames"])
+def test_that_each_entry_module_imports_alone_in_a_fresh_interpreter(module):
+    loaded = _fresh_import(f"import importlib, json, sys\nimportlib.import_module({module!r})\n"
+                           "print(json.dumps(sorted(sys.modules)))")
+    assert module in loaded
