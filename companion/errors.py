@@ -1,4 +1,4 @@
-"""Exception hierarchy of the companion (style rule 10: specific exceptions at the boundary).
+"""Exception hierarchy of the companion: specific exceptions at the boundary.
 
 Everything the companion raises on purpose derives from :class:`CompanionError` (itself a
 :class:`flightcore.errors.FlightError`, the root shared with the plant), so a caller can catch

@@ -561,8 +561,3 @@ class FormationPilot:
             raise StaleMessageError(f"{vid}: a neighbour message is outside the age limit "
                                     f"[0, {self.agents[vid].max_message_age_s}] s", vid)
         raise ValueError(f"{vid}: eq. (4) needs f_z + g > 0 (upward thrust)")
-
-    def hover_command(self, vid: str) -> np.ndarray:
-        """Collective thrust [N] that holds vehicle ``vid`` in hover (for lifecycles)."""
-        m = self.mission.vehicle_model
-        return np.array([m.mass_kg * m.gravity_m_s2])

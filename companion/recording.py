@@ -110,16 +110,6 @@ class TickRecorder:
         self._no_plant = np.zeros((len(self.vehicle_ids), len(_PLANT_COLS)))
         self._prow = np.full((len(self.vehicle_ids), _pl.ROW_COLS), np.nan)
 
-    def _nearest_obstacle(self, x: float, y: float) -> float:
-        if not self._obs:
-            return math.nan
-        best = math.inf
-        for ox, oy, r in self._obs:
-            d = math.hypot(x - ox, y - oy) - r
-            if d < best:
-                best = d
-        return best
-
     def record(self, t_s: float, phase: str, spraying: bool, states: np.ndarray,
                outputs: Mapping[str, PilotOutput], plant: np.ndarray | None = None) -> None:
         """``states``: (N, 9) pos, vel, euler [ENU/FLU]; ``plant``: (N, 16) plant internals

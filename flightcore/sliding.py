@@ -6,8 +6,6 @@ All functions are scalar, pure and compiled with numba so that they can run insi
 
 from __future__ import annotations
 
-import math
-
 from numba import njit
 
 
@@ -32,18 +30,6 @@ def sig_smooth(x: float, power: float, eps: float) -> float:
     if eps <= 0.0:
         return sig(x, power)
     return x * (x * x + eps * eps) ** ((power - 1.0) / 2.0)
-
-
-@njit(cache=True)
-def sign_smooth(x: float, eps: float) -> float:
-    """``tanh(x/eps)`` boundary-layer sign; ``eps <= 0`` gives the discontinuous sign."""
-    if eps <= 0.0:
-        if x > 0.0:
-            return 1.0
-        if x < 0.0:
-            return -1.0
-        return 0.0
-    return math.tanh(x / eps)
 
 
 @njit(cache=True)

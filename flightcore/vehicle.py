@@ -78,7 +78,7 @@ class QuadrotorParams:
     rotor_inertia_kg_m2: float = 5.0e-5       # 10x4.5 prop (~13 g) + 2212 bell
     thrust_coeff_n_s2: float = 1.42e-5        # C_T rho D^4 / (4 pi^2), C_T ~ 0.11, D = 0.254 m
     yaw_moment_coeff_m: float = 0.016         # C_Q D / C_T for a 10x4.5 (C_P ~ 0.045)
-    max_thrust_per_motor_n: float = 8.0       # 2212/920kV + 10x4.5 on 3S (contracts.md)
+    max_thrust_per_motor_n: float = 8.0       # 2212/920kV + 10x4.5 on 3S (docs/notes/dynamics.md)
     motor_time_constant_s: float = 0.03       # 10-inch prop spin-up; PX4 SIH_T_TAU = 0.05
     drag_rot_lin_n_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-#: The F450 of the paper as SIH parameters (px4-sitl-build.md): SIH's default airframe is
+#: The F450 of the paper as SIH parameters (docs/px4-sitl.md): SIH's default airframe is
 #: 1.0 kg, 4 x 5 N, drag 1.0 N s/m.  All REAL32; SIH reads them at run time.
 F450_SIH_PARAMS: dict[str, float] = {
     "SIH_MASS": 1.6,
@@ -66,7 +66,7 @@ class Px4SitlError(AssertionError):
 def home_from_enu(lat0_deg: float, lon0_deg: float, east_m: float, north_m: float
                   ) -> tuple[float, float]:
     """Geodetic position ``east_m`` / ``north_m`` from (lat0, lon0) (the flat-earth formula of
-    px4-sitl-build.md; ~mm error over a field)."""
+    a flat earth; ~mm error over a field)."""
     lat = lat0_deg + north_m / EARTH_M_PER_DEG
     lon = lon0_deg + east_m / (EARTH_M_PER_DEG * math.cos(math.radians(lat0_deg)))
     return lat, lon

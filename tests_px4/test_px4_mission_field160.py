@@ -145,8 +145,8 @@ def test_field160_on_px4_ends_safely_and_records_its_metrics(field160_on_px4, re
             f"uav{i + 1} still armed after exit (mode {hb.custom_mode:#010x}); {_context(run)}"
         # PX4 goes back to the user-intended mode after an auto-disarm, so a vehicle the
         # companion landed from Offboard may show Offboard again -- disarmed, system_status
-        # UNINIT, and PX4 denies arming there without a setpoint stream (px4-sitl-observed.md
-        # sections 2-3).  What must not be left: Offboard in a state PX4 would arm or fly.
+        # UNINIT, and PX4 denies arming there without a setpoint stream (as recorded on PX4
+        # SITL).  What must not be left: Offboard in a state PX4 would arm or fly.
         if heartbeat_offboard(hb):
             assert hb.system_status not in (MAV_STATE_STANDBY, MAV_STATE_ACTIVE), \
                 (f"uav{i + 1} left in Offboard with system_status {hb.system_status} "

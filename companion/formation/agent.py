@@ -107,7 +107,7 @@ class NeighbourMessage:
     """What a vehicle broadcasts each tick (module docstring: meaning of each field).
 
     ``offset_vel`` [m/s; ENU] and ``offset_acc`` [m/s^2; ENU] are the derivatives of
-    ``offset_enu_m`` (names as in docs/contracts.md).
+    ``offset_enu_m``.
     """
 
     vehicle_id: str

@@ -292,14 +292,6 @@ def vortex_force(pos_enu_m: np.ndarray, obstacles: np.ndarray, k_r: float, k_vor
     return _run_field(pos_enu_m, obstacles, k_r, k_vortex, signs, heading_xy)[1][3:6].copy()
 
 
-def total_force(pos_enu_m: np.ndarray, goal_enu_m: np.ndarray, obstacles: np.ndarray,
-                params: ApfParams, signs: np.ndarray | None = None,
-                heading_xy: np.ndarray | None = None) -> np.ndarray:
-    """Eq. (10): ``F_a + sum_k F_r^k`` plus the vortex terms for nonzero ``signs``."""
-    _, out = _run_field(pos_enu_m, obstacles, params.k_r, params.k_vortex, signs, heading_xy)
-    return attractive_force(pos_enu_m, goal_enu_m, params.k_a) + out[0:3] + out[3:6]
-
-
 def surface_clearance_m(pos_enu_m: np.ndarray, obstacles: np.ndarray) -> float:
     """Smallest signed distance from ``pos`` to the packed obstacles' surfaces [m] (inf if none)."""
     obs = np.asarray(obstacles, np.float64).reshape(-1, OBS_COLS)

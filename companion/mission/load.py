@@ -1,6 +1,6 @@
 """Strict loader: mission YAML (or dict) -> :class:`~companion.mission.schema.Mission`.
 
-Rules (style rule 9): unknown keys are rejected at every level, types are checked (a bool is
+Rules: unknown keys are rejected at every level, types are checked (a bool is
 not a number; an int is accepted where a float is expected; NaN/inf are rejected), bounds
 are checked, and every failure is a :class:`~companion.errors.MissionError` whose message
 starts with the YAML key path: ``"vehicle_model.mass_kg: must be > 0 (got -1.6)"``.
@@ -312,8 +312,8 @@ def _parse_yaml(text_: str, source: str) -> Any:
 
 
 # --------------------------------------------------------------------------- defaults
-# Fallback F450 parameters, used only when sim_bridge.dynamics.params cannot supply them.
-# Paper values: mass, inertia, arm length, gravity; max thrust per motor from contracts.md.
+# Fallback F450 parameters, used only when flightcore.vehicle cannot supply them.
+# Paper values: mass, inertia, arm length, gravity; max thrust per motor: docs/notes/dynamics.md.
 _VEHICLE_MODEL_FALLBACK: dict[str, Any] = {
     "mass_kg": 1.6,
     "inertia_kg_m2": (0.0232, 0.0249, 0.0342),

@@ -9,7 +9,7 @@
     PX4 leaves Offboard in flight     -> FAILSAFE -> LANDED (failure recorded)
     hold request (other vehicle lost) -> HOLDING (PX4 Hold) -> LANDING on request
 
-Rules (``docs/notes/offboard.md``; px4-protocol-facts.md sections 2.1-2.8, px4-sitl-observed.md):
+Rules (``docs/notes/offboard.md``: PX4's offboard rules and what PX4 SITL was recorded doing):
 
 * the vehicle must report ``autopilot`` PX4 (12) and ``type`` quadrotor (2), not be armed, and
   have ``MPC_THR_HOVER`` in (0, 1) (INT32 parameters are decoded byte-wise);
@@ -25,7 +25,7 @@ Rules (``docs/notes/offboard.md``; px4-protocol-facts.md sections 2.1-2.8, px4-s
 The class does no I/O of its own: it sends through an injected :class:`Sender`, reads time from
 an injected :class:`Clock`, and is fed messages with :meth:`on_message` and ticks with
 :meth:`step` / :meth:`stream`.  Errors are *recorded* (:attr:`failure`) so that one vehicle's
-refusal does not stop the loop that keeps the others safe; :meth:`raise_if_failed` raises them.
+refusal does not stop the loop that keeps the others safe; the runner reports them.
 """
 
 from __future__ import annotations
@@ -349,11 +349,6 @@ class VehicleLifecycle:
     def proceed(self) -> None:
         """Allow the Offboard request once the stream has run long enough."""
         self._proceed = True
-
-    def raise_if_failed(self) -> None:
-        """Raise the recorded failure, if any."""
-        if self.failure is not None:
-            raise self.failure
 
     def request_land(self, reason: str) -> None:
         """End the flight safely: Land if airborne, disarm + leave Offboard if on the ground."""

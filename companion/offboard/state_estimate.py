@@ -13,7 +13,7 @@ compared directly.  Two ways to put them into the mission ENU frame:
     the mission's geodetic origin (``frames.geodetic_to_enu``), averaged over the recent
     GLOBAL_POSITION_INT / LOCAL_POSITION_NED pairs.  In flight the smooth EKF local position plus
     that fixed offset is used (GLOBAL_POSITION_INT altitude jumps by 1-2 m after take-off on
-    PX4, see px4-sitl-observed.md section 2).  Vertically the vehicle's ground level at alignment
+    PX4, as recorded on PX4 SITL).  Vertically the vehicle's ground level at alignment
     is mission z = ``ground_z_enu_m`` (flat field; default), or, with ``vertical="geodetic"``,
     the AMSL difference to the origin.
 ``FrameMode.CONFIGURED``

@@ -44,7 +44,7 @@ class AttitudeTargetMask(IntFlag):
     THROTTLE_IGNORE = 64
     ATTITUDE_IGNORE = 128
     #: attitude + collective thrust, body rates ignored (0x07, what MAVSDK sends; PX4 then
-    #: runs its attitude controller only -- see px4-protocol-facts.md section 1.4).
+    #: runs its attitude controller only, its rate controller following it).
     ATTITUDE_AND_THRUST = BODY_ROLL_RATE_IGNORE | BODY_PITCH_RATE_IGNORE | BODY_YAW_RATE_IGNORE
 
 

@@ -48,7 +48,7 @@ class Commander:
         self.params = params
         self.mass_kg = mass_kg
         self.g = gravity_m_s2
-        self.ground_z_m = 0.0                    # the plant's ground plane (contracts.md)
+        self.ground_z_m = 0.0                    # the plant's ground plane (Fleet: z >= 0)
         self.amsl_z0_m = amsl_of_world_z0_m
         self.boot_ready_s = boot_ready_s
         self._text = text

@@ -1,4 +1,4 @@
-"""Eq. (1) quadrotor plant, rotor mixing, wind models; see docs/contracts.md.
+"""Eq. (1) quadrotor plant, rotor mixing, wind models; see docs/notes/dynamics.md.
 
 ``Fleet`` and friends are imported lazily (PEP 562) because the inner loop in
 ``sim_bridge.autopilot`` imports ``params`` from here while ``quadrotor`` imports the inner loop.

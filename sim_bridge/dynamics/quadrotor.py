@@ -411,12 +411,6 @@ class Fleet:
             return self._states_ro
         return self._est_ro
 
-    def estimate_errors(self) -> np.ndarray:
-        """(N, 9) current errors applied (pos ENU, vel ENU, roll/pitch/yaw) [m, m/s, rad]."""
-        if self._est is None:
-            return np.zeros((self.n_vehicles, 9))
-        return self._est.rows[:, 0:9] * self._est_gain[:, None]
-
     def _update_estimates(self, dt_s: float) -> None:
         est = self._est
         if est is None:
@@ -490,10 +484,6 @@ class Fleet:
         row[2] = e0
         row[3] = e1
         row[4] = e2
-
-    def set_rates_setpoint(self, i: int, thrust_n: float, rates_rad_s: np.ndarray) -> None:
-        """Shorthand for ``set_setpoint(i, thrust_n, rates_rad_s, RATES)``."""
-        self.set_setpoint(i, thrust_n, rates_rad_s, RATES)
 
     def disarm(self, i: int) -> None:
         """Shorthand for a DISARMED setpoint."""

@@ -1,6 +1,6 @@
 """A scripted PX4 stand-in for companion tests (no sockets, explicit time).
 
-It answers like PX4 SITL did in ../shared/reference/px4-sitl-observed.md: HEARTBEAT 1 Hz with
+It answers like PX4 SITL did when recorded (docs/notes/offboard.md): HEARTBEAT 1 Hz with
 PX4 custom_mode, COMMAND_ACKs (DO_SET_MODE ACKed twice), two-chunk "Arming denied" STATUSTEXT,
 byte-wise INT32 parameters, offboard-signal loss failsafe after COM_OF_LOSS_T, NAV_LAND ->
 AUTO.LAND, auto-disarm COM_DISARM_LAND after touchdown and return to the user-intended mode,

@@ -35,7 +35,7 @@ def test_that_attitude_target_ignores_body_rates_only():
     ((0, 0, 0), (0, 0, 90)),          # facing East in ENU = yaw 90 deg in NED
     ((0, 0, 90), (0, 0, 0)),          # facing North
     ((0, 0, 30), (0, 0, 60)),
-    ((5, -7, 100), (5, 7, -10)),      # px4-protocol-facts.md section 9 worked example
+    ((5, -7, 100), (5, 7, -10)),      # all three angles at once: (phi, -theta, 90 - psi)
     ((20, 0, 90), (20, 0, 0)),        # roll right-wing-down is the same sign in FLU and FRD
     ((0, 10, 90), (0, -10, 0)),       # FLU pitch nose-down = FRD pitch negative
 ])

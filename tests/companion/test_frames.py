@@ -54,7 +54,7 @@ def test_that_rotation_matrices_of_converted_quaternions_agree_with_static_maps(
 
 
 def test_that_observed_px4_roll_quaternion_is_a_positive_roll():
-    # px4-sitl-observed.md s3: q=[0.98481,0.17365,0,0] gave ATTITUDE roll +19.9 deg in NED/FRD.
+    # recorded on PX4 SITL: q=[0.98481,0.17365,0,0] gave ATTITUDE roll +19.9 deg in NED/FRD.
     roll_ned, pitch_ned, _ = frames.quat_to_euler_zyx(np.array([0.98481, 0.17365, 0.0, 0.0]))
     assert math.degrees(roll_ned) == pytest.approx(20.0, abs=0.05)
     # In the core's ENU/FLU frame the same attitude is still a positive roll (FLU y = -FRD y,
@@ -86,8 +86,8 @@ def test_that_geodetic_enu_round_trip_is_exact_to_micrometres():
         p = RNG.uniform(-500, 500, size=3)
         lat, lon, alt = frames.enu_to_geodetic(p, *origin)
         np.testing.assert_allclose(frames.geodetic_to_enu(lat, lon, alt, *origin), p, atol=1e-6)
-    # 0.00005 deg of latitude is about 5.56 m North (px4-sitl-observed.md s4 reports 5.52 m
-    # between two SIH instances, whose estimators add a few cm).
+    # 0.00005 deg of latitude is about 5.56 m North (two PX4 SIH instances that far apart
+    # were recorded 5.52 m apart; their estimators add a few cm).
     north = frames.geodetic_to_enu(origin[0] + 0.00005, origin[1], origin[2], *origin)
     assert north[1] == pytest.approx(5.56, abs=0.01)
     assert abs(north[0]) < 1e-6

@@ -106,9 +106,8 @@ def test_that_denied_arming_raises_with_px4_reason_and_leaves_nothing_armed():
     rig.run_until(_terminal)
     lc = rig.lc
     assert lc.phase is Phase.ABORTED
-    with pytest.raises(OffboardRejectedError) as exc:
-        lc.raise_if_failed()
-    err = exc.value
+    err = lc.failure
+    assert isinstance(err, OffboardRejectedError)
     assert err.result == "MAV_RESULT_TEMPORARILY_REJECTED"
     assert err.origin.startswith("arm")
     assert err.statustext == "Arming denied: Resolve system health failures first"
