@@ -738,9 +738,12 @@ def _read_wind(value: Any, path: str) -> WindConfig:
 
 def _read_timing(value: Any, path: str) -> TimingConfig:
     s = _Section({} if value is None else value, path)
+    if s.has("hover_before_landing_s"):          # removed key: never held the vehicles
+        raise MissionError(s.sub("hover_before_landing_s"),
+                           "this key was removed: it never held the vehicles (the descent "
+                           "starts at the end of the last lane); delete it from the file")
     t = TimingConfig(
         hover_after_takeoff_s=s.get("hover_after_takeoff_s", num(ge=0.0, le=600.0), 3.0),
-        hover_before_landing_s=s.get("hover_before_landing_s", num(ge=0.0, le=600.0), 2.0),
         transient_s=s.get("transient_s", num(ge=0.0, le=600.0), 10.0),
         land_timeout_s=s.get("land_timeout_s", num(gt=0.0, le=3600.0), 60.0),
     )

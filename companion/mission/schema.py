@@ -333,7 +333,6 @@ WIND_MODEL_KEYS: dict[str, tuple[str, ...]] = {
 @dataclass(frozen=True, slots=True)
 class TimingConfig:
     hover_after_takeoff_s: float       # hold at working height before coverage
-    hover_before_landing_s: float
     transient_s: float                 # metrics ignore the first transient_s of flight
     land_timeout_s: float              # give up waiting for touchdown/disarm after this
 
@@ -358,7 +357,7 @@ class SimConfig:
 @dataclass(frozen=True, slots=True)
 class TransportConfig:
     setpoint_rate_hz: float
-    heartbeat_rate_hz: float
+    heartbeat_rate_hz: float           # the companion's HEARTBEAT on each link
     command_ack_timeout_s: float
     command_retries: int
     configure_streams: bool = True      # SET_MESSAGE_INTERVAL telemetry set-up before streaming

@@ -24,7 +24,8 @@ def endpoints_from_mission(mission: Any, connect: Sequence[str] | None = None,
 
     ``connect`` (``--connect``, mission order) overrides ``vehicles[i].mavlink.url``; a single
     ``--connect`` is used for every vehicle (one radio / mavlink-router carrying all system ids).
-    Each link logs to ``<tlog_dir>/mavlink-<k>.tlog``.
+    Each link logs to ``<tlog_dir>/mavlink-<k>.tlog`` and sends the companion's HEARTBEAT at
+    ``transport.heartbeat_rate_hz``.
     """
     vehicles = mission.vehicles
     if connect:
@@ -42,7 +43,8 @@ def endpoints_from_mission(mission: Any, connect: Sequence[str] | None = None,
                                "no connection string (set it, or use --connect / --sitl)")
         if url not in links:
             tlog = None if tlog_dir is None else Path(tlog_dir) / f"mavlink-{len(links)}.tlog"
-            links[url] = MavLink(url, tlog_path=tlog)
+            links[url] = MavLink(url, tlog_path=tlog,
+                                 heartbeat_period_s=1.0 / mission.transport.heartbeat_rate_hz)
         out.append(VehicleEndpoint(v.id, v.mavlink.system_id, links[url], v.mavlink.component_id))
     return out
 

@@ -136,7 +136,6 @@ wind:
 
 timing:
   hover_after_takeoff_s: 3.0
-  hover_before_landing_s: 2.0
   transient_s: 10.0            # metrics: "after the initial 10 s"
   land_timeout_s: 60.0
 

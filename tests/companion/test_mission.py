@@ -452,3 +452,11 @@ def test_that_the_adaptation_dead_zone_is_refused_in_the_attitude_block_and_boun
     d = copy.deepcopy(raw160)
     d["control"]["velocity_blend_omega_rad_s"] = "fast"
     _fails(d, "control.velocity_blend_omega_rad_s")
+
+
+def test_that_the_removed_hover_before_landing_key_is_refused_saying_to_delete_it(raw160):
+    d = copy.deepcopy(raw160)
+    d["timing"]["hover_before_landing_s"] = 2.0
+    err = _fails(d, "timing.hover_before_landing_s", "was removed", "delete it")
+    assert "never held the vehicles" in str(err)
+    assert "hover_before_landing_s" not in FIELD160.read_text()    # the shipped missions load
