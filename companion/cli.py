@@ -11,10 +11,8 @@ from pathlib import Path
 
 from flightcore.errors import FlightError
 
-EXIT_OK = 0
-EXIT_REQUIREMENTS_FAILED = 1
-EXIT_USAGE = 2
-EXIT_MISSION_ERROR = 3
+from companion.exit_codes import (EXIT_MISSION_ERROR, EXIT_OK,  # noqa: F401 - re-exported
+                                  EXIT_REQUIREMENTS_FAILED, EXIT_USAGE)
 
 
 def _boot_heading(text: str) -> str:

@@ -8,6 +8,7 @@ import math
 import sys
 from pathlib import Path
 
+from companion.exit_codes import EXIT_OK, EXIT_REQUIREMENTS_FAILED
 from companion.mission import load_mission
 from companion.report.outputs import write_outputs
 from companion.mission.schema import Mission
@@ -60,7 +61,7 @@ def check_command(args) -> int:
     print(f"  control: {mission.control.rate_hz:g} Hz position AIFTSMC, inner loop "
           f"{mission.autopilot.inner_loop} at {mission.autopilot.physics_rate_hz:g} Hz, "
           f"wind {mission.wind.model}")
-    return 0
+    return EXIT_OK
 
 
 def sim_command(args) -> int:
@@ -88,7 +89,7 @@ def sim_command(args) -> int:
     print(f"simulated {run.sim_time_s:.1f} s in {run.wall_time_s:.2f} s wall "
           f"({extra['speed_factor']:.0f}x real time); wrote {out}/log.csv, summary.json"
           + (f" and {len(plots)} plots" if plots else ""))
-    return 0 if ok else 1
+    return EXIT_OK if ok else EXIT_REQUIREMENTS_FAILED
 
 
 def fly_command(args) -> int:
@@ -119,4 +120,4 @@ def sitl_config_command(args) -> int:
               f"{[cfg.sysid(i) for i in range(cfg.n_vehicles)]}, clients bind "
               f"{cfg.remote_base_port}..{cfg.remote_base_port + cfg.n_vehicles - 1}",
               file=sys.stderr)
-    return 0
+    return EXIT_OK

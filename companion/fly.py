@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.exit_codes import EXIT_REQUIREMENTS_FAILED
 from companion.formation.agent import AgentState
 from companion.mission.schema import Mission
 from companion.pilot import ROW_EULER_D, ROW_THRUST, FormationPilot
@@ -160,8 +161,8 @@ def fly_mission(mission: Mission, args, out: Path) -> int:
     ok = print_metrics_table(metrics, checks)
     print(f"wrote {out}/log.csv, summary.json, mavlink-*.tlog"
           + (f" and {len(plots)} plots" if plots else ""))
-    if status == 0 and not ok:
-        return 1
+    if status == ExitStatus.COMPLETED.exit_code and not ok:
+        return EXIT_REQUIREMENTS_FAILED
     return status
 
 

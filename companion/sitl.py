@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 from companion.errors import CompanionError
 from companion.mission.schema import Mission
+from companion.offboard.runner import ExitStatus
 from companion.plant import bridge_config_for
 
 if TYPE_CHECKING:
@@ -34,7 +35,7 @@ LOCKSTEP_PLANT_TIMEOUT_S = 5.0
 class SitlBridgeError(CompanionError):
     """The ``--sitl`` plant could not be started (nothing was armed)."""
 
-    exit_code = 11      # ExitStatus.PREFLIGHT_FAILED
+    exit_code = ExitStatus.PREFLIGHT_FAILED.exit_code
 
 
 def sitl_bridge_config(mission: Mission, speed: float, local_base: int, remote_base: int,

@@ -3,6 +3,7 @@ clear error (and leaves nothing running)."""
 
 from __future__ import annotations
 
+import dataclasses
 import socket
 from pathlib import Path
 
@@ -51,3 +52,29 @@ def test_that_lockstep_needs_a_setpoint_period_of_whole_10_ms():
     assert lockstep_bridge_fields(0.02)["lockstep_period_s"] == 0.02
     with pytest.raises(SitlBridgeError, match="multiple of 10 ms"):
         lockstep_bridge_fields(1 / 250)
+
+
+@pytest.mark.timeout(90)
+def test_that_the_bridge_process_serves_system_ids_in_any_order(tmp_path):
+    from pymavlink import mavutil
+
+    mission = load_mission(FIELD160)
+    vehicles = tuple(dataclasses.replace(v, mavlink=dataclasses.replace(v.mavlink, system_id=s))
+                     for v, s in zip(mission.vehicles, (1, 5, 3)))
+    mission = dataclasses.replace(mission, vehicles=vehicles)
+    local = free_udp_port_block(3)
+    remote = free_udp_port_block(3, start=local + 10)
+    conns = [mavutil.mavlink_connection(f"udpin:127.0.0.1:{remote + i}") for i in range(3)]
+    try:
+        with BridgeProcess(sitl_bridge_config(mission, 1.0, local, remote),
+                           tmp_path / "b.log") as bp:
+            assert bp.ready["sysids"] == [1, 5, 3]
+            heard = []
+            for c in conns:
+                hb = c.recv_match(type="HEARTBEAT", blocking=True, timeout=20)
+                assert hb is not None
+                heard.append(hb.get_srcSystem())
+        assert heard == [1, 5, 3]
+    finally:
+        for c in conns:
+            c.close()
