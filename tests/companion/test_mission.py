@@ -5,16 +5,17 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import pickle
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
 from companion.errors import CompanionError, MissionError
-from companion.mission import Mission, load_mission, mission_from_dict
-from companion.mission import geometry
+from companion.mission import Mission, geometry, load_mission, mission_from_dict
 from companion.mission.load import _TOP_KEYS
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -94,15 +95,38 @@ def test_that_a_mission_is_deeply_immutable():
 
 
 def test_that_the_vehicle_model_builds_quadrotor_params():
-    pytest.importorskip("sim_bridge.dynamics.params")
     qp = load_mission(FIELD160).vehicle_params()
     assert qp.mass_kg == 1.6 and qp.inertia_kg_m2 == (0.0232, 0.0249, 0.0342)
 
 
-def test_that_the_wind_block_feeds_wind_from_config():
-    wind = pytest.importorskip("sim_bridge.dynamics.wind")
-    for path in ALL_MISSIONS:
-        wind.wind_from_config(load_mission(path).wind.as_config())
+@pytest.mark.parametrize("path", ALL_MISSIONS, ids=lambda p: p.name)
+def test_that_the_wind_block_feeds_wind_from_config(path):
+    from sim_bridge.dynamics.wind import wind_from_config
+
+    w = load_mission(path).wind
+    model = wind_from_config(w.as_config())
+    assert model.name == w.model
+    force, torque = model.force_torque(12.3)
+    if w.model == "none":
+        assert not force.any() and not torque.any()
+    elif w.model == "paper":
+        assert model.params.tolist() == [*w.force_scale, *w.torque_scale]
+        assert np.linalg.norm(force) > 0.0
+    else:                                   # tabulated: the mission's seed, horizon and step
+        again = wind_from_config({**w.as_config(), "seed": w.seed + 1})
+        assert model.params[0] == w.table_dt_s
+        assert (model.table.shape[0] - 1) * w.table_dt_s >= w.horizon_s - w.table_dt_s
+        assert not np.array_equal(model.table, again.table)
+
+
+def test_that_a_constant_wind_block_reaches_the_model_unchanged(raw160):
+    d = copy.deepcopy(raw160)
+    d["wind"] = {"model": "constant", "force_enu_n": [0.5, -0.25, 0.125],
+                 "torque_body_n_m": [0.01, 0.0, -0.02]}
+    from sim_bridge.dynamics.wind import wind_from_config
+
+    force, torque = wind_from_config(mission_from_dict(d).wind.as_config()).force_torque(3.0)
+    assert force.tolist() == [0.5, -0.25, 0.125] and torque.tolist() == [0.01, 0.0, -0.02]
 
 
 @pytest.mark.parametrize("path", ALL_MISSIONS, ids=lambda p: p.name)
@@ -290,7 +314,8 @@ def test_that_a_duplicate_yaml_key_is_rejected_with_its_line(tmp_path):
 
 
 def test_that_exponent_floats_without_a_dot_are_numbers(tmp_path):
-    text = FIELD160.read_text().replace("max_thrust_per_motor_n: 8.0", "max_thrust_per_motor_n: 8e0")
+    text = FIELD160.read_text().replace("max_thrust_per_motor_n: 8.0",
+                                        "max_thrust_per_motor_n: 8e0")
     p = tmp_path / "exp.yaml"
     p.write_text(text)
     assert load_mission(p).vehicle_model.max_thrust_per_motor_n == 8.0
@@ -378,7 +403,8 @@ def test_that_every_wind_key_is_documented_and_accepted(raw160, model):
 
 
 def test_that_the_receive_map_builds_the_formation_graph():
-    graph = pytest.importorskip("companion.formation.graph")
+    from companion.formation import graph
+
     m = load_mission(FIELD160)
     g = graph.FormationGraph.from_receive_map(m.leader.id, m.formation.receive_map())
     assert g.leader_id == "uav1" and set(g.follower_ids) == {"uav2", "uav3"}
@@ -386,10 +412,13 @@ def test_that_the_receive_map_builds_the_formation_graph():
 
 @pytest.mark.parametrize("path", ALL_MISSIONS, ids=lambda p: p.name)
 def test_that_the_guidance_block_feeds_apf_params_and_the_coverage_planner(path):
-    apf = pytest.importorskip("companion.guidance.apf")
-    cov = pytest.importorskip("companion.guidance.coverage")
+    from companion.guidance import apf
+    from companion.guidance import coverage as cov
+
     m = load_mission(path)
-    apf.ApfParams(**m.guidance.apf_kwargs())
+    params = apf.ApfParams(**m.guidance.apf_kwargs())
+    for key, value in m.guidance.apf_kwargs().items():
+        assert getattr(params, key) == value, key
     kw = m.guidance.coverage_kwargs()
     offsets_xy = [o.offset_enu_m[:2] for o in m.formation.offsets]
     theta = cov.lane_direction_rad(kw["lane_direction"], m.field.boundary_enu_m)
@@ -397,12 +426,29 @@ def test_that_the_guidance_block_feeds_apf_params_and_the_coverage_planner(path)
     spacing = cov.lane_spacing_for(band, m.field.lane_overlap_m)
     plan = cov.plan_coverage(m.field.boundary_enu_m, spacing, band_m=band,
                              start_xy_enu_m=m.leader.start_enu_m[:2], **kw)
-    assert plan is not None
+    assert plan.area_m2 == pytest.approx(m.field.area_m2)
+    assert plan.lane_direction_rad == pytest.approx(theta)
+    assert plan.n_lanes >= 1 and 0.0 < plan.lane_spacing_m <= spacing + 1e-9
+    # the lanes, each spraying its band, reach across the whole field (cross-track axis n)
+    n = np.array([-math.sin(theta), math.cos(theta)])
+    lanes = np.asarray(plan.lanes_xy_enu_m) @ n                      # (n_lanes, 2 ends)
+    assert np.allclose(lanes[:, 0], lanes[:, 1])                      # lanes run along u
+    gaps = np.diff(np.sort(lanes[:, 0]))
+    assert np.all(gaps <= plan.lane_spacing_m + 1e-9)
+    field = np.asarray(m.field.boundary_enu_m) @ n
+    assert lanes.min() + min(band) <= field.min() + 1e-6
+    assert lanes.max() + max(band) >= field.max() - 1e-6
+    # and the polyline starts at the lane end nearest the leader's start
+    start = np.asarray(m.leader.start_enu_m[:2])
+    ends = np.asarray(plan.lanes_xy_enu_m)[[0, -1]].reshape(-1, 2)
+    assert np.linalg.norm(plan.waypoints_xy_enu_m[0] - start) == pytest.approx(
+        np.min(np.linalg.norm(ends - start, axis=1)))
 
 
 def test_that_the_control_blocks_build_the_position_law_and_the_inner_loop():
-    position = pytest.importorskip("companion.formation.position")
-    inner = pytest.importorskip("sim_bridge.autopilot.inner_loop")
+    from companion.formation import position
+    from sim_bridge.autopilot import inner_loop as inner
+
     for path in ALL_MISSIONS:
         m = load_mission(path)
         p = position.PositionSmcParams(**m.position_smc_kwargs())
@@ -412,8 +458,9 @@ def test_that_the_control_blocks_build_the_position_law_and_the_inner_loop():
 
 
 def test_that_the_mission_defaults_match_the_implementations_defaults(raw160):
-    position = pytest.importorskip("companion.formation.position")
-    inner = pytest.importorskip("sim_bridge.autopilot.inner_loop")
+    from companion.formation import position
+    from sim_bridge.autopilot import inner_loop as inner
+
     d = copy.deepcopy(raw160)
     d.pop("control"), d.pop("autopilot")
     m = mission_from_dict(d)
