@@ -28,7 +28,7 @@ def bench_sim(mission_path: Path, repeats: int) -> None:
     for record in (True, False):
         results = []
 
-        def one():
+        def one(record=record, results=results):
             run = run_sim(mission, record=record)
             n = len(mission.vehicles)
             results.append((run.sim_time_s / run.wall_time_s,
@@ -56,7 +56,7 @@ def bench_scaling(mission_path: Path, repeats: int, counts=(3, 10, 30, 100),
     ref = None
     for n in counts:
         mission = mission_from_dict(n_vehicle_mission(base, n, duration_s))
-        walls = _median_runs(lambda: run_sim(mission).wall_time_s, max(1, repeats // 2))
+        walls = _median_runs(lambda m=mission: run_sim(m).wall_time_s, max(1, repeats // 2))
         wall = statistics.median(walls)
         steps = int(round(duration_s * mission.autopilot.physics_rate_hz)) * n
         per_vehicle = wall / n

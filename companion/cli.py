@@ -9,10 +9,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from companion.exit_codes import EXIT_MISSION_ERROR, EXIT_OK, EXIT_REQUIREMENTS_FAILED, EXIT_USAGE  # noqa: F401 - re-exported
 from flightcore.errors import FlightError
-
-from companion.exit_codes import (EXIT_MISSION_ERROR, EXIT_OK,  # noqa: F401 - re-exported
-                                  EXIT_REQUIREMENTS_FAILED, EXIT_USAGE)
 
 
 def _boot_heading(text: str) -> str:

@@ -10,8 +10,8 @@ from pathlib import Path
 
 from companion.exit_codes import EXIT_OK, EXIT_REQUIREMENTS_FAILED
 from companion.mission import load_mission
-from companion.report.outputs import write_outputs
 from companion.mission.schema import Mission
+from companion.report.outputs import write_outputs
 
 
 def _out_dir(args, mission: Mission, kind: str) -> Path:
@@ -43,15 +43,17 @@ def check_command(args) -> int:
     plan = build_flight_plan(mission)
     cov = plan.coverage
     print(f"mission {mission.name!r} (schema v{mission.schema_version}) from {args.mission}: OK")
-    print(f"  field: {len(mission.field.boundary_enu_m)} vertices, {mission.field.area_m2:.1f} m^2, "
-          f"working height {mission.field.working_height_m} m, swath {mission.field.swath_width_m} m")
+    fld = mission.field
+    print(f"  field: {len(fld.boundary_enu_m)} vertices, {fld.area_m2:.1f} m^2, "
+          f"working height {fld.working_height_m} m, swath {fld.swath_width_m} m")
     print(f"  coverage: {cov.n_lanes} lanes, spacing {cov.lane_spacing_m:.2f} m, heading "
           f"{math.degrees(cov.lane_direction_rad):.1f} deg, path {cov.length_m:.1f} m")
     print(f"  timeline: take-off 0-{plan.takeoff_end_s:.1f} s, coverage "
           f"{plan.coverage_start_s:.1f}-{plan.landing_start_s:.1f} s, landed by {plan.end_s:.1f} s")
     for v in mission.vehicles:
         off = mission.formation.offset_enu_m(v.id)
-        src = ", ".join(f"{e.source_id} (w={e.weight:g})" for e in mission.formation.sources_of(v.id))
+        src = ", ".join(f"{e.source_id} (w={e.weight:g})"
+                        for e in mission.formation.sources_of(v.id))
         url = v.mavlink.url or "(from --connect / --sitl)"
         print(f"  {v.id:>6} {v.role:<8} start {list(v.start_enu_m)} offset {list(off)} "
               f"sysid {v.mavlink.system_id} {url}" + (f" hears {src}" if src else ""))

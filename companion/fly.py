@@ -4,9 +4,10 @@ The FormationPilot of `companion sim` is the controller of the offboard fleet ru
 ``--sitl`` the built-in `sim_bridge` plant serves the mission's vehicles (same airframe, wind and
 inner loop as `companion sim`) on free UDP ports: by default as a separate process
 (``python -m sim_bridge --config ...``, so plant and companion do not share one GIL), or in a
-thread of this process (``--sitl-thread``); see :mod:`companion.sitl`.  ``--lockstep`` makes the plant advance one control
-period only when every vehicle's setpoint for it arrived, and the companion's clock advance
-only with the plant's telemetry: deterministic for a seed, as fast as the machine allows.
+thread of this process (``--sitl-thread``); see :mod:`companion.sitl`.  ``--lockstep`` makes
+the plant advance one control period only when every vehicle's setpoint for it arrived, and the
+companion's clock advance only with the plant's telemetry: deterministic for a seed, as fast as
+the machine allows.
 """
 
 from __future__ import annotations
@@ -26,9 +27,14 @@ from companion.mission.schema import Mission
 from companion.pilot import ROW_EULER_D, ROW_THRUST, FormationPilot
 from companion.plan import build_flight_plan
 from companion.recording import TickRecorder
-from companion.sitl import (LOCKSTEP_PLANT_TIMEOUT_S, BridgeProcess,  # noqa: F401 - re-exported
-                            SitlBridgeError, free_port_blocks, lockstep_bridge_fields,
-                            sitl_bridge_config)
+from companion.sitl import (  # noqa: F401 - re-exported
+    LOCKSTEP_PLANT_TIMEOUT_S,
+    BridgeProcess,
+    SitlBridgeError,
+    free_port_blocks,
+    lockstep_bridge_fields,
+    sitl_bridge_config,
+)
 
 #: The lockstep companion waits this long [wall s] for a period's telemetry before it runs on
 #: at wall rate (the plant's wait: companion.sitl.LOCKSTEP_PLANT_TIMEOUT_S).
@@ -130,8 +136,8 @@ def fly_mission(mission: Mission, args, out: Path) -> int:
     ``args``: the `fly` sub-command's namespace (``mission`` path, ``sitl``, ``sitl_thread``,
     ``lockstep``, ``speed``, ``connect``, ``setpoint_rate_hz``, ``quiet``, ``no_plots``).
     """
-    from companion.report.outputs import write_outputs
     from companion.report.console import print_metrics_table
+    from companion.report.outputs import write_outputs
 
     sitl = bool(getattr(args, "sitl", False))
     lockstep = bool(getattr(args, "lockstep", False))
@@ -176,7 +182,10 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
     from companion.offboard.lifecycle import lockstep_stream_rates
     from companion.offboard.runner import fly
     from companion.offboard.wiring import (
-        endpoints_from_mission, estimators_from_mission, runner_config_from_mission)
+        endpoints_from_mission,
+        estimators_from_mission,
+        runner_config_from_mission,
+    )
     from companion.report.console import SimProgress
     from companion.transport.clock import LockstepClock, VehicleClock, WallClock
 

@@ -22,18 +22,34 @@ import numpy as np
 from numba import njit
 
 from companion.formation.agent import (
-    AgentReference, AgentState, AttitudeThrustCommand, FormationAgent, NeighbourMessage,
+    AgentReference,
+    AgentState,
+    AttitudeThrustCommand,
+    FormationAgent,
+    NeighbourMessage,
     StaleMessageError,
 )
 from companion.formation.graph import FormationGraph
 from companion.formation.position import (
-    LAW_N_OUT, OUT_E, OUT_EDOT, OUT_F, OUT_GAINS, OUT_MSG_ACC, OUT_PITCH, OUT_ROLL, OUT_S,
-    OUT_SAT, OUT_THRUST, OUT_TRACK, OUT_YAW, TERM_COLS, PositionSmcMemory, agent_law_kernel,
+    LAW_N_OUT,
+    OUT_E,
+    OUT_EDOT,
+    OUT_F,
+    OUT_GAINS,
+    OUT_MSG_ACC,
+    OUT_ROLL,
+    OUT_S,
+    OUT_SAT,
+    OUT_THRUST,
+    OUT_TRACK,
+    OUT_YAW,
+    TERM_COLS,
+    PositionSmcMemory,
+    agent_law_kernel,
 )
 from companion.guidance.apf import ApfShaper, ShapedReference, ShaperState, _shaper_kernel
 from companion.mission.schema import Mission
-from companion.plan import FlightPlan, build_flight_plan, apf_params_for, position_params_for
-
+from companion.plan import FlightPlan, apf_params_for, build_flight_plan, position_params_for
 
 # Row layout of `FormationPilot.step_rows` (one row per vehicle, in vehicle_ids order):
 # the shaped reference, then the agent law's output (`companion.formation.position.OUT_*`).
@@ -232,7 +248,8 @@ class FormationPilot:
         self.plan = plan if plan is not None else build_flight_plan(mission)
         self.vehicle_ids = tuple(v.id for v in mission.vehicles)
         self.leader_id = next(v.id for v in mission.vehicles if v.role == "leader")
-        self.graph = FormationGraph.from_receive_map(self.leader_id, mission.formation.receive_map())
+        self.graph = FormationGraph.from_receive_map(self.leader_id,
+                                                     mission.formation.receive_map())
         self.order = self._graph_order()
         offsets = {o.vehicle_id: tuple(o.offset_enu_m) for o in mission.formation.offsets}
         self.offsets_enu_m = offsets
@@ -471,7 +488,8 @@ class FormationPilot:
             law_prm=np.ascontiguousarray(np.stack(law_prm)), law_mem=np.zeros((n, 9)),
             law_last_t=np.full(n, np.nan), msgs=np.zeros((n, _MSG_COLS)),
             out=np.full((n, ROW_COLS), np.nan), terms=np.zeros((deg, TERM_COLS)),
-            nom=np.zeros(9), nom_in=np.zeros(9), law_out=np.zeros(max(LAW_N_OUT, 19)), own_off=np.zeros(9),
+            nom=np.zeros(9), nom_in=np.zeros(9), law_out=np.zeros(max(LAW_N_OUT, 19)),
+            own_off=np.zeros(9),
             index=index)
 
     @staticmethod

@@ -14,7 +14,11 @@ import numpy as np
 from companion.formation.position import PositionSmcParams
 from companion.guidance.apf import ApfParams, CylinderObstacle
 from companion.guidance.coverage import (
-    CoveragePlan, formation_band, lane_direction_rad, lane_spacing_for, plan_coverage,
+    CoveragePlan,
+    formation_band,
+    lane_direction_rad,
+    lane_spacing_for,
+    plan_coverage,
 )
 from companion.guidance.reference import PathReference, mission_path
 from companion.mission.schema import Mission

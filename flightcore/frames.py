@@ -157,12 +157,14 @@ def q_frd2ned_to_q_flu2enu(q_frd2ned_wxyz: np.ndarray) -> np.ndarray:
     return quat_normalize(q)
 
 
-def euler_enu_to_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float]:
+def euler_enu_to_ned(roll_rad: float, pitch_rad: float,
+                     yaw_rad: float) -> tuple[float, float, float]:
     """ENU/FLU Z-Y-X Euler angles -> NED/FRD Z-Y-X Euler angles: (roll, -pitch, pi/2 - yaw)."""
     return roll_rad, -pitch_rad, wrap_pi(math.pi / 2 - yaw_rad)
 
 
-def euler_ned_to_enu(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float]:
+def euler_ned_to_enu(roll_rad: float, pitch_rad: float,
+                     yaw_rad: float) -> tuple[float, float, float]:
     """NED/FRD Z-Y-X Euler angles -> ENU/FLU Z-Y-X Euler angles (same map, self-inverse)."""
     return roll_rad, -pitch_rad, wrap_pi(math.pi / 2 - yaw_rad)
 
@@ -220,7 +222,8 @@ def _ecef2enu_matrix(lat_deg: float, lon_deg: float) -> np.ndarray:
 
 
 def geodetic_to_enu(lat_deg: float, lon_deg: float, alt_m: float,
-                    origin_lat_deg: float, origin_lon_deg: float, origin_alt_m: float) -> np.ndarray:
+                    origin_lat_deg: float, origin_lon_deg: float,
+                    origin_alt_m: float) -> np.ndarray:
     """Geodetic point -> ENU [m] in the tangent plane at the origin."""
     d = geodetic_to_ecef(lat_deg, lon_deg, alt_m) - geodetic_to_ecef(
         origin_lat_deg, origin_lon_deg, origin_alt_m)
@@ -229,7 +232,8 @@ def geodetic_to_enu(lat_deg: float, lon_deg: float, alt_m: float,
 
 def enu_to_geodetic(pos_enu_m: np.ndarray, origin_lat_deg: float, origin_lon_deg: float,
                     origin_alt_m: float) -> tuple[float, float, float]:
-    """ENU [m] in the tangent plane at the origin -> geodetic (deg, deg, m); iterative, exact to um."""
+    """ENU [m] in the tangent plane at the origin -> geodetic (deg, deg, m); iterative, exact
+    to um."""
     ecef = geodetic_to_ecef(origin_lat_deg, origin_lon_deg, origin_alt_m) + \
         _ecef2enu_matrix(origin_lat_deg, origin_lon_deg).T @ np.asarray(pos_enu_m, dtype=float)
     x, y, z = ecef

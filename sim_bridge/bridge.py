@@ -138,7 +138,7 @@ class SimBridge:
         self._selector = selectors.DefaultSelector()
         try:
             for eps in self.endpoints:
-                for ep, link in eps:
+                for ep, _link in eps:
                     ep.open()
                     self._selector.register(ep.fileno(), selectors.EVENT_READ)
         except OSError:

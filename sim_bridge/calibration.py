@@ -3,7 +3,8 @@
     python -m sim_bridge.calibration [--inner-loop px4] [--param MC_ROLL_P=8] [--markdown]
 
 replays every recorded segment's setpoint sequence (``tests/fixtures/px4_sih``, extracted by
-``tests/fixtures/px4_sih/extract.py`` from PX4 SIH recordings that are not in the repository) through
+``tests/fixtures/px4_sih/extract.py`` from PX4 SIH recordings that are not in the repository)
+through
 the ``Fleet`` plant + inner loop configured as the same SIH airframe, computes the same shape
 metrics from PX4's ATTITUDE / truth traces and from the emulation, and prints the comparison
 with the tolerances of ``TOLERANCES`` (used by ``tests/sim_bridge/test_px4_calibration.py``).

@@ -36,16 +36,21 @@ only for the tracking-error diagnostic ``xi_i - r_i``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-import math
 from types import MappingProxyType
 from typing import NamedTuple
 
 from companion.formation.graph import FormationGraph
 from companion.formation.position import (
-    PositionSmcMemory, PositionSmcParams, Vec3, consensus_error, position_control,
-    thrust_attitude_from_accel, vec3,
+    PositionSmcMemory,
+    PositionSmcParams,
+    Vec3,
+    consensus_error,
+    position_control,
+    thrust_attitude_from_accel,
+    vec3,
 )
 
 _ZERO3: Vec3 = (0.0, 0.0, 0.0)

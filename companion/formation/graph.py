@@ -17,9 +17,9 @@ ids, the leader receives from nobody, and every follower reaches the leader by a
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-import math
 from types import MappingProxyType
 
 import numpy as np

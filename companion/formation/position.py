@@ -38,9 +38,9 @@ an axis whose increment would push that axis deeper into saturation (conditional
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-import math
 from typing import Literal
 
 import numpy as np

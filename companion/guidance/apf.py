@@ -141,7 +141,7 @@ def pack_obstacles(obstacles: Iterable[CylinderLike], params: ApfParams,
     rows = []
     for i, ob in enumerate(obstacles):
         c = getattr(ob, "center_xy_enu_m", None)
-        c = getattr(ob, "center_enu_m") if c is None else c  # mission.schema.Obstacle
+        c = ob.center_enu_m if c is None else c  # mission.schema.Obstacle
         cx, cy = (float(v) for v in np.asarray(c, dtype=float).reshape(2))
         r, h, rho0 = float(ob.radius_m), float(ob.height_m), float(ob.influence_distance_m)
         vals = (cx, cy, r, h, rho0)

@@ -382,7 +382,7 @@ def _discs(exclude_discs) -> np.ndarray:
     for d in exclude_discs:
         if hasattr(d, "radius_m"):
             c = getattr(d, "center_xy_enu_m", None)
-            c = getattr(d, "center_enu_m") if c is None else c
+            c = d.center_enu_m if c is None else c
             rows.append((float(c[0]), float(c[1]), float(d.radius_m)))
         else:
             cx, cy, r = (float(v) for v in d)
@@ -448,6 +448,7 @@ def swath_coverage_map(boundary_enu_m, tracks_xy_enu_m, swath_width_m: float,
 
 def swath_coverage_fraction(boundary_enu_m, tracks_xy_enu_m, swath_width_m: float,
                             exclude_discs=None, cell_m: float = 0.05) -> float:
-    """Covered fraction of the field area (obstacle footprints excluded); see `swath_coverage_map`."""
+    """Covered fraction of the field area (obstacle footprints excluded); see
+    `swath_coverage_map`."""
     return swath_coverage_map(boundary_enu_m, tracks_xy_enu_m, swath_width_m,
                               exclude_discs, cell_m).fraction

@@ -38,13 +38,31 @@ from typing import Any, Callable
 import numpy as np
 
 from companion import frames
-from companion.errors import CompanionError, LinkTimeoutError, OffboardRejectedError, VehicleCheckError
+from companion.errors import (
+    CompanionError,
+    LinkTimeoutError,
+    OffboardRejectedError,
+    VehicleCheckError,
+)
 from companion.transport import mavlink_codec as codec
 from companion.transport.clock import Clock
 from companion.transport.link import Sender
 from companion.transport.mavlink_codec import (
-    MODE_HOLD, MODE_LAND, MODE_OFFBOARD, MavAutopilot, MavCmd, MavLandedState, MavModeFlag,
-    MavResult, MavSeverity, MavState, MavType, MessageSpec, Px4Mode, StatusText)
+    MODE_HOLD,
+    MODE_LAND,
+    MODE_OFFBOARD,
+    MavAutopilot,
+    MavCmd,
+    MavLandedState,
+    MavModeFlag,
+    MavResult,
+    MavSeverity,
+    MavState,
+    MavType,
+    MessageSpec,
+    Px4Mode,
+    StatusText,
+)
 
 MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
 
@@ -507,7 +525,8 @@ class VehicleLifecycle:
             if st.autopilot != MavAutopilot.PX4:
                 return self._fail(VehicleCheckError(
                     self.vehicle_id, "autopilot",
-                    f"system {self.sysid} reports autopilot {_enum_name(MavAutopilot, st.autopilot)}"
+                    f"system {self.sysid} reports autopilot "
+                    f"{_enum_name(MavAutopilot, st.autopilot)}"
                     f", expected PX4 ({int(MavAutopilot.PX4)})"), now)
             if st.mav_type != MavType.QUADROTOR:
                 return self._fail(VehicleCheckError(
@@ -595,7 +614,8 @@ class VehicleLifecycle:
             mid, hz = self._stream_cmd
             self._stream_cmd = None
             self._cmd = None
-            what = f"{codec.message_name(mid)} ({mid}) " +                 ("off" if hz == 0.0 else f"at {hz:g} Hz")
+            what = (f"{codec.message_name(mid)} ({mid}) "
+                    + ("off" if hz == 0.0 else f"at {hz:g} Hz"))
             if cmd.acked_s is not None:
                 self.stream_results[mid] = "accepted"
             elif cmd.rejected is not None:

@@ -25,10 +25,8 @@ import math
 import signal
 import sys
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
-
-import numpy as np
 
 from companion.errors import CompanionError, LinkTimeoutError, OffboardRejectedError
 from companion.offboard.lifecycle import LifecycleConfig, Phase, VehicleLifecycle

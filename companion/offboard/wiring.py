@@ -1,4 +1,4 @@
-"""Build the runner's inputs from a :class:`~companion.mission.schema.Mission` (for ``companion fly``).
+"""Build the runner's inputs from a :class:`~companion.mission.schema.Mission` (``companion fly``).
 
 Kept apart from :mod:`companion.offboard.runner` so that the runner does not depend on the
 mission schema.  Nothing here opens a socket (links open in ``fly``).
@@ -12,8 +12,13 @@ from typing import Any, Sequence
 
 from companion.errors import MissionError
 from companion.offboard.lifecycle import LifecycleConfig
-from companion.offboard.runner import (Cylinder, LinkLossAction, RunnerConfig, SafetyLimits,
-                                       VehicleEndpoint)
+from companion.offboard.runner import (
+    Cylinder,
+    LinkLossAction,
+    RunnerConfig,
+    SafetyLimits,
+    VehicleEndpoint,
+)
 from companion.offboard.state_estimate import FrameMode, GeodeticOrigin, StateEstimator
 from companion.transport.link import MavLink
 

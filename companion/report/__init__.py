@@ -13,8 +13,15 @@ Public API::
 
 from companion.report.info import MissionInfo, ObstacleInfo, mission_info_from_mission
 from companion.report.log import COL, COLUMN_NAMES, COLUMNS, GROUPS, PHASE_CODE, PHASES, TickLog
-from companion.report.metrics import (Check, Comparison, Metrics, Thresholds, check_requirements,
-                                      compare_runs, compute_metrics)
+from companion.report.metrics import (
+                                      Check,
+                                      Comparison,
+                                      Metrics,
+                                      Thresholds,
+                                      check_requirements,
+                                      compare_runs,
+                                      compute_metrics,
+)
 
 __all__ = [
     "COL", "COLUMN_NAMES", "COLUMNS", "GROUPS", "PHASE_CODE", "PHASES", "TickLog",

@@ -131,7 +131,8 @@ def summary_lines(metrics: Metrics) -> list[tuple[str, str]]:
     sat = max(m.thrust_saturation_time_s.values(), default=math.nan)
     chat = {vid: ch.get("thrust_cmd_n", math.nan) for vid, ch in m.chattering_per_s.items()}
     return [
-        ("mission time", f"{m.mission_time_s:.1f} s" + ("" if m.mission_completed else " (not landed)")),
+        ("mission time",
+         f"{m.mission_time_s:.1f} s" + ("" if m.mission_completed else " (not landed)")),
         ("take-off complete (all > 0.5 m)", f"{m.t_airborne_s:.2f} s"),
         ("coverage", f"{100 * m.coverage_fraction:.2f} % ({m.coverage_method})"),
         ("leader tracking RMS / max", f"{_fmt(m.leader_tracking_rms_m)} / "

@@ -69,7 +69,8 @@ _C = ColumnSpec
 COLUMNS: tuple[ColumnSpec, ...] = tuple(
     [
         _C("t_s", "s", "-", "simulation (or vehicle) time of the control tick", True),
-        _C("vehicle", "-", "-", "vehicle id (CSV: id string; in memory: index into vehicle_ids)", True),
+        _C("vehicle", "-", "-", "vehicle id (CSV: id string; in memory: index into vehicle_ids)",
+           True),
         _C("phase", "-", "-", "mission phase: takeoff | coverage | landing | landed | px4_land "
            "(in memory: index into PHASES)", True),
     ]
@@ -77,8 +78,10 @@ COLUMNS: tuple[ColumnSpec, ...] = tuple(
     + _xyz("vel_enu", "_m_s", "m/s", "ENU world", "vehicle velocity", True)
     + [
         _C("roll_rad", "rad", "FLU body in ENU, Z-Y-X", "roll angle phi", True),
-        _C("pitch_rad", "rad", "FLU body in ENU, Z-Y-X", "pitch angle theta (positive nose-down)", True),
-        _C("yaw_rad", "rad", "FLU body in ENU, Z-Y-X", "yaw angle psi (from East, counter-clockwise)", True),
+        _C("pitch_rad", "rad", "FLU body in ENU, Z-Y-X", "pitch angle theta (positive nose-down)",
+           True),
+        _C("yaw_rad", "rad", "FLU body in ENU, Z-Y-X",
+           "yaw angle psi (from East, counter-clockwise)", True),
     ]
     + _xyz("ref_enu", "_m", "m", "ENU world",
            "position reference of this vehicle (its formation slot incl. APF deflection; "
@@ -93,7 +96,8 @@ COLUMNS: tuple[ColumnSpec, ...] = tuple(
         _C("thrust_clamped", "0/1", "-", "1 if the position layer clamped the thrust or tilt "
            "command this tick"),
         _C("roll_cmd_rad", "rad", "FLU body in ENU, Z-Y-X", "commanded roll phi_d (eq. 4)", True),
-        _C("pitch_cmd_rad", "rad", "FLU body in ENU, Z-Y-X", "commanded pitch theta_d (eq. 4)", True),
+        _C("pitch_cmd_rad", "rad", "FLU body in ENU, Z-Y-X", "commanded pitch theta_d (eq. 4)",
+           True),
         _C("yaw_cmd_rad", "rad", "FLU body in ENU, Z-Y-X", "commanded yaw psi_d", True),
     ]
     + _xyz("torque_cmd", "_n_m", "N m", "FLU body",
@@ -310,7 +314,8 @@ class TickLog:
         index = {v: k for k, v in enumerate(ids)}
         rows[:, _I_VEH] = [index[v] for v in veh]
         if ip >= 0:
-            rows[:, _I_PHASE] = [PHASE_CODE.get(p, math.nan) for p in strs[:, sorted(str_cols).index(ip)]]
+            phases = strs[:, sorted(str_cols).index(ip)]
+            rows[:, _I_PHASE] = [PHASE_CODE.get(p, math.nan) for p in phases]
         log.append_rows(rows)
         return log
 

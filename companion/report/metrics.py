@@ -17,7 +17,8 @@ from companion.report.info import MissionInfo
 from companion.report.log import COLUMN_NAMES, PHASES, REQUIRED_COLUMNS, LogArrays
 
 TRANSIENT_S = 10.0
-"""Default initial transient (MissionInfo.transient_s overrides it) excluded from formation / tracking RMS, max and chattering [s]."""
+"""Default initial transient (MissionInfo.transient_s overrides it) excluded from formation /
+tracking RMS, max and chattering [s]."""
 SETTLE_BAND_M = 0.05
 """Settling band for the formation error [m]."""
 AIRBORNE_Z_M = 0.5
@@ -52,7 +53,7 @@ class Metrics:
     n_rows: int
     t_start_s: float
     t_end_s: float
-    t_airborne_s: float              # first tick with every vehicle above AIRBORNE_Z_M (inf if never)
+    t_airborne_s: float              # first tick with every vehicle above AIRBORNE_Z_M (or inf)
     mission_time_s: float            # log start -> all vehicles landed (or log end)
     mission_completed: bool          # every vehicle reached phase 'landed'
     transient_s: float
@@ -336,7 +337,8 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
     completed = bool(after.any())
     mission_time = (float(al.t_s[np.flatnonzero(after)[0]]) if completed else t_end) - t0
 
-    col = lambda name, r: np.asarray(a[name], dtype=float)[r] if name in a else np.full(r.size, np.nan)  # noqa: E731
+    def col(name: str, r: np.ndarray) -> np.ndarray:
+        return np.asarray(a[name], dtype=float)[r] if name in a else np.full(r.size, np.nan)
 
     formation, slot, clearance, tilt = {}, {}, {}, {}
     tilt_cmd, clamp_t = {}, {}
@@ -354,7 +356,8 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
                      for ax in AXES}
         pos = np.column_stack([col(f"pos_enu_{ax}_m", r) for ax in AXES])
         air = t >= t_air
-        clearance[vid] = float(np.min(obstacle_clearance_m(pos[air], info))) if air.any() else math.nan
+        clearance[vid] = (float(np.min(obstacle_clearance_m(pos[air], info))) if air.any()
+                          else math.nan)
         cth = np.cos(col("roll_rad", r)) * np.cos(col("pitch_rad", r))
         tl = np.arccos(np.clip(cth[air], -1.0, 1.0))
         tilt[vid] = float(np.nanmax(tl)) if tl.size and np.isfinite(tl).any() else math.nan
@@ -429,7 +432,8 @@ def _coverage(arrays: LogArrays, info: MissionInfo) -> tuple[float, str]:
     return r.fraction, r.method
 
 
-def _chattering(t: np.ndarray, channels: dict[str, np.ndarray], win: np.ndarray) -> dict[str, float]:
+def _chattering(t: np.ndarray, channels: dict[str, np.ndarray],
+                win: np.ndarray) -> dict[str, float]:
     """Total variation per second of each channel over the window (yaw unwrapped)."""
     out = {}
     tw = t[win]
@@ -519,7 +523,8 @@ def check_requirements(metrics: Metrics, thresholds: Thresholds = Thresholds()) 
     for vid, c in m.min_obstacle_clearance_m.items():
         out.append(_chk(f"obstacle_clearance[{vid}]", c, ">=", th.min_obstacle_clearance_m, "m"))
     out.append(_chk("min_separation", m.min_separation_m, ">=", th.min_separation_m, "m"))
-    out.append(_chk("coverage", 100 * m.coverage_fraction, ">=", 100 * th.min_coverage_fraction, "%"))
+    out.append(_chk("coverage", 100 * m.coverage_fraction, ">=", 100 * th.min_coverage_fraction,
+                    "%"))
     for vid in m.follower_ids:
         for ax in AXES:
             out.append(_chk(f"formation_rms[{vid}.{ax}]", m.formation[vid][ax].rms_m, "<",

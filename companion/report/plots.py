@@ -149,7 +149,8 @@ def plot_distances(d: _Data, path: Path, dpi: int) -> Path:
     axs = fig.subplots(2, 1, sharex=True)
     if d.leader in d.v:
         tg = d.v[d.leader]["t_s"]
-        pos = {v: np.column_stack([d.on_grid(v, f"pos_enu_{a}_m", tg) for a in AXES]) for v in d.ids}
+        pos = {v: np.column_stack([d.on_grid(v, f"pos_enu_{a}_m", tg) for a in AXES])
+               for v in d.ids}
         ref = {v: np.column_stack([d.on_grid(v, f"ref_enu_{a}_m", tg) for a in AXES])
                for v in d.ids if all(d.has(v, f"ref_enu_{a}_m") for a in AXES)}
         fol = d.followers
@@ -176,7 +177,8 @@ def plot_control_inputs(d: _Data, path: Path, dpi: int) -> Path:
     use_torque = any(d.has(v, "torque_cmd_x_n_m") for v in d.ids)
     if use_torque:
         att = [(f"torque_cmd_{a}_n_m", f"{p}) {n} torque u_{s}", "torque [N m]")
-               for a, p, n, s in zip(AXES, "bcd", ("roll", "pitch", "yaw"), ("phi", "theta", "psi"))]
+               for a, p, n, s in zip(AXES, "bcd", ("roll", "pitch", "yaw"),
+                                     ("phi", "theta", "psi"))]
         scale_note = ""
     else:
         att = [(f"{n}_cmd_rad", f"{p}) {n} command", "angle [rad]")

@@ -348,7 +348,8 @@ class FakeClock:
     answers), so a loop driven by this clock runs as fast as the CPU allows and deterministically.
     """
 
-    def __init__(self, t0_s: float = 0.0, on_advance: Callable[[float], None] | None = None) -> None:
+    def __init__(self, t0_s: float = 0.0,
+                 on_advance: Callable[[float], None] | None = None) -> None:
         self._t_s = float(t0_s)
         self.on_advance = on_advance
 

@@ -23,8 +23,15 @@ import numpy as np
 from pymavlink.dialects.v20 import common as _mavlink2
 
 from companion import frames
-from flightcore.px4_modes import (MODE_HOLD, MODE_LAND, MODE_OFFBOARD, MODE_RTL,  # noqa: F401
-                                  Px4AutoSubMode, Px4MainMode, Px4Mode)
+from flightcore.px4_modes import (  # noqa: F401
+    MODE_HOLD,
+    MODE_LAND,
+    MODE_OFFBOARD,
+    MODE_RTL,
+    Px4AutoSubMode,
+    Px4MainMode,
+    Px4Mode,
+)
 
 MessageSpec: TypeAlias = tuple[str, dict[str, Any]]
 """(pymavlink message name in lower case, keyword fields) -- a message as data."""

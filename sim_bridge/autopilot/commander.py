@@ -15,11 +15,19 @@ import enum
 import math
 from collections.abc import Callable
 
-from sim_bridge.autopilot.modes import (MavState, NavState, base_mode, control_flags)
+from sim_bridge.autopilot.modes import MavState, NavState, base_mode, control_flags
 from sim_bridge.autopilot.params import ParamStore
 from sim_bridge.autopilot.position_ctrl import PositionGains, position_control
-from sim_bridge.autopilot.types import (PLANT_DISARMED, LandedState, MavResult, OffboardSetpoint,
-                                        PlantCommand, PlantMode, Severity, VehicleKinematics)
+from sim_bridge.autopilot.types import (
+    PLANT_DISARMED,
+    LandedState,
+    MavResult,
+    OffboardSetpoint,
+    PlantCommand,
+    PlantMode,
+    Severity,
+    VehicleKinematics,
+)
 
 ARM_DENIED_TEXT = "Arming denied: Resolve system health failures first\t"
 FORCE_MAGIC = 21196

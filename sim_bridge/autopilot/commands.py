@@ -24,8 +24,13 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.autopilot.commander import FORCE_MAGIC
-from sim_bridge.autopilot.modes import (BaseModeFlag, ModeLookupError, NavState,
-                                        nav_state_from_custom_mode, nav_state_from_px4_mode)
+from sim_bridge.autopilot.modes import (
+    BaseModeFlag,
+    ModeLookupError,
+    NavState,
+    nav_state_from_custom_mode,
+    nav_state_from_px4_mode,
+)
 from sim_bridge.autopilot.telemetry import HEARTBEAT_ID, ONE_SHOT_IDS
 from sim_bridge.autopilot.types import MavResult
 

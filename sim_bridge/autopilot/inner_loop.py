@@ -24,12 +24,24 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numba import njit
 
+from flightcore.sliding import adapt_gain, sig_smooth
+from flightcore.vehicle import (
+    P_ARM,
+    P_JR,
+    P_JX,
+    P_JY,
+    P_JZ,
+    P_KAPPA,
+    P_KF,
+    P_KPHI,
+    P_KPSI,
+    P_KTHETA,
+    P_TMAX,
+    QuadrotorParams,
+)
+
 # LLVM fast-math subset without nnan/ninf (the paper variant uses k_max = inf).
 _FASTMATH = {"contract", "nsz", "arcp", "reassoc", "afn"}
-
-from flightcore.sliding import adapt_gain, sig_smooth
-from flightcore.vehicle import (P_ARM, P_JR, P_JX, P_JY, P_JZ, P_KAPPA, P_KF, P_KPHI,
-                                        P_KPSI, P_KTHETA, P_TMAX, QuadrotorParams)
 
 MODE_DISARMED = 0
 MODE_ATTITUDE = 1

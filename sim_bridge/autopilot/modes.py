@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 from flightcore.px4_modes import Px4AutoSubMode, Px4MainMode, decode_custom_mode, encode_custom_mode
 
-
 #: PX4 main modes and AUTO sub modes: the table the companion decodes with too.
 MainMode = Px4MainMode
 AutoSubMode = Px4AutoSubMode

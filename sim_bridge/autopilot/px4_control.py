@@ -61,7 +61,7 @@ X_RATE_HZ = 25     # controller rate [Hz]
 X_AIRMODE = 26     # MC_AIRMODE
 N_PX = 28
 
-# --- memory row ------------------------------------------------------------------------------------
+# --- memory row ------------------------------------------------------------------------------
 Y_GF = 0           # (6) gyro biquad delay elements, 2 per axis
 Y_DF = 6           # (6) D-term biquad delay elements
 Y_WPREV = 12       # (3) previous filtered rate
@@ -116,7 +116,7 @@ def default_px4_param_array() -> np.ndarray:
     return px4_param_array(ParamStore().f)
 
 
-# --- small helpers ---------------------------------------------------------------------------------
+# --- small helpers ---------------------------------------------------------------------------
 
 @njit(cache=True, fastmath=_FASTMATH)
 def biquad_coeffs(fs: float, fc: float):
@@ -201,7 +201,8 @@ def body_to_euler_rates(phi: float, theta: float, p: float, q: float, r: float):
 
 
 @njit(cache=True, fastmath=_FASTMATH)
-def attitude_rate_setpoint(q0, q1, q2, q3, d0, d1, d2, d3, pxp: np.ndarray, out: np.ndarray) -> None:
+def attitude_rate_setpoint(q0, q1, q2, q3, d0, d1, d2, d3, pxp: np.ndarray,
+                           out: np.ndarray) -> None:
     """PX4 AttitudeControl::update: current q, desired qd (body -> world) -> body-rate
     setpoint (clamped), written to ``out``."""
     yaw_w = pxp[X_YAW_W]

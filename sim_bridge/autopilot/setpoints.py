@@ -24,7 +24,7 @@ import enum
 import math
 import struct
 
-from flightcore.frames import (frd_to_flu, q_frd2ned_to_q_flu2enu, quat_to_euler_zyx)
+from flightcore.frames import frd_to_flu, q_frd2ned_to_q_flu2enu, quat_to_euler_zyx
 from sim_bridge.autopilot.types import OffboardSetpoint
 
 Q_NORM_TOLERANCE = 1e-2

@@ -15,11 +15,22 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.autopilot import commands
 from sim_bridge.autopilot.commander import Commander
-from sim_bridge.autopilot.params import (HASH_CHECK_NAME, ParamStore, ParamType, decode_bytewise,
-                                         hash_check_fields, param_value_fields)
+from sim_bridge.autopilot.params import (
+    HASH_CHECK_NAME,
+    ParamStore,
+    ParamType,
+    decode_bytewise,
+    hash_check_fields,
+    param_value_fields,
+)
 from sim_bridge.autopilot.setpoints import SetpointRejected, decode_set_attitude_target, target_ok
-from sim_bridge.autopilot.telemetry import (GeodeticOrigin, MessageFactory, Snapshot,
-                                            StreamSchedule, statustext_chunks)
+from sim_bridge.autopilot.telemetry import (
+    GeodeticOrigin,
+    MessageFactory,
+    Snapshot,
+    StreamSchedule,
+    statustext_chunks,
+)
 from sim_bridge.autopilot.types import VehicleKinematics
 
 COMPID_AUTOPILOT = 1

@@ -5,8 +5,17 @@
 """
 
 from flightcore.vehicle import QuadrotorParams
-from sim_bridge.dynamics.state import (EUL, EUL_RATE, MOTOR, POS, STATE_WIDTH, VEL,
-                                       VehicleState, pack, unpack)
+from sim_bridge.dynamics.state import (
+    EUL,
+    EUL_RATE,
+    MOTOR,
+    POS,
+    STATE_WIDTH,
+    VEL,
+    VehicleState,
+    pack,
+    unpack,
+)
 from sim_bridge.dynamics.wind import WindModel, wind_from_config
 
 _LAZY = ("Fleet", "SetpointMode", "ATTITUDE", "RATES", "DISARMED", "bench_fleet")

@@ -21,21 +21,59 @@ from enum import IntEnum
 import numpy as np
 from numba import njit
 
-# LLVM fast-math subset without nnan/ninf (the paper variant uses k_max = inf).
-_FASTMATH = {"contract", "nsz", "arcp", "reassoc", "afn"}
-
-from sim_bridge.autopilot.inner_loop import (KIND_PX4, MEM_WIDTH, MODE_ATTITUDE, MODE_DISARMED,
-                                             MODE_RATES, InnerLoopConfig, inner_loop_step,
-                                             reset_memory, wrap_pi)
+from flightcore.vehicle import (
+    P_ARM,
+    P_G,
+    P_JR,
+    P_JX,
+    P_JY,
+    P_JZ,
+    P_KAPPA,
+    P_KF,
+    P_KPHI,
+    P_KPSI,
+    P_KTHETA,
+    P_KWX,
+    P_KWY,
+    P_KWZ,
+    P_KX,
+    P_KY,
+    P_KZ,
+    P_MASS,
+    P_TAU_M,
+    P_TMAX,
+    QuadrotorParams,
+)
 from sim_bridge.autopilot.estimator import EstimateErrors, EstimatorConfig
-from sim_bridge.autopilot.px4_control import (N_PXM, X_RATE_HZ, Y_EERR, Y_RSP, Y_TQ, body_to_euler_rates,
-                                              default_px4_param_array, euler_rates_to_body,
-                                              px4_inner_step, px4_param_array, px4_reset)
-from flightcore.vehicle import (P_ARM, P_G, P_JR, P_JX, P_JY, P_JZ, P_KAPPA, P_KF,
-                                        P_KPHI, P_KPSI, P_KTHETA, P_KWX, P_KWY, P_KWZ, P_KX,
-                                        P_KY, P_KZ, P_MASS, P_TAU_M, P_TMAX, QuadrotorParams)
+from sim_bridge.autopilot.inner_loop import (
+    KIND_PX4,
+    MEM_WIDTH,
+    MODE_ATTITUDE,
+    MODE_DISARMED,
+    MODE_RATES,
+    InnerLoopConfig,
+    inner_loop_step,
+    reset_memory,
+    wrap_pi,
+)
+from sim_bridge.autopilot.px4_control import (
+    N_PXM,
+    X_RATE_HZ,
+    Y_EERR,
+    Y_RSP,
+    Y_TQ,
+    body_to_euler_rates,
+    default_px4_param_array,
+    euler_rates_to_body,
+    px4_inner_step,
+    px4_param_array,
+    px4_reset,
+)
 from sim_bridge.dynamics.state import STATE_WIDTH, VehicleState, pack, unpack
 from sim_bridge.dynamics.wind import WindModel, no_wind, wind_eval
+
+# LLVM fast-math subset without nnan/ninf (the paper variant uses k_max = inf).
+_FASTMATH = {"contract", "nsz", "arcp", "reassoc", "afn"}
 
 __all__ = ["Fleet", "SetpointMode", "ATTITUDE", "RATES", "DISARMED", "eq1_rhs", "rigid_rhs",
            "bench_fleet"]
@@ -578,5 +616,6 @@ def bench_fleet(n_vehicles: int = 3, sim_seconds: float = 20.0, repeats: int = 5
     med = float(np.median(rates[1:]))   # the first run includes JIT load/compile
     if verbose:
         print(f"Fleet.step: {n_vehicles} vehicles, {sim_seconds:g} s at 1 kHz, median of "
-              f"{repeats}: {med:,.0f} vehicle-steps/s ({med / n_vehicles / 1000.0:,.0f}x real time)")
+              f"{repeats}: {med:,.0f} vehicle-steps/s "
+              f"({med / n_vehicles / 1000.0:,.0f}x real time)")
     return med

@@ -115,7 +115,8 @@ def no_wind() -> KernelWind:
     return KernelWind("none", WIND_NONE, np.zeros(6))
 
 
-def paper_wind(force_scale: Any = (1.0, 1.0, 1.0), torque_scale: Any = (1.0, 1.0, 1.0)) -> KernelWind:
+def paper_wind(force_scale: Any = (1.0, 1.0, 1.0),
+               torque_scale: Any = (1.0, 1.0, 1.0)) -> KernelWind:
     """The paper's section-V d_ext(t), each axis multiplied by its scale factor."""
     p = np.concatenate([np.asarray(force_scale, float), np.asarray(torque_scale, float)])
     if p.shape != (6,):
@@ -194,7 +195,8 @@ def wind_from_config(cfg: dict | None, path: str = "wind") -> KernelWind:
     """Build a model from a mission ``wind`` mapping, e.g. ``{"model": "paper",
     "torque_scale": [1, 1, 0.3]}``.  The other keys are the keyword arguments of the
     matching constructor (``paper_wind``, ``constant_wind``, ``gust_wind``,
-    ``dryden_like_wind``).  Errors are :class:`flightcore.errors.ConfigError` naming the key path."""
+    ``dryden_like_wind``).  Errors are :class:`flightcore.errors.ConfigError` naming the key
+    path."""
     if cfg is None:
         return no_wind()
     if not isinstance(cfg, dict):
@@ -214,7 +216,8 @@ def wind_from_config(cfg: dict | None, path: str = "wind") -> KernelWind:
         if key in _VECTOR_KEYS:
             arr = np.asarray(value, dtype=float) if isinstance(value, (list, tuple)) else None
             if arr is None or arr.shape != (3,) or not np.all(np.isfinite(arr)):
-                raise ConfigError(f"{path}.{key}", f"must be a list of 3 finite numbers (got {value!r})")
+                raise ConfigError(f"{path}.{key}",
+                                  f"must be a list of 3 finite numbers (got {value!r})")
             value = arr
         elif key == "duration_s":
             if not (isinstance(value, (list, tuple)) and len(value) == 2):

@@ -19,8 +19,16 @@ from typing import Any
 
 from companion import frames
 from companion.transport import mavlink_codec as codec
-from companion.transport.mavlink_codec import (MODE_HOLD, MODE_LAND, MODE_OFFBOARD, MODE_RTL,
-                                               MavLandedState, MavParamType, MavResult, Px4Mode)
+from companion.transport.mavlink_codec import (
+    MODE_HOLD,
+    MODE_LAND,
+    MODE_OFFBOARD,
+    MODE_RTL,
+    MavLandedState,
+    MavParamType,
+    MavResult,
+    Px4Mode,
+)
 
 G = 9.81
 

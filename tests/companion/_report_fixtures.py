@@ -36,7 +36,8 @@ def _synthetic(time_scale: float = 1.0) -> dict[str, np.ndarray]:
         t = round(k * DT, 10)
         tt = t * time_scale
         z = min(0.4 * tt, 2.0) if tt < 30 else max(2.0 - 0.4 * (tt - 30), 0.0)
-        phase = "takeoff" if tt < 5 else "coverage" if tt < 30 else "landing" if tt < 35 else "landed"
+        phase = ("takeoff" if tt < 5 else "coverage" if tt < 30 else "landing" if tt < 35
+                 else "landed")
         x = np.array([tt, tt - 1, tt - 1])
         y = np.array([0.0, 1.5, -1.5])
         pos = np.column_stack([x, y, np.full(3, z)])

@@ -6,8 +6,13 @@ import numpy as np
 import pytest
 
 from companion.formation.agent import (
-    AgentReference, AgentState, FormationAgent, MissingNeighbourMessageError,
-    NeighbourMessage, NonNeighbourMessageError, StaleMessageError,
+    AgentReference,
+    AgentState,
+    FormationAgent,
+    MissingNeighbourMessageError,
+    NeighbourMessage,
+    NonNeighbourMessageError,
+    StaleMessageError,
 )
 from companion.formation.graph import FormationGraph
 from companion.formation.position import PositionSmcParams

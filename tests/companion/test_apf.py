@@ -5,10 +5,20 @@ import math
 import numpy as np
 import pytest
 
-from companion.guidance.apf import (ApfParams, ApfShaper, CylinderObstacle, attractive_force,
-                                    attractive_potential, cylinder_distance, pack_obstacles,
-                                    repulsive_force, repulsive_potential, surface_clearance_m,
-                                    vortex_force, vortex_sign)
+from companion.guidance.apf import (
+    ApfParams,
+    ApfShaper,
+    CylinderObstacle,
+    attractive_force,
+    attractive_potential,
+    cylinder_distance,
+    pack_obstacles,
+    repulsive_force,
+    repulsive_potential,
+    surface_clearance_m,
+    vortex_force,
+    vortex_sign,
+)
 
 PARAMS = ApfParams()
 TREES = [CylinderObstacle((0.0, 0.0), 0.3, 2.5, 1.5), CylinderObstacle((1.5, 1.0), 0.2, 4.0, 1.0)]
@@ -27,7 +37,7 @@ def test_that_attractive_force_is_the_negative_gradient_of_eq6():
     rng = np.random.default_rng(1)
     for _ in range(50):
         p, goal = rng.uniform(-5, 5, 3), rng.uniform(-5, 5, 3)
-        num = -_num_grad(lambda q: attractive_potential(q, goal, 3.0), p)
+        num = -_num_grad(lambda q, g=goal: attractive_potential(q, g, 3.0), p)
         np.testing.assert_allclose(attractive_force(p, goal, 3.0), num, rtol=1e-6, atol=1e-6)
 
 

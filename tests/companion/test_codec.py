@@ -10,8 +10,14 @@ import pytest
 
 from companion import frames
 from companion.transport import mavlink_codec as codec
-from companion.transport.mavlink_codec import (AttitudeTargetMask, MavCmd, MavParamType,
-                                               Px4AutoSubMode, Px4MainMode, Px4Mode)
+from companion.transport.mavlink_codec import (
+    AttitudeTargetMask,
+    MavCmd,
+    MavParamType,
+    Px4AutoSubMode,
+    Px4MainMode,
+    Px4Mode,
+)
 
 
 def _ned_euler_of(spec):

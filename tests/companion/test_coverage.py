@@ -4,8 +4,13 @@ import numpy as np
 import pytest
 
 from companion.errors import MissionError
-from companion.guidance.coverage import (formation_band, lane_spacing_for, plan_coverage,
-                                         swath_coverage_fraction, swath_coverage_map)
+from companion.guidance.coverage import (
+    formation_band,
+    lane_spacing_for,
+    plan_coverage,
+    swath_coverage_fraction,
+    swath_coverage_map,
+)
 
 FIELD160 = [[0, -5], [16, -5], [16, 5], [0, 5]]
 L_FIELD = [[0, -5], [16, -5], [16, 0], [8, 0], [8, 5], [0, 5]]

@@ -18,7 +18,11 @@ import pytest
 
 from companion.mission import load_mission
 from companion.report import (
-    check_requirements, compare_runs, compute_metrics, mission_info_from_mission)
+    check_requirements,
+    compare_runs,
+    compute_metrics,
+    mission_info_from_mission,
+)
 from companion.sim.runner import run_sim
 
 ROOT = Path(__file__).resolve().parents[2]

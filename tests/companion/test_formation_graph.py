@@ -6,8 +6,13 @@ import numpy as np
 import pytest
 
 from companion.formation.graph import (
-    FormationGraph, GraphError, InvalidWeightError, LeaderHasNeighboursError, SelfLoopError,
-    UnknownVehicleError, UnreachableFollowerError,
+    FormationGraph,
+    GraphError,
+    InvalidWeightError,
+    LeaderHasNeighboursError,
+    SelfLoopError,
+    UnknownVehicleError,
+    UnreachableFollowerError,
 )
 
 FIELD160 = {"uav2": {"uav1": 1.0}, "uav3": {"uav2": 1.0}}

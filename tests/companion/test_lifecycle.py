@@ -7,11 +7,12 @@ from typing import Callable
 
 import pytest
 
-from _px4_fake import FakePx4, PipeLink, Px4Script
 from companion.errors import LinkTimeoutError, OffboardRejectedError, VehicleCheckError
 from companion.offboard.lifecycle import LifecycleConfig, Phase, VehicleLifecycle
 from companion.transport.clock import FakeClock
 from companion.transport.mavlink_codec import MODE_LAND, MODE_OFFBOARD, MavResult
+
+from _px4_fake import FakePx4, PipeLink, Px4Script
 
 MASS_KG, G = 1.6, 9.8
 DT_S = 0.01

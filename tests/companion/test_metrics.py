@@ -9,8 +9,13 @@ import pytest
 
 from companion.report.info import MissionInfo, ObstacleInfo
 from companion.report.log import TickLog
-from companion.report.metrics import (Thresholds, check_requirements, compare_runs,
-                                      compute_metrics, coverage_raster)
+from companion.report.metrics import (
+    Thresholds,
+    check_requirements,
+    compare_runs,
+    compute_metrics,
+    coverage_raster,
+)
 
 from _report_fixtures import _info, _synthetic  # noqa: E402  (tests/companion on sys.path)
 

@@ -17,15 +17,45 @@ import pytest
 
 from companion.formation.agent import AgentState
 from companion.formation.position import (
-    LAW_N_OUT, OUT_E, OUT_EDOT, OUT_F, OUT_GAINS, OUT_MSG_ACC, OUT_PITCH, OUT_ROLL, OUT_S,
-    OUT_SAT, OUT_THRUST, OUT_TRACK, TERM_COLS, PositionSmcMemory, PositionSmcParams,
-    agent_law_kernel, consensus_error, position_control, thrust_attitude_from_accel,
+    LAW_N_OUT,
+    OUT_E,
+    OUT_EDOT,
+    OUT_F,
+    OUT_GAINS,
+    OUT_MSG_ACC,
+    OUT_PITCH,
+    OUT_ROLL,
+    OUT_S,
+    OUT_SAT,
+    OUT_THRUST,
+    OUT_TRACK,
+    TERM_COLS,
+    PositionSmcMemory,
+    PositionSmcParams,
+    agent_law_kernel,
+    consensus_error,
+    position_control,
+    thrust_attitude_from_accel,
 )
 from companion.mission import load_mission
 from companion.pilot import (
-    ROW_ACC_CMD, ROW_CLEARANCE, ROW_DELTA_ACC, ROW_DELTA_POS, ROW_DELTA_VEL, ROW_EULER_D,
-    ROW_FORM_ERR, ROW_FORM_ERR_RATE, ROW_GAINS, ROW_REF_ACC, ROW_REF_POS, ROW_REF_VEL, ROW_S,
-    ROW_SATURATED, ROW_THRUST, ROW_TRACK_ERR, FormationPilot,
+    ROW_ACC_CMD,
+    ROW_CLEARANCE,
+    ROW_DELTA_ACC,
+    ROW_DELTA_POS,
+    ROW_DELTA_VEL,
+    ROW_EULER_D,
+    ROW_FORM_ERR,
+    ROW_FORM_ERR_RATE,
+    ROW_GAINS,
+    ROW_REF_ACC,
+    ROW_REF_POS,
+    ROW_REF_VEL,
+    ROW_S,
+    ROW_SATURATED,
+    ROW_THRUST,
+    ROW_TRACK_ERR,
+    FormationPilot,
 )
 from companion.plant import fleet_for
 from companion.recording import TickRecorder

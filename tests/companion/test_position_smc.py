@@ -13,8 +13,14 @@ import numpy as np
 import pytest
 
 from companion.formation.position import (
-    ConsensusError, PositionSmcMemory, PositionSmcParams, accel_from_thrust_attitude,
-    consensus_error, position_control, saturate_accel, thrust_attitude_from_accel,
+    ConsensusError,
+    PositionSmcMemory,
+    PositionSmcParams,
+    accel_from_thrust_attitude,
+    consensus_error,
+    position_control,
+    saturate_accel,
+    thrust_attitude_from_accel,
 )
 from companion.frames import euler_zyx_to_rotmat
 

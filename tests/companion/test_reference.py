@@ -3,8 +3,12 @@
 import numpy as np
 import pytest
 
-from companion.guidance.coverage import (formation_band, lane_spacing_for, plan_coverage,
-                                         swath_coverage_fraction)
+from companion.guidance.coverage import (
+    formation_band,
+    lane_spacing_for,
+    plan_coverage,
+    swath_coverage_fraction,
+)
 from companion.guidance.reference import PathReference, mission_path
 
 FIELD160 = [[0, -5], [16, -5], [16, 5], [0, 5]]

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import io
 
-from _report_fixtures import _info, _synthetic
-
 from companion.report.console import SimProgress, print_metrics_table
 from companion.report.metrics import check_requirements, compute_metrics
+
+from _report_fixtures import _info, _synthetic
 
 
 def test_that_metrics_table_is_plain_text_off_a_tty_and_reports_failures():

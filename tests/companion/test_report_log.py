@@ -8,8 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.report.log import (COL, COLUMN_NAMES, COLUMNS, GROUPS, N_COLUMNS, PHASE_CODE,
-                                  TickLog)
+from companion.report.log import COL, COLUMN_NAMES, COLUMNS, GROUPS, N_COLUMNS, PHASE_CODE, TickLog
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "log-format.md"
 

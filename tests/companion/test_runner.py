@@ -8,13 +8,25 @@ import threading
 import numpy as np
 import pytest
 
-from _px4_fake import FakePx4, PipeLink, Px4Script
 from companion.offboard.lifecycle import LifecycleConfig, Phase
-from companion.offboard.runner import (ExitStatus, LinkLossAction, RunnerConfig, SafetyLimits,
-                                       VehicleEndpoint, check_safety, fly)
-from companion.offboard.state_estimate import (FrameMode, GeodeticOrigin, StateEstimator,
-                                               VehicleStateEstimate)
+from companion.offboard.runner import (
+    ExitStatus,
+    LinkLossAction,
+    RunnerConfig,
+    SafetyLimits,
+    VehicleEndpoint,
+    check_safety,
+    fly,
+)
+from companion.offboard.state_estimate import (
+    FrameMode,
+    GeodeticOrigin,
+    StateEstimator,
+    VehicleStateEstimate,
+)
 from companion.transport.clock import FakeClock
+
+from _px4_fake import FakePx4, PipeLink, Px4Script
 
 MASS_KG, G = 1.6, 9.8
 ORIGIN = GeodeticOrigin(47.397742, 8.545594, 489.4)

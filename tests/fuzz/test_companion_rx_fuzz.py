@@ -13,15 +13,17 @@ import socket
 import time
 
 import numpy as np
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
-from _mav_strategies import encode, field_values, mangled, raw_frame, valid_frame_random_payload
 from companion.offboard.lifecycle import LifecycleConfig, VehicleLifecycle
 from companion.offboard.state_estimate import GeodeticOrigin, StateEstimator
 from companion.transport.clock import FakeClock
 from companion.transport.link import MavLink
 from companion.transport.mavlink_codec import Codec
+
+from _mav_strategies import encode, field_values, mangled, valid_frame_random_payload
 
 SYSID, COMPID, OWN = 1, 1, 250
 

@@ -8,9 +8,9 @@ import copy
 import re
 from pathlib import Path
 
-import pytest
 import yaml
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from companion.errors import MissionError
 from companion.mission.load import load_mission

@@ -5,13 +5,12 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import pytest
-
 import numpy as np
+import pytest
 from pymavlink.dialects.v20 import common as mavlink
+from test_companion_rx_fuzz import COMPID, SYSID, Harness
 
 from _mav_strategies import encode
-from test_companion_rx_fuzz import COMPID, SYSID, Harness
 
 
 def test_param_value_with_unsupported_type_is_ignored():

@@ -12,15 +12,17 @@ import math
 import socket
 import time
 
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
-from _mav_strategies import encode, field_values, mangled, valid_frame_random_payload
 from sim_bridge.autopilot.params import ParamType
 from sim_bridge.autopilot.telemetry import GeodeticOrigin
 from sim_bridge.autopilot.vehicle import EmulatedVehicle, VehicleLink
 from sim_bridge.bridge import ONBOARD_RATES_HZ
 from sim_bridge.endpoint import UdpEndpoint
+
+from _mav_strategies import encode, field_values, mangled, valid_frame_random_payload
 
 SYSID, GCS = 1, 250
 

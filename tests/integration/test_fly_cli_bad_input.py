@@ -11,9 +11,19 @@ from __future__ import annotations
 
 import pytest
 
-from _fly_cli import (BridgeWatcher, NotPx4Peer, arm_or_mode_commands, bridge_config,
-                      free_block, fly_args, mission_variant, run_cli, tlog_sent)
 from companion.offboard.runner import ExitStatus
+
+from _fly_cli import (
+    BridgeWatcher,
+    NotPx4Peer,
+    arm_or_mode_commands,
+    bridge_config,
+    fly_args,
+    free_block,
+    mission_variant,
+    run_cli,
+    tlog_sent,
+)
 
 PREFLIGHT_FAILED = ExitStatus.PREFLIGHT_FAILED.exit_code        # 11
 CLI_INPUT_ERROR = 3           # companion.cli.EXIT_MISSION_ERROR: bad input caught before I/O

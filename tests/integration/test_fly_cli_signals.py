@@ -18,10 +18,22 @@ from pathlib import Path
 
 import pytest
 
-from _fly_cli import (COMPANION_SYSID, BridgeWatcher, CliRun, UdpRelay, bridge_config,
-                      ensure_stopped, finish_cli, free_block, fly_args, mission_variant, start_cli)
-from _px4_udp_peer import free_udp_port
 from companion.offboard.runner import ExitStatus
+
+from _fly_cli import (
+    COMPANION_SYSID,
+    BridgeWatcher,
+    CliRun,
+    UdpRelay,
+    bridge_config,
+    ensure_stopped,
+    finish_cli,
+    fly_args,
+    free_block,
+    mission_variant,
+    start_cli,
+)
+from _px4_udp_peer import free_udp_port
 
 N = 3
 PX4_MAIN_MODE_OFFBOARD = 6

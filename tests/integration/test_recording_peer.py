@@ -19,8 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from _px4_udp_peer import Px4Script, UdpPx4Peer, free_udp_port
 from companion.transport.mavlink_codec import MODE_LAND, MODE_OFFBOARD
+
+from _px4_udp_peer import Px4Script, UdpPx4Peer, free_udp_port
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]

@@ -4,11 +4,12 @@ sees it on real loopback UDP (same harness as test_recording_peer.py)."""
 from __future__ import annotations
 
 import pytest
+from test_recording_peer import _finish, _of, _start_companion
 
-from _px4_udp_peer import Px4Script, UdpPx4Peer, free_udp_port
 from companion.offboard.lifecycle import DEFAULT_STREAM_RATES_HZ
 from companion.transport.mavlink_codec import MavResult
-from test_recording_peer import _finish, _of, _start_companion
+
+from _px4_udp_peer import Px4Script, UdpPx4Peer, free_udp_port
 
 
 @pytest.mark.timeout(40)

@@ -13,9 +13,9 @@ import threading
 import time
 
 import pytest
+from test_recording_peer import DRIVER, ROOT, _finish
 
 from _px4_udp_peer import free_udp_port
-from test_recording_peer import DRIVER, ROOT, _finish
 
 SPEED = 2.0
 

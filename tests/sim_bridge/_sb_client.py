@@ -175,7 +175,8 @@ class Client:
 
     def wait_ready(self, timeout_s: float = 2 * RECV_TIMEOUT_S):
         """Heartbeat with system_status STANDBY (preflight checks passed)."""
-        return self.wait_heartbeat(timeout_s, lambda m: m.system_status == mavlink.MAV_STATE_STANDBY)
+        return self.wait_heartbeat(timeout_s,
+                                   lambda m: m.system_status == mavlink.MAV_STATE_STANDBY)
 
     # --- send -------------------------------------------------------------------------------
 
@@ -188,7 +189,8 @@ class Client:
         with self._send_lock:
             if use_int:
                 x, y = (int(v) if math.isfinite(v) else 0 for v in p[4:6])
-                self.mav.command_int_send(ts, tc, 0, command, 0, 0, p[0], p[1], p[2], p[3], x, y, p[6])
+                self.mav.command_int_send(ts, tc, 0, command, 0, 0, p[0], p[1], p[2], p[3], x, y,
+                                          p[6])
             else:
                 self.mav.command_long_send(ts, tc, command, 0, *p)
         acks = []
@@ -240,7 +242,8 @@ class Client:
                                               rates[2], thrust)
 
     def start_stream(self, rate_hz: float = 50.0, **setpoint) -> None:
-        """Send SET_ATTITUDE_TARGET at ``rate_hz`` (wall) in a thread; ``update_stream`` changes it."""
+        """Send SET_ATTITUDE_TARGET at ``rate_hz`` (wall) in a thread; ``update_stream``
+        changes it."""
         self.setpoint = dict(setpoint)
         if self._stream_thread is not None:
             return

@@ -9,10 +9,23 @@ import numpy as np
 import pytest
 
 from sim_bridge.autopilot.inner_loop import InnerLoopConfig
-from sim_bridge.dynamics import (ATTITUDE, DISARMED, Fleet, QuadrotorParams, VehicleState, pack,
-                                 unpack)
-from sim_bridge.dynamics.mixer import (SIGN_SPIN, inverse_mixer_matrix, mix, mixer_matrix,
-                                       omega_bar, unmix)
+from sim_bridge.dynamics import (
+    ATTITUDE,
+    DISARMED,
+    Fleet,
+    QuadrotorParams,
+    VehicleState,
+    pack,
+    unpack,
+)
+from sim_bridge.dynamics.mixer import (
+    SIGN_SPIN,
+    inverse_mixer_matrix,
+    mix,
+    mixer_matrix,
+    omega_bar,
+    unmix,
+)
 from sim_bridge.dynamics.quadrotor import eq1_rhs
 from sim_bridge.dynamics.wind import constant_wind, no_wind
 
@@ -177,7 +190,8 @@ def test_that_motor_lag_time_constant_is_recovered_from_a_step_response():
     level = 1.0 - math.exp(-1.0)
     k = int(np.argmax(thrust[:, 0] >= level * cmd))
     # linear interpolation of the 63.2 % crossing
-    t_cross = t[k - 1] + (level * cmd - thrust[k - 1, 0]) / (thrust[k, 0] - thrust[k - 1, 0]) * fleet.dt_s
+    t_cross = t[k - 1] + ((level * cmd - thrust[k - 1, 0]) / (thrust[k, 0] - thrust[k - 1, 0])
+                          * fleet.dt_s)
     assert t_cross == pytest.approx(PARAMS.motor_time_constant_s, rel=1e-3)
     assert fleet.landed(0)
 

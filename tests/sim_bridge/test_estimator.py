@@ -37,7 +37,8 @@ def test_unknown_kind_is_refused():
 
 # The recording's moving-average residuals of (estimate - truth), f450, from
 # `python tools/measure_ekf_errors.py` (docs/px4-inner-loop.md): 1 s ("fast std") and 0.2 s.
-_REC_RES_1S = (0.008, 0.007, 0.008, 0.030, 0.017, 0.026, 0.15, 0.08, 0.06)      # pe pn pu ve vn vu r p y
+# pe pn pu ve vn vu r p y
+_REC_RES_1S = (0.008, 0.007, 0.008, 0.030, 0.017, 0.026, 0.15, 0.08, 0.06)
 _REC_RES_02S = (0.0023, 0.0030, 0.0011, 0.0118, 0.0064, 0.0105, 0.067, 0.033, 0.028)
 
 

@@ -8,8 +8,15 @@ import math
 import numpy as np
 import pytest
 
-from sim_bridge.autopilot.inner_loop import (M_K1, M_K2, MEM_WIDTH, InnerLoopConfig,
-                                             aiftsmc_torque, allocate, reset_memory)
+from sim_bridge.autopilot.inner_loop import (
+    M_K1,
+    M_K2,
+    MEM_WIDTH,
+    InnerLoopConfig,
+    aiftsmc_torque,
+    allocate,
+    reset_memory,
+)
 from sim_bridge.dynamics import ATTITUDE, DISARMED, RATES, Fleet, QuadrotorParams, VehicleState
 from sim_bridge.dynamics.mixer import inverse_mixer_matrix, mixer_matrix
 from sim_bridge.dynamics.wind import constant_wind, no_wind

@@ -19,8 +19,9 @@ from mavsdk.plugins.offboard import Attitude
 from mavsdk.plugins.telemetry import FlightMode
 
 from sim_bridge.bridge import SimBridge
-from _sb_client import free_port_block
 from sim_bridge.config import BridgeConfig
+
+from _sb_client import free_port_block
 
 pytestmark = pytest.mark.timeout(45)
 
@@ -54,7 +55,8 @@ class Vehicle:
         await _until(self.telemetry.subscribe_armed, bool, 5.0)
 
     async def rel_alt_m(self) -> float:
-        return (await _until(self.telemetry.subscribe_position, lambda p: True, 3.0)).relative_altitude_m
+        pos = await _until(self.telemetry.subscribe_position, lambda p: True, 3.0)
+        return pos.relative_altitude_m
 
 
 async def _connect(port: int, timeout_s: float = 8.0):
@@ -72,8 +74,10 @@ def test_that_mavsdk_sees_a_px4_autopilot_with_state_position_and_attitude():
         try:
             assert await v.system.autopilot_type() == Autopilot.PX4
             assert await _until(v.telemetry.subscribe_armed, lambda a: True, 3) is False
-            assert await _until(v.telemetry.subscribe_flight_mode, lambda m: True, 3) == FlightMode.HOLD
-            pos = await _until(v.telemetry.subscribe_position, lambda p: not math.isnan(p.latitude_deg), 5)
+            mode = await _until(v.telemetry.subscribe_flight_mode, lambda m: True, 3)
+            assert mode == FlightMode.HOLD
+            pos = await _until(v.telemetry.subscribe_position,
+                               lambda p: not math.isnan(p.latitude_deg), 5)
             assert pos.latitude_deg == pytest.approx(bridge.config.home_lat_deg, abs=1e-6)
             assert pos.longitude_deg == pytest.approx(bridge.config.home_lon_deg, abs=1e-6)
             assert pos.absolute_altitude_m == pytest.approx(bridge.config.home_alt_amsl_m, abs=0.01)
@@ -97,14 +101,16 @@ def test_that_mavsdk_arms_takes_off_flies_offboard_attitude_and_lands_with_auto_
             await v.action.takeoff()
             await _until(v.telemetry.subscribe_flight_mode, lambda m: m == FlightMode.TAKEOFF, 5)
             await _until(v.telemetry.subscribe_flight_mode, lambda m: m == FlightMode.HOLD, 15)
-            await _until(v.telemetry.subscribe_position, lambda p: abs(p.relative_altitude_m - 2.5) < 0.15, 10)
+            await _until(v.telemetry.subscribe_position,
+                         lambda p: abs(p.relative_altitude_m - 2.5) < 0.15, 10)
             assert await _until(v.telemetry.subscribe_in_air, lambda a: True, 3) is True
             # Offboard attitude: thrust above MPC_THR_HOVER climbs.
             await v.offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.6))
             await v.offboard.start()
             await _until(v.telemetry.subscribe_flight_mode, lambda m: m == FlightMode.OFFBOARD, 5)
             z0 = await v.rel_alt_m()
-            await _until(v.telemetry.subscribe_position, lambda p: p.relative_altitude_m > z0 + 2.0, 10)
+            await _until(v.telemetry.subscribe_position,
+                         lambda p, z0=z0: p.relative_altitude_m > z0 + 2.0, 10)
             await v.offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.5))
             await v.action.land()
             await _until(v.telemetry.subscribe_flight_mode, lambda m: m == FlightMode.LAND, 5)

@@ -60,8 +60,9 @@ def test_that_a_config_file_with_an_unknown_key_is_refused_naming_file_and_key(t
 
 
 def test_that_the_cli_rejects_a_bad_configuration_with_a_message():
-    proc = subprocess.run([sys.executable, "-m", "sim_bridge", "--vehicles", "0", "--duration", "1"],
-                          cwd=ROOT, capture_output=True, text=True, timeout=30)
+    proc = subprocess.run([sys.executable, "-m", "sim_bridge", "--vehicles", "0",
+                           "--duration", "1"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=30)
     assert proc.returncode == 2 and "n_vehicles" in proc.stderr
 
 

@@ -15,6 +15,7 @@ pytestmark = pytest.mark.timeout(60)
 OBSERVED = json.loads((Path(__file__).parents[1] / "fixtures" / "sim_bridge" /
                        "px4_sitl_observed.json").read_text())
 HOLD = 0x03040000
+ARM_DISARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
 TAKEOFF = 0x02040000
 LAND = 0x06040000
 RTL = 0x05040000
@@ -31,7 +32,8 @@ def test_that_arming_before_preflight_ready_is_rejected_with_the_two_chunk_statu
         texts = c.window_texts() + c.collect(0.3, "STATUSTEXT")
         assert [a.result for a in acks] == observed("arm_again_+1.5s")["results"] == [1]
         assert [(t.severity, t.text, t.chunk_seq) for t in texts] == \
-            [(s["severity"], s["text"], s["chunk_seq"]) for s in observed("arm_again_+1.5s")["statustexts"]]
+            [(s["severity"], s["text"], s["chunk_seq"])
+             for s in observed("arm_again_+1.5s")["statustexts"]]
         assert texts[0].id == texts[1].id
         assert acks[0].target_system == 255 and acks[0].target_component == 190
 
@@ -39,22 +41,26 @@ def test_that_arming_before_preflight_ready_is_rejected_with_the_two_chunk_statu
 def test_that_arm_and_disarm_are_accepted_in_hold_once_ready():
     with running_bridge() as (bridge, (c,)):
         c.wait_ready()
-        assert c.command_result(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
+        assert c.command_result(ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
         hb = c.wait_heartbeat(cond=lambda m: m.base_mode & 128)
-        assert (hb.base_mode, hb.custom_mode, hb.system_status) == (0x9D, HOLD, mavlink.MAV_STATE_ACTIVE)
+        assert (hb.base_mode, hb.custom_mode, hb.system_status) == \
+            (0x9D, HOLD, mavlink.MAV_STATE_ACTIVE)
         assert c.command_result(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0   # already armed
         assert c.command_result(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0) == 0
         hb = c.wait_heartbeat(cond=lambda m: not m.base_mode & 128)
-        assert (hb.base_mode, hb.custom_mode, hb.system_status) == (0x1D, HOLD, mavlink.MAV_STATE_STANDBY)
+        assert (hb.base_mode, hb.custom_mode, hb.system_status) == \
+            (0x1D, HOLD, mavlink.MAV_STATE_STANDBY)
 
 
 def test_that_do_set_mode_is_acked_twice_and_unknown_commands_are_unsupported():
     with running_bridge() as (bridge, (c,)):
         c.wait_ready()
         acks = c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 3)
-        assert [a.result for a in acks] == observed("do_set_mode_hold(AUTO.LOITER)")["results"] == [0, 0]
-        assert [a.result for a in c.command(31000)] == observed("unknown_command_31000")["results"] == [3]
-        assert c.command_result(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 3) == mavlink.MAV_RESULT_UNSUPPORTED
+        assert [a.result for a in acks] == \
+            observed("do_set_mode_hold(AUTO.LOITER)")["results"] == [0, 0]
+        assert [a.result for a in c.command(31000)] == \
+            observed("unknown_command_31000")["results"] == [3]
+        assert c.command_result(ARM_DISARM, 3) == mavlink.MAV_RESULT_UNSUPPORTED
         # unknown main mode / AUTO.MISSION (no mission) / no custom flag -> rejected
         assert c.set_mode(42) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
         assert c.set_mode(4, 4) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
@@ -82,9 +88,11 @@ def test_that_message_interval_and_request_message_results_match_px4():
         assert c.command_result(511, 0, 100000) == mavlink.MAV_RESULT_FAILED        # HEARTBEAT
         assert c.command_result(511, att, 10000, 1) == mavlink.MAV_RESULT_FAILED    # p3 != 0
         assert c.command_result(511, att, 0) == 0
-        c.mav.command_long_send(1, 1, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, 0, att, 0, 0, 0, 0, 0, 0)
+        c.mav.command_long_send(1, 1, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, 0, att, 0, 0, 0, 0,
+                                0, 0)
         mi = c.recv("MESSAGE_INTERVAL")
-        assert (mi.message_id, mi.interval_us) == (30, OBSERVED["message_interval"]["MESSAGE_INTERVAL_reply"]["interval_us"])
+        reply = OBSERVED["message_interval"]["MESSAGE_INTERVAL_reply"]
+        assert (mi.message_id, mi.interval_us) == (30, reply["interval_us"])
 
 
 def test_that_autopilot_version_is_sent_before_the_ack():
@@ -124,7 +132,8 @@ def test_that_takeoff_while_disarmed_switches_mode_and_stays_disarmed():
 def test_that_disarm_in_air_is_denied_unless_forced_and_termination_needs_arming():
     with running_bridge(speed=8.0) as (bridge, (c,)):
         c.wait_ready()
-        assert c.command_result(mavlink.MAV_CMD_DO_FLIGHTTERMINATION, 1) == mavlink.MAV_RESULT_DENIED
+        assert c.command_result(mavlink.MAV_CMD_DO_FLIGHTTERMINATION, 1) == \
+            mavlink.MAV_RESULT_DENIED
         assert c.command_result(400, 1) == 0
         assert c.command_result(22, *[NAN] * 7) == 0
         c.recv("LOCAL_POSITION_NED", cond=lambda m: m.z < -1.0)

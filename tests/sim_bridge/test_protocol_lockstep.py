@@ -13,8 +13,9 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.bridge import SimBridge
-from _sb_client import free_port_block
 from sim_bridge.config import BridgeConfig
+
+from _sb_client import free_port_block
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -71,8 +72,9 @@ def _closed_loop(sim_s: float, seed: int = 3):
     # The subject is reproducibility: a period must never be released by the wall-clock
     # timeout (0.25 s by default) just because a loaded machine descheduled the client for a
     # moment; with 10 s a client that really stops answering still shows up as a timeout.
-    cfg = BridgeConfig(speed=math.inf, lockstep=True, local_base_port=local, remote_base_port=remote,
-                       lockstep_timeout_s=10.0, gcs_remote_port=None, boot_ready_s=0.5, seed=seed,
+    cfg = BridgeConfig(speed=math.inf, lockstep=True, local_base_port=local,
+                       remote_base_port=remote, lockstep_timeout_s=10.0, gcs_remote_port=None,
+                       boot_ready_s=0.5, seed=seed,
                        wind={"model": "dryden_like", "sigma_force_n": [0.3, 0.3, 0.3]})
     bridge = SimBridge(cfg)
     client = AltitudeHoldClient(remote, local, int(sim_s * 100))
@@ -103,8 +105,9 @@ def test_that_a_lockstep_closed_loop_is_reproducible_and_faster_than_real_time()
 
 def test_that_lockstep_paces_at_the_idle_speed_until_a_vehicle_streams():
     local, remote = free_port_block(1), free_port_block(1)
-    cfg = BridgeConfig(speed=math.inf, lockstep=True, lockstep_idle_speed=4.0, local_base_port=local,
-                       remote_base_port=remote, gcs_remote_port=None, boot_ready_s=0.5)
+    cfg = BridgeConfig(speed=math.inf, lockstep=True, lockstep_idle_speed=4.0,
+                       local_base_port=local, remote_base_port=remote, gcs_remote_port=None,
+                       boot_ready_s=0.5)
     bridge = SimBridge(cfg)
     bridge.open()
     t0 = time.perf_counter()

@@ -146,7 +146,8 @@ def test_that_stream_loss_triggers_rtl_failsafe_and_disarm_returns_to_offboard()
         c.wait_heartbeat(cond=lambda m: m.custom_mode == LAND)
         c.recv("STATUSTEXT", 40, lambda m: m.text == "Disarmed by landing\t")
         hb = c.wait_heartbeat(cond=lambda m: not m.base_mode & 128)
-        assert (hb.custom_mode, hb.base_mode, hb.system_status) == (OFFBOARD, 0x11, mavlink.MAV_STATE_UNINIT)
+        assert (hb.custom_mode, hb.base_mode, hb.system_status) == \
+            (OFFBOARD, 0x11, mavlink.MAV_STATE_UNINIT)
 
 
 def test_that_offboard_loss_action_follows_com_obl_rc_act():

@@ -8,8 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from _sb_client import running_bridge
 from sim_bridge.autopilot.params import ParamStore, ParamType, decode_bytewise, encode_bytewise
+
+from _sb_client import running_bridge
 
 pytestmark = pytest.mark.timeout(60)
 

@@ -11,8 +11,9 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from _sb_client import running_bridge
 from companion.frames import enu_to_geodetic
+
+from _sb_client import running_bridge
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -32,7 +33,8 @@ def test_that_the_first_heartbeat_looks_like_px4_sitl_booting_in_hold():
         hb = c.wait_heartbeat()
         ref = OBSERVED["first_heartbeat"]
         assert (hb.type, hb.autopilot, hb.base_mode, hb.custom_mode, hb.mavlink_version) == \
-            (ref["type"], ref["autopilot"], ref["base_mode"], ref["custom_mode"], ref["mavlink_version"])
+            (ref["type"], ref["autopilot"], ref["base_mode"], ref["custom_mode"],
+             ref["mavlink_version"])
         assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1
         assert hb.system_status == mavlink.MAV_STATE_UNINIT
         assert c.wait_ready().system_status == mavlink.MAV_STATE_STANDBY
@@ -111,8 +113,9 @@ def test_that_each_vehicle_has_its_own_local_origin_and_a_shared_global_frame():
             assert lpn.get_srcSystem() == i + 1
             assert math.hypot(lpn.x, lpn.y) < 1e-6 and abs(lpn.z) < 1e-6
             gpi = c.recv("GLOBAL_POSITION_INT")
-            lat, lon, alt = enu_to_geodetic(starts[i], bridge.config.home_lat_deg,
-                                            bridge.config.home_lon_deg, bridge.config.home_alt_amsl_m)
+            cfg = bridge.config
+            lat, lon, alt = enu_to_geodetic(starts[i], cfg.home_lat_deg, cfg.home_lon_deg,
+                                            cfg.home_alt_amsl_m)
             assert (gpi.lat, gpi.lon) == (round(lat * 1e7), round(lon * 1e7))
             assert gpi.alt == round(alt * 1000) and gpi.relative_alt == 0
             home = c.recv("HOME_POSITION", 5)
@@ -126,7 +129,8 @@ def test_that_the_gcs_link_carries_every_vehicle_and_its_statustexts():
     gcs_port = free_port_block(1)
     gcs = Client(gcs_port)
     try:
-        with running_bridge(n_vehicles=2, gcs_remote_port=gcs_port, gcs_local_base_port=0) as (bridge, (c0, c1)):
+        with running_bridge(n_vehicles=2, gcs_remote_port=gcs_port,
+                            gcs_local_base_port=0) as (bridge, (c0, c1)):
             c0.wait_ready()
             msgs = gcs.collect(1.5)
             assert {m.get_srcSystem() for m in msgs if m.get_type() == "HEARTBEAT"} == {1, 2}

@@ -10,8 +10,14 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion import frames
-from sim_bridge.autopilot.modes import (ModeLookupError, NavState, base_mode, control_flags,
-                                        nav_state_from_custom_mode, nav_state_from_px4_mode)
+from sim_bridge.autopilot.modes import (
+    ModeLookupError,
+    NavState,
+    base_mode,
+    control_flags,
+    nav_state_from_custom_mode,
+    nav_state_from_px4_mode,
+)
 from sim_bridge.autopilot.setpoints import SetpointRejected, decode_set_attitude_target
 from sim_bridge.autopilot.telemetry import StreamSchedule, statustext_chunks
 
@@ -19,7 +25,8 @@ M, G, HOVER = 1.6, 9.8, 0.5
 
 
 def _frame(msg_id: int, payload: bytes, crc_extra: int) -> bytes:
-    hdr = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, 0, 255, 190, msg_id & 0xFFFF, msg_id >> 16)
+    hdr = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, 0, 255, 190, msg_id & 0xFFFF,
+                      msg_id >> 16)
     crc = mavlink.x25crc(hdr[1:] + payload)
     crc.accumulate(bytes([crc_extra]))
     return hdr + payload + struct.pack("<H", crc.crc)
@@ -53,14 +60,16 @@ def test_that_a_ned_frd_setpoint_becomes_the_plants_enu_flu_euler_and_force():
     msg = mavlink.MAVLink_set_attitude_target_message(0, 1, 1, 0x07, list(q), 0, 0, 0, 0.6)
     sp = decode_set_attitude_target(msg, 1.0, M, G, HOVER)
     roll, pitch, yaw = sp.euler_enu_rad
-    assert (roll, pitch, yaw) == pytest.approx(frames.euler_ned_to_enu(*np.radians([5, 7, -10])), abs=1e-9)
-    assert math.degrees(yaw) == pytest.approx(100.0)          # yaw -10 deg from North = 100 from East
+    assert (roll, pitch, yaw) == pytest.approx(frames.euler_ned_to_enu(*np.radians([5, 7, -10])),
+                                               abs=1e-9)
+    assert math.degrees(yaw) == pytest.approx(100.0)   # yaw -10 deg from North = 100 from East
     assert sp.thrust_n == pytest.approx(0.6 * M * G / HOVER)
     assert sp.attitude and not sp.body_rates
 
 
 def test_that_type_mask_selects_branches_and_thrust_source():
-    rates = mavlink.MAVLink_set_attitude_target_message(0, 1, 1, 0x80, [1, 0, 0, 0], 0.1, -0.2, 0.3, 0.4)
+    rates = mavlink.MAVLink_set_attitude_target_message(0, 1, 1, 0x80, [1, 0, 0, 0], 0.1, -0.2,
+                                                        0.3, 0.4)
     sp = decode_set_attitude_target(rates, 0.0, M, G, HOVER)
     assert not sp.attitude and sp.body_rates
     assert sp.body_rates_flu_rad_s == pytest.approx((0.1, 0.2, -0.3))     # FRD -> FLU
@@ -85,7 +94,8 @@ def test_that_stream_schedule_hits_its_rate_on_the_tick_grid():
     for k in range(1, 2001):            # 10 s of 5 ms ticks
         for mid in sched.due(k * 0.005):
             counts[mid] += 1
-    assert counts == {30: pytest.approx(1000, abs=2), 32: pytest.approx(300, abs=2), 0: pytest.approx(10, abs=1)}
+    assert counts == {30: pytest.approx(1000, abs=2), 32: pytest.approx(300, abs=2),
+                      0: pytest.approx(10, abs=1)}
     sched.set_interval(30, -1, 10.0)
     assert 30 not in sched.due(10.5) and sched.interval_us(30) == -1
 

@@ -69,8 +69,9 @@ def test_that_without_yaw_weighting_the_tilt_direction_is_lost(fixture):
 
 
 def test_that_param_set_of_mc_roll_p_changes_the_px4_response_over_mavlink():
-    from _sb_client import running_bridge
     from sim_bridge.autopilot.px4_control import X_ATT_P
+
+    from _sb_client import running_bridge
 
     def roll_step_peak_rate(c) -> float:
         """Peak roll rate [rad/s] over 0.8 s (sim) after a +10 deg roll setpoint."""

@@ -25,7 +25,8 @@ def _heartbeat_bytes() -> bytes:
 
 def _unknown_id_packet(msg_id: int = 42424) -> bytes:
     payload = b"\x01\x02\x03"
-    hdr = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, 0, 255, 190, msg_id & 0xFFFF, msg_id >> 16)
+    hdr = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, 0, 255, 190, msg_id & 0xFFFF,
+                      msg_id >> 16)
     return hdr + payload + b"\x00\x00"
 
 
@@ -47,7 +48,8 @@ def test_that_garbage_bad_crc_truncated_and_unknown_ids_are_counted_not_fatal():
         good = _heartbeat_bytes()
         bad_crc = good[:-2] + bytes([good[-2] ^ 0xFF, good[-1]])
         cases = {
-            "rx_garbage_bytes": [bytes(rng.randrange(1, 253) for _ in range(200)) for _ in range(5)],
+            "rx_garbage_bytes": [bytes(rng.randrange(1, 253) for _ in range(200))
+                                 for _ in range(5)],
             "rx_bad_crc": [bad_crc] * 4,
             "rx_truncated": [good[: len(good) // 2]] * 3,
             "rx_unknown_msg_id": [_unknown_id_packet()] * 3,
