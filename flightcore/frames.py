@@ -22,8 +22,13 @@ cancel between them: ``tests/companion/test_frames.py`` pins it to PX4's observe
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import TypeAlias
 
 import numpy as np
+
+#: a vector or quaternion argument: an array or any sequence of floats
+Vec: TypeAlias = "np.ndarray | Sequence[float]"
 
 __all__ = [
     "Q_ENU2NED_WXYZ", "Q_FRD2FLU_WXYZ", "R_ENU2NED", "R_FRD2FLU", "wrap_pi",
@@ -51,25 +56,25 @@ def wrap_pi(angle_rad: float) -> float:
 
 # --- vectors ---------------------------------------------------------------------------------
 
-def enu_to_ned(v_enu: np.ndarray) -> np.ndarray:
+def enu_to_ned(v_enu: Vec) -> np.ndarray:
     """World vector ENU -> NED (position, velocity, acceleration, force)."""
     v = np.asarray(v_enu, dtype=float)
     return np.array([v[1], v[0], -v[2]])
 
 
-def ned_to_enu(v_ned: np.ndarray) -> np.ndarray:
+def ned_to_enu(v_ned: Vec) -> np.ndarray:
     """World vector NED -> ENU.  The map is its own inverse."""
     v = np.asarray(v_ned, dtype=float)
     return np.array([v[1], v[0], -v[2]])
 
 
-def flu_to_frd(v_flu: np.ndarray) -> np.ndarray:
+def flu_to_frd(v_flu: Vec) -> np.ndarray:
     """Body vector FLU -> FRD (angular rate, body force, torque)."""
     v = np.asarray(v_flu, dtype=float)
     return np.array([v[0], -v[1], -v[2]])
 
 
-def frd_to_flu(v_frd: np.ndarray) -> np.ndarray:
+def frd_to_flu(v_frd: Vec) -> np.ndarray:
     """Body vector FRD -> FLU.  The map is its own inverse."""
     v = np.asarray(v_frd, dtype=float)
     return np.array([v[0], -v[1], -v[2]])
@@ -77,7 +82,7 @@ def frd_to_flu(v_frd: np.ndarray) -> np.ndarray:
 
 # --- quaternions (Hamilton, w x y z) -------------------------------------------------------
 
-def quat_mul(q1_wxyz: np.ndarray, q2_wxyz: np.ndarray) -> np.ndarray:
+def quat_mul(q1_wxyz: Vec, q2_wxyz: Vec) -> np.ndarray:
     """Hamilton product q1 * q2 (apply q2 first, then q1)."""
     w1, x1, y1, z1 = q1_wxyz
     w2, x2, y2, z2 = q2_wxyz
@@ -89,12 +94,12 @@ def quat_mul(q1_wxyz: np.ndarray, q2_wxyz: np.ndarray) -> np.ndarray:
     ])
 
 
-def quat_conj(q_wxyz: np.ndarray) -> np.ndarray:
+def quat_conj(q_wxyz: Vec) -> np.ndarray:
     """Conjugate (= inverse for a unit quaternion)."""
     return np.array([q_wxyz[0], -q_wxyz[1], -q_wxyz[2], -q_wxyz[3]])
 
 
-def quat_normalize(q_wxyz: np.ndarray) -> np.ndarray:
+def quat_normalize(q_wxyz: Vec) -> np.ndarray:
     """Unit quaternion with non-negative scalar part (q and -q are the same rotation)."""
     q = np.asarray(q_wxyz, dtype=float)
     n = float(np.linalg.norm(q))
@@ -104,7 +109,7 @@ def quat_normalize(q_wxyz: np.ndarray) -> np.ndarray:
     return -q if q[0] < 0.0 else q
 
 
-def quat_to_rotmat(q_a2b_wxyz: np.ndarray) -> np.ndarray:
+def quat_to_rotmat(q_a2b_wxyz: Vec) -> np.ndarray:
     """Rotation matrix ``R_a2b`` of a unit quaternion ``q_a2b``."""
     w, x, y, z = q_a2b_wxyz
     return np.array([
@@ -127,7 +132,7 @@ def euler_zyx_to_quat(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.n
     ])
 
 
-def quat_to_euler_zyx(q_body2world_wxyz: np.ndarray) -> tuple[float, float, float]:
+def quat_to_euler_zyx(q_body2world_wxyz: Vec) -> tuple[float, float, float]:
     """(roll, pitch, yaw) [rad] of a unit quaternion; pitch clamped at +-pi/2."""
     w, x, y, z = q_body2world_wxyz
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
@@ -144,13 +149,13 @@ def euler_zyx_to_rotmat(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np
 
 # --- attitude between the core's ENU/FLU and MAVLink's NED/FRD -----------------------------
 
-def q_flu2enu_to_q_frd2ned(q_flu2enu_wxyz: np.ndarray) -> np.ndarray:
+def q_flu2enu_to_q_frd2ned(q_flu2enu_wxyz: Vec) -> np.ndarray:
     """Attitude of the core (body FLU in ENU) -> MAVLink attitude (body FRD in NED)."""
     q = quat_mul(quat_mul(Q_ENU2NED_WXYZ, q_flu2enu_wxyz), Q_FRD2FLU_WXYZ)
     return quat_normalize(q)
 
 
-def q_frd2ned_to_q_flu2enu(q_frd2ned_wxyz: np.ndarray) -> np.ndarray:
+def q_frd2ned_to_q_flu2enu(q_frd2ned_wxyz: Vec) -> np.ndarray:
     """MAVLink attitude (body FRD in NED) -> core attitude (body FLU in ENU)."""
     # Both static rotations are self-inverse, so the same sandwich inverts the map.
     q = quat_mul(quat_mul(Q_ENU2NED_WXYZ, q_frd2ned_wxyz), Q_FRD2FLU_WXYZ)
@@ -171,7 +176,7 @@ def euler_ned_to_enu(roll_rad: float, pitch_rad: float,
 
 # --- Euler rates and body rates ---------------------------------------------------------------
 
-def euler_rates_to_body_rates(euler_rad: np.ndarray, euler_rate_rad_s: np.ndarray) -> np.ndarray:
+def euler_rates_to_body_rates(euler_rad: Vec, euler_rate_rad_s: Vec) -> np.ndarray:
     """Body angular rate [rad/s; same body frame as the Euler angles] of Z-Y-X Euler rates."""
     roll, pitch, _ = euler_rad
     droll, dpitch, dyaw = euler_rate_rad_s
@@ -184,7 +189,7 @@ def euler_rates_to_body_rates(euler_rad: np.ndarray, euler_rate_rad_s: np.ndarra
     ])
 
 
-def body_rates_to_euler_rates(euler_rad: np.ndarray, body_rate_rad_s: np.ndarray) -> np.ndarray:
+def body_rates_to_euler_rates(euler_rad: Vec, body_rate_rad_s: Vec) -> np.ndarray:
     """Z-Y-X Euler rates [rad/s] of a body angular rate (singular at pitch = +-90 deg)."""
     roll, pitch, _ = euler_rad
     p, q, r = body_rate_rad_s
@@ -230,7 +235,7 @@ def geodetic_to_enu(lat_deg: float, lon_deg: float, alt_m: float,
     return _ecef2enu_matrix(origin_lat_deg, origin_lon_deg) @ d
 
 
-def enu_to_geodetic(pos_enu_m: np.ndarray, origin_lat_deg: float, origin_lon_deg: float,
+def enu_to_geodetic(pos_enu_m: Vec, origin_lat_deg: float, origin_lon_deg: float,
                     origin_alt_m: float) -> tuple[float, float, float]:
     """ENU [m] in the tangent plane at the origin -> geodetic (deg, deg, m); iterative, exact
     to um."""

@@ -46,5 +46,5 @@ def configure() -> str:
     import numba
 
     path = str(base_dir() / source_hash())
-    numba.config.CACHE_DIR = path
+    numba.config.CACHE_DIR = path  # type: ignore[attr-defined]  # set at run time by numba
     return path

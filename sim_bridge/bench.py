@@ -95,6 +95,7 @@ def _measure(n: int, lockstep: bool, sim_s: float, warmup_s: float = 1.0,
                               stdout=subprocess.PIPE, text=True)
     try:
         # Its imports take seconds on a loaded machine: start only once it listens.
+        assert client.stdout is not None
         if client.stdout.readline().strip() != "ready":
             raise RuntimeError("sim_bridge bench client did not start")
         bridge.run(duration_s=warmup_s)                   # JIT, first setpoints

@@ -24,6 +24,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
@@ -66,6 +67,16 @@ def load_fixture(path: Path = FIXTURE_DIR) -> Fixture:
 
 
 # --- replay --------------------------------------------------------------------------------------
+
+_T = TypeVar("_T")
+
+
+def _need(value: _T | None) -> _T:
+    """A recorded column a metric needs (the segment's recording has it)."""
+    if value is None:
+        raise ValueError("the recording lacks a column this metric needs")
+    return value
+
 
 @dataclass
 class Trace:
@@ -157,7 +168,7 @@ def recorded(arr: dict, truth: bool = False) -> Trace:
     q = arr["aq"][:, 1:5] if "aq" in arr else None
     tq = arr["aq"][:, 0] if "aq" in arr else None
     tr = Trace(a[:, 0], a[:, 1:4], a[:, 4:7])
-    if q is not None:
+    if q is not None and tq is not None:
         tr.q = np.stack([np.interp(tr.t, tq, q[:, i]) for i in range(4)], 1)
     return tr
 
@@ -245,7 +256,7 @@ def segment_metrics(name: str, seg: dict, sp: np.ndarray, tr: Trace, sih: dict,
         w = (tr.t >= te) & (tr.t <= t_end)
         return {"rise_s": m["rise_s"], "t90_s": m["t90_s"], "overshoot_pct": m["overshoot_pct"],
                 "t_peak_s": m["t_peak_s"], "settle_5deg_s": m["settle_band_s"],
-                "peak_yaw_rate_deg_s": float(np.max(np.abs(tr.rates[w, 2])) * R2D)}
+                "peak_yaw_rate_deg_s": float(np.max(np.abs(_need(tr.rates)[w, 2])) * R2D)}
     if name.startswith("roll_sine"):
         t0, t1 = ev["sine"], ev["level"]
         f = seg["freq_hz"]
@@ -263,12 +274,12 @@ def segment_metrics(name: str, seg: dict, sp: np.ndarray, tr: Trace, sih: dict,
         src = truth if truth is not None else tr
         tup, tb2 = ev["up"], ev["base2"]
         c = float(sih["SIH_KDV"]) / float(sih["SIH_MASS"])
-        vz = -src.v_ned[:, 2]
+        vz = -_need(src.v_ned)[:, 2]
         a = _deriv(src.t, vz, 0.03)
         w = (src.t >= tup - 0.3) & (src.t <= tb2 + 0.5) & np.isfinite(a)
         tg = np.arange(tup - 1.0, tb2 + 0.6, 0.001)
         ug = sp[np.clip(np.searchsorted(sp[:, 0], tg, side="right") - 1, 0, len(sp) - 1), 8]
-        best = None
+        best: tuple[float, float, float, np.ndarray] | None = None
         for tau in np.arange(0.0, 0.1001, 0.01):
             uf = ug.copy()
             if tau > 0:
@@ -282,21 +293,21 @@ def segment_metrics(name: str, seg: dict, sp: np.ndarray, tr: Trace, sih: dict,
                 e = float(np.sqrt(np.mean((y - X @ coef) ** 2)))
                 if best is None or e < best[0]:
                     best = (e, dly, tau, coef)
-        _, dly, tau, coef = best
+        _, dly, tau, coef = _need(best)
         return {"K_per_0.1_m_s2": float(coef[0] * 0.1), "u_hover": float(-coef[1] / coef[0]),
                 "lag_tau_s": float(tau)}
     if name.startswith("rate_roll"):
         tp, tm = ev["plus"], ev["minus"]
         rate = seg["rate_rad_s"] * R2D
-        m = step_metrics(tr.t, tr.rates[:, 0] * R2D, tp, rate, tm, band_abs=0.1 * rate,
+        m = step_metrics(tr.t, _need(tr.rates)[:, 0] * R2D, tp, rate, tm, band_abs=0.1 * rate,
                          pre=0.08, ss_win=0.1)
         return {"rise_s": m["rise_s"], "t90_s": m["t90_s"], "overshoot_pct": m["overshoot_pct"]}
     if name.startswith("tilt_yaw"):
         te, tl = ev["tilt_yaw"], ev["level"]
         k = np.searchsorted(sp[:, 0], te)
         az_cmd = float(_thrust_dir_az(_q_ned_from_euler(sp[k:k + 1, 2:5]))[0])
-        az = (_thrust_dir_az(tr.q) - az_cmd + 180) % 360 - 180
-        tilt = _tilt_deg(tr.q)
+        az = (_thrust_dir_az(_need(tr.q)) - az_cmd + 180) % 360 - 180
+        tilt = _tilt_deg(_need(tr.q))
         yaw = np.unwrap(tr.euler[:, 2]) * R2D
         out = {}
         for dt in (0.2, 0.5, 0.75, 1.0):

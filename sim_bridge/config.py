@@ -116,13 +116,13 @@ class BridgeConfig:
 
     def start_positions(self) -> list[tuple[float, float, float]]:
         if self.start_pos_enu_m is not None:
-            return [tuple(float(v) for v in p) for p in self.start_pos_enu_m]
+            return [(float(p[0]), float(p[1]), float(p[2])) for p in self.start_pos_enu_m]
         return [(0.0, i * self.start_spacing_m, 0.0) for i in range(self.n_vehicles)]
 
     def local_origins(self) -> list[tuple[float, float, float]]:
         """PX4 local-NED origin of each vehicle [m; world ENU] (PX4: its own start point)."""
         if self.local_origin_enu_m is not None:
-            return [tuple(float(v) for v in p) for p in self.local_origin_enu_m]
+            return [(float(p[0]), float(p[1]), float(p[2])) for p in self.local_origin_enu_m]
         return self.start_positions()
 
     def estimator_kind(self) -> str:

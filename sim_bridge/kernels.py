@@ -42,7 +42,7 @@ def cache_dir() -> str:
     """Where numba keeps the compiled kernels of this source version (companion._kernel_cache)."""
     import numba
 
-    return str(numba.config.CACHE_DIR)
+    return str(numba.config.CACHE_DIR)  # type: ignore[attr-defined]  # set at run time
 
 
 def warm_up_fleet(fleet) -> float:

@@ -367,6 +367,7 @@ class Commander:
         if sp is None:
             return self._idle(t_s, self.att_sp_euler_enu[2])
         if sp.attitude:
+            assert sp.euler_enu_rad is not None        # decoded with every attitude setpoint
             self.att_sp_t_s = sp.t_s
             self.att_sp_q_frd2ned = sp.q_frd2ned_wxyz
             self.att_sp_thrust_norm = sp.thrust_norm
@@ -420,6 +421,7 @@ class Commander:
                 return self._idle(t_s, yaw)
             speed = self.params.f("MPC_TKO_SPEED")
             target = self._hold_pos
+            assert target is not None and self._takeoff_alt_agl is not None   # _begin_takeoff
             self._takeoff_ref_z = min(target[2], self._takeoff_ref_z + speed * self._dt_s)
             agl = float(pos[2]) - self.ground_z_m
             if agl >= self._takeoff_alt_agl - self.params.f("NAV_MC_ALT_RAD"):

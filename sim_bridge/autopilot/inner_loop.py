@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -76,8 +77,8 @@ MEM_WIDTH = 32
 _DEG = math.pi / 180.0
 
 
-def _vec3(v: object, name: str) -> tuple[float, float, float]:
-    t = tuple(float(x) for x in v)  # type: ignore[union-attr]
+def _vec3(v: Any, name: str) -> tuple[float, float, float]:
+    t = tuple(float(x) for x in v)
     if len(t) != 3 or not all(math.isfinite(x) for x in t):
         raise ValueError(f"{name}: must be 3 finite numbers (got {v!r})")
     return t  # type: ignore[return-value]
@@ -149,7 +150,7 @@ class InnerLoopConfig:
                                _vec3(self.torque_scale_n_m, "torque_scale_n_m"))
 
     @classmethod
-    def paper_literal(cls, **overrides: object) -> "InnerLoopConfig":
+    def paper_literal(cls, **overrides: Any) -> InnerLoopConfig:
         """The paper as printed: literal sig, unbounded adaptive gains, lambda = 1.2."""
         base = cls(smooth_sig=False, bounded_gains=False, lam=(1.2, 1.2, 1.2))
         return replace(base, **overrides) if overrides else base

@@ -11,6 +11,7 @@ from __future__ import annotations
 import enum
 import struct
 import zlib
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -71,7 +72,7 @@ class ParamStore:
     ``overrides`` replaces defaults (e.g. ``MAV_SYS_ID`` = i+1, as PX4's rcS sets per instance).
     """
 
-    def __init__(self, overrides: dict[str, float | int] | None = None) -> None:
+    def __init__(self, overrides: Mapping[str, float | int] | None = None) -> None:
         self._by_name = {p.name: Param(p.name, p.param_type, p.value, p.index) for p in _TABLE}
         self._by_index = sorted(self._by_name.values(), key=lambda p: p.index)
         self.version = 0              # bumped by every set(): consumers re-read on change

@@ -113,7 +113,7 @@ def decode_set_attitude_target(msg, t_s: float, mass_kg: float, gravity_m_s2: fl
     q = None
     euler = None
     if attitude:
-        q = tuple(float(v) for v in msg.q)
+        q = (float(msg.q[0]), float(msg.q[1]), float(msg.q[2]), float(msg.q[3]))
         if not all(math.isfinite(v) for v in q):
             raise SetpointRejected("nan", "q")
         norm = math.sqrt(sum(v * v for v in q))
@@ -134,7 +134,7 @@ def decode_set_attitude_target(msg, t_s: float, mass_kg: float, gravity_m_s2: fl
 
     return OffboardSetpoint(
         t_s=t_s, attitude=attitude, body_rates=body_rates, q_frd2ned_wxyz=q, euler_enu_rad=euler,
-        body_rates_frd_rad_s=tuple(rates_frd),
+        body_rates_frd_rad_s=(rates_frd[0], rates_frd[1], rates_frd[2]),
         body_rates_flu_rad_s=(float(rates_flu[0]), float(rates_flu[1]), float(rates_flu[2])),
         thrust_norm=thrust_norm,
         thrust_n=(thrust_norm * thrust_full_n if thrust_full_n is not None

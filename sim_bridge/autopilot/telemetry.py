@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -142,7 +143,7 @@ class Snapshot:
         self.acc_fn = acc_fn            # () -> specific force [m/s^2; ENU]
         self.start_enu = start_enu
         self.origin = origin
-        self._cache = {}
+        self._cache: dict[Any, Any] = {}
 
     def _get(self, key, fn):
         c = self._cache
