@@ -53,7 +53,8 @@ def bridge_config_for(mission: Mission, *, boot_heading: str | float = "north",
                       **fields: Any) -> BridgeConfig:
     """A `sim_bridge` configuration emulating the mission's vehicles: system ids (any order),
     start points, local origins, geodetic home = the mission's origin, airframe, wind, inner
-    loop, estimator, physics rate and seed; every vehicle boots with ``boot_heading``
+    loop with the mission's attitude gains (the same InnerLoopConfig as :func:`fleet_for`),
+    estimator, physics rate and seed; every vehicle boots with ``boot_heading``
     (``north``, ``mission`` = ``vehicles[].start_yaw_deg``, or a compass heading in degrees).
     ``fields``: further BridgeConfig fields (speed, ports, lockstep settings)."""
     from sim_bridge.config import BridgeConfig, boot_yaws_enu_rad
@@ -71,6 +72,7 @@ def bridge_config_for(mission: Mission, *, boot_heading: str | float = "north",
         home_lat_deg=o.lat_deg, home_lon_deg=o.lon_deg, home_alt_amsl_m=o.alt_amsl_m,
         physics_rate_hz=mission.autopilot.physics_rate_hz, seed=mission.sim.seed,
         wind=mission.wind.as_config(), inner_loop=mission.autopilot.inner_loop,
+        inner_loop_gains={k: v for k, v in mission.inner_loop_kwargs().items() if k != "kind"},
         estimator=mission.autopilot.estimator_kind(), vehicle_params=mission.vehicle_params(),
         params=params)
     base.update(fields)

@@ -30,6 +30,7 @@ from collections import Counter
 import numpy as np
 
 from flightcore import frames
+from flightcore.errors import ConfigError
 from sim_bridge.autopilot.estimator import EstimatorConfig
 from sim_bridge.autopilot.inner_loop import InnerLoopConfig
 from sim_bridge.autopilot.telemetry import GCS_RATES_HZ, ONBOARD_RATES_HZ, GeodeticOrigin
@@ -45,6 +46,17 @@ log = logging.getLogger("sim_bridge")
 #: A paced loop that fell further behind its wall-clock target than this [wall s] drops the
 #: lag (re-anchors) rather than running the missed ticks back to back.
 MAX_CATCH_UP_WALL_S = 0.05
+
+
+def _inner_loop(cfg: BridgeConfig) -> InnerLoopConfig:
+    """The configuration's inner loop: its kind and gains (``inner_loop_gains``)."""
+    gains = dict(cfg.inner_loop_gains or {})
+    if "kind" in gains:
+        raise ConfigError("inner_loop_gains.kind", "set the kind with inner_loop")
+    try:
+        return InnerLoopConfig(kind=cfg.inner_loop, **gains)
+    except TypeError as exc:          # an unknown field name
+        raise ConfigError("inner_loop_gains", str(exc)) from None
 
 
 class SimBridge:
@@ -67,7 +79,7 @@ class SimBridge:
         yaws = np.array(cfg.start_yaws(), dtype=float)
         origins = np.array(cfg.local_origins(), dtype=float)
         self.fleet = Fleet(self.vehicle_params, wind_from_config(wind_cfg), starts, yaws,
-                           InnerLoopConfig(kind=cfg.inner_loop), cfg.physics_rate_hz,
+                           _inner_loop(cfg), cfg.physics_rate_hz,
                            estimator=EstimatorConfig(kind=cfg.estimator_kind(), seed=cfg.seed))
         self.origin = GeodeticOrigin(cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_amsl_m)
         self._steps_per_tick = int(round(cfg.tick_s * cfg.physics_rate_hz))

@@ -69,6 +69,8 @@ class BridgeConfig:
     seed: int = 0
     wind: dict | None = None           # ``sim_bridge.dynamics.wind_from_config`` mapping
     inner_loop: str = "px4"            # PX4-faithful; "aiftsmc" (paper), "px4_pid" (rough)
+    inner_loop_gains: dict | None = None   # further InnerLoopConfig fields (attitude gains,
+                                           # command filter); None: InnerLoopConfig's defaults
     estimator: str = "ideal"           # telemetry estimate: "ekf" errors, "ideal" truth; auto:
                                        # ekf for the px4 inner loop (sim_bridge.autopilot.estimator)
     params: dict = field(default_factory=dict)   # PX4 parameter overrides for every vehicle
@@ -167,6 +169,8 @@ class BridgeConfig:
                 raise ConfigError(f"{source}.{key}", f"unknown key (known: {sorted(fields)})")
             if key == "vehicle_params" and val is not None:
                 val = _vehicle_params(val, f"{source}.{key}")
+            elif key == "inner_loop_gains" and isinstance(val, dict):
+                val = {k: _tuples(v) for k, v in val.items()}
             elif isinstance(val, list):
                 val = _tuples(val)
             kw[key] = val
