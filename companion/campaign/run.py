@@ -65,6 +65,9 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, *, scheduler: str | None = N
         return CampaignRun(results.path, 0, skipped, 0.0, 0)
     client, cluster = _client(scheduler, workers)
     try:
+        # a worker may register after the connection (a loaded machine, a cluster starting):
+        # wait for one rather than report 0 workers; none within the timeout is an error
+        client.wait_for_workers(1, timeout=300)
         n_workers = len(client.scheduler_info()["workers"])
         futures = client.map(run_flight, todo, key=[f"flight-{spec.digest()}-{f['flight_id']}"
                                                     for f in todo], pure=False)
