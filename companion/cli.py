@@ -1,4 +1,4 @@
-"""`companion` command line: sim, check, fly, bench, sitl-config.
+"""`companion` command line: sim, check, plan, fly, bench, campaign, sitl-config.
 
 Library code raises; only this module turns errors into messages and exit codes.
 """
@@ -52,6 +52,14 @@ def _add_check(sub: argparse._SubParsersAction) -> None:
     p.add_argument("mission", type=Path)
 
 
+def _add_plan(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("plan", help="write the planned lanes and the field as QGroundControl "
+                                    ".plan files (survey + geofence) and GeoJSON")
+    p.add_argument("mission", type=Path)
+    p.add_argument("--out", type=Path, default=None,
+                   help="output directory (default runs/<mission name>-plan)")
+
+
 def _add_fly(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("fly", help="fly a mission through MAVLink (PX4, PX4 SITL or --sitl)")
     p.add_argument("mission", type=Path)
@@ -78,6 +86,21 @@ def _add_fly(sub: argparse._SubParsersAction) -> None:
                    help="with --sitl: heading the vehicles boot with (are put down with): "
                         "north (default, as PX4 SIH), mission (vehicles[].start_yaw_deg) or a "
                         "compass heading in degrees (0 = North, 90 = East)")
+    p.add_argument("--signing-key-file", type=Path, default=None, metavar="PATH",
+                   help="MAVLink 2 signing key (32 raw bytes or 64 hex digits, owner-only "
+                        "permissions); overrides transport.signing_key_file: every message sent "
+                        "is signed; with --sitl the plant is keyed with it too")
+    p.add_argument("--provision-signing", action="store_true",
+                   help="send each vehicle SETUP_SIGNING with the key before anything else and "
+                        "fly only once it signs with it (a trusted link only: the key crosses "
+                        "it in clear; PX4 takes it over USB only)")
+    p.add_argument("--link-faults", default=None, metavar="SPEC",
+                   help="with --sitl (paced): put sim_bridge.faultproxy between the companion "
+                        "and the plant, e.g. 'loss=5,jitter=20', 'down.loss=30', "
+                        "'outage=30+2', 'reboot=40@1' (python -m sim_bridge.faultproxy --help)")
+    p.add_argument("--gcs-port", type=int, default=None, metavar="PORT",
+                   help="with --sitl: the plant also sends each vehicle's telemetry to "
+                        "127.0.0.1:PORT, for QGroundControl (it listens on 14550)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--quiet", action="store_true")
 
@@ -104,6 +127,23 @@ def _add_sitl_config(sub: argparse._SubParsersAction) -> None:
                         "(vehicles[].start_yaw_deg) or a compass heading in degrees")
 
 
+def _add_campaign(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("campaign", help="Monte Carlo campaign: field conditions x position laws "
+                                        "on Dask (docs/campaign.md)")
+    p.add_argument("campaign", type=Path)
+    p.add_argument("--out", type=Path, default=None,
+                   help="output directory (default runs/<campaign name>-campaign); rerunning "
+                        "into it flies only the flights it does not hold yet")
+    p.add_argument("--workers", type=int, default=2,
+                   help="worker processes of the local Dask cluster (default 2)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on an existing Dask cluster (e.g. tcp://10.0.0.5:8786) instead")
+    p.add_argument("--max-flights", type=int, default=None,
+                   help="fly at most this many new flights, then summarise")
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="companion",
@@ -112,9 +152,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     _add_sim(sub)
     _add_check(sub)
+    _add_plan(sub)
     _add_fly(sub)
     _add_bench(sub)
     _add_sitl_config(sub)
+    _add_campaign(sub)
     return parser
 
 
@@ -124,12 +166,18 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "check":
             from companion.commands import check_command
             return check_command(args)
+        if args.command == "plan":
+            from companion.commands import plan_command
+            return plan_command(args)
         if args.command == "sim":
             from companion.commands import sim_command
             return sim_command(args)
         if args.command == "fly":
             from companion.commands import fly_command
             return fly_command(args)
+        if args.command == "campaign":
+            from companion.campaign.command import campaign_command
+            return campaign_command(args)
         if args.command == "bench":
             from companion.bench import bench_command
             return bench_command(args)

@@ -24,17 +24,19 @@ import numpy as np
 from companion.exit_codes import EXIT_REQUIREMENTS_FAILED
 from companion.formation.agent import AgentState
 from companion.mission.schema import Mission
-from companion.pilot import ROW_EULER_D, ROW_THRUST, FormationPilot
+from companion.pilot import ROW_EULER_D, ROW_REF_POS, ROW_THRUST, FormationPilot
 from companion.plan import build_flight_plan
 from companion.recording import TickRecorder
 from companion.sitl import (  # noqa: F401 - re-exported
     LOCKSTEP_PLANT_TIMEOUT_S,
     BridgeProcess,
+    FaultProxyProcess,
     SitlBridgeError,
     free_port_blocks,
     lockstep_bridge_fields,
     sitl_bridge_config,
 )
+from companion.spray import SprayGate
 
 #: The lockstep companion waits this long [wall s] for a period's telemetry before it runs on
 #: at wall rate (the plant's wait: companion.sitl.LOCKSTEP_PLANT_TIMEOUT_S).
@@ -53,6 +55,8 @@ class _FlyController:
         self.pilot = FormationPilot(mission, plan)
         self.plan = plan
         self.recorder = recorder
+        self.gate = SprayGate(mission, plan)
+        self.spray_on = np.zeros(len(mission.vehicles), dtype=bool)
         self.ids = self.pilot.vehicle_ids
         self._index = {vid: i for i, vid in enumerate(self.ids)}
         self._rows = np.full((len(self.ids), 9), np.nan)    # last state per vehicle (pos, vel,
@@ -79,14 +83,21 @@ class _FlyController:
             self._started = True
         out = self.pilot.step_rows(t_s, rows)
         self.last_t_s = t_s
-        self.recorder.record_rows(t_s, phase or self.plan.phase(t_s),
-                                  phase is None and self.plan.spraying(t_s), rows, out)
+        if phase is None:
+            ref = out[:, ROW_REF_POS.start:ROW_REF_POS.start + 2]
+            self.spray_on = self.gate.decide(t_s, rows[:, 0:2], rows[:, 3:5], ref)
+        else:
+            self.spray_on = np.zeros(len(self.ids), dtype=bool)
+        self.recorder.record_rows(t_s, phase or self.plan.phase(t_s), self.spray_on, rows, out)
         return out
 
     def __call__(self, t_s: float, states):
         out = self._tick(t_s, states, None)
         if out is None:
             return {}
+        if self.gate.gated:      # the lifecycle sends the spray command on each change
+            return {vid: (float(out[i, ROW_THRUST]), out[i, ROW_EULER_D].copy(),
+                          bool(self.spray_on[i])) for vid, i in self._index.items()}
         return {vid: (float(out[i, ROW_THRUST]), out[i, ROW_EULER_D].copy())
                 for vid, i in self._index.items()}
 
@@ -155,6 +166,11 @@ def fly_mission(mission: Mission, args, out: Path) -> int:
         print(line)
     if run.get("bridge_line"):
         print(run["bridge_line"])
+    if run.get("signing_line"):
+        print(run["signing_line"])
+    lf = run["summary"].get("link_faults")
+    if lf:
+        print(link_faults_line(lf))
     status = result.exit_code
     if len(recorder.log) == 0:
         print("no control tick was flown: no log, metrics or plots written")
@@ -189,10 +205,21 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
     from companion.report.console import SimProgress
     from companion.transport.clock import LockstepClock, VehicleClock, WallClock
 
+    if mission.control.law == "px4_position":
+        # would otherwise fly the AIFTSMC silently (docs/campaign.md, "Not done")
+        from companion.errors import MissionError
+        raise MissionError("control.law", "px4_position flies in-process only (companion sim, "
+                                          "companion campaign): sending "
+                                          "SET_POSITION_TARGET_LOCAL_NED is not built yet")
     sitl = bool(getattr(args, "sitl", False))
     in_thread = bool(getattr(args, "sitl_thread", False))
     lockstep = bool(getattr(args, "lockstep", False))
     boot_heading = str(getattr(args, "boot_heading", None) or "north")
+    key_path, signing_key, provision = signing_from_args(mission, args)
+    faults = link_faults_from_args(args, sitl, lockstep, len(mission.vehicles))
+    gcs_port = getattr(args, "gcs_port", None)
+    if gcs_port is not None and not sitl:
+        raise SitlBridgeError("--gcs-port needs --sitl (it is the plant's GCS link)")
     speed = getattr(args, "speed", None)
     if speed is None or speed <= 0:
         speed = math.inf if (lockstep or (speed is not None and speed <= 0)) else 1.0
@@ -215,14 +242,25 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
             config, lifecycle=dataclasses.replace(
                 config.lifecycle, stream_always=True,
                 stream_rates_hz=lockstep_stream_rates(config.lifecycle.stream_rates_hz)))
+    if signing_key is not None:
+        config = dataclasses.replace(config, lifecycle=dataclasses.replace(
+            config.lifecycle, signing_key=signing_key, provision_signing=provision))
     connect = args.connect
     bridge_proc: BridgeProcess | None = None
     bridge_thread = None
+    proxy = None
     with ExitStack() as stack:
         if sitl:
             local, remote = free_port_blocks(len(ids))
             connect = [f"udpin:127.0.0.1:{remote + i}" for i in range(len(ids))]
-        endpoints = endpoints_from_mission(mission, connect, tlog_dir=out)
+            plant_remote = remote
+            if faults is not None:
+                # the plant sends to the proxy, the proxy to our ports (sim_bridge.faultproxy)
+                from sim_bridge.config import free_udp_port_block
+
+                plant_remote = free_udp_port_block(len(ids), start=remote + len(ids) + 10)
+        endpoints = endpoints_from_mission(mission, connect, tlog_dir=out,
+                                           signing_key=signing_key)
         if sitl:
             # Bind our ports before the plant starts: none of its telemetry is lost, and a
             # lockstep plant's first period (sent once) reaches us.
@@ -230,13 +268,19 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                 lk.connect()
                 stack.callback(lk.close)
             mode = "thread" if in_thread else "process"
+            # the plant sends to plant_remote (the fault proxy's ports with --link-faults)
             bcfg = sitl_bridge_config(
-                mission, speed, local, remote, boot_heading=boot_heading,
-                record_setpoint_arrivals=record_setpoint_arrivals, **(lock_fields or {}))
+                mission, speed, local, plant_remote, boot_heading=boot_heading,
+                gcs_port=gcs_port, record_setpoint_arrivals=record_setpoint_arrivals,
+                signing_accept_setup=provision, control_port=0 if faults else None,
+                **(lock_fields or {}))
             if in_thread:
                 from sim_bridge.bridge import SimBridge
 
-                bridge_thread = stack.enter_context(SimBridge(bcfg))
+                # the key itself only in this process's plant; the child reads its file
+                bridge_thread = stack.enter_context(SimBridge(dataclasses.replace(
+                    bcfg, signing_key=None if provision else signing_key)))
+                control_port = bridge_thread.control_port()
             else:
                 from sim_bridge import kernels as plant_kernels
 
@@ -244,9 +288,18 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
                     print(f"sim_bridge: compiling plant kernels, first run only, "
                           f"~{plant_kernels.FIRST_COMPILE_ESTIMATE_S} s or more (the plant starts "
                           f"after)", file=sys.stderr, flush=True)
-                bridge_proc = BridgeProcess(bcfg, Path(out) / "sim_bridge.log")
+                bridge_proc = BridgeProcess(bcfg, Path(out) / "sim_bridge.log",
+                                            signing_key_file=None if provision else key_path)
                 stack.callback(bridge_proc.stop)
                 bridge_proc.start()
+                control_port = bridge_proc.ready.get("control_port")
+            if faults is not None:
+                # fault times count from here: the plant is up, the pre-flight about to start
+                proxy = FaultProxyProcess(len(ids), plant_remote, remote, faults.text,
+                                          Path(out) / "faultproxy.log", control_port, speed)
+                stack.callback(proxy.stop)
+                proxy.start()
+                print(f"link faults: {faults.text}", file=sys.stderr)
             print(f"sim_bridge ({mode}): {len(ids)} vehicles, speed "
                   f"{'unpaced' if not math.isfinite(speed) else f'{speed:g}x'}"
                   f"{', lockstep' if lockstep else ''}, offboard ports "
@@ -285,15 +338,27 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
         bridge_stats = {"sim_time_s": bridge_thread.t_s,
                         "lockstep_timeouts": bridge_thread.lockstep_timeouts,
                         "ticks_behind": bridge_thread.ticks_behind,
-                        "stats": bridge_thread.stats()}
+                        "stats": bridge_thread.stats(),
+                        "payload_records": bridge_thread.payload_records()}
         if bridge_thread.setpoint_arrivals is not None:
             bridge_stats["setpoint_arrivals_s"] = bridge_thread.setpoint_arrivals
+    signing = signing_summary(signing_key, provision, endpoints, bridge_stats)
+    summary_faults = None
+    if proxy is not None:
+        stats = proxy.stats()
+        summary_faults = {"spec": faults.text, "proxy": stats or {},
+                          "proxy_error": None if stats is not None else
+                          f"the fault proxy wrote no counters (log {proxy.log_path})"}
     summary = {"command": "fly", "sitl": sitl, "inner_loop": mission.autopilot.inner_loop,
                "flight_status": result.status.name,
                "flight_message": result.message, "mission_time_s": result.mission_time_s,
                "wall_time_s": wall, "vehicle_time_s": vehicle_time,
                "speed_factor": vehicle_time / wall if wall > 0 else None,
-               "mission_holds": holds_summary(result.holds)}
+               "mission_holds": holds_summary(result.holds), "signing": signing,
+               "link_faults": summary_faults}
+    sprays = {vid: o.spray for vid, o in result.vehicles.items() if o.spray is not None}
+    if sprays:
+        summary["spray_commands"] = sprays
     if isinstance(clock, VehicleClock):
         summary["vehicle_clock"] = {"rate": clock.rate, "max_rate": clock.max_rate,
                                     "bursts": clock.bursts, "stalls": clock.stalls,
@@ -302,6 +367,7 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
     if sitl:
         summary["sitl_mode"] = "thread" if in_thread else "process"
         summary["boot_heading"] = boot_heading
+        summary["plant_estimator"] = mission.autopilot.estimator_kind()
         summary["lockstep"] = lockstep
         line = (f"sim_bridge: {vehicle_time:.1f} s of vehicle time in {wall:.1f} s wall "
                 f"({vehicle_time / max(wall, 1e-9):.2f}x)")
@@ -309,6 +375,8 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
             summary["bridge_lockstep_timeouts"] = bridge_stats.get("lockstep_timeouts")
             # times the paced plant fell > 50 ms behind and let simulated time stand still
             summary["plant_lag_drops"] = bridge_stats.get("ticks_behind")
+            if bridge_stats.get("payload_records") and sprays:
+                summary["plant_payload_records"] = bridge_stats["payload_records"]
             if lockstep:
                 line += f", plant lockstep timeouts {bridge_stats.get('lockstep_timeouts')}"
         if lockstep:
@@ -316,4 +384,101 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
             line += f", companion stalls {clock.stalls}"
     return {"result": result, "recorder": recorder, "plan": plan, "summary": summary,
             "bridge_stats": bridge_stats, "bridge_line": line, "vehicle_time_s": vehicle_time,
-            "wall_time_s": wall}
+            "wall_time_s": wall, "signing_line": signing_line(signing)}
+
+
+def link_faults_line(lf: dict) -> str:
+    """One console line: what the fault proxy did, per direction, summed over vehicles."""
+    tot: dict[str, dict[str, int]] = {"up": {}, "down": {}}
+    for key, st in lf["proxy"].items():
+        if "." not in key:
+            continue
+        d = tot[key.rsplit(".", 1)[1]]
+        for k, n in st.items():
+            d[k] = d.get(k, 0) + n
+    parts = []
+    for d, st in tot.items():
+        lost = sum(n for k, n in st.items() if k.startswith("lost_"))
+        parts.append(f"{d} {st.get('received', 0)} in, {lost} lost, "
+                     f"{st.get('duplicated', 0)} duplicated, {st.get('reordered', 0)} reordered")
+    reboots = lf["proxy"].get("reboots") or []
+    return (f"link faults ({lf['spec']}): " + "; ".join(parts)
+            + (f"; {len(reboots)} reboot(s)" if reboots else ""))
+
+
+def link_faults_from_args(args, sitl: bool, lockstep: bool, n_vehicles: int):
+    """``--link-faults SPEC`` as a :class:`sim_bridge.faultproxy.FaultSpec` (None without)."""
+    text = getattr(args, "link_faults", None)
+    if not text:
+        return None
+    speed = getattr(args, "speed", None)
+    if not sitl or lockstep or (speed is not None and speed <= 0):
+        raise SitlBridgeError("--link-faults needs --sitl with a paced plant (--speed K > 0, not "
+                              "--lockstep: a lockstep plant would wait out every lost setpoint)")
+    from sim_bridge.faultproxy import parse_fault_spec
+
+    try:
+        spec = parse_fault_spec(text)
+    except ValueError as exc:
+        raise SitlBridgeError(f"--link-faults: {exc}") from None
+    bad = [r.vehicle for r in spec.reboots if r.vehicle >= n_vehicles]
+    if bad:
+        raise SitlBridgeError(f"--link-faults: reboot of vehicle index {bad[0]}, the mission has "
+                              f"{n_vehicles} (0..{n_vehicles - 1})")
+    return spec
+
+
+def signing_from_args(mission: Mission, args) -> tuple[Path | None, object, bool]:
+    """(key file, SigningKey or None, provision?) from ``--signing-key-file`` (else the
+    mission's ``transport.signing_key_file``) and ``--provision-signing``."""
+    from companion.errors import MissionError
+    from companion.transport.signing import load_signing_key
+
+    path = getattr(args, "signing_key_file", None) or mission.transport.signing_key_file
+    provision = bool(getattr(args, "provision_signing", False))
+    if path is None:
+        if provision:
+            raise MissionError("--provision-signing", "needs a key: give --signing-key-file or "
+                                                      "transport.signing_key_file")
+        return None, None, False
+    return Path(path), load_signing_key(path), provision
+
+
+def signing_summary(key, provision: bool, endpoints, bridge_stats: dict | None) -> dict | None:
+    """summary.json's ``signing``: what was signed, what came back signed, what was refused."""
+    if key is None:
+        return None
+    links = {id(e.link): e.link for e in endpoints}.values()
+    received: dict[str, int] = {}
+    dropped: dict[str, int] = {}
+    for lk in links:
+        for k, n in lk.signature_counts.items():
+            received[k] = received.get(k, 0) + n
+        for k, n in lk.signature_drops.items():
+            dropped[k] = dropped.get(k, 0) + n
+    out = {"key_fingerprint": key.fingerprint, "provisioned": provision,
+           "sent_signed": sum(sum(lk.sent_count.values()) for lk in links),
+           "received": received, "dropped": dropped}
+    if bridge_stats is not None:
+        rej: dict[str, int] = {}
+        for counters in bridge_stats.get("stats", {}).values():
+            for k, n in counters.items():
+                if k.startswith("signing_"):
+                    rej[k] = rej.get(k, 0) + n
+        out["plant"] = rej
+    return out
+
+
+def signing_line(signing: dict | None) -> str | None:
+    """One console line about signing (None without a key)."""
+    if signing is None:
+        return None
+    rec = signing["received"]
+    line = (f"signing: key {signing['key_fingerprint']}, {signing['sent_signed']} messages sent "
+            f"signed; received {rec.get('ok', 0)} correctly signed, {rec.get('unsigned', 0)} "
+            f"unsigned, {sum(signing['dropped'].values())} dropped")
+    plant = signing.get("plant")
+    if plant is not None:
+        rejected = sum(n for k, n in plant.items() if k.startswith("signing_rejected"))
+        line += f"; plant accepted {plant.get('signing_accepted', 0)}, rejected {rejected}"
+    return line

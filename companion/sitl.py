@@ -39,17 +39,20 @@ class SitlBridgeError(CompanionError):
 
 
 def sitl_bridge_config(mission: Mission, speed: float, local_base: int, remote_base: int,
-                       boot_heading: str = "north", **extra: Any) -> BridgeConfig:
+                       boot_heading: str = "north", gcs_port: int | None = None,
+                       **extra: Any) -> BridgeConfig:
     """The `sim_bridge` configuration of ``--sitl``: the mission's vehicles
     (:func:`companion.plant.bridge_config_for`) on loopback ports ``local_base + i`` (plant)
-    and ``remote_base + i`` (companion), no GCS link.  ``extra``: more BridgeConfig fields
-    (lockstep settings, ``record_setpoint_arrivals``).  Raises :class:`SitlBridgeError` for
+    and ``remote_base + i`` (companion); a GCS link to ``gcs_port`` (``--gcs-port``, its local
+    ports anywhere free) or none.  ``extra``: more BridgeConfig fields (lockstep settings,
+    ``record_setpoint_arrivals``, signing, control port).  Raises :class:`SitlBridgeError` for
     a setting the plant refuses (nothing has been started then)."""
     try:
         return bridge_config_for(mission, boot_heading=boot_heading, speed=speed,
                                  local_base_port=local_base, remote_base_port=remote_base,
                                  remote_host="127.0.0.1", bind_host="127.0.0.1",
-                                 gcs_remote_port=None, **extra)
+                                 gcs_remote_port=gcs_port or None, gcs_local_base_port=0,
+                                 **extra)
     except ValueError as exc:        # a boot heading or plant setting the plant refuses
         raise SitlBridgeError(f"--sitl plant: {exc}") from exc
 
@@ -77,7 +80,8 @@ def lockstep_bridge_fields(period_s: float) -> dict:
 class BridgeProcess:
     """``python -m sim_bridge --config FILE`` as a child process of ``companion fly --sitl``.
 
-    ``config`` (a BridgeConfig) is written to a temporary JSON file the child reads.
+    ``config`` (a BridgeConfig) is written to a temporary JSON file the child reads; a signing
+    key never goes into it: the child reads ``signing_key_file`` itself.
     :meth:`start` launches it in its own session (a Ctrl-C on the terminal reaches only the
     companion, which must keep the plant running while it lands the vehicles) and waits until
     every socket is bound (``--ready-file``); if it exits or times out first,
@@ -88,8 +92,9 @@ class BridgeProcess:
     """
 
     def __init__(self, config: BridgeConfig, log_path: str | Path, *,
-                 start_timeout_s: float = 300.0, python: str = sys.executable) -> None:
-        self.config = config
+                 signing_key_file: str | Path | None = None, start_timeout_s: float = 300.0,
+                 python: str = sys.executable) -> None:
+        self.name = "sim_bridge"
         self.log_path = Path(log_path)
         self._tmp = tempfile.mkdtemp(prefix="sim_bridge-")
         self.config_path = Path(self._tmp) / "plant.json"
@@ -98,14 +103,16 @@ class BridgeProcess:
         self.start_timeout_s = start_timeout_s
         self.proc: subprocess.Popen | None = None
         self.ready: dict | None = None
+        config.write_json(self.config_path)
         self.command = [python, "-m", "sim_bridge", "--config", str(self.config_path),
                         "--ready-file", str(self.ready_path), "--stats-file",
                         str(self.stats_path), "--parent-pid", str(os.getpid())]
+        if signing_key_file is not None:
+            self.command += ["--signing-key-file", str(signing_key_file)]   # the path only
 
     def start(self) -> BridgeProcess:
         """Launch and wait until the plant's sockets are bound."""
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        self.config.write_json(self.config_path)
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(
             [str(_ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
@@ -115,7 +122,7 @@ class BridgeProcess:
                                              stderr=subprocess.STDOUT, env=env,
                                              start_new_session=True)
             except OSError as exc:
-                raise SitlBridgeError(f"cannot start sim_bridge ({self.command[0]}): {exc}") \
+                raise SitlBridgeError(f"cannot start {self.name} ({self.command[0]}): {exc}") \
                     from exc
         try:
             deadline = time.monotonic() + self.start_timeout_s
@@ -126,11 +133,11 @@ class BridgeProcess:
                 rc = self.proc.poll()
                 if rc is not None:
                     raise SitlBridgeError(
-                        f"sim_bridge exited with status {rc} before binding its ports "
+                        f"{self.name} exited with status {rc} before binding its ports "
                         f"(log {self.log_path}):\n{self._log_tail()}")
                 if time.monotonic() > deadline:
                     raise SitlBridgeError(
-                        f"sim_bridge did not bind its ports within {self.start_timeout_s:g} s "
+                        f"{self.name} did not bind its ports within {self.start_timeout_s:g} s "
                         f"(log {self.log_path}):\n{self._log_tail()}")
                 time.sleep(0.02)
         except BaseException:
@@ -174,3 +181,28 @@ class BridgeProcess:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+class FaultProxyProcess(BridgeProcess):
+    """``python -m sim_bridge.faultproxy`` as a child process of ``companion fly --sitl
+    --link-faults`` (its own process: in ours it would take the interpreter from the flight
+    loop at every datagram).  Same start / stop / stats as :class:`BridgeProcess`."""
+
+    def __init__(self, n: int, listen_base: int, target_base: int, spec_text: str,
+                 log_path: str | Path, control_port: int | None = None, speed: float = 1.0,
+                 python: str = sys.executable) -> None:
+        self.name = "faultproxy"
+        self.log_path = Path(log_path)
+        self._tmp = tempfile.mkdtemp(prefix="faultproxy-")
+        self.ready_path = Path(self._tmp) / "ready.json"
+        self.stats_path = Path(self._tmp) / "stats.json"
+        self.start_timeout_s = 60.0
+        self.proc = None
+        self.ready = None
+        self.command = [python, "-m", "sim_bridge.faultproxy", "--vehicles", str(n),
+                        "--listen-base", str(listen_base), "--target-base", str(target_base),
+                        "--faults", spec_text, "--ready-file", str(self.ready_path),
+                        "--stats-file", str(self.stats_path), "--parent-pid", str(os.getpid()),
+                        "--speed", f"{speed:g}"]
+        if control_port is not None:
+            self.command += ["--control-port", str(control_port)]

@@ -16,6 +16,7 @@ wrote for the mission, ports and lockstep included), ``--ready-file``, ``--stats
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import math
@@ -95,6 +96,17 @@ def _parser() -> argparse.ArgumentParser:
                    help="write the bound ports as JSON once every socket is bound")
     p.add_argument("--parent-pid", type=int, default=None, metavar="PID",
                    help="stop when process PID is no longer this process's parent")
+    p.add_argument("--signing-key-file", default=None, metavar="PATH",
+                   help="MAVLink 2 signing: key every vehicle with this 32-byte key (raw, or 64 "
+                        "hex digits; owner-only permissions); then only correctly signed "
+                        "packets are accepted and everything sent is signed")
+    p.add_argument("--signing-accept-setup", action="store_true",
+                   help="let an unkeyed vehicle take its key from the first SETUP_SIGNING it is "
+                        "sent (PX4 accepts that on USB only: use on a trusted link)")
+    p.add_argument("--control-port", type=int, default=None, metavar="PORT",
+                   help="fault injection: accept {\"reboot\": I, \"silent_s\": S} on "
+                        "127.0.0.1:PORT (0: a free port, reported in --ready-file); see "
+                        "python -m sim_bridge.faultproxy")
     p.add_argument("--bench", action="store_true",
                    help="measure speed factor and real-time capacity")
     p.add_argument("-v", "--verbose", action="store_true")
@@ -158,10 +170,18 @@ def config_from_args(args) -> BridgeConfig:
             kw[key] = value
     if args.sysid_base is not None:
         kw["sysids"] = None                 # --sysid-base numbers the vehicles from there
+    if args.signing_accept_setup:
+        kw["signing_accept_setup"] = True
+    if args.control_port is not None:
+        kw["control_port"] = args.control_port
     params = dict(kw.get("params") or {})
     params.update(_param_overrides(args.param))
     kw["params"] = params
-    return BridgeConfig.from_dict(kw, args.config or "options")
+    cfg = BridgeConfig.from_dict(kw, args.config or "options")
+    if args.signing_key_file:               # the key comes from its file, never from JSON
+        from flightcore.signing import load_signing_key
+        cfg = dataclasses.replace(cfg, signing_key=load_signing_key(args.signing_key_file))
+    return cfg
 
 
 def _write_json_atomic(path: str, data) -> None:
@@ -189,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         cfg = config_from_args(args)
-    except ValueError as err:
+    except ValueError as err:          # SigningKeyError is a ValueError too
         print(f"sim_bridge: {err}", file=sys.stderr)
         return 2
     from sim_bridge import kernels
@@ -216,13 +236,22 @@ def main(argv: list[str] | None = None) -> int:
         print(f"vehicle {i}: sysid {cfg.sysid(i)}, binds {ports['offboard_local']}, "
               f"sends to {cfg.remote_host}:{ports['offboard_remote']} "
               f"(client: udpin:0.0.0.0:{ports['offboard_remote']})", flush=True)
+    print(f"inner loop {cfg.inner_loop}, estimate {cfg.estimator_kind()}", flush=True)
+    if cfg.signing_key is not None:
+        print(f"signing: every vehicle keyed ({cfg.signing_key}); unsigned packets rejected",
+              flush=True)
+    elif cfg.signing_accept_setup:
+        print("signing: vehicles take their key from SETUP_SIGNING", flush=True)
     print(f"speed {cfg.speed:g}x{', lockstep' if cfg.lockstep else ''}"
           f"{' (strict)' if cfg.lockstep and cfg.lockstep_strict else ''}; Ctrl-C to stop",
           flush=True)
     if args.ready_file:
         _write_json_atomic(args.ready_file, {"pid": os.getpid(), "ports": bridge.ports(),
                                              "sysids": [cfg.sysid(i)
-                                                        for i in range(cfg.n_vehicles)]})
+                                                        for i in range(cfg.n_vehicles)],
+                                             "inner_loop": cfg.inner_loop,
+                                             "estimator": cfg.estimator_kind(),
+                                             "control_port": bridge.control_port()})
     t0 = time.perf_counter()
     try:
         bridge.run(duration_s=args.duration, stop_event=stop)
@@ -237,8 +266,10 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(bridge.stats(), indent=1, sort_keys=True))
         if args.stats_file:
             data = {"sim_time_s": bridge.t_s, "wall_time_s": wall,
+                    "reboots": bridge.reboots,
                     "lockstep_timeouts": bridge.lockstep_timeouts,
-                    "ticks_behind": bridge.ticks_behind, "stats": bridge.stats()}
+                    "ticks_behind": bridge.ticks_behind, "stats": bridge.stats(),
+                    "payload_records": bridge.payload_records()}
             if bridge.setpoint_arrivals is not None:
                 data["setpoint_arrivals_s"] = bridge.setpoint_arrivals
             _write_json_atomic(args.stats_file, data)

@@ -75,6 +75,15 @@ class BridgeConfig:
                                        # ekf for the px4 inner loop (sim_bridge.autopilot.estimator)
     params: dict = field(default_factory=dict)   # PX4 parameter overrides for every vehicle
     vehicle_params: QuadrotorParams | None = None   # None: the F450 defaults
+    # MAVLink 2 signing (sim_bridge.autopilot.signing_gate): a SigningKey keys every vehicle
+    # from the start (never in the JSON form: ``python -m sim_bridge --signing-key-file``);
+    # ``signing_accept_setup`` lets an unkeyed vehicle take its key from a SETUP_SIGNING (PX4
+    # takes it only over USB: the bench, never a radio).
+    signing_key: Any = None
+    signing_accept_setup: bool = False
+    # fault injection: a UDP port on 127.0.0.1 that takes {"reboot": i, "silent_s": s}
+    # (SimBridge.reboot_vehicle); 0: any free port; None: no control port
+    control_port: int | None = None
 
     def __post_init__(self) -> None:
         def bad(key: str, problem: str) -> ConfigError:
@@ -145,10 +154,13 @@ class BridgeConfig:
     # --- the JSON file form ---------------------------------------------------------------
 
     def to_dict(self) -> dict[str, Any]:
-        """Every field as JSON values (tuples as lists, ``vehicle_params`` as its fields);
-        :meth:`from_dict` restores an equal configuration (floats round-trip exactly)."""
+        """Every field but ``signing_key`` as JSON values (tuples as lists, ``vehicle_params``
+        as its fields); :meth:`from_dict` restores an equal configuration (floats round-trip
+        exactly).  The key stays out of files (``python -m sim_bridge --signing-key-file``)."""
         out: dict[str, Any] = {}
         for f in dataclasses.fields(self):
+            if f.name in _NOT_IN_FILES:
+                continue
             val = getattr(self, f.name)
             if f.name == "vehicle_params" and val is not None:
                 val = {k.name: _jsonable(getattr(val, k.name)) for k in dataclasses.fields(val)}
@@ -165,8 +177,12 @@ class BridgeConfig:
         fields = {f.name for f in dataclasses.fields(cls)}
         kw: dict[str, Any] = {}
         for key, val in data.items():
+            if key in _NOT_IN_FILES:
+                raise ConfigError(f"{source}.{key}", "a key is never part of a configuration "
+                                                     "file: pass --signing-key-file PATH")
             if key not in fields:
-                raise ConfigError(f"{source}.{key}", f"unknown key (known: {sorted(fields)})")
+                raise ConfigError(f"{source}.{key}",
+                                  f"unknown key (known: {sorted(fields - _NOT_IN_FILES)})")
             if key == "vehicle_params" and val is not None:
                 val = _vehicle_params(val, f"{source}.{key}")
             elif key == "inner_loop_gains" and isinstance(val, dict):
@@ -184,6 +200,10 @@ class BridgeConfig:
     def write_json(self, path: str | Path) -> None:
         """Write :meth:`to_dict` to ``path`` (``python -m sim_bridge --config`` reads it)."""
         Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n")
+
+
+#: fields that never go into (or come from) a configuration file
+_NOT_IN_FILES = frozenset({"signing_key"})
 
 
 def load_config_file(path: str | Path) -> BridgeConfig:

@@ -77,10 +77,11 @@ def test_that_no_module_imports_the_other_side(importer, imported):
     assert _offenders(importer, imported) == []
 
 
-#: companion modules that drive the plant (`companion sim`, `--sitl`, the benchmarks); no
-#: other companion module may import sim_bridge.
+#: companion modules that drive the plant (`companion sim` and its PX4 position-control path,
+#: the campaign's perturbed plants, `--sitl`, the benchmarks); no other companion module may
+#: import sim_bridge.
 PLANT_DRIVERS = {"companion.plant", "companion.sitl", "companion.fly", "companion.cli",
-                 "companion.bench"}
+                 "companion.bench", "companion.sim.setpoint_paths", "companion.campaign.flight"}
 
 
 def test_that_only_the_plant_drivers_of_the_companion_import_sim_bridge():

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import enum
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -63,6 +64,7 @@ from companion.transport.mavlink_codec import (
     Px4Mode,
     StatusText,
 )
+from companion.transport.signing import Verdict, ticks_from_unix
 
 MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
 
@@ -178,6 +180,17 @@ class LifecycleConfig:
     configure_streams: bool = True
     stream_rates_hz: tuple[tuple[int, float], ...] = DEFAULT_STREAM_RATES_HZ
     restore_streams_on_exit: bool = True  # interval 0 (default rate) for each changed stream
+    # MAVLink 2 signing.  ``signing_key``: the links sign with it, and the lifecycle warns when
+    # the vehicle's HEARTBEAT is not signed with it (a vehicle that does not sign does not check
+    # either: PX4 without signing, or not provisioned).  ``provision_signing``: first send
+    # SETUP_SIGNING with that key, and go on only once a HEARTBEAT signed with it arrives.
+    signing_key: Any = None
+    provision_signing: bool = False
+    provision_period_s: float = 1.0       # SETUP_SIGNING resent this often ...
+    provision_tries: int = 5              # ... this many times before the vehicle is refused
+    # The spray boom (mission ``spray`` section): switched with the mission's MAVLink command
+    # while FLYING (``set_spray``), off first whenever the vehicle leaves FLYING.
+    spray: Any = None                     # companion.mission.schema.SprayConfig or None
 
     def __post_init__(self) -> None:
         if not (self.mass_kg > 0 and self.gravity_m_s2 > 0):
@@ -185,6 +198,8 @@ class LifecycleConfig:
         if not 2.0 <= self.setpoint_rate_hz <= 250.0:
             raise ValueError(f"setpoint_rate_hz {self.setpoint_rate_hz} outside [2, 250] Hz "
                              "(PX4 needs >= 2 Hz; the companion supports up to 250 Hz)")
+        if self.provision_signing and self.signing_key is None:
+            raise ValueError("provision_signing needs a signing_key")
         for mid, hz in self.stream_rates_hz:
             if int(mid) == 0:
                 raise ValueError("stream_rates_hz: HEARTBEAT (0) cannot be configured "
@@ -211,6 +226,7 @@ class VehicleStatus:
     system_status: int = 0
     heartbeat_count: int = 0
     last_heartbeat_s: float = -math.inf
+    heartbeat_signed: bool = False      # the last HEARTBEAT was correctly signed with our key
     last_message_s: float = -math.inf
     landed_state: int = int(MavLandedState.UNDEFINED)
     sensors_health: int | None = None
@@ -320,6 +336,14 @@ class VehicleLifecycle:
         self._streams_done = False
         self._params_ok = False
         self._streams_restored = False
+        self._setup_signing_sent: list[float] = []     # clock times SETUP_SIGNING was sent
+        self._signing_warned = False
+        self.spray = None
+        if config.spray is not None:
+            from companion.offboard.spray_channel import SprayChannel
+
+            self.spray = SprayChannel(self.sysid, self.compid, config.spray, sender,
+                                      config.ack_timeout_s, config.command_retries)
 
     # ----------------------------------------------------------------------------------------
     # public interface
@@ -400,6 +424,11 @@ class VehicleLifecycle:
                         lambda c: codec.encode_set_mode(self.sysid, self.compid, MODE_HOLD, c),
                         lambda: self._hb_after_ack() and self.status.mode == MODE_HOLD, now)
 
+    def set_spray(self, on: bool) -> None:
+        """The gate's boom state for this tick (acted on only while FLYING)."""
+        if self.spray is not None and self.phase is Phase.FLYING:
+            self.spray.want(on, self._clock.now_s())
+
     def link_silent(self, now_s: float) -> bool:
         """No message from this vehicle for ``link_timeout_s`` (after it was heard)."""
         return (self.status.heartbeat_count > 0
@@ -438,10 +467,13 @@ class VehicleLifecycle:
             st.system_status = msg.system_status
             st.heartbeat_count += 1
             st.last_heartbeat_s = now
+            st.heartbeat_signed = getattr(msg, "signature_verdict", None) is Verdict.OK
             if self._left_offboard_after_s is not None and now > self._left_offboard_after_s \
                     and st.mode != MODE_OFFBOARD:
                 self._out_of_offboard = True
         elif mtype == "COMMAND_ACK":
+            if self.spray is not None and self.spray.on_ack(msg, now):
+                return
             self._on_ack(msg, now)
         elif mtype == "STATUSTEXT":
             for text in self._statustext.feed(now, msg.get_srcSystem(), msg.get_srcComponent(),
@@ -508,20 +540,53 @@ class VehicleLifecycle:
         handler(now)
         if self._cmd is not None and not self._cmd.done:
             self._service_cmd(now)
+        if self.spray is not None:
+            self.spray.service(now)
 
     # ----------------------------------------------------------------------------------------
     # phase handlers
     def _step_connecting(self, now: float) -> None:
         if self.status.heartbeat_count > 0:
+            if self.config.provision_signing and not self._provisioned(now):
+                return
             self._set_phase(Phase.CHECKING, now)
             self._step_checking(now)
         elif now - self._t_phase > self.config.connect_timeout_s:
             self._fail(LinkTimeoutError(f"HEARTBEAT from component {self.compid}",
                                         self.config.connect_timeout_s, system_id=self.sysid), now)
 
+    def _provisioned(self, now: float) -> bool:
+        """SETUP_SIGNING before anything else; True once the vehicle signs with our key."""
+        if self.status.heartbeat_signed:
+            return True
+        sent = self._setup_signing_sent
+        cfg = self.config
+        if sent and now - sent[-1] < cfg.provision_period_s:
+            return False
+        if len(sent) >= cfg.provision_tries:
+            self._fail(VehicleCheckError(
+                self.vehicle_id, "signing",
+                f"system {self.sysid} sent no HEARTBEAT signed with our key after {len(sent)} "
+                "SETUP_SIGNING: it does not sign (PX4 without MAVLink signing) or refused the key "
+                "(PX4 accepts SETUP_SIGNING only over USB; docs/deployment.md)"), now)
+            return False
+        # The spec's initial timestamp: our wall time (the vehicle then rejects anything older
+        # than a minute before it).
+        self._sender.send(codec.encode_setup_signing(
+            self.sysid, self.compid, cfg.signing_key.secret, ticks_from_unix(time.time())))
+        sent.append(now)
+        return False
+
     def _step_checking(self, now: float) -> None:
         st = self.status
         if not self._param_sent:     # first tick in CHECKING: identity checks
+            if self.config.signing_key is not None and not st.heartbeat_signed \
+                    and not self._signing_warned:
+                self._signing_warned = True
+                self.warnings.append(
+                    f"system {self.sysid} does not sign its messages with our key, so it "
+                    "probably does not check ours either: signing protects nothing on this "
+                    "vehicle (provision it: --provision-signing, docs/deployment.md)")
             if st.autopilot != MavAutopilot.PX4:
                 return self._fail(VehicleCheckError(
                     self.vehicle_id, "autopilot",
@@ -836,6 +901,9 @@ class VehicleLifecycle:
     def _set_phase(self, phase: Phase, now: float) -> None:
         if phase is self.phase:
             return
+        if self.spray is not None and self.phase is Phase.FLYING:
+            # first of all: no spraying while PX4 (or a hold / landing) has the vehicle
+            self.spray.force_off(now, f"leaving formation flight: {phase.value}")
         self.phase = phase
         self._t_phase = now
         self.history.append((now, phase))

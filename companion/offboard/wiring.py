@@ -24,14 +24,20 @@ from companion.transport.link import MavLink
 
 
 def endpoints_from_mission(mission: Any, connect: Sequence[str] | None = None,
-                           tlog_dir: str | Path | None = None) -> list[VehicleEndpoint]:
+                           tlog_dir: str | Path | None = None,
+                           signing_key: Any = None) -> list[VehicleEndpoint]:
     """One endpoint per mission vehicle; vehicles with the same URL share one link.
 
     ``connect`` (``--connect``, mission order) overrides ``vehicles[i].mavlink.url``; a single
     ``--connect`` is used for every vehicle (one radio / mavlink-router carrying all system ids).
     Each link logs to ``<tlog_dir>/mavlink-<k>.tlog`` and sends the companion's HEARTBEAT at
-    ``transport.heartbeat_rate_hz``.
+    ``transport.heartbeat_rate_hz``.  With a ``signing_key``
+    (:class:`~companion.transport.signing.SigningKey`) link k signs with link id k + 1 (one
+    timestamp clock for all) and verifies what it receives.
     """
+    from companion.transport.signing import OutgoingSigner, SignatureVerifier, SigningClock
+
+    clock = SigningClock()
     vehicles = mission.vehicles
     if connect:
         if len(connect) not in (1, len(vehicles)):
@@ -47,9 +53,14 @@ def endpoints_from_mission(mission: Any, connect: Sequence[str] | None = None,
             raise MissionError(f"vehicles[{i}].mavlink.url",
                                "no connection string (set it, or use --connect / --sitl)")
         if url not in links:
-            tlog = None if tlog_dir is None else Path(tlog_dir) / f"mavlink-{len(links)}.tlog"
+            k = len(links)
+            tlog = None if tlog_dir is None else Path(tlog_dir) / f"mavlink-{k}.tlog"
+            signing = {} if signing_key is None else dict(
+                signer=OutgoingSigner(signing_key, k + 1, clock),
+                verifier=SignatureVerifier(signing_key))
             links[url] = MavLink(url, tlog_path=tlog,
-                                 heartbeat_period_s=1.0 / mission.transport.heartbeat_rate_hz)
+                                 heartbeat_period_s=1.0 / mission.transport.heartbeat_rate_hz,
+                                 **signing)
         out.append(VehicleEndpoint(v.id, v.mavlink.system_id, links[url], v.mavlink.component_id))
     return out
 
@@ -64,7 +75,7 @@ def runner_config_from_mission(mission: Any, setpoint_rate_hz: float | None = No
         ack_timeout_s=tr.command_ack_timeout_s, command_retries=tr.command_retries,
         link_timeout_s=sf.link_timeout_s, land_timeout_s=mission.timing.land_timeout_s,
         hover_thrust_override=mission.autopilot.hover_thrust,
-        configure_streams=tr.configure_streams)
+        configure_streams=tr.configure_streams, spray=getattr(mission, "spray", None))
     safety = SafetyLimits(
         geofence_enu_m=tuple(tuple(p) for p in mission.field.boundary_enu_m),
         geofence_margin_m=sf.geofence_margin_m, max_altitude_m=sf.max_altitude_m,

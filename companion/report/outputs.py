@@ -27,7 +27,8 @@ def write_outputs(out: Path, log, mission: Mission, plan, extra: dict, *, plots:
     if completed is not None:
         metrics = dataclasses.replace(metrics,
                                       mission_completed=metrics.mission_completed and completed)
-    checks = check_requirements(metrics)
+    checks = check_requirements(metrics, spray_gated=info.spray_gated,
+                                has_holes=bool(info.holes_enu_m))
     log.to_csv(out / "log.csv")
     summary = {"mission": mission.name, **extra, "metrics": metrics.to_dict(),
                "checks": [{"name": c.name, "value": c.value, "limit": c.limit,

@@ -9,11 +9,13 @@ import numpy as np
 
 from companion.formation.agent import AgentState
 from companion.mission.schema import Mission
-from companion.pilot import ROW_EULER_D, ROW_THRUST, FormationPilot
+from companion.pilot import ROW_EULER_D, ROW_REF_POS, ROW_THRUST, FormationPilot
 from companion.plan import FlightPlan, build_flight_plan
 from companion.plant import fleet_for
 from companion.recording import TickRecorder
 from companion.report.log import TickLog
+from companion.sim.setpoint_paths import Px4PositionSetpoints, SetpointDelay
+from companion.spray import SprayGate
 from companion.velocity_blend import VelocityBlend
 
 # After the plan ends, keep simulating this long for touchdown and disarm.
@@ -40,14 +42,19 @@ def _states_of(rows: np.ndarray, t_s: float, ids) -> dict[str, AgentState]:
 
 
 def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=None,
-            record: bool = True) -> SimRun:
+            record: bool = True, fleet=None, setpoint_delay_s: float = 0.0) -> SimRun:
     """Fly ``mission`` in-process from take-off to disarm.
 
     ``progress``: an object with ``update(sim_t_s)`` (e.g. `SimProgress`), or None.
+    ``fleet``: a plant built by the caller instead of ``fleet_for(mission)`` (a vehicle, wind
+    or estimate that differs from the controller's model: `companion campaign`).
+    ``setpoint_delay_s``: each setpoint reaches the plant this much later (rounded to whole
+    control ticks).
     """
     plan = build_flight_plan(mission)
     pilot = FormationPilot(mission, plan)
-    fleet = fleet_for(mission)
+    if fleet is None:
+        fleet = fleet_for(mission)
     physics_hz = fleet.physics_rate_hz
     rate = float(control_rate_hz or mission.control.rate_hz)
     n_sub = int(round(physics_hz / rate))
@@ -67,10 +74,14 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
     plant = np.full((n, 16), np.nan)
     rows = fleet.estimates
     pilot.reset(0.0, _states_of(rows, 0.0, ids))
+    gate = SprayGate(mission, plan)
+    ref_cols = slice(ROW_REF_POS.start, ROW_REF_POS.start + 2)
     # as StateEstimator does on each LOCAL_POSITION_NED (here: every control tick)
     blend = VelocityBlend(n, mission.control.velocity_blend_omega_rad_s)
     # the compiled path of the pilot (same laws, same floats as pilot.step, see its tests)
     thrust_col, euler_cols = ROW_THRUST, ROW_EULER_D
+    px4_pos = Px4PositionSetpoints(mission, n) if mission.control.law == "px4_position" else None
+    delay = SetpointDelay(n, int(round(setpoint_delay_s / dt)))
     wall0 = time.perf_counter()
     k = 0
     t = 0.0
@@ -82,6 +93,8 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
             rows = rows.copy()
             rows[:, 3:6] = blend.update(t, rows[:, 0:3], rows[:, 3:6])
         out = pilot.step_rows(t, rows)
+        if px4_pos is not None:         # PX4's position control flies the references
+            px4_pos.apply(dt, rows, out)
         phase = plan.phase(t)
         for i in range(n):
             if disarmed[i]:
@@ -91,10 +104,15 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
                 disarmed[i] = True
                 n_disarmed += 1
                 continue
-            fleet.set_setpoint(i, out[i, thrust_col], out[i, euler_cols])
+            if delay.ticks:
+                thrust_i, euler_i = delay.push(i, out[i, thrust_col], out[i, euler_cols])
+                fleet.set_setpoint(i, thrust_i, euler_i)
+            else:
+                fleet.set_setpoint(i, out[i, thrust_col], out[i, euler_cols])
         if record:
             _plant_internals(fleet, t, plant)
-            recorder.record_rows(t, "landed" if n_disarmed == n else phase, plan.spraying(t),
+            spraying = gate.decide(t, rows[:, 0:2], rows[:, 3:5], out[:, ref_cols])
+            recorder.record_rows(t, "landed" if n_disarmed == n else phase, spraying,
                                  rows[:, 0:9], out, plant)
         if progress is not None:
             progress.update(t)

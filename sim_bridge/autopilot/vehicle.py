@@ -23,7 +23,9 @@ from sim_bridge.autopilot.params import (
     hash_check_fields,
     param_value_fields,
 )
+from sim_bridge.autopilot.payload import PayloadOutputs
 from sim_bridge.autopilot.setpoints import SetpointRejected, decode_set_attitude_target, target_ok
+from sim_bridge.autopilot.signing_gate import SigningGate
 from sim_bridge.autopilot.telemetry import (
     GeodeticOrigin,
     MessageFactory,
@@ -54,7 +56,8 @@ class EmulatedVehicle:
     def __init__(self, index: int, sysid: int, mass_kg: float, gravity_m_s2: float,
                  start_pos_enu_m, local_origin_enu_m, start_yaw_rad: float, origin: GeodeticOrigin,
                  boot_ready_s: float, links: list[VehicleLink],
-                 param_overrides: dict | None = None, uid: int = 0) -> None:
+                 param_overrides: dict | None = None, uid: int = 0,
+                 signing_key=None, signing_accept_setup: bool = False) -> None:
         self.index = index
         self.sysid = sysid
         self.compid = COMPID_AUTOPILOT
@@ -73,7 +76,11 @@ class EmulatedVehicle:
         self.thrust_full_n: float | None = None
         self.stats: Counter = Counter()
         self._text_id = 0
+        self.signing = SigningGate(sysid, self.stats, self.text, key=signing_key,
+                                   accept_setup=signing_accept_setup)
         self.t_s = 0.0
+        # simulated time [s] of the last (fault-injected) reboot: time_boot_ms restarts there
+        self.boot_offset_s = 0.0
         self.kin = VehicleKinematics(0.0, start_enu.copy(), np.zeros(3),
                                      np.array([0.0, 0.0, start_yaw_rad]), np.zeros(3))
         self._acc_fn = lambda: np.array([0.0, 0.0, gravity_m_s2])
@@ -81,6 +88,7 @@ class EmulatedVehicle:
         self.commander = Commander(self.params, mass_kg, gravity_m_s2, start_enu,
                                    start_yaw_rad, origin.alt_amsl_m, boot_ready_s, self.text)
         self.factory = MessageFactory(self)
+        self.payload = PayloadOutputs()
 
     # --- state in ---------------------------------------------------------------------------
 
@@ -100,7 +108,8 @@ class EmulatedVehicle:
         if self._snapshot is None:
             k = self.kin
             self._snapshot = Snapshot(self.t_s, k.pos_enu_m, k.vel_enu_m_s, k.euler_rad,
-                                      k.euler_rate_rad_s, self._acc_fn, self.start_enu, self.origin)
+                                      k.euler_rate_rad_s, self._acc_fn, self.start_enu, self.origin,
+                                      self.boot_offset_s)
         return self._snapshot
 
     # --- outgoing ---------------------------------------------------------------------------
@@ -135,6 +144,8 @@ class EmulatedVehicle:
 
     def handle(self, msg, link: VehicleLink) -> None:
         """Dispatch one decoded message that arrived on ``link``."""
+        if not self.signing.admit(msg):
+            return
         t_s = self.t_s
         mid = msg.get_msgId()
         if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid:
@@ -169,7 +180,7 @@ class EmulatedVehicle:
                     target_component=msg.get_srcComponent()))
         elif mid == mavlink.MAVLINK_MSG_ID_TIMESYNC:
             if msg.tc1 == 0:
-                tc1 = int(t_s * 1e6 + 1e-3) * 1000
+                tc1 = int(max(0.0, t_s - self.boot_offset_s) * 1e6 + 1e-3) * 1000
                 link.outbox.append(mavlink.MAVLink_timesync_message(tc1=tc1, ts1=msg.ts1))
         else:
             self.stats["rx_ignored_" + msg.get_type()] += 1

@@ -1,7 +1,7 @@
 """Tier 3 (MAVLink): `companion fly missions/field160.yaml --sitl` end to end, as a user runs it.
 
 The real CLI runs as a subprocess: it starts sim_bridge as its own child process
-(`python -m sim_bridge --mission ...`) on free UDP ports, flies the whole offboard lifecycle
+(`python -m sim_bridge --config ...`) on free UDP ports, flies the whole offboard lifecycle
 through pymavlink, lands, stops the plant and writes its log and summary.  Each run is then
 compared with the in-process run of the same mission (with the plant's boot heading: --sitl
 boots every vehicle facing North, as PX4 SIH does, the mission says East).  The default inner
@@ -116,6 +116,18 @@ def test_that_field160_flies_through_mavlink_in_lockstep_and_agrees_with_the_in_
     assert summary["bridge_lockstep_timeouts"] == 0 and summary["lockstep_stalls"] == 0
     _boot_heading_held(tmp_path / "fly")
     _agrees_with_in_process(tmp_path / "fly", in_process, PX4_NOT_COMPARED)
+
+
+@pytest.mark.timeout(240)
+def test_that_field160_flies_through_mavlink_with_px4_ekf_like_estimate_errors(tmp_path):
+    """The plant reports (and PX4's attitude loop controls on) an estimate with the drift and
+    noise measured on PX4 SIH (`--estimator ekf`); the companion only ever sees that, as on
+    real PX4, and the same file passes every check (deterministic: lockstep, seeded errors)."""
+    summary = _fly(tmp_path / "fly", "--lockstep", "--estimator", "ekf")
+    assert summary["inner_loop"] == "px4" and summary["lockstep"] is True
+    assert summary["plant_estimator"] == "ekf"
+    assert "inner loop px4, estimate ekf" in (tmp_path / "fly" / "sim_bridge.log").read_text()
+    _boot_heading_held(tmp_path / "fly")
 
 
 @pytest.mark.timeout(240)
