@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from companion.errors import CompanionError
+from companion.exit_codes import EXIT_USAGE
 
 COLUMNS = (
     "flight_id", "controller", "index", "flight_seed", "duration_limit_s",
@@ -29,7 +30,7 @@ _DIGEST_PREFIX = "# campaign "
 
 
 class CampaignMismatch(CompanionError):
-    exit_code = 2
+    exit_code = EXIT_USAGE           # the output directory holds another campaign
 
 
 class ResultsFile:
