@@ -1,4 +1,5 @@
-"""The `check`, `sim` and `fly` sub-commands (argument handling -> library calls -> output)."""
+"""The `check`, `sim`, `fly` and `sitl-config` sub-commands (argument handling -> library calls
+-> output)."""
 
 from __future__ import annotations
 
@@ -7,8 +8,10 @@ import math
 import sys
 from pathlib import Path
 
+from companion.exit_codes import EXIT_OK, EXIT_REQUIREMENTS_FAILED
 from companion.mission import load_mission
 from companion.mission.schema import Mission
+from companion.report.outputs import write_outputs
 
 
 def _out_dir(args, mission: Mission, kind: str) -> Path:
@@ -48,7 +51,8 @@ def check_command(args) -> int:
           f"{plan.coverage_start_s:.1f}-{plan.landing_start_s:.1f} s, landed by {plan.end_s:.1f} s")
     for v in mission.vehicles:
         off = mission.formation.offset_enu_m(v.id)
-        src = ", ".join(f"{e.source_id} (w={e.weight:g})" for e in mission.formation.sources_of(v.id))
+        src = ", ".join(f"{e.source_id} (w={e.weight:g})"
+                        for e in mission.formation.sources_of(v.id))
         url = v.mavlink.url or "(from --connect / --sitl)"
         print(f"  {v.id:>6} {v.role:<8} start {list(v.start_enu_m)} offset {list(off)} "
               f"sysid {v.mavlink.system_id} {url}" + (f" hears {src}" if src else ""))
@@ -58,7 +62,7 @@ def check_command(args) -> int:
     print(f"  control: {mission.control.rate_hz:g} Hz position AIFTSMC, inner loop "
           f"{mission.autopilot.inner_loop} at {mission.autopilot.physics_rate_hz:g} Hz, "
           f"wind {mission.wind.model}")
-    return 0
+    return EXIT_OK
 
 
 def plan_command(args) -> int:
@@ -78,7 +82,7 @@ def plan_command(args) -> int:
         print(f"  wrote {p}")
     for w in cov.warnings:
         print(f"  warning: {w}")
-    return 0
+    return EXIT_OK
 
 
 def field_lines(mission: Mission) -> list[str]:
@@ -102,44 +106,6 @@ def field_lines(mission: Mission) -> list[str]:
                      f"{src.ground_drop_m * 1000:.3f} mm below the plane, flight-path frame "
                      f"(companion.frames) within {src.flight_frame_difference_m * 1000:.3f} mm")
     return lines
-
-
-def write_outputs(out: Path, log, mission: Mission, plan, extra: dict, *, plots: bool,
-                  completed: bool | None = None):
-    """log.csv, summary.json and the plots; returns (metrics, checks, plot paths).
-
-    ``completed``: how the flight itself ended, when the caller knows (MAVLink runs): a flight
-    that was interrupted or lost a vehicle is not a completed mission even if the log ends with
-    every vehicle landed."""
-    import dataclasses
-
-    from companion.report import check_requirements, compute_metrics, mission_info_from_mission
-    from companion.report.plots import write_all_plots
-
-    info = mission_info_from_mission(mission, takeoff_end_s=plan.takeoff_end_s,
-                                     landing_start_s=plan.landing_start_s)
-    arrays = log.to_arrays()
-    metrics = compute_metrics(arrays, info)
-    if completed is not None:
-        metrics = dataclasses.replace(metrics,
-                                      mission_completed=metrics.mission_completed and completed)
-    checks = check_requirements(metrics, spray_gated=info.spray_gated,
-                                has_holes=bool(info.holes_enu_m))
-    log.to_csv(out / "log.csv")
-    summary = {"mission": mission.name, **extra, "metrics": metrics.to_dict(),
-               "checks": [{"name": c.name, "value": c.value, "limit": c.limit,
-                           "passed": bool(c.passed)} for c in checks],
-               "all_passed": all(c.passed for c in checks)}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
-    paths = write_all_plots(arrays, info, out) if plots else []
-    return metrics, checks, paths
-
-
-def _json_default(x):
-    try:
-        return float(x)
-    except (TypeError, ValueError):
-        return str(x)
 
 
 def sim_command(args) -> int:
@@ -167,7 +133,7 @@ def sim_command(args) -> int:
     print(f"simulated {run.sim_time_s:.1f} s in {run.wall_time_s:.2f} s wall "
           f"({extra['speed_factor']:.0f}x real time); wrote {out}/log.csv, summary.json"
           + (f" and {len(plots)} plots" if plots else ""))
-    return 0 if ok else 1
+    return EXIT_OK if ok else EXIT_REQUIREMENTS_FAILED
 
 
 def fly_command(args) -> int:
@@ -177,3 +143,25 @@ def fly_command(args) -> int:
     mission = _with_overrides(load_mission(args.mission), args)
     out = _out_dir(args, mission, "fly")
     return fly_mission(mission, args, out)
+
+
+def sitl_config_command(args) -> int:
+    """Write the sim_bridge configuration of the mission (`python -m sim_bridge --config`)."""
+    from companion.plant import bridge_config_for, url_base_port
+
+    mission = _with_overrides(load_mission(args.mission), args)
+    fields = {}
+    port = url_base_port(mission)
+    if port is not None:
+        fields["remote_base_port"] = port
+    cfg = bridge_config_for(mission, boot_heading=args.boot_heading, **fields)
+    text = json.dumps(cfg.to_dict(), indent=1) + "\n"
+    if args.output is None:
+        sys.stdout.write(text)
+    else:
+        args.output.write_text(text)
+        print(f"wrote {args.output}: {cfg.n_vehicles} vehicles, sysids "
+              f"{[cfg.sysid(i) for i in range(cfg.n_vehicles)]}, clients bind "
+              f"{cfg.remote_base_port}..{cfg.remote_base_port + cfg.n_vehicles - 1}",
+              file=sys.stderr)
+    return EXIT_OK

@@ -39,7 +39,7 @@ def cache_is_warm(prefix: str = "companion") -> bool:
 
 
 def cache_dir() -> str:
-    """Where numba keeps the compiled kernels of this source version (companion._kernel_cache)."""
+    """Where numba keeps the compiled kernels of this source version (flightcore.kernel_cache)."""
     import numba
 
     return str(numba.config.CACHE_DIR)

@@ -112,16 +112,6 @@ class TickRecorder:
         self._prow = np.full((len(self.vehicle_ids), _pl.ROW_COLS), np.nan)
         self._spray = np.zeros(len(self.vehicle_ids))
 
-    def _nearest_obstacle(self, x: float, y: float) -> float:
-        if not self._obs:
-            return math.nan
-        best = math.inf
-        for ox, oy, r in self._obs:
-            d = math.hypot(x - ox, y - oy) - r
-            if d < best:
-                best = d
-        return best
-
     def record(self, t_s: float, phase: str, spraying, states: np.ndarray,
                outputs: Mapping[str, PilotOutput], plant: np.ndarray | None = None) -> None:
         """``states``: (N, 9) pos, vel, euler [ENU/FLU]; ``spraying``: one flag for the fleet

@@ -15,8 +15,12 @@ from __future__ import annotations
 import errno
 import socket
 from collections import Counter
+from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink
+
+if TYPE_CHECKING:
+    from sim_bridge.autopilot.signing_gate import SigningGate
 
 _LOCALHOST = ("127.0.0.1", "::1", "localhost")
 
@@ -39,7 +43,7 @@ class UdpEndpoint:
         self.partner_latched = False
         # MAVLink 2 signing of what this link sends: the vehicle's SigningGate (signs while it
         # is keyed) and this link's id (PX4: the MAVLink instance number).
-        self.signing = None
+        self.signing: SigningGate | None = None
         self.link_id = 0
         self._sock: socket.socket | None = None
         self._enc = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)

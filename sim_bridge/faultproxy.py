@@ -50,7 +50,7 @@ import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 DIRECTIONS = ("up", "down")
 
@@ -169,7 +169,7 @@ def parse_fault_spec(text: str) -> FaultSpec:
                 raise ValueError(f"{item!r}: expected reboot=T@VEHICLE[/SILENT_S] ({exc})") \
                     from None
             continue
-        dirs = DIRECTIONS
+        dirs: tuple[str, ...] = DIRECTIONS
         if "." in key:
             d, _, key = key.partition(".")
             if d not in DIRECTIONS:
@@ -193,7 +193,7 @@ def parse_fault_spec(text: str) -> FaultSpec:
             elif key == "reorder_depth":
                 per[d]["reorder_depth"] = int(_number(value, "", item))
             else:
-                name = _KEYS[key]
+                name = str(_KEYS[key])          # burst and outage were handled above
                 per[d][name] = _number(value, _UNITS.get(name, ""), item)
     try:
         up = LinkFaults(**per["up"], outages=tuple(outages["up"]))
@@ -476,13 +476,14 @@ class FaultProxy:
     def _do_reboots(self, t_s: float) -> None:
         while self._reboots_todo and self._reboots_todo[0].at_s <= t_s:
             r = self._reboots_todo.pop(0)
+            assert self._reboot_hook is not None      # __init__ refuses reboots without one
             self._reboot_hook(r.vehicle, r.silent_s)
             self.reboots_done.append((t_s, r.vehicle))
 
     # reporting
     def stats(self) -> dict:
         """Per vehicle and direction: received, lost (by cause), reordered, duplicated, sent."""
-        out = {}
+        out: dict[str, Any] = {}
         for p in self._pairs:
             for d in DIRECTIONS:
                 st = dict(p.models[d].stats)

@@ -39,10 +39,10 @@ def cache_is_warm(prefix: str = "sim_bridge") -> bool:
 
 
 def cache_dir() -> str:
-    """Where numba keeps the compiled kernels of this source version (companion._kernel_cache)."""
+    """Where numba keeps the compiled kernels of this source version (flightcore.kernel_cache)."""
     import numba
 
-    return str(numba.config.CACHE_DIR)
+    return str(numba.config.CACHE_DIR)  # type: ignore[attr-defined]  # set at run time
 
 
 def warm_up_fleet(fleet) -> float:

@@ -46,7 +46,7 @@ def _process_usage() -> dict:
 
 
 def _fly_once(k: int, spec: str, speed: float, out: Path) -> dict:
-    from companion.commands import write_outputs
+    from companion.report.outputs import write_outputs
     from companion.fly import fly_run
     from companion.mission import load_mission
     from companion.offboard.runner import ExitStatus

@@ -60,7 +60,7 @@ def _wind_table(mission, item: dict[str, Any], horizon_s: float):
 
 
 def build_fleet(mission, item: dict[str, Any], horizon_s: float):
-    from companion.plan import inner_loop_for
+    from companion.plant import inner_loop_for
     from sim_bridge.dynamics.quadrotor import Fleet
 
     params = mission.vehicle_params()

@@ -39,7 +39,7 @@ def _client(scheduler: str | None, workers: int):
         return Client(scheduler, timeout="30s"), None
     # one single-threaded process per worker: the flights are CPU-bound numba/Python
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=":0")    # any free port: never clash with another cluster
+                           dashboard_address=":0")    # any free port: no clash with others
     return Client(cluster), cluster
 
 
@@ -95,8 +95,14 @@ class _Progress:
 
     def __enter__(self):
         if self.enabled:
-            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
-                                       TimeElapsedColumn, TimeRemainingColumn)
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeElapsedColumn,
+                TimeRemainingColumn,
+            )
 
             self._p = Progress(TextColumn("flights"), BarColumn(), MofNCompleteColumn(),
                                TextColumn("{task.fields[note]}"), TimeElapsedColumn(),

@@ -18,7 +18,7 @@ import numpy as np
 import yaml
 
 from companion.errors import MissionError
-from companion.mission.load import _Section, _fail, boolean, choice, integer, num, optional
+from companion.mission.load import _fail, _Section, boolean, choice, integer, num, optional
 from companion.mission.schema import LAWS
 
 Range = tuple[float, float]

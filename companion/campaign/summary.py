@@ -166,7 +166,7 @@ def write_plots(rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
     plt.close(fig)
 
     fig, axes = plt.subplots(2, 3, figsize=(15, 8))
-    for ax, (key, (lab, sev)) in zip(axes.flat, SEVERITIES.items()):
+    for ax, (lab, sev) in zip(axes.flat, SEVERITIES.values()):
         vals = np.array([sev(r) for r in rows], dtype=float)
         edges = np.unique(np.quantile(vals, np.linspace(0, 1, 5)))
         for c in ctrls:

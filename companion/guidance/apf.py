@@ -141,7 +141,7 @@ def pack_obstacles(obstacles: Iterable[CylinderLike], params: ApfParams,
     rows = []
     for i, ob in enumerate(obstacles):
         c = getattr(ob, "center_xy_enu_m", None)
-        c = getattr(ob, "center_enu_m") if c is None else c  # mission.schema.Obstacle
+        c = ob.center_enu_m if c is None else c  # mission.schema.Obstacle
         cx, cy = (float(v) for v in np.asarray(c, dtype=float).reshape(2))
         r, h, rho0 = float(ob.radius_m), float(ob.height_m), float(ob.influence_distance_m)
         vals = (cx, cy, r, h, rho0)
@@ -290,14 +290,6 @@ def vortex_force(pos_enu_m: np.ndarray, obstacles: np.ndarray, k_r: float, k_vor
     ``heading_xy=None`` means gate = 1 (always on).
     """
     return _run_field(pos_enu_m, obstacles, k_r, k_vortex, signs, heading_xy)[1][3:6].copy()
-
-
-def total_force(pos_enu_m: np.ndarray, goal_enu_m: np.ndarray, obstacles: np.ndarray,
-                params: ApfParams, signs: np.ndarray | None = None,
-                heading_xy: np.ndarray | None = None) -> np.ndarray:
-    """Eq. (10): ``F_a + sum_k F_r^k`` plus the vortex terms for nonzero ``signs``."""
-    _, out = _run_field(pos_enu_m, obstacles, params.k_r, params.k_vortex, signs, heading_xy)
-    return attractive_force(pos_enu_m, goal_enu_m, params.k_a) + out[0:3] + out[3:6]
 
 
 def surface_clearance_m(pos_enu_m: np.ndarray, obstacles: np.ndarray) -> float:

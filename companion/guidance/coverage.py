@@ -408,7 +408,7 @@ def _discs(exclude_discs) -> np.ndarray:
     for d in exclude_discs:
         if hasattr(d, "radius_m"):
             c = getattr(d, "center_xy_enu_m", None)
-            c = getattr(d, "center_enu_m") if c is None else c
+            c = d.center_enu_m if c is None else c
             rows.append((float(c[0]), float(c[1]), float(d.radius_m)))
         else:
             cx, cy, r = (float(v) for v in d)

@@ -35,8 +35,17 @@ from shapely.ops import nearest_points
 from companion.errors import MissionError
 from companion.guidance.cells import Cell, boustrophedon_cells
 from companion.guidance.coverage import (
-    CoveragePlan, _clip_strip, _from_uv, _nearest_entry, _non_monotone_vertices, _to_uv,
-    formation_band, lane_spacing_for, plan_coverage, serpentine_uv, validate_boundary,
+    CoveragePlan,
+    _clip_strip,
+    _from_uv,
+    _nearest_entry,
+    _non_monotone_vertices,
+    _to_uv,
+    formation_band,
+    lane_spacing_for,
+    plan_coverage,
+    serpentine_uv,
+    validate_boundary,
 )
 from companion.mission.geometry import polygon_problem
 

@@ -1,6 +1,6 @@
 """Strict loader: mission YAML (or dict) -> :class:`~companion.mission.schema.Mission`.
 
-Rules (style rule 9): unknown keys are rejected at every level, types are checked (a bool is
+Rules: unknown keys are rejected at every level, types are checked (a bool is
 not a number; an int is accepted where a float is expected; NaN/inf are rejected), bounds
 are checked, and every failure is a :class:`~companion.errors.MissionError` whose message
 starts with the YAML key path: ``"vehicle_model.mass_kg: must be > 0 (got -1.6)"``.
@@ -21,10 +21,10 @@ import yaml
 
 from companion.errors import MissionError
 from companion.mission import geometry
-from companion.mission.schema import LAWS
 from companion.mission.schema import (
     ADAPTIVE_MODES,
     INNER_LOOPS,
+    LAWS,
     LINK_LOSS_ACTIONS,
     ROLES,
     SCHEMA_VERSION,
@@ -317,8 +317,8 @@ def _parse_yaml(text_: str, source: str) -> Any:
 
 
 # --------------------------------------------------------------------------- defaults
-# Fallback F450 parameters, used only when sim_bridge.dynamics.params cannot supply them.
-# Paper values: mass, inertia, arm length, gravity; max thrust per motor from contracts.md.
+# Fallback F450 parameters, used only when flightcore.vehicle cannot supply them.
+# Paper values: mass, inertia, arm length, gravity; max thrust per motor: docs/notes/dynamics.md.
 _VEHICLE_MODEL_FALLBACK: dict[str, Any] = {
     "mass_kg": 1.6,
     "inertia_kg_m2": (0.0232, 0.0249, 0.0342),
@@ -343,7 +343,7 @@ def vehicle_model_defaults() -> dict[str, Any]:
     try:
         import dataclasses
 
-        from sim_bridge.dynamics import params as _params
+        from flightcore import vehicle as _params
     except ImportError:
         return out
     cls = getattr(_params, "QuadrotorParams", None)
@@ -833,9 +833,12 @@ def _read_wind(value: Any, path: str) -> WindConfig:
 
 def _read_timing(value: Any, path: str) -> TimingConfig:
     s = _Section({} if value is None else value, path)
+    if s.has("hover_before_landing_s"):          # removed key: never held the vehicles
+        raise MissionError(s.sub("hover_before_landing_s"),
+                           "this key was removed: it never held the vehicles (the descent "
+                           "starts at the end of the last lane); delete it from the file")
     t = TimingConfig(
         hover_after_takeoff_s=s.get("hover_after_takeoff_s", num(ge=0.0, le=600.0), 3.0),
-        hover_before_landing_s=s.get("hover_before_landing_s", num(ge=0.0, le=600.0), 2.0),
         transient_s=s.get("transient_s", num(ge=0.0, le=600.0), 10.0),
         land_timeout_s=s.get("land_timeout_s", num(gt=0.0, le=3600.0), 60.0),
     )

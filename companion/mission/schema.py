@@ -370,7 +370,6 @@ WIND_MODEL_KEYS: dict[str, tuple[str, ...]] = {
 @dataclass(frozen=True, slots=True)
 class TimingConfig:
     hover_after_takeoff_s: float       # hold at working height before coverage
-    hover_before_landing_s: float
     transient_s: float                 # metrics ignore the first transient_s of flight
     land_timeout_s: float              # give up waiting for touchdown/disarm after this
 
@@ -395,7 +394,7 @@ class SimConfig:
 @dataclass(frozen=True, slots=True)
 class TransportConfig:
     setpoint_rate_hz: float
-    heartbeat_rate_hz: float
+    heartbeat_rate_hz: float           # the companion's HEARTBEAT on each link
     command_ack_timeout_s: float
     command_retries: int
     configure_streams: bool = True      # SET_MESSAGE_INTERVAL telemetry set-up before streaming
@@ -518,6 +517,6 @@ class Mission:
     def vehicle_params(self):
         """The airframe as ``sim_bridge.dynamics.params.QuadrotorParams``."""
         # lazy import: the companion core does not need the plant to load a mission
-        from sim_bridge.dynamics.params import QuadrotorParams
+        from flightcore.vehicle import QuadrotorParams
 
         return QuadrotorParams(**self.vehicle_model.as_dict())

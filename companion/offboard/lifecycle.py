@@ -9,7 +9,7 @@
     PX4 leaves Offboard in flight     -> FAILSAFE -> LANDED (failure recorded)
     hold request (other vehicle lost) -> HOLDING (PX4 Hold) -> LANDING on request
 
-Rules (``docs/notes/offboard.md``; px4-protocol-facts.md sections 2.1-2.8, px4-sitl-observed.md):
+Rules (``docs/notes/offboard.md``: PX4's offboard rules and what PX4 SITL was recorded doing):
 
 * the vehicle must report ``autopilot`` PX4 (12) and ``type`` quadrotor (2), not be armed, and
   have ``MPC_THR_HOVER`` in (0, 1) (INT32 parameters are decoded byte-wise);
@@ -25,7 +25,7 @@ Rules (``docs/notes/offboard.md``; px4-protocol-facts.md sections 2.1-2.8, px4-s
 The class does no I/O of its own: it sends through an injected :class:`Sender`, reads time from
 an injected :class:`Clock`, and is fed messages with :meth:`on_message` and ticks with
 :meth:`step` / :meth:`stream`.  Errors are *recorded* (:attr:`failure`) so that one vehicle's
-refusal does not stop the loop that keeps the others safe; :meth:`raise_if_failed` raises them.
+refusal does not stop the loop that keeps the others safe; the runner reports them.
 """
 
 from __future__ import annotations
@@ -39,14 +39,32 @@ from typing import Any, Callable
 import numpy as np
 
 from companion import frames
-from companion.errors import CompanionError, LinkTimeoutError, OffboardRejectedError, VehicleCheckError
+from companion.errors import (
+    CompanionError,
+    LinkTimeoutError,
+    OffboardRejectedError,
+    VehicleCheckError,
+)
 from companion.transport import mavlink_codec as codec
 from companion.transport.clock import Clock
 from companion.transport.link import Sender
-from companion.transport.signing import Verdict, ticks_from_unix
 from companion.transport.mavlink_codec import (
-    MODE_HOLD, MODE_LAND, MODE_OFFBOARD, MavAutopilot, MavCmd, MavLandedState, MavModeFlag,
-    MavResult, MavSeverity, MavState, MavType, MessageSpec, Px4Mode, StatusText)
+    MODE_HOLD,
+    MODE_LAND,
+    MODE_OFFBOARD,
+    MavAutopilot,
+    MavCmd,
+    MavLandedState,
+    MavModeFlag,
+    MavResult,
+    MavSeverity,
+    MavState,
+    MavType,
+    MessageSpec,
+    Px4Mode,
+    StatusText,
+)
+from companion.transport.signing import Verdict, ticks_from_unix
 
 MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
 
@@ -374,11 +392,6 @@ class VehicleLifecycle:
         """Allow the Offboard request once the stream has run long enough."""
         self._proceed = True
 
-    def raise_if_failed(self) -> None:
-        """Raise the recorded failure, if any."""
-        if self.failure is not None:
-            raise self.failure
-
     def request_land(self, reason: str) -> None:
         """End the flight safely: Land if airborne, disarm + leave Offboard if on the ground."""
         if self.end_reason is None:
@@ -577,7 +590,8 @@ class VehicleLifecycle:
             if st.autopilot != MavAutopilot.PX4:
                 return self._fail(VehicleCheckError(
                     self.vehicle_id, "autopilot",
-                    f"system {self.sysid} reports autopilot {_enum_name(MavAutopilot, st.autopilot)}"
+                    f"system {self.sysid} reports autopilot "
+                    f"{_enum_name(MavAutopilot, st.autopilot)}"
                     f", expected PX4 ({int(MavAutopilot.PX4)})"), now)
             if st.mav_type != MavType.QUADROTOR:
                 return self._fail(VehicleCheckError(
@@ -665,7 +679,8 @@ class VehicleLifecycle:
             mid, hz = self._stream_cmd
             self._stream_cmd = None
             self._cmd = None
-            what = f"{codec.message_name(mid)} ({mid}) " +                 ("off" if hz == 0.0 else f"at {hz:g} Hz")
+            what = (f"{codec.message_name(mid)} ({mid}) "
+                    + ("off" if hz == 0.0 else f"at {hz:g} Hz"))
             if cmd.acked_s is not None:
                 self.stream_results[mid] = "accepted"
             elif cmd.rejected is not None:

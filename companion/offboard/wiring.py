@@ -1,4 +1,4 @@
-"""Build the runner's inputs from a :class:`~companion.mission.schema.Mission` (for ``companion fly``).
+"""Build the runner's inputs from a :class:`~companion.mission.schema.Mission` (``companion fly``).
 
 Kept apart from :mod:`companion.offboard.runner` so that the runner does not depend on the
 mission schema.  Nothing here opens a socket (links open in ``fly``).
@@ -12,8 +12,13 @@ from typing import Any, Sequence
 
 from companion.errors import MissionError
 from companion.offboard.lifecycle import LifecycleConfig
-from companion.offboard.runner import (Cylinder, LinkLossAction, RunnerConfig, SafetyLimits,
-                                       VehicleEndpoint)
+from companion.offboard.runner import (
+    Cylinder,
+    LinkLossAction,
+    RunnerConfig,
+    SafetyLimits,
+    VehicleEndpoint,
+)
 from companion.offboard.state_estimate import FrameMode, GeodeticOrigin, StateEstimator
 from companion.transport.link import MavLink
 
@@ -25,7 +30,8 @@ def endpoints_from_mission(mission: Any, connect: Sequence[str] | None = None,
 
     ``connect`` (``--connect``, mission order) overrides ``vehicles[i].mavlink.url``; a single
     ``--connect`` is used for every vehicle (one radio / mavlink-router carrying all system ids).
-    Each link logs to ``<tlog_dir>/mavlink-<k>.tlog``.  With a ``signing_key``
+    Each link logs to ``<tlog_dir>/mavlink-<k>.tlog`` and sends the companion's HEARTBEAT at
+    ``transport.heartbeat_rate_hz``.  With a ``signing_key``
     (:class:`~companion.transport.signing.SigningKey`) link k signs with link id k + 1 (one
     timestamp clock for all) and verifies what it receives.
     """
@@ -52,7 +58,9 @@ def endpoints_from_mission(mission: Any, connect: Sequence[str] | None = None,
             signing = {} if signing_key is None else dict(
                 signer=OutgoingSigner(signing_key, k + 1, clock),
                 verifier=SignatureVerifier(signing_key))
-            links[url] = MavLink(url, tlog_path=tlog, **signing)
+            links[url] = MavLink(url, tlog_path=tlog,
+                                 heartbeat_period_s=1.0 / mission.transport.heartbeat_rate_hz,
+                                 **signing)
         out.append(VehicleEndpoint(v.id, v.mavlink.system_id, links[url], v.mavlink.component_id))
     return out
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 
@@ -11,10 +10,11 @@ import numpy as np
 from companion.formation.agent import AgentState
 from companion.mission.schema import Mission
 from companion.pilot import ROW_EULER_D, ROW_REF_POS, ROW_THRUST, FormationPilot
-from companion.plan import FlightPlan, build_flight_plan, fleet_for
+from companion.plan import FlightPlan, build_flight_plan
+from companion.plant import fleet_for
 from companion.recording import TickRecorder
-from companion.sim.setpoint_paths import Px4PositionSetpoints, SetpointDelay
 from companion.report.log import TickLog
+from companion.sim.setpoint_paths import Px4PositionSetpoints, SetpointDelay
 from companion.spray import SprayGate
 from companion.velocity_blend import VelocityBlend
 
@@ -47,8 +47,9 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
 
     ``progress``: an object with ``update(sim_t_s)`` (e.g. `SimProgress`), or None.
     ``fleet``: a plant built by the caller instead of ``fleet_for(mission)`` (a vehicle, wind
-    or estimate that differs from the controller's model: `companion campaign`).  ``setpoint_delay_s``:
-    each setpoint reaches the plant this much later (rounded to whole control ticks).
+    or estimate that differs from the controller's model: `companion campaign`).
+    ``setpoint_delay_s``: each setpoint reaches the plant this much later (rounded to whole
+    control ticks).
     """
     plan = build_flight_plan(mission)
     pilot = FormationPilot(mission, plan)

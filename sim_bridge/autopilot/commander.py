@@ -15,11 +15,19 @@ import enum
 import math
 from collections.abc import Callable
 
-from sim_bridge.autopilot.modes import (MavState, NavState, base_mode, control_flags)
+from sim_bridge.autopilot.modes import MavState, NavState, base_mode, control_flags
 from sim_bridge.autopilot.params import ParamStore
 from sim_bridge.autopilot.position_ctrl import PositionGains, position_control
-from sim_bridge.autopilot.types import (PLANT_DISARMED, LandedState, MavResult, OffboardSetpoint,
-                                        PlantCommand, PlantMode, Severity, VehicleKinematics)
+from sim_bridge.autopilot.types import (
+    PLANT_DISARMED,
+    LandedState,
+    MavResult,
+    OffboardSetpoint,
+    PlantCommand,
+    PlantMode,
+    Severity,
+    VehicleKinematics,
+)
 
 ARM_DENIED_TEXT = "Arming denied: Resolve system health failures first\t"
 FORCE_MAGIC = 21196
@@ -48,7 +56,7 @@ class Commander:
         self.params = params
         self.mass_kg = mass_kg
         self.g = gravity_m_s2
-        self.ground_z_m = 0.0                    # the plant's ground plane (contracts.md)
+        self.ground_z_m = 0.0                    # the plant's ground plane (Fleet: z >= 0)
         self.amsl_z0_m = amsl_of_world_z0_m
         self.boot_ready_s = boot_ready_s
         self._text = text
@@ -359,6 +367,7 @@ class Commander:
         if sp is None:
             return self._idle(t_s, self.att_sp_euler_enu[2])
         if sp.attitude:
+            assert sp.euler_enu_rad is not None        # decoded with every attitude setpoint
             self.att_sp_t_s = sp.t_s
             self.att_sp_q_frd2ned = sp.q_frd2ned_wxyz
             self.att_sp_thrust_norm = sp.thrust_norm
@@ -412,6 +421,7 @@ class Commander:
                 return self._idle(t_s, yaw)
             speed = self.params.f("MPC_TKO_SPEED")
             target = self._hold_pos
+            assert target is not None and self._takeoff_alt_agl is not None   # _begin_takeoff
             self._takeoff_ref_z = min(target[2], self._takeoff_ref_z + speed * self._dt_s)
             agl = float(pos[2]) - self.ground_z_m
             if agl >= self._takeoff_alt_agl - self.params.f("NAV_MC_ALT_RAD"):

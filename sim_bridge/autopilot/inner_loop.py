@@ -20,16 +20,29 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numba import njit
 
+from flightcore.sliding import adapt_gain, sig_smooth
+from flightcore.vehicle import (
+    P_ARM,
+    P_JR,
+    P_JX,
+    P_JY,
+    P_JZ,
+    P_KAPPA,
+    P_KF,
+    P_KPHI,
+    P_KPSI,
+    P_KTHETA,
+    P_TMAX,
+    QuadrotorParams,
+)
+
 # LLVM fast-math subset without nnan/ninf (the paper variant uses k_max = inf).
 _FASTMATH = {"contract", "nsz", "arcp", "reassoc", "afn"}
-
-from companion.formation.sliding import adapt_gain, sig_smooth
-from sim_bridge.dynamics.params import (P_ARM, P_JR, P_JX, P_JY, P_JZ, P_KAPPA, P_KF, P_KPHI,
-                                        P_KPSI, P_KTHETA, P_TMAX, QuadrotorParams)
 
 MODE_DISARMED = 0
 MODE_ATTITUDE = 1
@@ -64,8 +77,8 @@ MEM_WIDTH = 32
 _DEG = math.pi / 180.0
 
 
-def _vec3(v: object, name: str) -> tuple[float, float, float]:
-    t = tuple(float(x) for x in v)  # type: ignore[union-attr]
+def _vec3(v: Any, name: str) -> tuple[float, float, float]:
+    t = tuple(float(x) for x in v)
     if len(t) != 3 or not all(math.isfinite(x) for x in t):
         raise ValueError(f"{name}: must be 3 finite numbers (got {v!r})")
     return t  # type: ignore[return-value]
@@ -137,7 +150,7 @@ class InnerLoopConfig:
                                _vec3(self.torque_scale_n_m, "torque_scale_n_m"))
 
     @classmethod
-    def paper_literal(cls, **overrides: object) -> "InnerLoopConfig":
+    def paper_literal(cls, **overrides: Any) -> InnerLoopConfig:
         """The paper as printed: literal sig, unbounded adaptive gains, lambda = 1.2."""
         base = cls(smooth_sig=False, bounded_gains=False, lam=(1.2, 1.2, 1.2))
         return replace(base, **overrides) if overrides else base

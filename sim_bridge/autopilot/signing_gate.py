@@ -1,7 +1,7 @@
 """MAVLink 2 signing of one emulated vehicle: what it lets in, and how it gets its key.
 
 Once keyed, every message from any link must be correctly signed with the vehicle's key
-(:class:`companion.transport.signing.SignatureVerifier`: signature, replay per stream, more than
+(:class:`flightcore.signing.SignatureVerifier`: signature, replay per stream, more than
 a minute old), except RADIO_STATUS, ADSB_VEHICLE and COLLISION, which PX4's signing
 (PR #25284) accepts unsigned.  Each refusal is counted by reason in the vehicle's ``stats``
 (``signing_rejected_unsigned`` / ``_bad_signature`` / ``_replay`` / ``_stale``) and the first
@@ -28,8 +28,14 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from companion.transport.signing import (UNSIGNED_ALLOWED_MSG_IDS, OutgoingSigner,
-                                         SignatureVerifier, SigningClock, SigningKey, Verdict)
+from flightcore.signing import (
+    UNSIGNED_ALLOWED_MSG_IDS,
+    OutgoingSigner,
+    SignatureVerifier,
+    SigningClock,
+    SigningKey,
+    Verdict,
+)
 
 SEVERITY_WARNING = 4
 SEVERITY_NOTICE = 5
@@ -127,6 +133,7 @@ class SigningGate:
             self.stats["signing_setup_refused"] += 1
             return
         self._set_key(key)
+        assert self.verifier is not None              # keyed now
         self.verifier.newest_ticks = int(msg.initial_timestamp)
         self.clock.advance_to(int(msg.initial_timestamp))
         self.stats["signing_setup_accepted"] += 1
@@ -145,8 +152,10 @@ class SigningGate:
             self.stats["signing_disabled"] += 1
             self._notify(SEVERITY_NOTICE, "Signing: disabled")
             return
+        assert self.verifier is not None              # keyed (_setup_keyed)
         newest = self.verifier.newest_ticks
         self._set_key(key)
+        assert self.verifier is not None
         self.verifier.newest_ticks = max(newest, int(msg.initial_timestamp))
         self.stats["signing_setup_accepted"] += 1
         self._notify(SEVERITY_NOTICE, f"Signing: key {key.fingerprint} set")

@@ -14,11 +14,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from companion import frames
+from flightcore import frames
 
 HEARTBEAT_ID = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 
@@ -146,7 +147,7 @@ class Snapshot:
         self.acc_fn = acc_fn            # () -> specific force [m/s^2; ENU]
         self.start_enu = start_enu
         self.origin = origin
-        self._cache = {}
+        self._cache: dict[Any, Any] = {}
 
     def _get(self, key, fn):
         c = self._cache
@@ -327,7 +328,8 @@ class MessageFactory:
             q = frames.q_flu2enu_to_q_frd2ned(frames.euler_zyx_to_quat(*c.att_sp_euler_enu))
         r = c.rates_sp_frd
         return mavlink.MAVLink_attitude_target_message(
-            time_boot_ms=_ms(max(0.0, c.att_sp_t_s - self.v.boot_offset_s)), type_mask=0, q=[float(x) for x in q],
+            time_boot_ms=_ms(max(0.0, c.att_sp_t_s - self.v.boot_offset_s)), type_mask=0,
+            q=[float(x) for x in q],
             body_roll_rate=r[0], body_pitch_rate=r[1], body_yaw_rate=r[2],
             thrust=float(c.att_sp_thrust_norm))
 

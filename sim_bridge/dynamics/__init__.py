@@ -1,12 +1,21 @@
-"""Eq. (1) quadrotor plant, rotor mixing, wind models; see docs/contracts.md.
+"""Eq. (1) quadrotor plant, rotor mixing, wind models; see docs/notes/dynamics.md.
 
 ``Fleet`` and friends are imported lazily (PEP 562) because the inner loop in
 ``sim_bridge.autopilot`` imports ``params`` from here while ``quadrotor`` imports the inner loop.
 """
 
-from sim_bridge.dynamics.params import QuadrotorParams
-from sim_bridge.dynamics.state import (EUL, EUL_RATE, MOTOR, POS, STATE_WIDTH, VEL,
-                                       VehicleState, pack, unpack)
+from flightcore.vehicle import QuadrotorParams
+from sim_bridge.dynamics.state import (
+    EUL,
+    EUL_RATE,
+    MOTOR,
+    POS,
+    STATE_WIDTH,
+    VEL,
+    VehicleState,
+    pack,
+    unpack,
+)
 from sim_bridge.dynamics.wind import WindModel, wind_from_config
 
 _LAZY = ("Fleet", "SetpointMode", "ATTITUDE", "RATES", "DISARMED", "bench_fleet")

@@ -7,15 +7,14 @@ import math
 
 import numpy as np
 import pytest
+import yaml
 
 from companion.errors import MissionError
 from companion.formation.baselines import CascadedPidGains, law_params_kwargs, pid_as_sliding
-from companion.formation.position import PositionSmcParams, agent_law_kernel, LAW_N_OUT, OUT_F
+from companion.formation.position import LAW_N_OUT, OUT_F, PositionSmcParams, agent_law_kernel
 from companion.mission.load import load_mission, mission_from_dict
 from companion.report import check_requirements, compute_metrics, mission_info_from_mission
 from companion.sim.runner import run_sim
-
-import yaml
 
 
 def test_pid_factorisation_reproduces_the_cascade_polynomial():

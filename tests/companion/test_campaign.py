@@ -12,7 +12,7 @@ import pytest
 from companion.campaign.flight import run_flight
 from companion.campaign.results import CampaignMismatch, ResultsFile, read_rows
 from companion.campaign.run import run_campaign
-from companion.campaign.spec import draw_conditions, load_campaign, Ranges
+from companion.campaign.spec import Ranges, draw_conditions, load_campaign
 from companion.campaign.summary import mean_ci, summarise, wilson
 from companion.cli import main
 from companion.errors import MissionError

@@ -12,14 +12,13 @@ import numpy as np
 import pytest
 import shapely
 from shapely.geometry import LineString, Polygon
+from test_coverage import FIELD160  # noqa: F401  (the same rectangle)
 
 from companion.guidance.cells import boustrophedon_cells
 from companion.guidance.coverage import swath_coverage_fraction
 from companion.guidance.field_coverage import heading_candidates, plan_field_coverage
 from companion.mission import load_mission
 from companion.plan import build_flight_plan
-
-from test_coverage import FIELD160  # noqa: F401  (the same rectangle)
 
 OFFSETS = [(0.0, -1.0), (0.0, 1.0)]          # field160's line across the lanes
 SWATH, OVERLAP = 1.6, 0.3

@@ -12,12 +12,11 @@ import numpy as np
 import pytest
 import shapely
 from shapely.geometry import Polygon
+from test_field_coverage import COLLINEAR, HOLE_FIELD, L_FIELD, POND, U_FIELD
 
 from companion.mission import load_mission, mission_from_dict
 from companion.report import check_requirements, compute_metrics, mission_info_from_mission
 from companion.sim.runner import run_sim
-
-from test_field_coverage import COLLINEAR, HOLE_FIELD, L_FIELD, POND, U_FIELD
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -10,15 +10,22 @@ from pathlib import Path
 import numpy as np
 import pymap3d
 import pytest
+from _field_files import (
+    HOME,
+    geojson_point,
+    geojson_polygon,
+    lat_lon,
+    mission_dict,
+    write_geojson,
+    write_kml,
+    write_qgc_plan,
+)
 from pymap3d import vincenty
 
 from companion.cli import main
 from companion.errors import MissionError
 from companion.fields import geodesy
 from companion.mission import load_mission, mission_from_dict
-
-from _field_files import (HOME, geojson_point, geojson_polygon, lat_lon, mission_dict,
-                          write_geojson, write_kml, write_qgc_plan)
 
 ROOT = Path(__file__).resolve().parents[2]
 HOFACKER = ROOT / "missions" / "examples" / "hofacker.yaml"

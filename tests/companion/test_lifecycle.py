@@ -7,11 +7,12 @@ from typing import Callable
 
 import pytest
 
-from _px4_fake import FakePx4, PipeLink, Px4Script
 from companion.errors import LinkTimeoutError, OffboardRejectedError, VehicleCheckError
 from companion.offboard.lifecycle import LifecycleConfig, Phase, VehicleLifecycle
 from companion.transport.clock import FakeClock
 from companion.transport.mavlink_codec import MODE_LAND, MODE_OFFBOARD, MavResult
+
+from _px4_fake import FakePx4, PipeLink, Px4Script
 
 MASS_KG, G = 1.6, 9.8
 DT_S = 0.01
@@ -106,9 +107,8 @@ def test_that_denied_arming_raises_with_px4_reason_and_leaves_nothing_armed():
     rig.run_until(_terminal)
     lc = rig.lc
     assert lc.phase is Phase.ABORTED
-    with pytest.raises(OffboardRejectedError) as exc:
-        lc.raise_if_failed()
-    err = exc.value
+    err = lc.failure
+    assert isinstance(err, OffboardRejectedError)
     assert err.result == "MAV_RESULT_TEMPORARILY_REJECTED"
     assert err.origin.startswith("arm")
     assert err.statustext == "Arming denied: Resolve system health failures first"

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _field_files import mission_dict
+from _qgc_plan_schema import validate_plan
 from shapely.geometry import Point, Polygon
 
 from companion.cli import main
@@ -17,9 +19,6 @@ from companion.export import vehicle_tracks
 from companion.fields.geodesy import wgs84_to_enu
 from companion.mission import load_mission, mission_from_dict
 from companion.plan import build_flight_plan
-
-from _field_files import mission_dict
-from _qgc_plan_schema import validate_plan
 
 ROOT = Path(__file__).resolve().parents[2]
 HOFACKER = ROOT / "missions" / "examples" / "hofacker.yaml"

@@ -10,10 +10,20 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion.transport import mavlink_codec as codec
-from companion.transport.signing import (SIGNING_EPOCH_UNIX_S, STALE_LIMIT_TICKS, TICKS_PER_S,
-                                         OutgoingSigner, SignatureVerifier, SigningClock,
-                                         SigningKey, SigningKeyError, Verdict, load_signing_key,
-                                         ticks_from_unix, write_signing_key)
+from companion.transport.signing import (
+    SIGNING_EPOCH_UNIX_S,
+    STALE_LIMIT_TICKS,
+    TICKS_PER_S,
+    OutgoingSigner,
+    SignatureVerifier,
+    SigningClock,
+    SigningKey,
+    SigningKeyError,
+    Verdict,
+    load_signing_key,
+    ticks_from_unix,
+    write_signing_key,
+)
 
 KEY = SigningKey(bytes(range(1, 33)))
 OTHER = SigningKey(bytes(range(101, 133)))

@@ -6,15 +6,15 @@ from __future__ import annotations
 import math
 
 import pytest
+from _field_files import mission_dict
+from test_lifecycle import Rig
 
-from _px4_fake import Px4Script
 from companion.errors import MissionError
 from companion.mission import mission_from_dict
 from companion.offboard.lifecycle import Phase
 from companion.transport.mavlink_codec import MavCmd
 
-from test_lifecycle import Rig
-from _field_files import mission_dict
+from _px4_fake import Px4Script
 
 SPRAY_ON = dict(command="do_set_actuator", actuator=2, actuator_set=0, on_value=0.8,
                 off_value=-1.0, servo_instance=9, on_pwm_us=1900.0, off_pwm_us=1100.0,

@@ -1,7 +1,7 @@
 """Tier 3 (MAVLink): `companion fly missions/field160.yaml --sitl` end to end, as a user runs it.
 
 The real CLI runs as a subprocess: it starts sim_bridge as its own child process
-(`python -m sim_bridge --mission ...`) on free UDP ports, flies the whole offboard lifecycle
+(`python -m sim_bridge --config ...`) on free UDP ports, flies the whole offboard lifecycle
 through pymavlink, lands, stops the plant and writes its log and summary.  Each run is then
 compared with the in-process run of the same mission (with the plant's boot heading: --sitl
 boots every vehicle facing North, as PX4 SIH does, the mission says East).  The default inner

@@ -11,8 +11,8 @@ from __future__ import annotations
 import argparse
 
 import pytest
-
 from test_fly_sitl_stalls import FIELD160, _assert_never_disarmed_in_the_air
+
 from companion.mission import load_mission
 from companion.offboard.runner import ExitStatus
 

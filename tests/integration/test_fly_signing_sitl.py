@@ -10,15 +10,19 @@ anything starts.
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
 
 import pytest
+from test_fly_field160_sitl import (
+    FIELD160,
+    PX4_NOT_COMPARED,
+    ROOT,
+    _agrees_with_in_process,
+    _fly,  # noqa: F401 - in_process is a fixture
+    )
 
-from test_fly_field160_sitl import (FIELD160, PX4_NOT_COMPARED, ROOT, _agrees_with_in_process,
-                                    _fly, in_process)  # noqa: F401 - in_process is a fixture
 from companion.transport.signing import load_signing_key, write_signing_key
 
 

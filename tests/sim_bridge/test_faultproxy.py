@@ -4,16 +4,22 @@ Timing is asserted only as a lower bound (a delayed datagram can never arrive ea
 
 from __future__ import annotations
 
-import random
 import socket
 import struct
 import time
 
 import pytest
 
+from sim_bridge.faultproxy import (
+    DirectionModel,
+    FaultProxy,
+    LinkFaults,
+    Reboot,
+    control_port_reboot_hook,
+    parse_fault_spec,
+)
+
 from _sb_client import Client, free_port_block
-from sim_bridge.faultproxy import (DirectionModel, FaultProxy, LinkFaults, Reboot,
-                                   control_port_reboot_hook, parse_fault_spec)
 
 pytestmark = pytest.mark.timeout(60)
 

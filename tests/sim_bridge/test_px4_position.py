@@ -6,8 +6,12 @@ import math
 
 import pytest
 
-from sim_bridge.autopilot.px4_position import (G_M_S2, Px4PositionControl, Px4PositionParams,
-                                               _constrain_xy)
+from sim_bridge.autopilot.px4_position import (
+    G_M_S2,
+    Px4PositionControl,
+    Px4PositionParams,
+    _constrain_xy,
+)
 
 
 def _fly_point_mass(ctl, pos_sp, t_end_s=30.0, dt=0.01, hover=0.5):

@@ -13,9 +13,9 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from companion.transport.signing import SignatureVerifier, SigningKey, Verdict, ticks_from_unix
+
 from _sb_client import running_bridge
-from companion.transport.signing import (SignatureVerifier, SigningKey, Verdict,
-                                         ticks_from_unix)
 
 pytestmark = pytest.mark.timeout(90)
 
