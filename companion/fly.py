@@ -79,7 +79,9 @@ def sitl_bridge_config(mission: Mission, speed: float, local_base: int, remote_b
 def _free_port_blocks(n: int) -> tuple[int, int]:
     from sim_bridge.config import free_udp_port_block
 
-    a = free_udp_port_block(n, start=21000)
+    # a random start: two `companion fly --sitl` started at once (parallel tests, several
+    # users of one machine) probing from the same fixed port raced for the same block
+    a = free_udp_port_block(n)
     b = free_udp_port_block(n, start=a + n + 10)
     return a, b
 

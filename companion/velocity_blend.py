@@ -54,7 +54,9 @@ class VelocityBlend:
         t = np.broadcast_to(np.asarray(t_s, dtype=float), self._t.shape)
         dt = t - self._t
         fresh = ~(dt > 0.0)                                  # first sample, or NaN
-        restart = fresh & np.isnan(self._t) | (dt > MAX_GAP_S)
+        # a long gap, or time that went back by more than one (the vehicle rebooted: its
+        # time_boot_ms restarted) -- a reordered sample a little older is only ignored
+        restart = fresh & np.isnan(self._t) | (dt > MAX_GAP_S) | (dt < -MAX_GAP_S)
         step = (dt > 0.0) & ~restart
         if restart.any():
             self._p[restart] = pos[restart]

@@ -137,8 +137,12 @@ def run_row(group: str, name: str, spec: str, extra: tuple[str, ...], speed: flo
         args += ["--signing-key-file", str(key_file)]
     t0 = time.monotonic()
     load0 = os.getloadavg()[0]
-    proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=1800,
-                          env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    for _attempt in range(3):
+        proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=1800,
+                              env=dict(os.environ, PYTHONPATH=str(ROOT)))
+        # another process took a UDP port between our probe and the plant's bind: again
+        if "Address already in use" not in proc.stderr:
+            break
     wall = time.monotonic() - t0
     out.mkdir(parents=True, exist_ok=True)
     (out / "console.txt").write_text(proc.stdout + "\n--- stderr ---\n" + proc.stderr)
@@ -255,6 +259,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--speed", type=float, default=1.0)
     p.add_argument("--only", action="append", default=None,
                    help="run only these groups: " + ", ".join(sorted({r[0] for r in ROWS})))
+    p.add_argument("--row", action="append", default=None, metavar="NAME",
+                   help="run only the rows with these names (repeatable; the others of "
+                        "results.json are kept)")
     p.add_argument("--markdown", type=Path, default=None, metavar="RESULTS_JSON",
                    help="print the table of an earlier run and exit")
     p.add_argument("--reparse", action="store_true",
@@ -280,6 +287,10 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for group, name, spec, extra in ROWS:
         if args.only and group not in args.only:
+            continue
+        if args.row and name not in args.row:
+            if (OUT / _slug(name) / "console.txt").exists():
+                rows.append(read_row(group, name, spec, extra, args.speed))   # kept as it was
             continue
         print(f"[{time.strftime('%H:%M:%S')}] {name}: {spec}", flush=True)
         r = run_row(group, name, spec, extra, args.speed, key_file)

@@ -51,6 +51,22 @@ def test_repeated_time_holds_the_output_and_a_long_gap_restarts():
     assert np.array_equal(after_gap, [[0.7, 0.0, 0.0]]) and not np.any(b.bias)
 
 
+def test_a_reboot_restarts_and_a_reordered_old_sample_is_ignored():
+    # found by the fault table (docs/reliability.md): after a vehicle's time_boot_ms restarted,
+    # every later sample had dt < 0 and the output stayed frozen at the pre-reboot velocity
+    # until the new boot time passed the old one (40 s): the formation flew on it
+    b = VelocityBlend(1, 3.0)
+    for k in range(25):                                            # 40.00 .. 40.48 s
+        b.update(40.0 + 0.02 * k, [[0.02 * k, 0.0, 0.0]], [[1.0, 0.0, 0.0]])
+    late = b.update(40.5, [[0.5, 0.0, 0.0]], [[1.0, 0.0, 0.0]])
+    stale = b.update(40.3, [[9.0, 9.0, 9.0]], [[-5.0, 0.0, 0.0]])   # reordered: 0.2 s old
+    assert np.array_equal(stale, late)
+    after_reboot = b.update(0.0, [[0.6, 0.0, 0.0]], [[-0.4, 0.2, 0.0]])
+    assert np.array_equal(after_reboot, [[-0.4, 0.2, 0.0]]) and not np.any(b.bias)
+    nxt = b.update(0.02, [[0.592, 0.004, 0.0]], [[-0.4, 0.2, 0.0]])
+    assert np.allclose(nxt, [[-0.4, 0.2, 0.0]], atol=0.01)           # and follows from there
+
+
 def test_negative_omega_is_refused():
     with pytest.raises(ValueError, match="omega"):
         VelocityBlend(1, -1.0)
