@@ -163,5 +163,8 @@ def test_campaign_on_an_existing_scheduler(tmp_path, warm_kernels):
     # the same flights in this process give the same numbers as on the cluster's worker
     local = run_flight(spec.flights()[0])
     got = next(r for r in rows if r["flight_id"] == local["flight_id"])
+    # not bit for bit: the worker is another process, and numpy's SIMD reductions may round
+    # differently with another array alignment (CI saw 0.1307766688037429 vs ...433)
     for key in _COMPARED:
-        assert math.isfinite(local[key]) and got[key] == local[key], key
+        assert math.isfinite(local[key]), key
+        assert math.isclose(got[key], local[key], rel_tol=1e-9, abs_tol=1e-12), key
