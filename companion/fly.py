@@ -226,8 +226,8 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
     plan = build_flight_plan(mission)
     ids = [v.id for v in mission.vehicles]
     leader = next(v.id for v in mission.vehicles if v.role == "leader")
-    recorder = TickRecorder(ids, leader, [(o.center_enu_m[0], o.center_enu_m[1], o.radius_m)
-                                          for o in mission.obstacles],
+    recorder = TickRecorder(ids, leader, [(o.center_enu_m[0], o.center_enu_m[1], o.radius_m,
+                                           o.height_m) for o in mission.obstacles],
                             4.0 * mission.vehicle_model.max_thrust_per_motor_n)
     controller = _FlyController(mission, plan, recorder)
     from companion.kernels import warm_up_flight_kernels

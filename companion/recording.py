@@ -9,6 +9,7 @@ import numpy as np
 from numba import njit
 
 from companion import pilot as _pl
+from companion.guidance.apf import cylinder_distance
 from companion.pilot import PilotOutput
 from companion.report.log import COL, PHASE_CODE, TickLog
 
@@ -76,10 +77,12 @@ def _record_kernel(blk, phase_code, spraying, states, state_cols, prow, row_src,
         x = states[i, 0]
         y = states[i, 1]
         z = states[i, 2]
-        # NaN (not measured) rather than inf when there is nothing to be near
+        # NaN (not measured) rather than inf when there is nothing to be near; the distance
+        # to the solid cylinder's surface (side, rim or top), the one the APF and the
+        # metrics use: a vehicle above a low obstacle is that far from it, not inside it
         best = np.inf
         for k in range(obs.shape[0]):
-            d = math.hypot(x - obs[k, 0], y - obs[k, 1]) - obs[k, 2]
+            d = cylinder_distance(x, y, z, obs[k, 0], obs[k, 1], obs[k, 2], obs[k, 3])[0]
             if d < best:
                 best = d
         blk[i, _I_NEAREST_OBS] = best if obs.shape[0] > 0 else np.nan
@@ -99,13 +102,15 @@ def _record_kernel(blk, phase_code, spraying, states, state_cols, prow, row_src,
 class TickRecorder:
     """Fills a :class:`TickLog` from states, pilot outputs and (in-process) plant internals."""
 
-    def __init__(self, vehicle_ids: Sequence[str], leader_id: str, obstacles_xyr,
+    def __init__(self, vehicle_ids: Sequence[str], leader_id: str, obstacles_xyrh,
                  max_collective_thrust_n: float, capacity_ticks: int = 16384) -> None:
+        """``obstacles_xyrh``: ``(x, y, radius, height)`` per obstacle cylinder [m; ENU] (the
+        log's ``nearest_obstacle_m`` is the distance to its surface)."""
         self.vehicle_ids = tuple(vehicle_ids)
         self.leader_id = leader_id
         self.log = TickLog(self.vehicle_ids, capacity_ticks=capacity_ticks)
-        self._obs = [(float(x), float(y), float(r)) for x, y, r in obstacles_xyr]
-        self._obs_arr = np.array(self._obs, dtype=np.float64).reshape(-1, 3)
+        self._obs = [(float(x), float(y), float(r), float(h)) for x, y, r, h in obstacles_xyrh]
+        self._obs_arr = np.array(self._obs, dtype=np.float64).reshape(-1, 4)
         self._thrust_full = float(max_collective_thrust_n)
         self._leader_index = self.vehicle_ids.index(leader_id)
         self._no_plant = np.zeros((len(self.vehicle_ids), len(_PLANT_COLS)))

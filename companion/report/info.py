@@ -8,6 +8,7 @@ without the rest of the stack.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,6 +43,10 @@ class MissionInfo:
         Planned phase times [s] (optional; only drawn in the plots).
     transient_s
         Initial transient excluded from formation/tracking RMS, max and chattering [s].
+    receive_weights
+        The formation graph, ``{follower_id: {source_id: weight}}`` (the mission's
+        ``formation.receive_from``: ``b_i`` for the leader as source, ``a_ij`` otherwise);
+        every follower needs a row.  The metrics recompute eq. (11) from it.
     """
 
     field_boundary_enu_m: tuple[tuple[float, float], ...]
@@ -61,6 +66,7 @@ class MissionInfo:
     # True when the mission commands the spray per vehicle (a spray section): then spraying
     # outside the sprayable area is a checked failure
     spray_gated: bool = False
+    receive_weights: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         b = tuple((float(x), float(y)) for x, y in np.asarray(self.field_boundary_enu_m, float))
@@ -78,6 +84,27 @@ class MissionInfo:
             raise ValueError(f"leader_id {self.leader_id!r} not in vehicle_ids {self.vehicle_ids}")
         if not self.swath_width_m > 0 or not self.max_thrust_per_motor_n > 0:
             raise ValueError("swath_width_m and max_thrust_per_motor_n must be > 0")
+        object.__setattr__(self, "receive_weights", self._checked_graph())
+
+    def _checked_graph(self) -> dict[str, dict[str, float]]:
+        ids = self.vehicle_ids
+        graph = {str(f): {str(s): float(w) for s, w in dict(row).items()}
+                 for f, row in dict(self.receive_weights).items()}
+        for fid, row in graph.items():
+            if fid not in self.follower_ids:
+                raise ValueError(f"receive_weights[{fid!r}]: not a follower {self.follower_ids}")
+            for src, w in row.items():
+                if src not in ids or src == fid:
+                    raise ValueError(f"receive_weights[{fid!r}][{src!r}]: source must be another"
+                                     f" vehicle of {ids}")
+                if not (math.isfinite(w) and w > 0.0):
+                    raise ValueError(f"receive_weights[{fid!r}][{src!r}]: weight must be finite"
+                                     f" and > 0, got {w}")
+        missing = [f for f in self.follower_ids if not graph.get(f)]
+        if missing:
+            raise ValueError(f"receive_weights: followers {missing} have no graph row (the "
+                             "metrics recompute eq. (11) from the graph)")
+        return graph
 
     @property
     def boundary_array(self) -> np.ndarray:
@@ -99,7 +126,8 @@ def mission_info_from_mission(mission, *, takeoff_end_s: float | None = None,
                               landing_start_s: float | None = None) -> MissionInfo:
     """Build a :class:`MissionInfo` from a loaded ``companion.mission`` ``Mission``.
 
-    Duck-typed (reads ``field``, ``obstacles``, ``vehicles``, ``vehicle_model``, ``timing``)
+    Duck-typed (reads ``field``, ``obstacles``, ``vehicles``, ``vehicle_model``, ``timing``,
+    ``formation``)
     so that the report does not import the mission package.
     """
     leader = next(v.id for v in mission.vehicles if v.role == "leader")
@@ -119,4 +147,5 @@ def mission_info_from_mission(mission, *, takeoff_end_s: float | None = None,
         tilt_clamp_rad=math.radians(float(mission.control.max_tilt_deg)),
         holes_enu_m=tuple(tuple(h) for h in getattr(mission.field, "holes_enu_m", ())),
         spray_gated=getattr(mission, "spray", None) is not None,
+        receive_weights=mission.formation.receive_map(),
     )

@@ -115,10 +115,12 @@ COLUMNS: tuple[ColumnSpec, ...] = tuple(
     + [_C(f"k{j}_{a}", "-", "-", f"adaptive gain k{j}^{a} of eq. (17)")
        for a in "xyz" for j in (1, 2)]
     + [
-        _C("nearest_obstacle_m", "m", "-", "distance to the nearest obstacle surface, as seen "
-           "by the controller (metrics recompute it from pos and the mission)"),
-        _C("nearest_vehicle_m", "m", "-", "distance to the nearest other vehicle, as seen by "
-           "the controller (metrics recompute it from pos)"),
+        _C("nearest_obstacle_m", "m", "-", "distance from the logged position to the nearest "
+           "obstacle cylinder's surface (side, rim or top; negative inside), written by the "
+           "recorder; informational (metrics recompute it from pos and the mission)"),
+        _C("nearest_vehicle_m", "m", "-", "3-D distance from the logged position to the "
+           "nearest other vehicle's, written by the recorder; informational (metrics "
+           "recompute it from pos)"),
         _C("spraying", "0/1", "-", "1 while the spray is on (coverage metric uses it)", True),
     ]
     + _xyz("wind_f_enu", "_n", "N", "ENU world", "disturbance force d_ext acting on the vehicle")

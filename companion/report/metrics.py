@@ -1,8 +1,11 @@
 """Flight metrics computed only from the per-tick log (and the mission facts in MissionInfo).
 
-Nothing here trusts a number the controller computed about itself: clearances and
-separations are recomputed from the logged positions and the mission's obstacles, coverage
-from the logged tracks and the ``spraying`` flag.  Definitions: ``docs/metrics.md``.
+Nothing here trusts a number the controller computed about itself: the formation error
+(eq. 11) and the tracking error are recomputed from the logged positions and references
+(``pos_enu_*``, ``ref_enu_*``) and the mission's graph, not read from the law's own
+``form_err_*`` / ``slot_err_*``; clearances and separations from the logged positions and the
+mission's obstacles, coverage from the logged tracks and the ``spraying`` flag.
+Definitions: ``docs/metrics.md``.
 """
 
 from __future__ import annotations
@@ -184,6 +187,52 @@ def _axis_stats(t: np.ndarray, e: np.ndarray, in_window: np.ndarray, t0: float) 
     return AxisStats(rms, mx, settle)
 
 
+def reference_errors(arrays: LogArrays, info: MissionInfo,
+                     rows: Mapping[str, np.ndarray] | None = None
+                     ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Tracking and eq. (11) formation errors of every vehicle from the log, ``(M, 3)`` [m; ENU]
+    on that vehicle's time-sorted rows: ``(slot, formation)``.
+
+    ``slot_i = pos_i - ref_i`` (``pos_enu_*`` minus ``ref_enu_*``).  Every reference is the
+    leader's reference plus that vehicle's offset (slot, APF deflection, join and separation
+    shift; the leader's offset is 0), so eq. (11) with offsets, ``e_i = sum_j w_ij ((pos_i -
+    o_i) - (pos_j - o_j))``, is ``sum_j w_ij (slot_i - slot_j)`` with the graph weights of
+    ``info.receive_weights``.  A neighbour's slot error is interpolated onto vehicle *i*'s
+    ticks (MAVLink runs: every vehicle has its own times).  Leader: NaN formation error."""
+    rows = _vehicle_rows(arrays, info.vehicle_ids) if rows is None else rows
+    t_all = np.asarray(arrays["t_s"], dtype=float)
+
+    def cols(prefix: str, r: np.ndarray) -> np.ndarray:
+        return np.column_stack([np.asarray(arrays[f"{prefix}_{ax}_m"], dtype=float)[r]
+                                if f"{prefix}_{ax}_m" in arrays else np.full(r.size, np.nan)
+                                for ax in AXES])
+
+    slot = {vid: cols("pos_enu", r) - cols("ref_enu", r) for vid, r in rows.items()}
+    form = {}
+    for vid, r in rows.items():
+        ti = t_all[r]
+        e = np.full((r.size, 3), np.nan)
+        row = info.receive_weights.get(vid, {})
+        if vid != info.leader_id and row:
+            e = sum(row.values()) * slot[vid]
+            for src, w in row.items():
+                e = e - w * _on_times(ti, t_all[rows[src]], slot[src])
+        form[vid] = e
+    return slot, form
+
+
+def _on_times(t: np.ndarray, ts: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Samples ``v (M, 3)`` taken at ``ts`` put on the times ``t`` (exact when equal)."""
+    if ts.size == t.size and np.array_equal(ts, t):
+        return v
+    out = np.full((t.size, 3), np.nan)
+    for a in range(3):
+        ok = np.isfinite(v[:, a])
+        if ok.any():
+            out[:, a] = np.interp(t, ts[ok], v[ok, a])
+    return out
+
+
 def obstacle_clearance_m(pos_enu_m: np.ndarray, info: MissionInfo) -> np.ndarray:
     """Distance of each point ``(M,3)`` to the nearest obstacle cylinder surface [m].
 
@@ -353,16 +402,17 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
     tilt_cmd, clamp_t = {}, {}
     mmax, mmin, cmax, sat_t, floor_t, chatter = {}, {}, {}, {}, {}, {}
     t_max = info.max_thrust_per_motor_n
+    slot_err, form_err = reference_errors(a, info, rows)
     for vid, r in rows.items():
         t = t_all[r]
         flying = np.isin(phase_all[r], _CONTROLLED)
         win = (t >= t0 + transient) & flying
         # statistics and settling over flying rows only: the landed tail is no control error
         tf, wf = t[flying], win[flying]
-        formation[vid] = {ax: _axis_stats(tf, col(f"form_err_{ax}_m", r)[flying], wf, t0)
-                          for ax in AXES}
-        slot[vid] = {ax: _axis_stats(tf, col(f"slot_err_{ax}_m", r)[flying], wf, t0)
-                     for ax in AXES}
+        formation[vid] = {ax: _axis_stats(tf, form_err[vid][flying, k], wf, t0)
+                          for k, ax in enumerate(AXES)}
+        slot[vid] = {ax: _axis_stats(tf, slot_err[vid][flying, k], wf, t0)
+                     for k, ax in enumerate(AXES)}
         pos = np.column_stack([col(f"pos_enu_{ax}_m", r) for ax in AXES])
         air = t >= t_air
         clearance[vid] = (float(np.min(obstacle_clearance_m(pos[air], info))) if air.any()
@@ -396,7 +446,7 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
     lr = rows[info.leader_id]
     lt = t_all[lr]
     lwin = (lt >= t0 + transient) & np.isin(phase_all[lr], _CONTROLLED)
-    lerr = np.column_stack([col(f"slot_err_{ax}_m", lr) for ax in AXES])[lwin]
+    lerr = slot_err[info.leader_id][lwin]
     lerr = lerr[np.all(np.isfinite(lerr), axis=1)]
     if lerr.size:
         nrm = np.linalg.norm(lerr, axis=1)

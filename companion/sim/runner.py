@@ -65,7 +65,7 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
     n = len(ids)
     vm = mission.vehicle_model
     recorder = TickRecorder(ids, pilot.leader_id,
-                            [(o.center_enu_m[0], o.center_enu_m[1], o.radius_m)
+                            [(o.center_enu_m[0], o.center_enu_m[1], o.radius_m, o.height_m)
                              for o in mission.obstacles],
                             4.0 * vm.max_thrust_per_motor_n,
                             capacity_ticks=int((plan.end_s + _SETTLE_S) / dt) + 16)

@@ -17,7 +17,8 @@ IDS = ("uav1", "uav2", "uav3")
 def _info(**kw) -> MissionInfo:
     base = dict(field_boundary_enu_m=((-2, -3), (40, -3), (40, 3), (-2, 3)),
                 obstacles=(ObstacleInfo((20.0, 3.0), 0.5),), vehicle_ids=IDS, leader_id="uav1",
-                swath_width_m=1.0, max_thrust_per_motor_n=8.0)
+                swath_width_m=1.0, max_thrust_per_motor_n=8.0,
+                receive_weights={"uav2": {"uav1": 1.0}, "uav3": {"uav2": 1.0}})
     base.update(kw)
     return MissionInfo(**base)
 
@@ -26,8 +27,10 @@ def _synthetic(time_scale: float = 1.0) -> dict[str, np.ndarray]:
     """Leader along +x at 1 m/s, followers 1 m behind at y = +-1.5; take-off 0-5 s
     (z = 0.4 t), coverage to 30 s, landing to 35 s, landed after.
 
-    Known answers: uav2 form_err_x = 0.1 (never settles), uav3 form_err_x = 0.2 exp(-t)
-    (settles at the first tick after ln 4 s), leader slot error (0.03, 0.04, 0) (norm 0.05),
+    Graph uav1 -> uav2 -> uav3 (weights 1).  The references are set so that the eq. (11)
+    errors recomputed from pos - ref are the known answers (the logged form_err columns say
+    the same): uav2 e_x = 0.1 (never settles), uav3 e_x = 0.2 exp(-t) (settles at the first
+    tick after ln 4 s), leader slot error (0.03, 0.04, 0) (norm 0.05),
     roll 0.1 after take-off (0.5 before), uav2 motor 1 at T_max for 1 s, uav3 thrust
     alternating +-0.1 N every tick (TV 2 N/s)."""
     log = TickLog(IDS, capacity_ticks=64)
@@ -47,6 +50,8 @@ def _synthetic(time_scale: float = 1.0) -> dict[str, np.ndarray]:
         form[2, 0] = 0.2 * math.exp(-t)
         slot = np.zeros((3, 3))
         slot[0] = (0.03, 0.04, 0.0)
+        slot[1] = slot[0] + form[1]            # e_2 = slot_2 - slot_1
+        slot[2] = slot[1] + form[2]            # e_3 = slot_3 - slot_2
         roll = 0.5 if z < 0.5 and tt < 5 else 0.1
         motors = np.full((3, 4), 4.0)
         if 20.0 <= t < 21.0 - 1e-9:

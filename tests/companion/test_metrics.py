@@ -30,7 +30,7 @@ def test_that_constant_formation_error_gives_that_rms_and_never_settles(metrics)
     assert st.rms_m == pytest.approx(0.1)
     assert st.max_m == pytest.approx(0.1)
     assert st.settling_time_s == math.inf
-    assert metrics.formation["uav2"]["y"].rms_m == 0.0
+    assert metrics.formation["uav2"]["y"].rms_m == pytest.approx(0.0, abs=1e-12)  # pos - ref
     assert math.isnan(metrics.formation["uav1"]["x"].rms_m)  # leader: no eq. (11) error
 
 
@@ -63,7 +63,9 @@ def test_that_tilt_saturation_chattering_and_mission_time_are_measured(metrics):
 
 
 def test_that_requirements_report_the_failing_follower_axis(metrics):
-    checks = {c.name: c for c in check_requirements(metrics, Thresholds())}
+    # uav2's 0.1 m, recomputed from pos - ref, is 0.1 to rounding: judge it against 0.0999
+    checks = {c.name: c for c in check_requirements(metrics,
+                                                    Thresholds(max_formation_rms_m=0.0999))}
     assert not checks["formation_rms[uav2.x]"].passed
     assert checks["formation_rms[uav3.x]"].passed
     assert checks["leader_tracking_rms"].passed
@@ -142,6 +144,7 @@ def test_that_mission_info_is_built_from_the_field160_mission():
     info = mission_info_from_mission(load_mission(root / "missions" / "field160.yaml"))
     assert info.leader_id == "uav1" and info.follower_ids == ("uav2", "uav3")
     assert len(info.obstacles) == 3 and info.max_thrust_per_motor_n > 0
+    assert info.receive_weights == {"uav2": {"uav1": 1.0}, "uav3": {"uav2": 1.0}}
 
 
 def test_that_a_log_without_phases_fails_the_nan_check():
@@ -166,10 +169,63 @@ def test_that_rows_after_the_handover_to_px4_land_are_not_judged_as_control():
         late = (a["t_s"] >= 32.0) & (a["phase"] != "landed")
         a["phase"] = a["phase"].astype(object)
         a["phase"][late] = label
-        a["form_err_y_m"][late & (a["vehicle"] == "uav2")] = 3.0
-        a["slot_err_x_m"][late & (a["vehicle"] == "uav1")] = 3.0
+        a["ref_enu_y_m"][late & (a["vehicle"] == "uav2")] -= 3.0   # uav2 3 m off its slot
+        a["ref_enu_x_m"][late & (a["vehicle"] == "uav1")] -= 3.0   # the leader 3 m off
         m = compute_metrics(a, _info())
         rms[label] = (m.formation["uav2"]["y"].rms_m, m.leader_tracking_rms_m)
         assert m.mission_completed
-    assert rms["px4_land"][0] == 0.0 and rms["px4_land"][1] == pytest.approx(0.05)
+    assert rms["px4_land"][0] == pytest.approx(0.0, abs=1e-12)
+    assert rms["px4_land"][1] == pytest.approx(0.05)
     assert rms["landing"][0] > 0.5 and rms["landing"][1] > 0.5
+
+
+def test_that_the_controllers_own_error_columns_are_not_trusted():
+    """The law's logged form_err / slot_err say the formation is perfect; the positions and
+    references say otherwise: the metrics go by the latter (docs/metrics.md)."""
+    a = {k: np.array(v, copy=True) for k, v in _synthetic().items()}
+    for ax in "xyz":
+        a[f"form_err_{ax}_m"][a["vehicle"] != "uav1"] = 0.0
+        a[f"slot_err_{ax}_m"][:] = 0.0
+    m = compute_metrics(a, _info())
+    assert m.formation["uav2"]["x"].rms_m == pytest.approx(0.1)
+    assert m.formation["uav3"]["x"].settling_time_s == pytest.approx(1.4)
+    assert m.slot["uav2"]["x"].rms_m == pytest.approx(0.13)
+    assert m.leader_tracking_rms_m == pytest.approx(0.05)
+    failed = {c.name for c in check_requirements(m, Thresholds(max_formation_rms_m=0.05))
+              if not c.passed}
+    assert "formation_rms[uav2.x]" in failed
+
+
+def test_that_the_formation_error_follows_the_graph_weights():
+    """e_i = sum_j w_ij (slot_i - slot_j): doubling uav3's weight on uav2 doubles its error."""
+    arr = _synthetic()
+    graph = {"uav2": {"uav1": 1.0}, "uav3": {"uav2": 2.0}}
+    m = compute_metrics(arr, _info(receive_weights=graph))
+    assert m.formation["uav3"]["x"].max_m == pytest.approx(2 * 0.2 * math.exp(-10.0), rel=1e-6)
+    # uav3 hearing the leader instead: its slot error minus the leader's
+    m = compute_metrics(arr, _info(receive_weights={"uav2": {"uav1": 1.0},
+                                                     "uav3": {"uav1": 1.0}}))
+    assert m.formation["uav3"]["x"].rms_m > 0.1
+
+
+def test_that_neighbours_on_their_own_ticks_are_interpolated():
+    """MAVLink runs: every vehicle logs at its own times; uav2's rows half a tick late (its
+    position and reference moved with them) give the same eq. (11) error."""
+    a = {k: np.array(v, copy=True) for k, v in _synthetic().items()}
+    two = a["vehicle"] == "uav2"
+    a["t_s"][two] += 0.05
+    a["pos_enu_x_m"][two] += 0.05          # uav2 moves at 1 m/s along x
+    a["ref_enu_x_m"][two] += 0.05
+    m = compute_metrics(a, _info())
+    assert m.formation["uav2"]["x"].rms_m == pytest.approx(0.1, abs=1e-9)
+    assert m.formation["uav2"]["y"].max_m == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("graph, what", [
+    ({"uav2": {"uav1": 1.0}}, "uav3"),
+    ({"uav2": {"uav1": 1.0}, "uav3": {"uav9": 1.0}}, "uav9"),
+    ({"uav2": {"uav1": 1.0}, "uav3": {"uav2": 0.0}}, "weight"),
+])
+def test_that_a_bad_graph_is_refused_by_name(graph, what):
+    with pytest.raises(ValueError, match=what):
+        _info(receive_weights=graph)

@@ -228,7 +228,8 @@ def test_that_record_rows_writes_the_same_log_as_record(mission):
     pilot = FormationPilot(mission)
     fleet = fleet_for(mission)
     ids = pilot.vehicle_ids
-    obs = [(o.center_enu_m[0], o.center_enu_m[1], o.radius_m) for o in mission.obstacles]
+    obs = [(o.center_enu_m[0], o.center_enu_m[1], o.radius_m, o.height_m)
+           for o in mission.obstacles]
     full = 4.0 * mission.vehicle_model.max_thrust_per_motor_n
     ra = TickRecorder(ids, pilot.leader_id, obs, full)
     rb = TickRecorder(ids, pilot.leader_id, obs, full)

@@ -99,7 +99,7 @@ def test_that_figures_4_to_11_are_written_under_their_paper_numbers(drawn):
         assert len(names) == 1, (k, names)
         assert figs[names[0]].get_suptitle().startswith(f"Fig. {k} "), names[0]
     cover = figs["coverage_map.png"].axes[0].get_title()
-    assert cover.startswith("Coverage map: ")
+    assert cover.startswith("Coverage: ") and "% of the sprayable field" in cover
 
 
 def test_that_the_position_figure_draws_each_vehicle_and_its_reference(drawn):
