@@ -68,7 +68,8 @@ def _xyz(prefix: str, suffix: str, unit: str, frame: str, desc: str, required: b
 _C = ColumnSpec
 COLUMNS: tuple[ColumnSpec, ...] = tuple(
     [
-        _C("t_s", "s", "-", "simulation (or vehicle) time of the control tick", True),
+        _C("t_s", "s", "-", "mission time of the control tick (the same for every vehicle of "
+           "a tick)", True),
         _C("vehicle", "-", "-", "vehicle id (CSV: id string; in memory: index into vehicle_ids)",
            True),
         _C("phase", "-", "-", "mission phase: takeoff | coverage | landing | landed | px4_land "
@@ -121,7 +122,9 @@ COLUMNS: tuple[ColumnSpec, ...] = tuple(
         _C("nearest_vehicle_m", "m", "-", "3-D distance from the logged position to the "
            "nearest other vehicle's, written by the recorder; informational (metrics "
            "recompute it from pos)"),
-        _C("spraying", "0/1", "-", "1 while the spray is on (coverage metric uses it)", True),
+        _C("spraying", "0/1", "-", "1 while this vehicle's boom is on (coverage metric uses "
+           "it): with a `spray` section the vehicle's own gate (on a lane, over the field, "
+           "outside the holes, fast enough, not detouring), else the whole coverage phase", True),
     ]
     + _xyz("wind_f_enu", "_n", "N", "ENU world", "disturbance force d_ext acting on the vehicle")
     + _xyz("wind_tau", "_n_m", "N m", "FLU body", "disturbance torque acting on the vehicle")

@@ -32,6 +32,13 @@ def test_that_every_registry_column_is_documented_in_log_format_md():
     assert not missing, f"columns missing from {DOC.name}: {missing}"
 
 
+def test_that_the_column_table_of_log_format_md_is_the_generated_one():
+    """The table is pasted from columns_markdown(): a changed unit or meaning must be pasted too."""
+    from companion.report.log import columns_markdown
+
+    assert columns_markdown().strip() in DOC.read_text()
+
+
 def test_that_column_names_are_unique_and_every_column_has_unit_and_meaning():
     assert len(set(COLUMN_NAMES)) == len(COLUMN_NAMES) == N_COLUMNS
     for c in COLUMNS:
