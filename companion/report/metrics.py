@@ -198,7 +198,8 @@ def reference_errors(arrays: LogArrays, info: MissionInfo,
     shift; the leader's offset is 0), so eq. (11) with offsets, ``e_i = sum_j w_ij ((pos_i -
     o_i) - (pos_j - o_j))``, is ``sum_j w_ij (slot_i - slot_j)`` with the graph weights of
     ``info.receive_weights``.  A neighbour's slot error is interpolated onto vehicle *i*'s
-    ticks (MAVLink runs: every vehicle has its own times).  Leader: NaN formation error."""
+    ticks when they differ (logs whose vehicles have ticks of their own).  Leader: NaN
+    formation error."""
     rows = _vehicle_rows(arrays, info.vehicle_ids) if rows is None else rows
     t_all = np.asarray(arrays["t_s"], dtype=float)
 

@@ -209,7 +209,7 @@ def test_that_the_formation_error_follows_the_graph_weights():
 
 
 def test_that_neighbours_on_their_own_ticks_are_interpolated():
-    """MAVLink runs: every vehicle logs at its own times; uav2's rows half a tick late (its
+    """Logs whose vehicles have ticks of their own: uav2's rows half a tick late (its
     position and reference moved with them) give the same eq. (11) error."""
     a = {k: np.array(v, copy=True) for k, v in _synthetic().items()}
     two = a["vehicle"] == "uav2"
