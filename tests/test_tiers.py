@@ -3,7 +3,15 @@ otherwise drop silently into the fast tier) and the markers reach the items."""
 
 from __future__ import annotations
 
-from conftest import HERE, SITL, SLOW
+import importlib.util
+from pathlib import Path
+
+# by path: a bare `import conftest` finds whichever conftest.py is first on sys.path
+_spec = importlib.util.spec_from_file_location("_tier_table", Path(__file__).with_name(
+    "conftest.py"))
+_tiers = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_tiers)
+HERE, SITL, SLOW = _tiers.HERE, _tiers.SITL, _tiers.SLOW
 
 
 def test_that_every_tier_entry_exists():
