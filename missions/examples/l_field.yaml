@@ -1,7 +1,7 @@
 # Non-convex (L-shaped) field: 20 m x 8 m along the south side plus an 8 m x 12 m strip
 # running north on the west side (256 m^2).  Every lane meets this field in one interval, so
 # the planner covers it with lanes of different lengths joined without crossing the notch
-# (a field where a lane would cross a gap, like a U opening across the lanes, is refused).
+# (a U opening across the lanes is split into cells: tests/companion/test_field_coverage.py).
 # Light Dryden-like turbulence instead of the paper's wind; all other keys take defaults.
 schema_version: 1
 name: l_field

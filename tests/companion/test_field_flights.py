@@ -36,6 +36,8 @@ BASE = {
 }
 
 FIELDS = {
+    # field160's 16 m x 10 m rectangle, spray-gated here (field160.yaml itself has no boom)
+    "rectangle": dict(boundary_enu_m=[(0, 0), (16, 0), (16, 10), (0, 10)]),
     "L": dict(boundary_enu_m=L_FIELD),
     "U_across_the_lanes": dict(boundary_enu_m=U_FIELD, heading=0.0),
     "hole": dict(boundary_enu_m=HOLE_FIELD, holes_enu_m=[POND],
