@@ -16,3 +16,5 @@ ranges:
   ideal_estimate_fraction: 0.2
   setpoint_delay_s: [0.0, 0.08]
   start_heading_spread_deg: 30
+  rotor_thrust_loss: [0.1, 0.3]
+  rotor_loss_fraction: 0.5

@@ -71,8 +71,13 @@ def build_fleet(mission, item: dict[str, Any], horizon_s: float):
                       for i, v in enumerate(mission.vehicles)])
     est = _scaled_estimator(item["estimator"], float(item["estimator_scale"]),
                             int(item["flight_seed"]))
+    eff = np.ones((len(mission.vehicles), 4))
+    if float(item.get("rotor_loss", 0.0)) > 0.0:
+        eff[int(item["rotor_loss_vehicle"]) % len(mission.vehicles),
+            int(item["rotor_loss_motor"])] = 1.0 - float(item["rotor_loss"])
     return Fleet(params, _wind_table(mission, item, horizon_s), start, yaw,
-                 inner_loop_for(mission), mission.autopilot.physics_rate_hz, estimator=est)
+                 inner_loop_for(mission), mission.autopilot.physics_rate_hz, estimator=est,
+                 motor_efficiency=eff)
 
 
 def run_flight(item: dict[str, Any]) -> dict[str, Any]:
@@ -93,6 +98,11 @@ def run_flight(item: dict[str, Any]) -> dict[str, Any]:
                            if k not in ("mission_path", "heading_offsets_deg")}
     row["heading_spread_deg"] = float(max(abs(v) for v in
                                           item["heading_offsets_deg"][:len(mission.vehicles)]))
+    hit = mission.vehicles[int(item["rotor_loss_vehicle"]) % len(mission.vehicles)]
+    lossy = float(item["rotor_loss"]) > 0.0
+    row["rotor_loss_vehicle"] = hit.id if lossy else ""
+    # 1..4 in the plant's motor order; 0: no rotor lost thrust
+    row["rotor_loss_motor"] = int(item["rotor_loss_motor"]) + 1 if lossy else 0
     try:
         plan = build_flight_plan(mission)
         horizon = min(plan.end_s + 10.0, sim.duration_limit_s + 10.0)

@@ -20,7 +20,8 @@ from companion.exit_codes import EXIT_USAGE
 COLUMNS = (
     "flight_id", "controller", "index", "flight_seed", "duration_limit_s",
     "wind_scale", "turbulence_scale", "gust_scale", "mass_factor", "estimator",
-    "estimator_scale", "setpoint_delay_s", "heading_spread_deg",
+    "estimator_scale", "setpoint_delay_s", "heading_spread_deg", "rotor_loss",
+    "rotor_loss_vehicle", "rotor_loss_motor",
     "all_passed", "safety_failed", "checks_passed", "n_checks", "failed_checks",
     "mission_completed", "formation_rms_worst_m", "formation_rms_mean_m", "leader_rms_m",
     "leader_max_m", "min_separation_m", "min_clearance_m", "coverage_pct", "max_tilt_deg",
@@ -89,7 +90,8 @@ def read_rows(path: Path) -> list[dict[str, Any]]:
             else:
                 try:
                     row[k] = float(v) if k not in ("flight_id", "controller", "estimator",
-                                                   "failed_checks", "error") else v
+                                                   "failed_checks", "error",
+                                                   "rotor_loss_vehicle") else v
                 except ValueError:
                     row[k] = v
         out.append(row)

@@ -36,6 +36,8 @@ class Ranges:
     ideal_estimate_fraction: float = 0.2      # share of flights with the ideal estimate
     setpoint_delay_s: Range = (0.0, 0.08)
     start_heading_spread_deg: float = 30.0    # boot heading: mission's +- U(0, spread)
+    rotor_thrust_loss: Range = (0.1, 0.3)     # thrust one rotor of one vehicle loses
+    rotor_loss_fraction: float = 0.5          # share of flights with that rotor loss
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,6 +85,12 @@ def draw_conditions(seed: int, index: int, r: Ranges) -> dict[str, Any]:
              setpoint_delay_s=u(r.setpoint_delay_s))
     c["heading_offsets_deg"] = [float(v) for v in rng.uniform(-r.start_heading_spread_deg,
                                                               r.start_heading_spread_deg, 8)]
+    # drawn after everything above and always, so the earlier conditions of an index do not
+    # depend on these ranges
+    lossy = bool(rng.uniform() < r.rotor_loss_fraction)
+    loss = u(r.rotor_thrust_loss)
+    c.update(rotor_loss=loss if lossy else 0.0,
+             rotor_loss_vehicle=int(rng.integers(0, 8)), rotor_loss_motor=int(rng.integers(0, 4)))
     return c
 
 
@@ -134,7 +142,10 @@ def load_campaign(path: str | Path) -> CampaignSpec:
                                        d.ideal_estimate_fraction),
         setpoint_delay_s=rs.get("setpoint_delay_s", _range(0.0, 0.5), d.setpoint_delay_s),
         start_heading_spread_deg=rs.get("start_heading_spread_deg", num(ge=0.0, le=180.0),
-                                        d.start_heading_spread_deg))
+                                        d.start_heading_spread_deg),
+        rotor_thrust_loss=rs.get("rotor_thrust_loss", _range(0.0, 0.5), d.rotor_thrust_loss),
+        rotor_loss_fraction=rs.get("rotor_loss_fraction", num(ge=0.0, le=1.0),
+                                   d.rotor_loss_fraction))
     rs.close()
     spec = CampaignSpec(
         name=name, mission_path=str(mission_path),

@@ -32,6 +32,7 @@ SEVERITIES = {
     "mass_mismatch": ("|plant mass / model mass - 1|", lambda r: abs(r["mass_factor"] - 1.0)),
     "estimator_scale": ("estimate error scale [x] (0 = ideal)", lambda r: r["estimator_scale"]),
     "setpoint_delay_s": ("setpoint latency [s]", lambda r: r["setpoint_delay_s"]),
+    "rotor_loss": ("thrust lost by one rotor [fraction]", lambda r: r.get("rotor_loss", 0.0)),
 }
 
 
@@ -165,7 +166,9 @@ def write_plots(rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)
 
-    fig, axes = plt.subplots(2, 3, figsize=(15, 8))
+    fig, axes = plt.subplots(2, 4, figsize=(20, 8))
+    for ax in axes.flat[len(SEVERITIES):]:
+        ax.set_visible(False)
     for ax, (lab, sev) in zip(axes.flat, SEVERITIES.values()):
         vals = np.array([sev(r) for r in rows], dtype=float)
         edges = np.unique(np.quantile(vals, np.linspace(0, 1, 5)))

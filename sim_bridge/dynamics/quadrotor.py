@@ -145,8 +145,8 @@ def eq1_rhs(x: np.ndarray, motor_cmd: np.ndarray, w: np.ndarray, par: np.ndarray
 
 
 @njit(cache=True, fastmath=_FASTMATH)
-def _fleet_kernel(states, mem, setpoints, landed, accel, motor_cmd, par, cfg, wind_kind,
-                  wind_par, wind_table, k0, dt, n_steps):
+def _fleet_kernel(states, mem, setpoints, landed, accel, motor_cmd, motor_eff, par, cfg,
+                  wind_kind, wind_par, wind_table, k0, dt, n_steps):
     """Advance every vehicle ``n_steps`` physics steps (see module docstring)."""
     n_veh = states.shape[0]
     k1 = np.empty(16)
@@ -171,6 +171,7 @@ def _fleet_kernel(states, mem, setpoints, landed, accel, motor_cmd, par, cfg, wi
             inner_loop_step(int(setpoints[i, 0]), setpoints[i], x, landed[i] > 0.5, par, cfg,
                             mem[i], dt, scratch, cmd)
             for j in range(4):
+                cmd[j] *= motor_eff[i, j]
                 motor_cmd[i, j] = cmd[j]
             eq1_rhs(x, cmd, w0, par, k1)
             for j in range(16):
@@ -262,8 +263,8 @@ def rigid_rhs(x: np.ndarray, motor_cmd: np.ndarray, w: np.ndarray, par: np.ndarr
 
 
 @njit(cache=True, fastmath=_FASTMATH)
-def _fleet_kernel_px4(states, mem, setpoints, landed, accel, motor_cmd, par, pxp, pxm,
-                      wind_kind, wind_par, wind_table, k0, dt, n_steps):
+def _fleet_kernel_px4(states, mem, setpoints, landed, accel, motor_cmd, motor_eff, par, pxp,
+                      pxm, wind_kind, wind_par, wind_table, k0, dt, n_steps):
     """``_fleet_kernel`` for the ``px4`` inner loop: PX4 controller cycles at their own rate,
     rigid-body RK4 on body rates (the row keeps Euler rates in [9:12] for its readers)."""
     n_veh = states.shape[0]
@@ -293,6 +294,7 @@ def _fleet_kernel_px4(states, mem, setpoints, landed, accel, motor_cmd, par, pxp
             px4_inner_step(int(setpoints[i, 0]), setpoints[i], x, landed[i] > 0.5, tmax,
                            pxp[i], pxm[i], dt, scratch, cmd)
             for j in range(4):
+                cmd[j] *= motor_eff[i, j]
                 motor_cmd[i, j] = cmd[j]
             # torque demand [N m] for the logs (normalised torque x full-authority scale)
             mem[i, 24] = pxm[i, Y_TQ] * 4.0 * 0.7071067811865476 * l * tmax
@@ -350,6 +352,17 @@ def _fleet_kernel_px4(states, mem, setpoints, landed, accel, motor_cmd, par, pxp
 AIRBORNE_RAMP_S = 2.0   # estimate errors fade in over this long after lift-off [s]
 
 
+def _motor_efficiency(value, n: int) -> np.ndarray:
+    if value is None:
+        return np.ones((n, 4))
+    eff = np.array(value, dtype=float)
+    if eff.shape != (n, 4):
+        raise ValueError(f"motor_efficiency: must have shape ({n}, 4), got {eff.shape}")
+    if not (np.all(np.isfinite(eff)) and np.all(eff > 0.0) and np.all(eff <= 1.0)):
+        raise ValueError(f"motor_efficiency: every value must be in (0, 1], got {eff.tolist()}")
+    return eff
+
+
 class Fleet:
     """N quadrotors with their simulated inner loops, wind, ground; stepped in one numba call.
 
@@ -372,13 +385,18 @@ class Fleet:
         ``estimates`` rows carry PX4-EKF-like errors and the ``px4`` attitude controller
         controls on the estimated attitude.  Default: ideal (``estimates`` is the truth); the
         mission and the bridge turn it on for the ``px4`` inner loop.
+    motor_efficiency : array (N, 4), optional
+        Thrust each motor delivers per unit commanded, in (0, 1]: 0.8 is a rotor that lost
+        20 % of its thrust (a chipped propeller, a weak motor).  The autopilot does not know;
+        its integrators and allocation must absorb it.  Default: all 1.
     """
 
     def __init__(self, params: QuadrotorParams, wind: WindModel | None,
                  start_pos_enu_m: np.ndarray, start_yaw_rad: np.ndarray,
                  inner_loop: InnerLoopConfig | None = None,
                  physics_rate_hz: float = 1000.0,
-                 estimator: EstimatorConfig | None = None) -> None:
+                 estimator: EstimatorConfig | None = None,
+                 motor_efficiency: np.ndarray | None = None) -> None:
         pos = np.atleast_2d(np.asarray(start_pos_enu_m, dtype=float))
         yaw = np.atleast_1d(np.asarray(start_yaw_rad, dtype=float))
         if pos.ndim != 2 or pos.shape[1] != 3:
@@ -411,6 +429,7 @@ class Fleet:
         self._landed = (pos[:, 2] <= _LANDED_EPS_M).astype(float)
         self._accel = np.zeros((n, 3))
         self._motor_cmd = np.zeros((n, 4))
+        self._motor_eff = _motor_efficiency(motor_efficiency, n)
         self._k = 0
         self._thrust_max_n = 4.0 * params.max_thrust_per_motor_n
         self._states_ro = self._states.view()
@@ -537,12 +556,14 @@ class Fleet:
             return
         if self._px4:
             _fleet_kernel_px4(self._states, self._mem, self._setpoints, self._landed,
-                              self._accel, self._motor_cmd, self._par, self._pxp, self._pxm,
+                              self._accel, self._motor_cmd, self._motor_eff, self._par,
+                              self._pxp, self._pxm,
                               self._wind_kind, self._wind_par, self._wind_table, self._k,
                               self.dt_s, n)
         else:
             _fleet_kernel(self._states, self._mem, self._setpoints, self._landed, self._accel,
-                          self._motor_cmd, self._par, self._cfg, self._wind_kind,
+                          self._motor_cmd, self._motor_eff, self._par, self._cfg,
+                          self._wind_kind,
                           self._wind_par, self._wind_table, self._k, self.dt_s, n)
         self._k += n
         self._update_estimates(n * self.dt_s)

@@ -7,6 +7,7 @@ import math
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from companion.campaign.flight import run_flight
@@ -65,7 +66,40 @@ def test_conditions_are_deterministic_in_range_and_shared_by_the_controllers():
         assert it["estimator"] in ("ekf", "ideal")
         assert (it["estimator"] == "ideal") == (it["estimator_scale"] == 0.0)
         assert max(abs(v) for v in it["heading_offsets_deg"]) <= r.start_heading_spread_deg
+        assert it["rotor_loss"] == 0.0 or 0.1 <= it["rotor_loss"] <= 0.3
+        assert 0 <= it["rotor_loss_motor"] <= 3 and 0 <= it["rotor_loss_vehicle"] <= 7
     assert draw_conditions(1, 0, r) != draw_conditions(1, 1, r)
+    # the rotor-loss draws come last: the other conditions of an index do not depend on them
+    other = Ranges(rotor_thrust_loss=(0.2, 0.2), rotor_loss_fraction=1.0)
+    a, b = draw_conditions(1, 4, r), draw_conditions(1, 4, other)
+    assert b["rotor_loss"] == 0.2
+    for key in a:
+        if not key.startswith("rotor_loss"):
+            assert a[key] == b[key], key
+    losses = [draw_conditions(3, k, r)["rotor_loss"] for k in range(200)]
+    assert 70 <= sum(v > 0.0 for v in losses) <= 130          # rotor_loss_fraction 0.5
+
+
+def test_a_rotor_loss_reaches_the_plant_and_the_row():
+    import dataclasses
+
+    from companion.campaign.flight import build_fleet
+    from companion.mission import load_mission
+
+    spec = load_campaign(SMOKE)
+    item = dict(spec.flights()[0], rotor_loss=0.25, rotor_loss_vehicle=4, rotor_loss_motor=2,
+                duration_limit_s=3.0)
+    mission = load_mission(item["mission_path"])
+    mission = dataclasses.replace(mission, control=dataclasses.replace(
+        mission.control, law=item["controller"]))
+    fleet = build_fleet(mission, item, 5.0)
+    eff = np.ones((3, 4))
+    eff[1, 2] = 0.75                     # vehicle index 4 % 3 = 1 (uav2), motor index 2
+    assert np.array_equal(fleet._motor_eff, eff)
+    row = run_flight(item)
+    assert row["error"] == "" and row["rotor_loss"] == 0.25
+    assert row["rotor_loss_vehicle"] == "uav2" and row["rotor_loss_motor"] == 3
+    assert run_flight(dict(item, rotor_loss=0.0))["rotor_loss_vehicle"] == ""
 
 
 def test_a_flight_is_deterministic_from_its_item():
