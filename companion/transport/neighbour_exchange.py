@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from companion.formation.agent import NeighbourMessage
-from companion.transport.mavlink_codec import MessageSpec, MavCmd
+from companion.transport.mavlink_codec import MavCmd, MessageSpec
 from flightcore import frames
 
 COMPANION_COMPONENT_ID = 191            # MAV_COMP_ID_ONBOARD_COMPUTER

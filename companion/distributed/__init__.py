@@ -1,0 +1,1 @@
+"""One companion per drone: the per-vehicle pilot and its flights."""
