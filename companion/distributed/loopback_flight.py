@@ -275,25 +275,44 @@ def formation_rms(metrics) -> dict[str, float]:
             for vid in metrics.follower_ids}
 
 
+def slot_error_rms(mission: Mission, result: LoopbackResult, after_s: float) -> dict[str, float]:
+    """Each follower's RMS of |pos - pos_leader - offset| (3-D, logged positions) after
+    ``after_s`` [m]: the geometry actually flown, not the controller's own error."""
+    from companion.report.metrics import align_fleet
+
+    ids = tuple(v.id for v in mission.vehicles)
+    leader = next(v.id for v in mission.vehicles if v.role == "leader")
+    al = align_fleet(result.log.to_arrays(), ids)
+    win = al.t_s > after_s
+    off = {o.vehicle_id: np.asarray(o.offset_enu_m) for o in mission.formation.offsets}
+    lead = al.pos_enu_m[win, ids.index(leader)]
+    return {vid: float(np.sqrt(np.mean(np.sum(
+        (al.pos_enu_m[win, ids.index(vid)] - lead - off[vid]) ** 2, axis=1))))
+        for vid in ids if vid != leader}
+
+
 def main(argv=None) -> int:
-    """Delay table: formation RMS per follower for each exchange delay."""
+    """Delay table: per follower the formation RMS (metrics) and the slot error RMS."""
     from companion.mission.load import load_mission
 
     ap = argparse.ArgumentParser(prog="python -m companion.distributed.loopback_flight")
     ap.add_argument("mission")
     ap.add_argument("--delays-ms", default="0,50,100,150,200")
     ap.add_argument("--duration-s", type=float, default=None)
+    ap.add_argument("--slot-after-s", type=float, default=10.0)
     a = ap.parse_args(argv)
     mission = load_mission(a.mission)
-    print("| delay [ms] | " + " | ".join(f"{v.id} formation RMS [m]" for v in mission.vehicles
-                                         if v.role != "leader") + " | min separation [m] |")
-    print("|---|" + "---|" * (len(mission.vehicles)))
+    fol = [v.id for v in mission.vehicles if v.role != "leader"]
+    print("| delay [ms] | " + " | ".join(f"{v} formation RMS [m]" for v in fol) + " | "
+          + " | ".join(f"{v} slot error RMS [m]" for v in fol) + " | min separation [m] |")
+    print("|---|" + "---|" * (2 * len(fol) + 1))
     for d in (float(x) for x in a.delays_ms.split(",")):
         r = fly_loopback(mission, delay_s=d / 1000.0, duration_s=a.duration_s)
         m = flight_metrics(mission, r)
         rms = formation_rms(m)
-        print(f"| {d:.0f} | " + " | ".join(f"{rms[v]:.3f}" for v in rms)
-              + f" | {m.min_separation_m:.2f} |")
+        slot = slot_error_rms(mission, r, a.slot_after_s)
+        print(f"| {d:.0f} | " + " | ".join(f"{rms[v]:.3f}" for v in fol) + " | "
+              + " | ".join(f"{slot[v]:.3f}" for v in fol) + f" | {m.min_separation_m:.2f} |")
         sys.stdout.flush()
     return 0
 

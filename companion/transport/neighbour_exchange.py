@@ -170,6 +170,9 @@ class ExchangeReceiver:
                 self.land_all_from = vid
             return None
         if kind == "NAMED_VALUE_FLOAT" and _name(msg.name) == T_MISSION_NAME:
+            if not math.isfinite(msg.value):
+                raise ExchangeDecodeError(f"NAMED_VALUE_FLOAT T_MISSION from {vid}: value "
+                                          f"{msg.value} is not a finite mission time")
             self._t_mission = (msg.time_boot_ms, float(msg.value))
             self._progress()
             return None
