@@ -49,6 +49,7 @@ from companion.report.log import TickLog
 from companion.transport.mavlink_codec import Codec
 from companion.transport.neighbour_exchange import (
     COMPANION_COMPONENT_ID,
+    ExchangeDecodeError,
     ExchangeReceiver,
     encode_neighbour_message,
 )
@@ -68,6 +69,7 @@ class LoopbackResult:
     hold_ended_s: dict[str, float] = field(default_factory=dict)
     land_requested_s: dict[str, float] = field(default_factory=dict)
     datagrams: int = 0
+    decode_errors: list[str] = field(default_factory=list)
 
 
 class _Wire:
@@ -186,7 +188,8 @@ def fly_loopback(mission: Mission, *, delay_s: float = 0.0, drop=None, kill=None
             p = pilots[vid]
             broadcast(0.0, vid, p.agent.initial_message(0.0, st0[vid], (
                 (0, 0, 0), (0, 0, 0), (0, 0, 0), (0, 0, 0), (0, 0, 0), (0, 0, 0), 0.0)))
-        _receive(wire.deliver(delay_ticks * dt, lambda d: False), parsers, receivers)
+        errors = result.decode_errors
+        _receive(wire.deliver(delay_ticks * dt, lambda d: False), parsers, receivers, errors)
         for vid in ids:
             pilots[vid].reset(0.0, st0[vid], heard(vid))
         landing = {vid: False for vid in ids}
@@ -200,7 +203,7 @@ def fly_loopback(mission: Mission, *, delay_s: float = 0.0, drop=None, kill=None
             rows[:, 3:6] = blend.update(t, rows[:, 0:3], rows[:, 3:6])
             st = states(t, rows)
             if k > 0:
-                _receive(wire.deliver(t, blocked_at(t)), parsers, receivers)
+                _receive(wire.deliver(t, blocked_at(t)), parsers, receivers, errors)
             for i, vid in enumerate(ids):
                 if vid in kill and t >= kill[vid]:
                     if t >= kill[vid] + offboard_loss_s:
@@ -243,11 +246,16 @@ def land_setpoint(row, yaw_rad: float, mass_kg: float, g: float = 9.81):
     return thrust, np.array([roll, pitch, yaw_rad])
 
 
-def _receive(got, parsers, receivers) -> None:
+def _receive(got, parsers, receivers, errors: list[str]) -> None:
+    """Parse what each companion received into its receiver; a message it cannot use is
+    dropped and its error kept (a peer's bad message must not stop this companion)."""
     for vid, chunks in got.items():
         for data in chunks:
             for msg in parsers[vid].parse(data):
-                receivers[vid].feed(msg)
+                try:
+                    receivers[vid].feed(msg)
+                except ExchangeDecodeError as exc:
+                    errors.append(f"{vid}: {exc}")
 
 
 def _note_mode(result: LoopbackResult, vid: str, t: float, mode: str) -> None:
