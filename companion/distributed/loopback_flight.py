@@ -148,7 +148,7 @@ def fly_loopback(mission: Mission, *, delay_s: float = 0.0, drop=None, kill=None
     vm = mission.vehicle_model
     end = plan.end_s + 5.0 if duration_s is None else float(duration_s)
     recorder = TickRecorder(ids, pilots[ids[0]].leader_id,
-                            [(o.center_enu_m[0], o.center_enu_m[1], o.radius_m)
+                            [(o.center_enu_m[0], o.center_enu_m[1], o.radius_m, o.height_m)
                              for o in mission.obstacles],
                             4.0 * vm.max_thrust_per_motor_n,
                             capacity_ticks=int(end / dt) + 16)
