@@ -30,10 +30,12 @@ SLOW = SITL + (
     "test_package_layout.py",
     "companion/test_baselines.py",
     "companion/test_campaign.py",
+    "companion/test_distributed_loopback.py",
     "companion/test_field160_sim.py",
     "companion/test_field_flights.py",
     "companion/test_formation_join.py",
     "companion/test_pilot_fast_path.py",
+    "companion/test_vehicle_pilot_matches_fleet_pilot.py",
     "sim_bridge/test_px4_calibration.py",
 )
 
