@@ -8,7 +8,9 @@ Every flight is ``companion fly missions/field160.yaml --sitl --speed S --link-f
 run through :func:`companion.fly.fly_run` in *this* process (the plant is a fresh child process
 each time), so a leak in the companion -- memory, sockets, files, threads -- accumulates here.
 Per flight: the fault spec, the outcome, the log rows the recorder holds (expected) against the
-rows written to log.csv (read back), formation RMS and separation.  At the start, after the
+rows written to log.csv (read back), formation RMS and separation, and from the flight's
+.tlogs whether every vehicle ended disarmed on the ground (none left armed, none disarmed in
+the air).  At the start, after the
 first flight (kernels loaded, caches warm) and at the end: resident memory, open file
 descriptors and threads.  One summary file: ``<out>/soak-summary.json``.
 """
@@ -46,11 +48,12 @@ def _process_usage() -> dict:
 
 
 def _fly_once(k: int, spec: str, speed: float, out: Path) -> dict:
-    from companion.report.outputs import write_outputs
     from companion.fly import fly_run
     from companion.mission import load_mission
     from companion.offboard.runner import ExitStatus
     from companion.report import TickLog
+    from companion.report.outputs import write_outputs
+    from companion.report.vehicle_end_states import vehicle_end_states
 
     mission = load_mission(ROOT / "missions" / "field160.yaml")
     args = argparse.Namespace(mission=ROOT / "missions" / "field160.yaml", sitl=True,
@@ -76,8 +79,56 @@ def _fly_once(k: int, spec: str, speed: float, out: Path) -> dict:
         row.update(checks_passed=sum(bool(c.passed) for c in checks), checks=len(checks),
                    worst_formation_rms_m=worst, min_separation_m=metrics.min_separation_m)
     row["rows_written"] = written
+    ends = vehicle_end_states(out)
+    row.update(vehicles_safe=ends.safe, safety_detail=ends.detail, ever_armed=ends.ever_armed)
     row["wall_s"] = round(time.monotonic() - t0, 1)
     return row
+
+
+def run_soak(vehicle_minutes: float, speed: float, seed: int, out: Path, keep: bool = False,
+             command: str = "") -> dict:
+    """Fly until the flights add up to *vehicle_minutes*; the summary (also written to
+    ``<out>/soak-summary.json``)."""
+    out.mkdir(parents=True, exist_ok=True)
+    rng = random.Random(seed)
+    usage = {"start": _process_usage()}
+    flights: list[dict] = []
+    vehicle_s = 0.0
+    t0 = time.monotonic()
+    k = 0
+    while vehicle_s < 60.0 * vehicle_minutes:
+        spec = rng.choice(FAULTS).format(s=rng.randrange(1000))
+        flight_out = out / f"flight-{k:03d}"
+        row = _fly_once(k, spec, speed, flight_out)
+        flights.append(row)
+        vehicle_s += row["vehicle_time_s"]
+        if k == 0:
+            usage["after_first_flight"] = _process_usage()
+        print(f"[{time.strftime('%H:%M:%S')}] flight {k}: {spec}: {row['status']}, "
+              f"{row['rows_written']}/{row['rows_expected']} rows, "
+              f"{'safe' if row['vehicles_safe'] else 'UNSAFE: ' + row['safety_detail']}, "
+              f"{vehicle_s / 60:.1f}/{vehicle_minutes:g} vehicle min, "
+              f"{_process_usage()}", flush=True)
+        if not keep:
+            shutil.rmtree(flight_out, ignore_errors=True)
+        k += 1
+    usage["end"] = _process_usage()
+    outcomes: dict[str, int] = {}
+    for f in flights:
+        outcomes[f["status"]] = outcomes.get(f["status"], 0) + 1
+    summary = {
+        "command": command, "speed": speed, "seed": seed, "flights": len(flights),
+        "vehicle_time_s": round(vehicle_s, 1), "wall_time_s": round(time.monotonic() - t0, 1),
+        "outcomes": outcomes,
+        "flights_flown": sum(1 for f in flights if f["rows_expected"]),
+        "rows_expected": sum(f["rows_expected"] for f in flights),
+        "rows_written": sum(f["rows_written"] for f in flights),
+        "flights_with_lost_rows": [f["flight"] for f in flights
+                                   if f["rows_written"] != f["rows_expected"]],
+        "flights_unsafe": [f["flight"] for f in flights if not f["vehicles_safe"]],
+        "usage": usage, "per_flight": flights}
+    (out / "soak-summary.json").write_text(json.dumps(summary, indent=1, default=str))
+    return summary
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -89,46 +140,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "soak")
     p.add_argument("--keep", action="store_true", help="keep every flight's directory")
     args = p.parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
-    rng = random.Random(args.seed)
-    usage = {"start": _process_usage()}
-    flights: list[dict] = []
-    vehicle_s = 0.0
-    t0 = time.monotonic()
-    k = 0
-    while vehicle_s < 60.0 * args.vehicle_minutes:
-        spec = rng.choice(FAULTS).format(s=rng.randrange(1000))
-        out = args.out / f"flight-{k:03d}"
-        row = _fly_once(k, spec, args.speed, out)
-        flights.append(row)
-        vehicle_s += row["vehicle_time_s"]
-        if k == 0:
-            usage["after_first_flight"] = _process_usage()
-        print(f"[{time.strftime('%H:%M:%S')}] flight {k}: {spec}: {row['status']}, "
-              f"{row['rows_written']}/{row['rows_expected']} rows, "
-              f"{vehicle_s / 60:.1f}/{args.vehicle_minutes:g} vehicle min, "
-              f"{_process_usage()}", flush=True)
-        if not args.keep:
-            shutil.rmtree(out, ignore_errors=True)
-        k += 1
-    usage["end"] = _process_usage()
-    outcomes: dict[str, int] = {}
-    for f in flights:
-        outcomes[f["status"]] = outcomes.get(f["status"], 0) + 1
-    summary = {
-        "command": " ".join(["python", "tools/soak.py"] + (argv if argv is not None
-                                                            else sys.argv[1:])),
-        "speed": args.speed, "seed": args.seed, "flights": len(flights),
-        "vehicle_time_s": round(vehicle_s, 1), "wall_time_s": round(time.monotonic() - t0, 1),
-        "outcomes": outcomes,
-        "rows_expected": sum(f["rows_expected"] for f in flights),
-        "rows_written": sum(f["rows_written"] for f in flights),
-        "flights_with_lost_rows": [f["flight"] for f in flights
-                                   if f["rows_written"] != f["rows_expected"]],
-        "usage": usage, "per_flight": flights}
-    (args.out / "soak-summary.json").write_text(json.dumps(summary, indent=1, default=str))
+    command = " ".join(["python", "tools/soak.py"] + (argv if argv is not None
+                                                      else sys.argv[1:]))
+    summary = run_soak(args.vehicle_minutes, args.speed, args.seed, args.out, args.keep,
+                       command)
     print(json.dumps({k: v for k, v in summary.items() if k != "per_flight"}, indent=1))
-    return 0 if not summary["flights_with_lost_rows"] else 1
+    return 0 if not (summary["flights_with_lost_rows"] or summary["flights_unsafe"]) else 1
 
 
 if __name__ == "__main__":
