@@ -102,8 +102,9 @@ def run_soak(vehicle_minutes: float, speed: float, seed: int, out: Path, keep: b
         row = _fly_once(k, spec, speed, flight_out)
         flights.append(row)
         vehicle_s += row["vehicle_time_s"]
+        row["usage_after"] = _process_usage()
         if k == 0:
-            usage["after_first_flight"] = _process_usage()
+            usage["after_first_flight"] = row["usage_after"]
         print(f"[{time.strftime('%H:%M:%S')}] flight {k}: {spec}: {row['status']}, "
               f"{row['rows_written']}/{row['rows_expected']} rows, "
               f"{'safe' if row['vehicles_safe'] else 'UNSAFE: ' + row['safety_detail']}, "
@@ -112,12 +113,22 @@ def run_soak(vehicle_minutes: float, speed: float, seed: int, out: Path, keep: b
         if not keep:
             shutil.rmtree(flight_out, ignore_errors=True)
         k += 1
+        # the summary so far after every flight: a soak cut short still says what it flew
+        _summary(command, speed, seed, flights, vehicle_s, t0, usage, out, done=False)
+        if row["status"] == "INTERRUPTED":     # Ctrl-C / SIGTERM ended the flight: stop here
+            break
     usage["end"] = _process_usage()
+    return _summary(command, speed, seed, flights, vehicle_s, t0, usage, out, done=True)
+
+
+def _summary(command: str, speed: float, seed: int, flights: list[dict], vehicle_s: float,
+             t0: float, usage: dict, out: Path, done: bool) -> dict:
     outcomes: dict[str, int] = {}
     for f in flights:
         outcomes[f["status"]] = outcomes.get(f["status"], 0) + 1
     summary = {
-        "command": command, "speed": speed, "seed": seed, "flights": len(flights),
+        "command": command, "finished": done, "speed": speed, "seed": seed,
+        "flights": len(flights),
         "vehicle_time_s": round(vehicle_s, 1), "wall_time_s": round(time.monotonic() - t0, 1),
         "outcomes": outcomes,
         "flights_flown": sum(1 for f in flights if f["rows_expected"]),
