@@ -3,6 +3,12 @@ the flights add up to the asked vehicle time; report that nothing was lost and n
 
     python tools/soak.py --vehicle-minutes 60 --speed 10        # the issue's hour
     python tools/soak.py --vehicle-minutes 5 --speed 10         # the short version
+    python tools/soak.py --vehicle-minutes 60 --lockstep        # no faults, load-proof
+
+``--lockstep`` flies ``--sitl --lockstep`` instead: the plant steps only with the companion's
+setpoints, so a starved machine slows the soak down instead of failing its flights -- but the
+fault proxy cannot sit on a lockstep link (the plant would wait out every lost setpoint), so
+those flights meet no link faults.
 
 Every flight is ``companion fly missions/field160.yaml --sitl --speed S --link-faults SPEC``
 run through :func:`companion.fly.fly_run` in *this* process (the plant is a fresh child process
@@ -47,7 +53,7 @@ def _process_usage() -> dict:
             "threads": threading.active_count()}
 
 
-def _fly_once(k: int, spec: str, speed: float, out: Path) -> dict:
+def _fly_once(k: int, spec: str | None, speed: float, out: Path, lockstep: bool = False) -> dict:
     from companion.fly import fly_run
     from companion.mission import load_mission
     from companion.offboard.runner import ExitStatus
@@ -57,7 +63,7 @@ def _fly_once(k: int, spec: str, speed: float, out: Path) -> dict:
 
     mission = load_mission(ROOT / "missions" / "field160.yaml")
     args = argparse.Namespace(mission=ROOT / "missions" / "field160.yaml", sitl=True,
-                              sitl_thread=False, lockstep=False, speed=speed, connect=None,
+                              sitl_thread=False, lockstep=lockstep, speed=speed, connect=None,
                               setpoint_rate_hz=None, quiet=True, no_plots=True,
                               link_faults=spec)
     t0 = time.monotonic()
@@ -86,7 +92,7 @@ def _fly_once(k: int, spec: str, speed: float, out: Path) -> dict:
 
 
 def run_soak(vehicle_minutes: float, speed: float, seed: int, out: Path, keep: bool = False,
-             command: str = "") -> dict:
+             command: str = "", lockstep: bool = False) -> dict:
     """Fly until the flights add up to *vehicle_minutes*; the summary (also written to
     ``<out>/soak-summary.json``)."""
     out.mkdir(parents=True, exist_ok=True)
@@ -97,9 +103,9 @@ def run_soak(vehicle_minutes: float, speed: float, seed: int, out: Path, keep: b
     t0 = time.monotonic()
     k = 0
     while vehicle_s < 60.0 * vehicle_minutes:
-        spec = rng.choice(FAULTS).format(s=rng.randrange(1000))
+        spec = None if lockstep else rng.choice(FAULTS).format(s=rng.randrange(1000))
         flight_out = out / f"flight-{k:03d}"
-        row = _fly_once(k, spec, speed, flight_out)
+        row = _fly_once(k, spec, speed, flight_out, lockstep)
         flights.append(row)
         vehicle_s += row["vehicle_time_s"]
         row["usage_after"] = _process_usage()
@@ -114,20 +120,23 @@ def run_soak(vehicle_minutes: float, speed: float, seed: int, out: Path, keep: b
             shutil.rmtree(flight_out, ignore_errors=True)
         k += 1
         # the summary so far after every flight: a soak cut short still says what it flew
-        _summary(command, speed, seed, flights, vehicle_s, t0, usage, out, done=False)
+        _summary(command, speed, seed, flights, vehicle_s, t0, usage, out, done=False,
+                 lockstep=lockstep)
         if row["status"] == "INTERRUPTED":     # Ctrl-C / SIGTERM ended the flight: stop here
             break
     usage["end"] = _process_usage()
-    return _summary(command, speed, seed, flights, vehicle_s, t0, usage, out, done=True)
+    return _summary(command, speed, seed, flights, vehicle_s, t0, usage, out, done=True,
+                    lockstep=lockstep)
 
 
 def _summary(command: str, speed: float, seed: int, flights: list[dict], vehicle_s: float,
-             t0: float, usage: dict, out: Path, done: bool) -> dict:
+             t0: float, usage: dict, out: Path, done: bool, lockstep: bool = False) -> dict:
     outcomes: dict[str, int] = {}
     for f in flights:
         outcomes[f["status"]] = outcomes.get(f["status"], 0) + 1
     summary = {
-        "command": command, "finished": done, "speed": speed, "seed": seed,
+        "command": command, "finished": done, "lockstep": lockstep,
+        "speed": None if lockstep else speed, "seed": seed,
         "flights": len(flights),
         "vehicle_time_s": round(vehicle_s, 1), "wall_time_s": round(time.monotonic() - t0, 1),
         "outcomes": outcomes,
@@ -150,11 +159,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "soak")
     p.add_argument("--keep", action="store_true", help="keep every flight's directory")
+    p.add_argument("--lockstep", action="store_true",
+                   help="lockstep flights (no link faults: see the module docstring)")
     args = p.parse_args(argv)
     command = " ".join(["python", "tools/soak.py"] + (argv if argv is not None
                                                       else sys.argv[1:]))
     summary = run_soak(args.vehicle_minutes, args.speed, args.seed, args.out, args.keep,
-                       command)
+                       command, lockstep=args.lockstep)
     print(json.dumps({k: v for k, v in summary.items() if k != "per_flight"}, indent=1))
     return 0 if not (summary["flights_with_lost_rows"] or summary["flights_unsafe"]) else 1
 

@@ -461,6 +461,11 @@ class _Flight:
             if self.mission_t0 is not None and flying and self._hold_stale \
                     and self._last_commands:
                 commands = self._last_commands      # vehicles' time stood still: same setpoints
+                # ...but the vehicles may not have: a starved companion reading a backlog, or
+                # a reference vehicle's clock stuck while the others report, shows them moving
+                # on the repeated setpoints.  The limits hold whatever the clock says (a field
+                # run had one climb from 1 to 15 m through max_altitude_m 6 in such a hold).
+                self._check_limits(now, states)
             elif self.mission_t0 is not None and flying:
                 mission_t = self.mission_t
                 self.t_end_mission = mission_t

@@ -230,3 +230,53 @@ def test_that_mission_time_is_held_over_a_late_tick_never_flown_through(stall_s)
     else:
         assert res.holds == ()
         assert steps.max() == pytest.approx(stall_s, abs=period)     # flown through
+
+
+
+class _StaleClock(FakeClock):
+    """A link clock whose vehicle time stops advancing (``staleness_s`` large) for ``hold_s``
+    from the moment ``start_hold`` is called, while the scripted vehicles keep flying and
+    reporting."""
+
+    def __init__(self, hold_s: float) -> None:
+        super().__init__()
+        self.hold_s = hold_s
+        self.hold_from_s: float | None = None
+
+    def start_hold(self) -> None:
+        if self.hold_from_s is None:
+            self.hold_from_s = self.now_s()
+
+    def staleness_s(self) -> float:
+        t0 = self.hold_from_s
+        return 1.0 if t0 is not None and t0 <= self.now_s() < t0 + self.hold_s else 0.0
+
+
+def test_that_the_safety_limits_hold_while_mission_time_is_held_on_a_stale_clock():
+    """In a stale-clock hold the runner repeats the last setpoints (here a climb); the altitude
+    limit must land the vehicle when it passes 2 m, not only once the hold ends (before: no
+    limit was checked in the hold, and the vehicle climbed on for all of its 30 s)."""
+    clock = _StaleClock(hold_s=30.0)
+    px4 = FakePx4(1, Px4Script())
+    link = PipeLink([px4], clock)
+    eps = [VehicleEndpoint("uav1", 1, link)]
+    ests = {"uav1": StateEstimator("uav1", 1, mode=FrameMode.GEODETIC, origin=ORIGIN)}
+    config = RunnerConfig(lifecycle=LifecycleConfig(mass_kg=MASS_KG, gravity_m_s2=G),
+                          mission_duration_s=None, safety=SafetyLimits(max_altitude_m=2.0))
+    physics, peak = px4._physics, [0.0]
+
+    def physics_and_peak(dt, t):
+        physics(dt, t)
+        peak[0] = max(peak[0], px4.z_up_m)
+    px4._physics = physics_and_peak
+
+    def climb(t_s, states):
+        if states["uav1"].pos_enu_m[2] > 1.0:
+            clock.start_hold()              # vehicle time stands still from here on
+        return {"uav1": (MASS_KG * (G + 1.0), np.array([0.0, 0.0, math.pi / 2]))}
+    res = fly(eps, climb, ests, config, clock, handle_signals=False)
+    assert res.status is ExitStatus.SAFETY_LANDED, res.message
+    assert "above the maximum altitude" in res.message, res.message
+    assert res.holds and "no new vehicle time" in res.holds[0].reason, res.holds
+    assert clock.hold_from_s is not None
+    assert 2.0 < peak[0] < 2.5, peak[0]            # landed on passing 2 m, inside the hold
