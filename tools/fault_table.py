@@ -13,14 +13,15 @@ log, the proxy's counters, the mission-time holds, the companion's warnings, and
 Fault times and durations are vehicle time (the proxy scales them by --speed); outage and
 reboot times count from the proxy's start, just before the companion's pre-flight (~5-8 s):
 40 s is mid-coverage.  Half real time (--speed 0.5) leaves the paced companion and plant
-room on a shared 2-core machine: a neighbour's load then does not add stalls of its own.  Results: runs/fault-table/<row>/ and
-runs/fault-table/results.json.
+room on a shared 2-core machine: a neighbour's load then does not add stalls of its own.
+Results: runs/fault-table/<row>/ and runs/fault-table/results.json.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
@@ -180,13 +181,16 @@ def read_row(group: str, name: str, spec: str, extra: tuple[str, ...], speed: fl
                    proxy_lost=lf_line.split("): ", 1)[-1])
         return row
     m = s.get("metrics", {})
-    worst = 0.0
+    # None when no follower has a finite RMS: the metric starts after the transient (10 s),
+    # a flight that landed before has none (it used to show as a perfect 0.000 m)
+    worst = None
     for vid, axes in (m.get("formation") or {}).items():
         if vid not in (m.get("follower_ids") or []):
             continue                        # the leader is judged by its tracking error
         for st in axes.values():
-            if st.get("rms_m") is not None:
-                worst = max(worst, float(st["rms_m"]))
+            rms = st.get("rms_m")
+            if rms is not None and math.isfinite(float(rms)):
+                worst = max(worst or 0.0, float(rms))
     holds = s.get("mission_holds", {})
     checks = s.get("checks", [])
     plant = (s.get("signing") or {}).get("plant") or {}
@@ -231,6 +235,12 @@ def _logged(r: dict) -> str:
     return "; ".join(bits) or "-"
 
 
+def _rms(value) -> str:
+    if value is None:
+        return "- (landed before the 10 s transient ended)"
+    return f"{float(value):.3f} m"
+
+
 def markdown(rows: list[dict]) -> str:
     head = ("| fault (spec) | outcome | checks | formation RMS (worst axis) | min separation | "
             "lost by the proxy | all disarmed on the ground | what the companion logged |\n"
@@ -248,7 +258,7 @@ def markdown(rows: list[dict]) -> str:
             continue
         lines.append(
             f"| {r['name']} (`{r['spec']}`) | {_outcome(r)} | {r['checks_passed']}/{r['checks']} "
-            f"| {r['worst_formation_rms_m']:.3f} m | {r['min_separation_m']:.2f} m | "
+            f"| {_rms(r.get('worst_formation_rms_m'))} | {r['min_separation_m']:.2f} m | "
             f"{r['proxy_lost']} | {'yes' if r['vehicles_safe'] else 'NO: ' + r['safety_detail']} "
             f"| {_logged(r).replace('|', '/')} |")
     return head + "\n".join(lines) + "\n"

@@ -37,11 +37,17 @@ def _soak_module():
     return mod
 
 
-@pytest.mark.timeout(600)
+#: Real time: at 2x and 4x on the loaded 2-core machine most flights failed pre-flight (the
+#: starved companion could not keep up with 2-4x the telemetry; each failed safely, but then
+#: nothing was soaked); at 1x they fly.  Three flights, about 6-7 min of wall time.
+SPEED = 1.0
+
+
+@pytest.mark.timeout(1200)
 def test_that_a_five_vehicle_minute_soak_loses_nothing_leaves_nothing_armed_and_grows_nothing(
         tmp_path):
     soak = _soak_module()
-    s = soak.run_soak(vehicle_minutes=5.0, speed=4.0, seed=1, out=tmp_path / "soak",
+    s = soak.run_soak(vehicle_minutes=5.0, speed=SPEED, seed=1, out=tmp_path / "soak",
                       command="tests/integration/test_soak_short.py")
     flights = s["per_flight"]
     assert s["finished"] and s["vehicle_time_s"] >= 300.0, s
