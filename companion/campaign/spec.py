@@ -18,7 +18,7 @@ import numpy as np
 import yaml
 
 from companion.errors import MissionError
-from companion.mission.load import _fail, _Section, boolean, choice, integer, num, optional
+from companion.mission.convert import Section, boolean, choice, fail, integer, num, optional
 from companion.mission.schema import LAWS
 
 Range = tuple[float, float]
@@ -89,21 +89,21 @@ def draw_conditions(seed: int, index: int, r: Ranges) -> dict[str, Any]:
 def _range(lo: float, hi: float):
     def conv(value: Any, path: str) -> Range:
         if not (isinstance(value, (list, tuple)) and len(value) == 2):
-            raise _fail(path, "must be [low, high]", value)
+            raise fail(path, "must be [low, high]", value)
         a = num(ge=lo, le=hi)(value[0], f"{path}[0]")
         b = num(ge=lo, le=hi)(value[1], f"{path}[1]")
         if a > b:
-            raise _fail(path, "low must be <= high", value)
+            raise fail(path, "low must be <= high", value)
         return (a, b)
     return conv
 
 
 def _controllers(value: Any, path: str) -> tuple[str, ...]:
     if not (isinstance(value, list) and value):
-        raise _fail(path, f"must be a non-empty list of {', '.join(LAWS)}", value)
+        raise fail(path, f"must be a non-empty list of {', '.join(LAWS)}", value)
     out = tuple(choice(LAWS)(v, f"{path}[{i}]") for i, v in enumerate(value))
     if len(set(out)) != len(out):
-        raise _fail(path, "lists a controller twice", value)
+        raise fail(path, "lists a controller twice", value)
     return out
 
 
@@ -114,15 +114,15 @@ def load_campaign(path: str | Path) -> CampaignSpec:
         raw = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         raise MissionError("(document)", f"{path}: not valid YAML: {exc}") from exc
-    s = _Section(raw, "")
+    s = Section(raw, "")
     version = s.get("version", integer(ge=1, le=1))
     del version
     name = s.get("name", lambda v, p: str(v), path.stem)
     mission = s.get("mission", lambda v, p: str(v))
     mission_path = (path.parent / mission).resolve()
     if not mission_path.is_file():
-        raise _fail("mission", f"no such file {mission_path}", mission)
-    rs = _Section(s.raw("ranges", {}) or {}, "ranges")
+        raise fail("mission", f"no such file {mission_path}", mission)
+    rs = Section(s.raw("ranges", {}) or {}, "ranges")
     d = Ranges()
     ranges = Ranges(
         wind_scale=rs.get("wind_scale", _range(0.0, 5.0), d.wind_scale),

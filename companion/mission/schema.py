@@ -216,29 +216,29 @@ class GuidanceConfig:
     ``apf_kwargs()`` / ``coverage_kwargs()`` map them onto ``guidance.apf.ApfParams`` and
     ``guidance.coverage.plan_coverage``."""
 
-    k_attraction: float                # k_a, Table I
-    k_repulsion: float                 # k_r, Table I
-    cruise_speed_m_s: float            # leader speed along the lanes
-    vertical_speed_m_s: float          # climb / descent speed
-    max_accel_m_s2: float              # reference-path acceleration limit
-    max_jerk_m_s3: float               # reference-path jerk limit
-    vortex_gain: float                 # tangential APF term vs local minima (0 = off)
-    max_repulsive_accel_m_s2: float    # cap on |F_r| per obstacle [m/s^2]
-    deflection_damping_ratio: float    # of the APF shaper's deflection dynamics
-    max_deflection_accel_m_s2: float   # bound on |Delta''|
-    max_deflection_speed_m_s: float    # bound on |Delta'|
-    vortex_lookahead_s: float          # vortex gated by nominal + lookahead * nominal velocity
-    planning_margin_m: float           # obstacles inflated by this in the shaper
-    prediction_s: float                # shaper evaluates the field at r + prediction_s * r'
-    lane_heading_deg: float | None     # lane direction [deg; ENU]; None = longest boundary edge
-    edge_overlap_m: float              # outer passes overhang the boundary by this
-    end_overshoot_m: float             # lanes extend this far past the field at both ends
-    join_height_m: float               # followers hold their start offset until the leader's
+    k_attraction: float = 3.0          # k_a, Table I
+    k_repulsion: float = 0.5           # k_r, Table I
+    cruise_speed_m_s: float = 1.0      # leader speed along the lanes
+    vertical_speed_m_s: float = 0.5    # climb / descent speed
+    max_accel_m_s2: float = 1.0        # reference-path acceleration limit
+    max_jerk_m_s3: float = 2.0         # reference-path jerk limit
+    vortex_gain: float = 1.0           # tangential APF term vs local minima (0 = off)
+    max_repulsive_accel_m_s2: float = 8.0   # cap on |F_r| per obstacle [m/s^2]
+    deflection_damping_ratio: float = 1.0   # of the APF shaper's deflection dynamics
+    max_deflection_accel_m_s2: float = 1.5   # bound on |Delta''|
+    max_deflection_speed_m_s: float = 1.0   # bound on |Delta'|
+    vortex_lookahead_s: float = 1.0    # vortex gated by nominal + lookahead * nominal velocity
+    planning_margin_m: float = 0.3     # obstacles inflated by this in the shaper
+    prediction_s: float = 0.4          # shaper evaluates the field at r + prediction_s * r'
+    lane_heading_deg: float | None = None   # lane direction [deg; ENU]; None = longest edge
+    edge_overlap_m: float = 0.1        # outer passes overhang the boundary by this
+    end_overshoot_m: float = 0.3       # lanes extend this far past the field at both ends
+    join_height_m: float = 1.0         # followers hold their start offset until the leader's
                                        # nominal altitude reaches this [m], then join the slot
-    join_duration_s: float             # minimum-jerk join from the start offset to the slot [s]
-    separation_activation_m: float     # vehicle-vehicle repulsion acts below this distance [m]
-    separation_gain_per_m: float       # slot shift k (d_act - d)^2 [1/m]; 0 = off
-    separation_max_m: float            # bound on the repulsive slot shift [m]
+    join_duration_s: float = 4.0       # minimum-jerk join from the start offset to the slot [s]
+    separation_activation_m: float = 0.9   # vehicle-vehicle repulsion acts below this distance [m]
+    separation_gain_per_m: float = 5.0 # slot shift k (d_act - d)^2 [1/m]; 0 = off
+    separation_max_m: float = 0.4      # bound on the repulsive slot shift [m]
 
     def apf_kwargs(self) -> dict[str, float]:
         """Keyword arguments of ``companion.guidance.apf.ApfParams``."""
@@ -286,19 +286,19 @@ class SlidingModeGains:
                                        # the gains (0 = eq. 17 as printed)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class ControlConfig:
-    rate_hz: float                     # companion control rate
+    rate_hz: float = 100.0             # companion control rate
     position: SlidingModeGains
     attitude: SlidingModeGains
-    max_tilt_deg: float                # tilt saturation of the desired attitude (eq. 4)
-    yaw_deg: float | None              # desired yaw [deg; ENU, from East CCW]; None ("boot"):
+    max_tilt_deg: float = 25.0         # tilt saturation of the desired attitude (eq. 4)
+    yaw_deg: float | None = None       # desired yaw [deg; ENU, from East CCW]; None ("boot"):
                                        # each vehicle holds the heading read before take-off
-    yaw_slew_rate_deg_s: float         # mean rate of the turn from the boot heading to yaw_deg
-    max_heading_error_deg: float       # followers join their slots only when every vehicle's
+    yaw_slew_rate_deg_s: float = 45.0  # mean rate of the turn from the boot heading to yaw_deg
+    max_heading_error_deg: float = 10.0   # followers join their slots only when every vehicle's
                                        # |yaw - yaw setpoint| is below this [deg]
-    max_thrust_fraction: float         # collective thrust limit as a fraction of 4*T_max
-    min_thrust_fraction: float         # collective thrust floor as a fraction of 4*T_max
+    max_thrust_fraction: float = 0.9   # collective thrust limit as a fraction of 4*T_max
+    min_thrust_fraction: float = 0.1   # collective thrust floor as a fraction of 4*T_max
     velocity_blend_omega_rad_s: float = 0.0   # crossover of the velocity/position consistency
                                        # filter on the autopilot's estimate (0 = off)
     law: str = "aiftsmc"               # position law, companion.formation.baselines.LAWS
@@ -306,10 +306,11 @@ class ControlConfig:
 
 @dataclass(frozen=True, slots=True)
 class AutopilotConfig:
-    inner_loop: str                    # "aiftsmc" | "px4" | "px4_pid"
-    physics_rate_hz: float
-    hover_thrust: float | None         # MPC_THR_HOVER in (0, 1); None: read it / derive it
-    command_filter_omega_rad_s: float  # critically damped filter -> desired-angle derivatives
+    inner_loop: str = "px4"            # "aiftsmc" | "px4" | "px4_pid"
+    physics_rate_hz: float = 1000.0
+    hover_thrust: float | None = None  # MPC_THR_HOVER in (0, 1); None: read it / derive it
+    command_filter_omega_rad_s: float = 25.0   # critically damped filter -> desired-angle
+                                               # derivatives
     estimator: str = "ideal"           # "ideal" (default until the controller flies through
                                        # EKF drift) | "ekf" | "auto" (ekf for px4)
 
@@ -329,21 +330,23 @@ class WindConfig:
     others keep the builders' defaults here.  ``as_config()`` feeds ``wind_from_config``."""
 
     model: str                         # see WIND_MODELS
-    force_scale: Vec3                  # paper: per-axis factors on the paper's force
-    torque_scale: Vec3                 # paper: per-axis factors on the paper's torque
-    force_enu_n: Vec3                  # constant: force [N; ENU]
-    torque_body_n_m: Vec3              # constant: torque [N m; body FLU]
-    mean_force_enu_n: Vec3             # gusts, dryden_like: mean force [N; ENU]
-    force_amplitude_n: Vec3            # gusts: max |1-cos peak| per axis [N; ENU]
-    torque_amplitude_n_m: Vec3         # gusts: max |peak| per axis [N m; body FLU]
-    mean_interval_s: float             # gusts: mean (exponential) gap between gusts
-    duration_s: Vec2                   # gusts: [min, max] gust duration
-    sigma_force_n: Vec3                # dryden_like: std-dev of the force [N; ENU]
-    sigma_torque_n_m: Vec3             # dryden_like: std-dev of the torque [N m; body FLU]
-    correlation_time_s: float          # dryden_like: first-order correlation time
-    horizon_s: float                   # gusts, dryden_like: length of the precomputed table
-    table_dt_s: float                  # gusts, dryden_like: table step
-    seed: int                          # gusts, dryden_like
+    force_scale: Vec3 = (1.0, 1.0, 1.0)   # paper: per-axis factors on the paper's force
+    torque_scale: Vec3 = (1.0, 1.0, 1.0)   # paper: per-axis factors on the paper's torque
+    force_enu_n: Vec3 = (0.0, 0.0, 0.0)   # constant: force [N; ENU]
+    torque_body_n_m: Vec3 = (0.0, 0.0, 0.0)   # constant: torque [N m; body FLU]
+    mean_force_enu_n: Vec3 = (0.0, 0.0, 0.0)   # gusts, dryden_like: mean force [N; ENU]
+    force_amplitude_n: Vec3 = (1.0, 1.0, 0.3)   # gusts: max |1-cos peak| per axis [N; ENU]
+    torque_amplitude_n_m: Vec3 = (0.02, 0.02, 0.02)   # gusts: max |peak| per axis
+                                                      # [N m; body FLU]
+    mean_interval_s: float = 8.0       # gusts: mean (exponential) gap between gusts
+    duration_s: Vec2 = (1.0, 4.0)      # gusts: [min, max] gust duration
+    sigma_force_n: Vec3 = (0.5, 0.5, 0.2)   # dryden_like: std-dev of the force [N; ENU]
+    sigma_torque_n_m: Vec3 = (0.02, 0.02, 0.02)   # dryden_like: std-dev of the torque
+                                                  # [N m; body FLU]
+    correlation_time_s: float = 2.0    # dryden_like: first-order correlation time
+    horizon_s: float = 1200.0          # gusts, dryden_like: length of the precomputed table
+    table_dt_s: float = 0.01           # gusts, dryden_like: table step
+    seed: int = 0                      # gusts, dryden_like
 
     def as_config(self) -> dict[str, Any]:
         """``{"model": ..., <the selected model's keys>}`` for ``wind_from_config``
@@ -369,34 +372,34 @@ WIND_MODEL_KEYS: dict[str, tuple[str, ...]] = {
 
 @dataclass(frozen=True, slots=True)
 class TimingConfig:
-    hover_after_takeoff_s: float       # hold at working height before coverage
-    transient_s: float                 # metrics ignore the first transient_s of flight
-    land_timeout_s: float              # give up waiting for touchdown/disarm after this
+    hover_after_takeoff_s: float = 3.0 # hold at working height before coverage
+    transient_s: float = 10.0          # metrics ignore the first transient_s of flight
+    land_timeout_s: float = 60.0       # give up waiting for touchdown/disarm after this
 
 
 @dataclass(frozen=True, slots=True)
 class SafetyConfig:
-    min_separation_m: float
-    min_obstacle_clearance_m: float
-    max_tilt_deg: float                # land if exceeded
-    geofence_margin_m: float           # geofence = field polygon grown by this margin
-    max_altitude_m: float
-    link_loss_action: str              # "hold" | "land"
-    link_timeout_s: float
+    min_separation_m: float = 0.7
+    min_obstacle_clearance_m: float = 0.3
+    max_tilt_deg: float = 35.0         # land if exceeded
+    geofence_margin_m: float = 3.0     # geofence = field polygon grown by this margin
+    max_altitude_m: float = 6.0
+    link_loss_action: str = "hold"     # "hold" | "land"
+    link_timeout_s: float = 1.0
 
 
 @dataclass(frozen=True, slots=True)
 class SimConfig:
-    duration_limit_s: float
-    seed: int
+    duration_limit_s: float = 900.0
+    seed: int = 0
 
 
 @dataclass(frozen=True, slots=True)
 class TransportConfig:
-    setpoint_rate_hz: float
-    heartbeat_rate_hz: float           # the companion's HEARTBEAT on each link
-    command_ack_timeout_s: float
-    command_retries: int
+    setpoint_rate_hz: float = 100.0
+    heartbeat_rate_hz: float = 1.0     # the companion's HEARTBEAT on each link
+    command_ack_timeout_s: float = 1.0
+    command_retries: int = 3
     configure_streams: bool = True      # SET_MESSAGE_INTERVAL telemetry set-up before streaming
     # MAVLink 2 signing key file, resolved against the mission file's directory (checked when
     # the mission loads; the key itself is read again only by ``companion fly``)
@@ -414,16 +417,16 @@ class SprayConfig:
     output that has "Peripheral via Actuator Set <actuator>" as its function) or
     ``do_set_servo`` (MAV_CMD_DO_SET_SERVO 183: servo ``servo_instance``, PWM)."""
 
-    command: str                       # see SPRAY_COMMANDS
-    actuator: int                      # do_set_actuator: 1..6 (param1..param6)
-    actuator_set: int                  # do_set_actuator: param7, index of the set of six
-    on_value: float                    # do_set_actuator: [-1, 1]
-    off_value: float
-    servo_instance: int                # do_set_servo: param1
-    on_pwm_us: float                   # do_set_servo: param2 [us]
-    off_pwm_us: float
-    min_ground_speed_m_s: float        # below this the boom is off [m/s]
-    detour_off_m: float                # off while farther than this from the lane track [m]
+    command: str = "do_set_actuator"   # see SPRAY_COMMANDS
+    actuator: int = 1                  # do_set_actuator: 1..6 (param1..param6)
+    actuator_set: int = 0              # do_set_actuator: param7, index of the set of six
+    on_value: float = 1.0              # do_set_actuator: [-1, 1]
+    off_value: float = -1.0
+    servo_instance: int = 9            # do_set_servo: param1
+    on_pwm_us: float = 1900.0          # do_set_servo: param2 [us]
+    off_pwm_us: float = 1100.0
+    min_ground_speed_m_s: float = 0.3   # below this the boom is off [m/s]
+    detour_off_m: float = 0.5          # off while farther than this from the lane track [m]
 
 
 # Keys each spray command accepts besides the gating keys.

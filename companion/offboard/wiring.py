@@ -12,13 +12,8 @@ from typing import Any, Sequence
 
 from companion.errors import MissionError
 from companion.offboard.lifecycle import LifecycleConfig
-from companion.offboard.runner import (
-    Cylinder,
-    LinkLossAction,
-    RunnerConfig,
-    SafetyLimits,
-    VehicleEndpoint,
-)
+from companion.offboard.runner import LinkLossAction, RunnerConfig, VehicleEndpoint
+from companion.offboard.safety import Cylinder, SafetyLimits
 from companion.offboard.state_estimate import FrameMode, GeodeticOrigin, StateEstimator
 from companion.transport.link import MavLink
 
