@@ -13,6 +13,7 @@ import yaml
 
 from companion.bench_missions import n_vehicle_mission
 from companion.mission import load_mission, mission_from_dict
+from companion.options import BenchOptions
 
 
 def _median_runs(fn, repeats: int) -> list[float]:
@@ -116,16 +117,16 @@ def bench_plant(repeats: int) -> None:
               f"(3 vehicles at {rate / 3e3:,.0f}x real time; median of {repeats})")
 
 
-def bench_command(args) -> int:
-    parts = args.only or ["sim", "plant", "scaling", "control", "bridge", "fly"]
+def bench_command(opts: BenchOptions) -> int:
+    parts = opts.only
     if "sim" in parts:
-        bench_sim(args.mission, args.repeats)
+        bench_sim(opts.mission, opts.repeats)
     if "plant" in parts:
-        bench_plant(args.repeats)
+        bench_plant(opts.repeats)
     if "control" in parts:
-        bench_control(args.mission, args.repeats)
+        bench_control(opts.mission, opts.repeats)
     if "scaling" in parts:
-        bench_scaling(args.mission, args.repeats)
+        bench_scaling(opts.mission, opts.repeats)
     if "bridge" in parts:
         from sim_bridge.bench import run_bench
 
@@ -133,5 +134,5 @@ def bench_command(args) -> int:
     if "fly" in parts:
         from companion.fly_bench import bench_fly
 
-        bench_fly(args.mission, args.repeats)
+        bench_fly(opts.mission, opts.repeats)
     return 0

@@ -10,6 +10,14 @@ import sys
 from pathlib import Path
 
 from companion.exit_codes import EXIT_MISSION_ERROR, EXIT_OK, EXIT_REQUIREMENTS_FAILED, EXIT_USAGE  # noqa: F401 - re-exported
+from companion.options import (
+    BENCH_PARTS,
+    BenchOptions,
+    FlyOptions,
+    MissionOverrides,
+    SimOptions,
+    SitlConfigOptions,
+)
 from flightcore.errors import FlightError
 
 
@@ -109,7 +117,7 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="print speed benchmarks (medians of several runs)")
     p.add_argument("mission", type=Path, nargs="?", default=Path("missions/field160.yaml"))
     p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--only", choices=["sim", "plant", "scaling", "bridge", "fly", "control"],
+    p.add_argument("--only", choices=BENCH_PARTS,
                    action="append", default=None, help="run only these parts")
 
 
@@ -160,37 +168,58 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _overrides(args: argparse.Namespace) -> MissionOverrides:
+    return MissionOverrides(inner_loop=args.inner_loop, estimator=args.estimator)
+
+
+def _fly_options(args: argparse.Namespace) -> FlyOptions:
+    return FlyOptions(
+        sitl=args.sitl, connect=tuple(args.connect) if args.connect is not None else None,
+        speed=args.speed, lockstep=args.lockstep, sitl_thread=args.sitl_thread,
+        setpoint_rate_hz=args.setpoint_rate_hz, boot_heading=args.boot_heading,
+        signing_key_file=args.signing_key_file, provision_signing=args.provision_signing,
+        link_faults=args.link_faults, gcs_port=args.gcs_port, quiet=args.quiet,
+        no_plots=args.no_plots)
+
+
+def _run(args: argparse.Namespace) -> int:
+    """The sub-command of ``args``, with typed options (:mod:`companion.options`)."""
+    from companion import commands
+
+    if args.command == "check":
+        return commands.check_command(args.mission)
+    if args.command == "plan":
+        return commands.plan_command(args.mission, args.out)
+    if args.command == "sim":
+        return commands.sim_command(SimOptions(
+            mission=args.mission, out=args.out, control_rate_hz=args.control_rate_hz,
+            overrides=_overrides(args), no_plots=args.no_plots, quiet=args.quiet))
+    if args.command == "fly":
+        return commands.fly_command(args.mission, args.out, _overrides(args), _fly_options(args))
+    if args.command == "campaign":
+        from companion.campaign.command import campaign_command
+        return campaign_command(args)
+    if args.command == "bench":
+        from companion.bench import bench_command
+        return bench_command(BenchOptions(mission=args.mission, repeats=args.repeats,
+                                          only=tuple(args.only or BENCH_PARTS)))
+    if args.command == "sitl-config":
+        return commands.sitl_config_command(SitlConfigOptions(
+            mission=args.mission, output=args.output, overrides=_overrides(args),
+            boot_heading=args.boot_heading))
+    return EXIT_USAGE
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        if args.command == "check":
-            from companion.commands import check_command
-            return check_command(args)
-        if args.command == "plan":
-            from companion.commands import plan_command
-            return plan_command(args)
-        if args.command == "sim":
-            from companion.commands import sim_command
-            return sim_command(args)
-        if args.command == "fly":
-            from companion.commands import fly_command
-            return fly_command(args)
-        if args.command == "campaign":
-            from companion.campaign.command import campaign_command
-            return campaign_command(args)
-        if args.command == "bench":
-            from companion.bench import bench_command
-            return bench_command(args)
-        if args.command == "sitl-config":
-            from companion.commands import sitl_config_command
-            return sitl_config_command(args)
+        return _run(args)
     except FlightError as exc:      # CompanionError, and the plant's ConfigError (--sitl)
         print(f"companion {args.command}: error: {exc}", file=sys.stderr)
         return getattr(exc, "exit_code", EXIT_MISSION_ERROR)
     except FileNotFoundError as exc:
         print(f"companion {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    return EXIT_USAGE
 
 
 if __name__ == "__main__":

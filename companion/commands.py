@@ -11,38 +11,24 @@ from pathlib import Path
 from companion.exit_codes import EXIT_OK, EXIT_REQUIREMENTS_FAILED
 from companion.mission import load_mission
 from companion.mission.schema import Mission
+from companion.options import FlyOptions, MissionOverrides, SimOptions, SitlConfigOptions
 from companion.report.outputs import write_outputs
 
 
-def _out_dir(args, mission: Mission, kind: str) -> Path:
-    out = args.out if args.out is not None else Path("runs") / f"{mission.name}-{kind}"
+def _out_dir(out: Path | None, mission: Mission, kind: str) -> Path:
+    out = out if out is not None else Path("runs") / f"{mission.name}-{kind}"
     out.mkdir(parents=True, exist_ok=True)
     return out
 
 
-def _with_overrides(mission: Mission, args) -> Mission:
-    """The mission with the command line's ``--inner-loop`` applied (the file is unchanged)."""
-    import dataclasses
-
-    kind = getattr(args, "inner_loop", None)
-    if kind and kind != mission.autopilot.inner_loop:
-        mission = dataclasses.replace(
-            mission, autopilot=dataclasses.replace(mission.autopilot, inner_loop=kind))
-    est = getattr(args, "estimator", None)
-    if est and est != mission.autopilot.estimator:
-        mission = dataclasses.replace(
-            mission, autopilot=dataclasses.replace(mission.autopilot, estimator=est))
-    return mission
-
-
-def check_command(args) -> int:
+def check_command(mission_path: Path) -> int:
     """Validate a mission and print what it would fly."""
     from companion.plan import build_flight_plan
 
-    mission = load_mission(args.mission)
+    mission = load_mission(mission_path)
     plan = build_flight_plan(mission)
     cov = plan.coverage
-    print(f"mission {mission.name!r} (schema v{mission.schema_version}) from {args.mission}: OK")
+    print(f"mission {mission.name!r} (schema v{mission.schema_version}) from {mission_path}: OK")
     for line in field_lines(mission):
         print(line)
     print(f"  coverage: {cov.n_lanes} lanes, spacing {cov.lane_spacing_m:.2f} m, heading "
@@ -65,13 +51,13 @@ def check_command(args) -> int:
     return EXIT_OK
 
 
-def plan_command(args) -> int:
+def plan_command(mission_path: Path, out_dir: Path | None = None) -> int:
     """Write the operator's view of the plan: QGroundControl .plan files and GeoJSON."""
     from companion.export import write_plan_files
     from companion.plan import build_flight_plan
 
-    mission = load_mission(args.mission)
-    out = _out_dir(args, mission, "plan")
+    mission = load_mission(mission_path)
+    out = _out_dir(out_dir, mission, "plan")
     plan = build_flight_plan(mission)
     paths = write_plan_files(mission, out, plan)
     cov = plan.coverage
@@ -108,27 +94,27 @@ def field_lines(mission: Mission) -> list[str]:
     return lines
 
 
-def sim_command(args) -> int:
+def sim_command(opts: SimOptions) -> int:
     """Fly the mission in-process and report."""
     from companion.report.console import SimProgress, print_metrics_table
     from companion.sim.runner import run_sim
 
-    mission = _with_overrides(load_mission(args.mission), args)
-    out = _out_dir(args, mission, "sim")
+    mission = opts.overrides.apply(load_mission(opts.mission))
+    out = _out_dir(opts.out, mission, "sim")
     from companion.plan import build_flight_plan
     total = build_flight_plan(mission).end_s
-    if args.quiet:
-        run = run_sim(mission, control_rate_hz=args.control_rate_hz)
+    if opts.quiet:
+        run = run_sim(mission, control_rate_hz=opts.control_rate_hz)
     else:
         with SimProgress(total, label=f"{mission.name} sim") as prog:
-            run = run_sim(mission, control_rate_hz=args.control_rate_hz, progress=prog)
+            run = run_sim(mission, control_rate_hz=opts.control_rate_hz, progress=prog)
     extra = {"command": "sim", "inner_loop": mission.autopilot.inner_loop,
              "control_rate_hz": run.control_rate_hz,
              "physics_rate_hz": run.physics_rate_hz, "sim_time_s": run.sim_time_s,
              "wall_time_s": run.wall_time_s,
              "speed_factor": run.sim_time_s / max(run.wall_time_s, 1e-9)}
     metrics, checks, plots = write_outputs(out, run.log, mission, run.plan, extra,
-                                           plots=not args.no_plots)
+                                           plots=not opts.no_plots)
     ok = print_metrics_table(metrics, checks)
     print(f"simulated {run.sim_time_s:.1f} s in {run.wall_time_s:.2f} s wall "
           f"({extra['speed_factor']:.0f}x real time); wrote {out}/log.csv, summary.json"
@@ -136,31 +122,32 @@ def sim_command(args) -> int:
     return EXIT_OK if ok else EXIT_REQUIREMENTS_FAILED
 
 
-def fly_command(args) -> int:
+def fly_command(mission_path: Path, out_dir: Path | None, overrides: MissionOverrides,
+                opts: FlyOptions) -> int:
     """Fly the mission through MAVLink."""
     from companion.fly import fly_mission
 
-    mission = _with_overrides(load_mission(args.mission), args)
-    out = _out_dir(args, mission, "fly")
-    return fly_mission(mission, args, out)
+    mission = overrides.apply(load_mission(mission_path))
+    out = _out_dir(out_dir, mission, "fly")
+    return fly_mission(mission, opts, out)
 
 
-def sitl_config_command(args) -> int:
+def sitl_config_command(opts: SitlConfigOptions) -> int:
     """Write the sim_bridge configuration of the mission (`python -m sim_bridge --config`)."""
     from companion.plant import bridge_config_for, url_base_port
 
-    mission = _with_overrides(load_mission(args.mission), args)
+    mission = opts.overrides.apply(load_mission(opts.mission))
     fields = {}
     port = url_base_port(mission)
     if port is not None:
         fields["remote_base_port"] = port
-    cfg = bridge_config_for(mission, boot_heading=args.boot_heading, **fields)
+    cfg = bridge_config_for(mission, boot_heading=opts.boot_heading, **fields)
     text = json.dumps(cfg.to_dict(), indent=1) + "\n"
-    if args.output is None:
+    if opts.output is None:
         sys.stdout.write(text)
     else:
-        args.output.write_text(text)
-        print(f"wrote {args.output}: {cfg.n_vehicles} vehicles, sysids "
+        opts.output.write_text(text)
+        print(f"wrote {opts.output}: {cfg.n_vehicles} vehicles, sysids "
               f"{[cfg.sysid(i) for i in range(cfg.n_vehicles)]}, clients bind "
               f"{cfg.remote_base_port}..{cfg.remote_base_port + cfg.n_vehicles - 1}",
               file=sys.stderr)

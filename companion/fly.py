@@ -17,15 +17,19 @@ import math
 import sys
 import time
 from contextlib import ExitStack
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
 from companion.exit_codes import EXIT_REQUIREMENTS_FAILED
 from companion.formation.agent import AgentState
 from companion.mission.schema import Mission
+from companion.offboard.runner import FlightResult, TickInfo
+from companion.options import FlyOptions
 from companion.pilot import ROW_EULER_D, ROW_REF_POS, ROW_THRUST, FormationPilot
-from companion.plan import build_flight_plan
+from companion.plan import FlightPlan, build_flight_plan
 from companion.recording import TickRecorder
 from companion.sitl import (  # noqa: F401 - re-exported
     LOCKSTEP_PLANT_TIMEOUT_S,
@@ -37,6 +41,26 @@ from companion.sitl import (  # noqa: F401 - re-exported
     sitl_bridge_config,
 )
 from companion.spray import SprayGate
+from flightcore.signing import SigningKey
+
+if TYPE_CHECKING:                       # the plant side is imported only when --sitl flies
+    from sim_bridge.faultproxy import FaultSpec
+
+@dataclass(frozen=True, slots=True)
+class FlyRun:
+    """What :func:`fly_run` flew: the runner's result, the recorded ticks, the plan and the
+    ``summary.json`` extras, and the plant's counters (``--sitl``)."""
+
+    result: FlightResult
+    recorder: TickRecorder
+    plan: FlightPlan
+    summary: dict[str, Any]
+    bridge_stats: dict[str, Any] | None   # --sitl: the plant's counters (None without)
+    bridge_line: str | None               # --sitl: one console line about the plant
+    vehicle_time_s: float
+    wall_time_s: float
+    signing_line: str | None              # one console line about signing (None without a key)
+
 
 #: The lockstep companion waits this long [wall s] for a period's telemetry before it runs on
 #: at wall rate (the plant's wait: companion.sitl.LOCKSTEP_PLANT_TIMEOUT_S).
@@ -141,21 +165,15 @@ def hold_lines(holds, at_least_s: float = 0.1) -> list[str]:
             "(never flown through)"] + lines
 
 
-def fly_mission(mission: Mission, args, out: Path) -> int:
-    """Run `companion fly`; returns the process exit status.
-
-    ``args``: the `fly` sub-command's namespace (``mission`` path, ``sitl``, ``sitl_thread``,
-    ``lockstep``, ``speed``, ``connect``, ``setpoint_rate_hz``, ``quiet``, ``no_plots``).
-    """
+def fly_mission(mission: Mission, opts: FlyOptions, out: Path) -> int:
+    """Run `companion fly`; returns the process exit status."""
     from companion.report.console import print_metrics_table
     from companion.report.outputs import write_outputs
 
-    sitl = bool(getattr(args, "sitl", False))
-    lockstep = bool(getattr(args, "lockstep", False))
-    if lockstep and not sitl:
+    if opts.lockstep and not opts.sitl:
         raise SitlBridgeError("--lockstep needs --sitl (a lockstep plant)")
-    run = fly_run(mission, args, out)
-    result, recorder = run["result"], run["recorder"]
+    run = fly_run(mission, opts, out)
+    result, recorder = run.result, run.recorder
     print(f"flight: {result.status.name}: {result.message}")
     for vid, o in result.vehicles.items():
         extra = f" ({o.failure})" if o.failure else ""
@@ -164,11 +182,11 @@ def fly_mission(mission: Mission, args, out: Path) -> int:
             print(f"  {vid}: warning: {w}")
     for line in hold_lines(result.holds):
         print(line)
-    if run.get("bridge_line"):
-        print(run["bridge_line"])
-    if run.get("signing_line"):
-        print(run["signing_line"])
-    lf = run["summary"].get("link_faults")
+    if run.bridge_line:
+        print(run.bridge_line)
+    if run.signing_line:
+        print(run.signing_line)
+    lf = run.summary.get("link_faults")
     if lf:
         print(link_faults_line(lf))
     status = result.exit_code
@@ -177,8 +195,8 @@ def fly_mission(mission: Mission, args, out: Path) -> int:
         return status
     from companion.offboard.runner import ExitStatus
 
-    metrics, checks, plots = write_outputs(out, recorder.log, mission, run["plan"],
-                                           run["summary"], plots=not args.no_plots,
+    metrics, checks, plots = write_outputs(out, recorder.log, mission, run.plan,
+                                           run.summary, plots=not opts.no_plots,
                                            completed=result.status is ExitStatus.COMPLETED)
     ok = print_metrics_table(metrics, checks)
     print(f"wrote {out}/log.csv, summary.json, mavlink-*.tlog"
@@ -188,11 +206,11 @@ def fly_mission(mission: Mission, args, out: Path) -> int:
     return status
 
 
-def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool = False,
-            mission_duration_s: float | None = None, tick_hook=None) -> dict:
-    """Fly (no output files): ``{"result", "recorder", "plan", "summary", "bridge_stats",
-    "bridge_line", "vehicle_time_s", "wall_time_s"}``.  Used by :func:`fly_mission` and the
-    benchmark (``record_setpoint_arrivals``: the plant keeps each setpoint's arrival time;
+def fly_run(mission: Mission, opts: FlyOptions, out: Path, *,
+            record_setpoint_arrivals: bool = False, mission_duration_s: float | None = None,
+            tick_hook: Callable[[TickInfo], None] | None = None) -> FlyRun:
+    """Fly (no output files).  Used by :func:`fly_mission` and the benchmark
+    (``record_setpoint_arrivals``: the plant keeps each setpoint's arrival time;
     ``mission_duration_s``: land after that much mission time; ``tick_hook(info)``: called
     with the runner's TickInfo every tick, for tests that disturb a flight)."""
     from companion.offboard.lifecycle import lockstep_stream_rates
@@ -211,16 +229,16 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
         raise MissionError("control.law", "px4_position flies in-process only (companion sim, "
                                           "companion campaign): sending "
                                           "SET_POSITION_TARGET_LOCAL_NED is not built yet")
-    sitl = bool(getattr(args, "sitl", False))
-    in_thread = bool(getattr(args, "sitl_thread", False))
-    lockstep = bool(getattr(args, "lockstep", False))
-    boot_heading = str(getattr(args, "boot_heading", None) or "north")
-    key_path, signing_key, provision = signing_from_args(mission, args)
-    faults = link_faults_from_args(args, sitl, lockstep, len(mission.vehicles))
-    gcs_port = getattr(args, "gcs_port", None)
+    sitl = opts.sitl
+    in_thread = opts.sitl_thread
+    lockstep = opts.lockstep
+    boot_heading = opts.boot_heading or "north"
+    key_path, signing_key, provision = signing_from_options(mission, opts)
+    faults = link_faults_from_options(opts, len(mission.vehicles))
+    gcs_port = opts.gcs_port
     if gcs_port is not None and not sitl:
         raise SitlBridgeError("--gcs-port needs --sitl (it is the plant's GCS link)")
-    speed = getattr(args, "speed", None)
+    speed = opts.speed
     if speed is None or speed <= 0:
         speed = math.inf if (lockstep or (speed is not None and speed <= 0)) else 1.0
     plan = build_flight_plan(mission)
@@ -233,7 +251,7 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
     from companion.kernels import warm_up_flight_kernels
 
     warm_up_flight_kernels(mission, plan)   # before any plant runs or vehicle is armed
-    config = runner_config_from_mission(mission, setpoint_rate_hz=args.setpoint_rate_hz,
+    config = runner_config_from_mission(mission, setpoint_rate_hz=opts.setpoint_rate_hz,
                                         mission_duration_s=mission_duration_s)
     period_s = 1.0 / config.setpoint_rate_hz
     lock_fields = lockstep_bridge_fields(period_s) if lockstep else None
@@ -245,7 +263,7 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
     if signing_key is not None:
         config = dataclasses.replace(config, lifecycle=dataclasses.replace(
             config.lifecycle, signing_key=signing_key, provision_signing=provision))
-    connect = args.connect
+    connect = list(opts.connect) if opts.connect is not None else None
     bridge_proc: BridgeProcess | None = None
     bridge_thread = None
     proxy = None
@@ -315,7 +333,7 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
         # The formation flies the descent itself (as in `companion sim`); NAV_LAND takes over
         # for the last half second, so PX4 detects the touchdown and disarms.
         handover_at = plan.end_s - 0.5
-        progress = None if args.quiet else stack.enter_context(
+        progress = None if opts.quiet else stack.enter_context(
             SimProgress(plan.end_s, label=f"{mission.name} fly"))
 
         def on_tick(info) -> None:
@@ -382,9 +400,9 @@ def fly_run(mission: Mission, args, out: Path, *, record_setpoint_arrivals: bool
         if lockstep:
             summary["lockstep_stalls"] = clock.stalls
             line += f", companion stalls {clock.stalls}"
-    return {"result": result, "recorder": recorder, "plan": plan, "summary": summary,
-            "bridge_stats": bridge_stats, "bridge_line": line, "vehicle_time_s": vehicle_time,
-            "wall_time_s": wall, "signing_line": signing_line(signing)}
+    return FlyRun(result=result, recorder=recorder, plan=plan, summary=summary,
+                  bridge_stats=bridge_stats, bridge_line=line, vehicle_time_s=vehicle_time,
+                  wall_time_s=wall, signing_line=signing_line(signing))
 
 
 def link_faults_line(lf: dict) -> str:
@@ -406,13 +424,13 @@ def link_faults_line(lf: dict) -> str:
             + (f"; {len(reboots)} reboot(s)" if reboots else ""))
 
 
-def link_faults_from_args(args, sitl: bool, lockstep: bool, n_vehicles: int):
+def link_faults_from_options(opts: FlyOptions, n_vehicles: int) -> FaultSpec | None:
     """``--link-faults SPEC`` as a :class:`sim_bridge.faultproxy.FaultSpec` (None without)."""
-    text = getattr(args, "link_faults", None)
+    text = opts.link_faults
     if not text:
         return None
-    speed = getattr(args, "speed", None)
-    if not sitl or lockstep or (speed is not None and speed <= 0):
+    speed = opts.speed
+    if not opts.sitl or opts.lockstep or (speed is not None and speed <= 0):
         raise SitlBridgeError("--link-faults needs --sitl with a paced plant (--speed K > 0, not "
                               "--lockstep: a lockstep plant would wait out every lost setpoint)")
     from sim_bridge.faultproxy import parse_fault_spec
@@ -428,14 +446,15 @@ def link_faults_from_args(args, sitl: bool, lockstep: bool, n_vehicles: int):
     return spec
 
 
-def signing_from_args(mission: Mission, args) -> tuple[Path | None, object, bool]:
+def signing_from_options(mission: Mission,
+                         opts: FlyOptions) -> tuple[Path | None, SigningKey | None, bool]:
     """(key file, SigningKey or None, provision?) from ``--signing-key-file`` (else the
     mission's ``transport.signing_key_file``) and ``--provision-signing``."""
     from companion.errors import MissionError
     from companion.transport.signing import load_signing_key
 
-    path = getattr(args, "signing_key_file", None) or mission.transport.signing_key_file
-    provision = bool(getattr(args, "provision_signing", False))
+    path = opts.signing_key_file or mission.transport.signing_key_file
+    provision = opts.provision_signing
     if path is None:
         if provision:
             raise MissionError("--provision-signing", "needs a key: give --signing-key-file or "

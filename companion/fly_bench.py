@@ -16,47 +16,56 @@ The plant runs as its own process (``python -m sim_bridge``), as ``companion fly
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import io
 import statistics
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import yaml
 
 from companion.bench_missions import n_vehicle_mission
 from companion.mission import load_mission
+from companion.mission.schema import Mission
+from companion.options import FlyOptions
+
+if TYPE_CHECKING:                       # imported when a flight runs (the plant side with it)
+    from companion.fly import FlyRun
 
 
-def _args(mission_path: Path, *, speed: float | None, lockstep: bool = False) -> argparse.Namespace:
-    return argparse.Namespace(mission=Path(mission_path), sitl=True, sitl_thread=False,
-                              lockstep=lockstep, speed=speed, connect=None,
-                              setpoint_rate_hz=None, quiet=True, no_plots=True)
+@dataclass(frozen=True, slots=True)
+class _BenchFlight:
+    """One benchmark flight and what the benchmark reads of it."""
+
+    run: FlyRun
+    n_vehicles: int
+    checks: tuple[int, int] | None      # requirement checks (passed, total); None: no log
+    rate_hz: float                      # the configured setpoint rate
 
 
 def _fly(mission_path: Path, *, speed: float | None, lockstep: bool = False,
-         mission_duration_s: float | None = None) -> dict:
+         mission_duration_s: float | None = None) -> _BenchFlight:
     from companion.fly import fly_run
 
     mission = load_mission(mission_path)
     with tempfile.TemporaryDirectory(prefix="fly-bench-") as out:
         with contextlib.redirect_stderr(io.StringIO()):
-            run = fly_run(mission, _args(mission_path, speed=speed, lockstep=lockstep),
+            run = fly_run(mission, FlyOptions(sitl=True, lockstep=lockstep, speed=speed,
+                                              quiet=True, no_plots=True),
                           Path(out), record_setpoint_arrivals=True,
                           mission_duration_s=mission_duration_s)
-    run["n_vehicles"] = len(mission.vehicles)
-    run["checks"] = _checks(mission, run)
-    run["rate_hz"] = float(mission.transport.setpoint_rate_hz)
-    return run
+    return _BenchFlight(run=run, n_vehicles=len(mission.vehicles), checks=_checks(mission, run),
+                        rate_hz=float(mission.transport.setpoint_rate_hz))
 
 
-def _checks(mission, run: dict) -> tuple[int, int] | None:
+def _checks(mission: Mission, run: FlyRun) -> tuple[int, int] | None:
     """(passed, total) requirement checks of the flight's log, as `companion fly` reports."""
     from companion.report import check_requirements, compute_metrics, mission_info_from_mission
 
-    log, plan = run["recorder"].log, run["plan"]
+    log, plan = run.recorder.log, run.plan
     if len(log) == 0:
         return None
     info = mission_info_from_mission(mission, takeoff_end_s=plan.takeoff_end_s,
@@ -65,9 +74,9 @@ def _checks(mission, run: dict) -> tuple[int, int] | None:
     return sum(bool(c.passed) for c in checks), len(checks)
 
 
-def _arrivals(run: dict) -> list[np.ndarray]:
+def _arrivals(flight: _BenchFlight) -> list[np.ndarray]:
     """Per vehicle: (k, 2) array of (wall s, sim s) arrival times at the plant."""
-    stats = run.get("bridge_stats") or {}
+    stats = flight.run.bridge_stats or {}
     return [np.asarray(a, dtype=float).reshape(-1, 2)
             for a in stats.get("setpoint_arrivals_s", [])]
 
@@ -86,15 +95,16 @@ def bench_speed(mission_path: Path, repeats: int, speed: float = 10.0) -> None:
                       ("--lockstep (unpaced)", dict(speed=None, lockstep=True))):
         factors, rates, statuses, ok, passed = [], [], [], 0, []
         for _ in range(repeats):
-            run = _fly(mission_path, **kw)
-            factors.append(run["vehicle_time_s"] / run["wall_time_s"])
-            per_vehicle = [_rate_vehicle_time(a) for a in _arrivals(run)]
+            flight = _fly(mission_path, **kw)
+            run = flight.run
+            factors.append(run.vehicle_time_s / run.wall_time_s)
+            per_vehicle = [_rate_vehicle_time(a) for a in _arrivals(flight)]
             rates.append(statistics.median(per_vehicle) if per_vehicle else float("nan"))
-            statuses.append(run["result"].status.name)
-            ok += run["result"].status.name == "COMPLETED"
-            if run["checks"] is not None:
-                passed.append(f"{run['checks'][0]}/{run['checks'][1]}")
-            rate_cfg = run["rate_hz"]
+            statuses.append(run.result.status.name)
+            ok += run.result.status.name == "COMPLETED"
+            if flight.checks is not None:
+                passed.append(f"{flight.checks[0]}/{flight.checks[1]}")
+            rate_cfg = flight.rate_hz
         rate = statistics.median(rates)
         held = "held" if rate >= 0.97 * rate_cfg else "NOT held"
         print(f"  field160 MAVLink {label}: {statistics.median(factors):5.2f}x real time "
@@ -111,17 +121,18 @@ def bench_jitter(mission_path: Path, counts=(3, 10, 20), duration_s: float = 10.
         for n in counts:
             path = Path(tmp) / f"fleet{n}.yaml"
             path.write_text(yaml.safe_dump(n_vehicle_mission(base, n, duration_s + 10.0)))
-            run = _fly(path, speed=1.0, mission_duration_s=duration_s)
-            nominal = 1.0 / run["rate_hz"]
+            flight = _fly(path, speed=1.0, mission_duration_s=duration_s)
+            run = flight.run
+            nominal = 1.0 / flight.rate_hz
             periods, rates = [], []
-            for arr in _arrivals(run):
+            for arr in _arrivals(flight):
                 if len(arr) < 10:
                     continue
                 rates.append(_rate_vehicle_time(arr))
                 periods.append(np.diff(arr[:, 0]))
             if not periods:
                 print(f"  {n:3d} vehicles: no setpoints recorded "
-                      f"({run['result'].status.name}: {run['result'].message})")
+                      f"({run.result.status.name}: {run.result.message})")
                 continue
             dt = np.concatenate(periods) * 1e3
             dev = np.abs(dt - nominal * 1e3)
@@ -129,7 +140,7 @@ def bench_jitter(mission_path: Path, counts=(3, 10, 20), duration_s: float = 10.
                   f" ms, p99 {np.percentile(dt, 99):5.2f} ms (|dev| p99 "
                   f"{np.percentile(dev, 99):5.2f} ms, max {dt.max():6.1f} ms; {len(dt)} periods), "
                   f"rate {statistics.median(rates):5.1f}/s; flight "
-                  f"{run['result'].status.name}, {run['vehicle_time_s'] / run['wall_time_s']:.2f}x")
+                  f"{run.result.status.name}, {run.vehicle_time_s / run.wall_time_s:.2f}x")
 
 
 def bench_fly(mission_path: Path, repeats: int) -> None:

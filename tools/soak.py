@@ -46,29 +46,27 @@ def _process_usage() -> dict:
 
 
 def _fly_once(k: int, spec: str, speed: float, out: Path) -> dict:
-    from companion.report.outputs import write_outputs
     from companion.fly import fly_run
     from companion.mission import load_mission
     from companion.offboard.runner import ExitStatus
+    from companion.options import FlyOptions
     from companion.report import TickLog
+    from companion.report.outputs import write_outputs
 
     mission = load_mission(ROOT / "missions" / "field160.yaml")
-    args = argparse.Namespace(mission=ROOT / "missions" / "field160.yaml", sitl=True,
-                              sitl_thread=False, lockstep=False, speed=speed, connect=None,
-                              setpoint_rate_hz=None, quiet=True, no_plots=True,
-                              link_faults=spec)
+    args = FlyOptions(sitl=True, speed=speed, quiet=True, no_plots=True, link_faults=spec)
     t0 = time.monotonic()
     run = fly_run(mission, args, out)
-    result, recorder = run["result"], run["recorder"]
+    result, recorder = run.result, run.recorder
     expected = len(recorder.log)
     written = 0
     row = {"flight": k, "spec": spec, "status": result.status.name, "message": result.message,
            "mission_time_s": round(result.mission_time_s, 2),
-           "vehicle_time_s": round(run["vehicle_time_s"], 2), "wall_s": 0.0,
+           "vehicle_time_s": round(run.vehicle_time_s, 2), "wall_s": 0.0,
            "rows_expected": expected}
     if expected:
-        metrics, checks, _ = write_outputs(out, recorder.log, mission, run["plan"],
-                                           run["summary"], plots=False,
+        metrics, checks, _ = write_outputs(out, recorder.log, mission, run.plan,
+                                           run.summary, plots=False,
                                            completed=result.status is ExitStatus.COMPLETED)
         written = len(TickLog.from_csv(out / "log.csv"))
         worst = max((metrics.formation[f][ax].rms_m for f in metrics.follower_ids

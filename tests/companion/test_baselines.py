@@ -13,6 +13,7 @@ from companion.errors import MissionError
 from companion.formation.baselines import CascadedPidGains, law_params_kwargs, pid_as_sliding
 from companion.formation.position import LAW_N_OUT, OUT_F, PositionSmcParams, agent_law_kernel
 from companion.mission.load import load_mission, mission_from_dict
+from companion.options import FlyOptions
 from companion.report import check_requirements, compute_metrics, mission_info_from_mission
 from companion.sim.runner import run_sim
 
@@ -99,5 +100,5 @@ def test_px4_position_is_refused_by_companion_fly_before_anything_starts(tmp_pat
     m0 = load_mission("missions/field160.yaml")
     m = dataclasses.replace(m0, control=dataclasses.replace(m0.control, law="px4_position"))
     with pytest.raises(MissionError) as err:
-        fly_run(m, None, tmp_path)
+        fly_run(m, FlyOptions(), tmp_path)
     assert str(err.value).startswith("control.law")

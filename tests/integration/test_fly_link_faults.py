@@ -8,20 +8,19 @@ faults and severities is tools/fault_table.py (docs/reliability.md).  Fails on t
 
 from __future__ import annotations
 
-import argparse
-
 import pytest
 from test_fly_sitl_stalls import FIELD160, _assert_never_disarmed_in_the_air
 
 from companion.mission import load_mission
 from companion.offboard.runner import ExitStatus
+from companion.options import FlyOptions
 
 
-def _args(**kw) -> argparse.Namespace:
-    base = dict(mission=FIELD160, sitl=True, sitl_thread=False, lockstep=False, speed=1.0,
+def _args(**kw) -> FlyOptions:
+    base = dict(sitl=True, sitl_thread=False, lockstep=False, speed=1.0,
                 connect=None, setpoint_rate_hz=None, quiet=True, no_plots=True)
     base.update(kw)
-    return argparse.Namespace(**base)
+    return FlyOptions(**base)
 
 
 @pytest.mark.timeout(240)
@@ -30,11 +29,11 @@ def test_that_a_short_field160_flight_with_5_percent_loss_and_20_ms_jitter_compl
 
     run = fly_run(load_mission(FIELD160), _args(link_faults="loss=5,jitter=20,seed=1"),
                   tmp_path / "out", mission_duration_s=12.0)
-    result = run["result"]
+    result = run.result
     assert result.status is ExitStatus.COMPLETED, (result.status, result.message)
     assert result.mission_time_s >= 12.0
     _assert_never_disarmed_in_the_air(tmp_path / "out")
-    lf = run["summary"]["link_faults"]
+    lf = run.summary["link_faults"]
     assert lf["proxy_error"] is None
     for i in range(3):
         for d in ("up", "down"):

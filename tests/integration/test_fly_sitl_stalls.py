@@ -9,7 +9,6 @@ own HEARTBEAT and LOCAL_POSITION_NED in the companion's .tlogs).  Fails on timeo
 
 from __future__ import annotations
 
-import argparse
 import os
 import signal
 import threading
@@ -21,6 +20,7 @@ import pytest
 
 from companion.mission import load_mission
 from companion.offboard.runner import ExitStatus
+from companion.options import FlyOptions
 
 ROOT = Path(__file__).resolve().parents[2]
 FIELD160 = ROOT / "missions" / "field160.yaml"
@@ -28,10 +28,9 @@ MAV_MODE_FLAG_SAFETY_ARMED = 128
 DISTURB_AT_MISSION_S = 5.0          # airborne, under formation control (take-off ~1.5 s)
 
 
-def _args(speed: float) -> argparse.Namespace:
-    return argparse.Namespace(mission=FIELD160, sitl=True, sitl_thread=False, lockstep=False,
-                              speed=speed, connect=None, setpoint_rate_hz=None, quiet=True,
-                              no_plots=True)
+def _args(speed: float) -> FlyOptions:
+    return FlyOptions(sitl=True, sitl_thread=False, lockstep=False, speed=speed, connect=None,
+                      setpoint_rate_hz=None, quiet=True, no_plots=True)
 
 
 def _plant_pid() -> int:
@@ -100,7 +99,7 @@ class _Once:
 
 
 def _check(run: dict, out: Path, allowed: set[ExitStatus]) -> None:
-    result = run["result"]
+    result = run.result
     assert result.status in allowed, (result.status, result.message)
     assert result.message, result
     _assert_never_disarmed_in_the_air(out)
@@ -121,7 +120,7 @@ def test_that_a_plant_paused_for_seconds_is_held_through_and_the_flight_ends_on_
     hook = _Once(pause)
     run = _fly(tmp_path, speed, hook)
     assert hook.done_at is not None
-    result = run["result"]
+    result = run.result
     _check(run, tmp_path / "out", {ExitStatus.LINK_LOST})
     assert "link silent" in result.message
     stale = [h for h in result.holds if "no new vehicle time" in h.reason]
@@ -129,7 +128,7 @@ def test_that_a_plant_paused_for_seconds_is_held_through_and_the_flight_ends_on_
     assert big.mission_t_s == pytest.approx(hook.done_at, abs=0.2), result.holds
     # the mission clock did not run on while the vehicles' time stood still
     assert result.mission_time_s < hook.done_at + 0.5, result.mission_time_s
-    assert run["summary"]["mission_holds"]["count"] >= 1
+    assert run.summary["mission_holds"]["count"] >= 1
 
 
 @pytest.mark.timeout(240)
@@ -144,7 +143,7 @@ def test_that_a_companion_read_stall_and_its_telemetry_burst_are_held_not_flown_
     hook = _Once(lambda: time.sleep(stall_wall_s))
     run = _fly(tmp_path, speed, hook)
     assert hook.done_at is not None
-    result = run["result"]
+    result = run.result
     lost_offboard_s = stall_wall_s * speed > 1.0
     # Past 1 s without setpoints PX4 fails safe (here: Return, PX4's default), and the
     # companion lands whoever it finds in trouble when it looks again.
@@ -152,7 +151,7 @@ def test_that_a_companion_read_stall_and_its_telemetry_burst_are_held_not_flown_
         else {ExitStatus.COMPLETED}
     _check(run, tmp_path / "out", allowed)
     # never flown through: mission time advances at most 5 control periods per logged tick
-    t_log = np.unique(run["recorder"].log.to_arrays()["t_s"])
+    t_log = np.unique(run.recorder.log.to_arrays()["t_s"])
     steps = np.diff(t_log[t_log <= hook.done_at + 2.0])     # the controller's own ticks
     assert steps.max() <= 5 * 0.01 + 1e-6, steps.max()
     if not lost_offboard_s:
@@ -162,7 +161,7 @@ def test_that_a_companion_read_stall_and_its_telemetry_burst_are_held_not_flown_
         at_stall = [h for h in result.holds if -0.05 <= h.mission_t_s - hook.done_at <= 0.3]
         held = sum(h.held_s for h in at_stall)
         assert stall_wall_s * speed * 0.8 <= held <= (stall_wall_s + 0.5) * speed, result.holds
-    clock = run["summary"]["vehicle_clock"]
+    clock = run.summary["vehicle_clock"]
     assert 0.0 < clock["rate"] <= speed, clock       # a loaded plant may run slower
     if not lost_offboard_s:
         assert result.mission_time_s >= 12.0
@@ -190,8 +189,8 @@ def test_that_a_cpu_starved_companion_completes_the_flight(tmp_path, speed):
     assert hook.done_at is not None
     if speed == 1.0:
         _check(run, tmp_path / "out", {ExitStatus.COMPLETED})
-        assert run["result"].mission_time_s >= 12.0
-        assert run["summary"]["mission_holds"]["total_s"] < 2.0
+        assert run.result.mission_time_s >= 12.0
+        assert run.summary["mission_holds"]["total_s"] < 2.0
     else:
         # 4 s of wall time is 40 s of flight at 10x: a starved companion cannot fly the
         # formation that fast; it must still end it on the ground, saying why
