@@ -27,7 +27,7 @@ def bench_sim(mission_path: Path, repeats: int) -> None:
 
     mission = load_mission(mission_path)
     for record in (True, False):
-        results = []
+        results: list[tuple[float, float]] = []
 
         def one(record=record, results=results):
             run = run_sim(mission, record=record)

@@ -310,7 +310,8 @@ def fly_run(mission: Mission, opts: FlyOptions, out: Path, *,
                                             signing_key_file=None if provision else key_path)
                 stack.callback(bridge_proc.stop)
                 bridge_proc.start()
-                control_port = bridge_proc.ready.get("control_port")
+                ready = bridge_proc.ready      # set by start(): the plant reported its ports
+                control_port = ready.get("control_port") if ready is not None else None
             if faults is not None:
                 # fault times count from here: the plant is up, the pre-flight about to start
                 proxy = FaultProxyProcess(len(ids), plant_remote, remote, faults.text,
@@ -323,6 +324,7 @@ def fly_run(mission: Mission, opts: FlyOptions, out: Path, *,
                   f"{', lockstep' if lockstep else ''}, offboard ports "
                   f"{remote}..{remote + len(ids) - 1}", file=sys.stderr)
         estimators = estimators_from_mission(mission)
+        clock: LockstepClock | VehicleClock | WallClock
         if lockstep:
             clock = LockstepClock([v.mavlink.system_id for v in mission.vehicles], period_s,
                                   stall_timeout_s=LOCKSTEP_STALL_S)
@@ -362,7 +364,7 @@ def fly_run(mission: Mission, opts: FlyOptions, out: Path, *,
             bridge_stats["setpoint_arrivals_s"] = bridge_thread.setpoint_arrivals
     signing = signing_summary(signing_key, provision, endpoints, bridge_stats)
     summary_faults = None
-    if proxy is not None:
+    if proxy is not None and faults is not None:    # the proxy runs only with faults
         stats = proxy.stats()
         summary_faults = {"spec": faults.text, "proxy": stats or {},
                           "proxy_error": None if stats is not None else
@@ -397,7 +399,7 @@ def fly_run(mission: Mission, opts: FlyOptions, out: Path, *,
                 summary["plant_payload_records"] = bridge_stats["payload_records"]
             if lockstep:
                 line += f", plant lockstep timeouts {bridge_stats.get('lockstep_timeouts')}"
-        if lockstep:
+        if isinstance(clock, LockstepClock):           # i.e. with --lockstep
             summary["lockstep_stalls"] = clock.stalls
             line += f", companion stalls {clock.stalls}"
     return FlyRun(result=result, recorder=recorder, plan=plan, summary=summary,
@@ -415,9 +417,9 @@ def link_faults_line(lf: dict) -> str:
         for k, n in st.items():
             d[k] = d.get(k, 0) + n
     parts = []
-    for d, st in tot.items():
+    for direction, st in tot.items():
         lost = sum(n for k, n in st.items() if k.startswith("lost_"))
-        parts.append(f"{d} {st.get('received', 0)} in, {lost} lost, "
+        parts.append(f"{direction} {st.get('received', 0)} in, {lost} lost, "
                      f"{st.get('duplicated', 0)} duplicated, {st.get('reordered', 0)} reordered")
     reboots = lf["proxy"].get("reboots") or []
     return (f"link faults ({lf['spec']}): " + "; ".join(parts)

@@ -42,7 +42,8 @@ def cache_dir() -> str:
     """Where numba keeps the compiled kernels of this source version (flightcore.kernel_cache)."""
     import numba
 
-    return str(numba.config.CACHE_DIR)
+    # numba.config sets its options at import time, from the environment: no static attribute
+    return str(numba.config.CACHE_DIR)  # type: ignore[attr-defined]
 
 
 def warm_up_flight_kernels(mission, plan, *, file=None) -> float:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -287,7 +288,7 @@ class FormationPilot:
         self._shaper_state: dict[str, ShaperState] = {}
         self._messages: dict[str, NeighbourMessage] = {}
         self._listeners = {vid: tuple(self.graph.neighbours(vid)) for vid in self.vehicle_ids}
-        self._fast = None          # arrays of the compiled path (built on first step_rows)
+        self._fast: dict[str, Any] | None = None   # arrays of the compiled path (_arrays)
         self._fast_live = False    # True while the arrays, not the objects, hold the state
 
     def _graph_order(self) -> tuple[str, ...]:
@@ -404,7 +405,7 @@ class FormationPilot:
         self._schedule(t_s, [float(states[v].euler_rad[2]) for v in self.vehicle_ids])
         p0, v0, a0 = self.plan.nominal(t_s)
         out: dict[str, PilotOutput] = {}
-        r0 = None
+        r0: ShapedReference | None = None       # the leader's reference (first in graph order)
         zero = (0.0, 0.0, 0.0)
         index = {v: i for i, v in enumerate(self.vehicle_ids)}
         sep = self._sep
@@ -418,6 +419,8 @@ class FormationPilot:
                 agent_ref = AgentReference(ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2,
                                            zero, zero, zero, yaw_d)
             else:
+                if r0 is None:
+                    raise RuntimeError(f"{vid} comes before the leader in the graph order")
                 o = self.offsets_enu_m[vid]
                 j = self.join[i]
                 nom = ((r0.pos_enu_m[0] + o[0]) + j[0], (r0.pos_enu_m[1] + o[1]) + j[1],
@@ -501,13 +504,17 @@ class FormationPilot:
                 f["law_prm"], f["law_mem"], f["law_last_t"], f["msgs"], f["out"], f["terms"],
                 f["nom"], f["law_out"], f["own_off"])
 
+    def _arrays(self) -> dict[str, Any]:
+        """The arrays of the compiled path, built on first use."""
+        if self._fast is None:
+            f = self._build_fast()
+            f["args"] = self._kernel_args(f, self.yaw_d_rad, self.join, self.sep_prm, self._sep)
+            self._fast = f
+        return self._fast
+
     def _load_fast(self) -> None:
         """Objects -> arrays (before the first `step_rows` after `reset` or `step`)."""
-        if self._fast is None:
-            self._fast = self._build_fast()
-            self._fast["args"] = self._kernel_args(self._fast, self.yaw_d_rad, self.join,
-                                                   self.sep_prm, self._sep)
-        f = self._fast
+        f = self._arrays()
         if len(self._shaper_state) != len(self.vehicle_ids):
             raise RuntimeError("FormationPilot.step_rows before reset()")
         for i, vid in enumerate(self.vehicle_ids):
@@ -531,7 +538,7 @@ class FormationPilot:
         and the last messages current (`step` does it by itself)."""
         if not self._fast_live:
             return
-        f = self._fast
+        f = self._arrays()
         for i, vid in enumerate(self.vehicle_ids):
             x = f["sh_x"][i]
             self._shaper_state[vid] = ShaperState(float(f["sh_t"][i]), x[0:3].copy(),
@@ -558,7 +565,7 @@ class FormationPilot:
         """
         if not self._fast_live:
             self._load_fast()
-        f = self._fast
+        f = self._arrays()
         self._schedule(t_s, rows[:, 8])
         p, v, a = self.plan.nominal(t_s)
         nominal = f["nom_in"]

@@ -62,8 +62,9 @@ class FlightPlan:
 
 def apf_obstacles_for(mission: Mission) -> tuple[CylinderObstacle, ...]:
     """Mission obstacles as APF cylinders."""
-    return tuple(CylinderObstacle(tuple(o.center_enu_m), o.radius_m, o.height_m,
-                                  o.influence_distance_m) for o in mission.obstacles)
+    return tuple(CylinderObstacle((o.center_enu_m[0], o.center_enu_m[1]), o.radius_m,
+                                  o.height_m, o.influence_distance_m)
+                 for o in mission.obstacles)
 
 
 def coverage_plan_for(mission: Mission) -> CoveragePlan:

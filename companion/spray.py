@@ -86,8 +86,9 @@ class SprayGate:
         self._ring_start = np.cumsum([0] + [len(r) for r in rings]).astype(np.int64)
         self.offsets_xy = np.array([mission.formation.offset_enu_m(v.id)[:2]
                                     for v in mission.vehicles], dtype=float)
-        self.min_speed2 = mission.spray.min_ground_speed_m_s ** 2 if self.gated else 0.0
-        self.detour2 = mission.spray.detour_off_m ** 2 if self.gated else math.inf
+        spray = mission.spray
+        self.min_speed2 = spray.min_ground_speed_m_s ** 2 if spray is not None else 0.0
+        self.detour2 = spray.detour_off_m ** 2 if spray is not None else math.inf
         self._n = len(mission.vehicles)
         self._out = np.zeros(self._n, dtype=np.bool_)
 

@@ -27,7 +27,7 @@ def _scaled_estimator(kind: str, scale: float, seed: int):
     base = EstimatorConfig(kind="ekf" if kind == "ekf" else "ideal", seed=seed)
     if kind != "ekf":
         return base
-    kw = {f.name: tuple(scale * v for v in getattr(base, f.name))
+    kw: dict[str, Any] = {f.name: tuple(scale * v for v in getattr(base, f.name))
           for f in dataclasses.fields(base) if f.name.endswith("_std")}
     return dataclasses.replace(base, **kw)
 

@@ -76,11 +76,12 @@ def draw_conditions(seed: int, index: int, r: Ranges) -> dict[str, Any]:
 
     ideal = bool(rng.uniform() < r.ideal_estimate_fraction)
     est = u(r.estimator_scale)
-    c = dict(flight_seed=int(rng.integers(0, 2**31 - 1)),
-             wind_scale=u(r.wind_scale), turbulence_scale=u(r.turbulence_scale),
-             gust_scale=u(r.gust_scale), mass_factor=u(r.mass_factor),
-             estimator="ideal" if ideal else "ekf", estimator_scale=0.0 if ideal else est,
-             setpoint_delay_s=u(r.setpoint_delay_s))
+    c: dict[str, Any] = dict(
+        flight_seed=int(rng.integers(0, 2**31 - 1)),
+        wind_scale=u(r.wind_scale), turbulence_scale=u(r.turbulence_scale),
+        gust_scale=u(r.gust_scale), mass_factor=u(r.mass_factor),
+        estimator="ideal" if ideal else "ekf", estimator_scale=0.0 if ideal else est,
+        setpoint_delay_s=u(r.setpoint_delay_s))
     c["heading_offsets_deg"] = [float(v) for v in rng.uniform(-r.start_heading_spread_deg,
                                                               r.start_heading_spread_deg, 8)]
     return c

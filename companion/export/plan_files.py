@@ -80,7 +80,7 @@ def vehicle_tracks(mission: Mission, plan) -> dict[str, VehicleTrack]:
                     if np.dot(c[-1] - c[0], path[k + 1] - path[k]) < 0:
                         c = c[::-1]
                     spray.append(np.array([c[0], c[-1]]))
-        out[v.id] = VehicleTrack(v.id, tuple(v.start_enu_m), path, tuple(kinds), tuple(spray))
+        out[v.id] = VehicleTrack(v.id, v.start_enu_m, path, tuple(kinds), tuple(spray))
     return out
 
 
@@ -106,6 +106,8 @@ def _item(seq: int, command: int, frame: int, params, altitude: float | None = N
 
 def _spray_item(seq: int, mission: Mission, on: bool) -> dict:
     s = mission.spray
+    if s is None:
+        raise ValueError("_spray_item needs a mission with a spray section")
     if s.command == "do_set_actuator":
         p = [math.nan] * 6
         p[s.actuator - 1] = spray_value(s, on)

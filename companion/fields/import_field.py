@@ -71,7 +71,7 @@ def ring_problem(ring, what: str) -> str | None:
 def holes_problem(outer, holes) -> str | None:
     """Why the hole rings do not lie inside ``outer`` and apart from each other, or None."""
     field_poly = shapely.Polygon(outer)
-    polys = []
+    polys: list[shapely.Polygon] = []
     for k, h in enumerate(holes, 1):
         problem = ring_problem(h, f"hole {k}")
         if problem:

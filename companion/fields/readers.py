@@ -240,10 +240,11 @@ def _descendants(el: ET.Element, name: str) -> list[ET.Element]:
 
 
 def _kml_coords(el: ET.Element | None, where: str, what: str) -> list[LatLon]:
-    if el is None or not (el.text or "").strip():
+    text = el.text if el is not None else None
+    if text is None or not text.strip():
         raise FieldFileError(where, f"{what} has no <coordinates>")
     pts = []
-    for k, tup in enumerate(el.text.split()):
+    for k, tup in enumerate(text.split()):
         parts = tup.split(",")
         try:
             lon, lat = float(parts[0]), float(parts[1])
@@ -271,14 +272,16 @@ def _kml_polygon(poly: ET.Element, where: str) -> tuple[tuple[LatLon, ...], tupl
 
 
 def _kml_data(pm: ET.Element) -> dict[str, str]:
-    out = {}
+    out: dict[str, str] = {}
     for d in _descendants(pm, "Data"):
         vals = _children(d, "value")
-        if d.get("name") and vals and vals[0].text:
-            out[d.get("name")] = vals[0].text.strip()
+        name, value = d.get("name"), vals[0].text if vals else None
+        if name and value:
+            out[name] = value.strip()
     for d in _descendants(pm, "SimpleData"):
-        if d.get("name") and d.text:
-            out[d.get("name")] = d.text.strip()
+        name = d.get("name")
+        if name and d.text:
+            out[name] = d.text.strip()
     return out
 
 
@@ -312,7 +315,8 @@ def _read_kml(p: Path) -> FieldFile:
             outer, holes = _kml_polygon(g, where)
             polygons.append(GeoPolygon(where, name, i, outer, holes))
         elif kind == "Point":
-            pts = _kml_coords((_descendants(g, "coordinates") or [None])[0], where, "Point")
+            coords = _descendants(g, "coordinates")
+            pts = _kml_coords(coords[0] if coords else None, where, "Point")
             data = _kml_data(pm)
             props: dict[str, Any] = {}
             for key in ("radius_m", "height_m", "influence_distance_m"):
@@ -384,6 +388,6 @@ def _read_qgc_plan(p: Path) -> FieldFile:
                                         "a survey or inclusion polygon")
         points.append(GeoPoint(where, f"circle{k}", k, ll, radius))
     # a plan whose survey polygon is the field: its inclusion fence is only the fence
-    if any(pg.name.startswith("survey") for pg in polygons):
-        polygons = [pg for pg in polygons if pg.name.startswith("survey")]
+    if any((pg.name or "").startswith("survey") for pg in polygons):
+        polygons = [pg for pg in polygons if (pg.name or "").startswith("survey")]
     return FieldFile(p, "qgc_plan", tuple(polygons), tuple(points), tuple(holes))

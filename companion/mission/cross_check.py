@@ -53,15 +53,15 @@ def cross_check(m: Mission) -> None:
     _check_field_fits_formation(m)
     # start positions: apart, inside the geofence, not inside an obstacle
     vs = m.vehicles
-    for i, a in enumerate(vs):
+    for i, va in enumerate(vs):
         for j in range(i + 1, len(vs)):
-            b = vs[j]
-            d = math.dist(a.start_enu_m, b.start_enu_m)
+            vb = vs[j]
+            d = math.dist(va.start_enu_m, vb.start_enu_m)
             if d < safety.min_separation_m:
                 raise fail(f"vehicles[{j}].start_enu_m",
-                            f"{b.id} starts {d:.3g} m from {a.id}, closer than "
+                            f"{vb.id} starts {d:.3g} m from {va.id}, closer than "
                             f"safety.min_separation_m ({safety.min_separation_m:g})",
-                            list(b.start_enu_m))
+                            list(vb.start_enu_m))
     for j, v in enumerate(vs):
         out_by = geometry.distance_outside_polygon(v.start_enu_m[:2], fld.boundary_enu_m)
         if out_by > safety.geofence_margin_m:

@@ -89,7 +89,8 @@ def read_field(value: Any, path: str, base_dir: Path) -> tuple[Field, tuple[Obst
         raise MissionError(s.sub("boundary_enu_m"), "required key is missing (or give "
                                                     "boundary: a field file)")
     bpath = s.sub("boundary" if has_file else "boundary_enu_m")
-    source, file_obstacles = None, ()
+    source = None
+    file_obstacles: tuple[Obstacle, ...] = ()
     if has_file:
         imp, height, infl = _import_boundary(s.data["boundary"], bpath, origin, base_dir)
         pts, holes = imp.boundary_enu_m, list(imp.holes_enu_m)

@@ -71,8 +71,8 @@ def mission_from_dict(data: Mapping[str, Any], *, source: str | None = None) -> 
     timing = read_timing(s.raw("timing", None), "timing")
     safety = read_safety(s.raw("safety", None), "safety")
     sim = read_sim(s.raw("sim", None), "sim")
-    base_dir = Path(source).parent if source else None
-    transport = read_transport(s.raw("transport", None), "transport", base_dir)
+    key_dir = Path(source).parent if source else None      # signing key paths: as written
+    transport = read_transport(s.raw("transport", None), "transport", key_dir)
     spray = read_spray(s.raw("spray", None), "spray")
     s.close()
     m = Mission(schema_version=version, name=name, description=description, field=fld,

@@ -264,7 +264,7 @@ class _Flight:
             self.cause = (status, message, error)
 
     def run(self) -> FlightResult:
-        old_handlers: dict[int, Any] = {}
+        old_handlers: dict[signal.Signals, Any] = {}
         if self.handle_signals and threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 old_handlers[sig] = signal.signal(sig, self.stop)

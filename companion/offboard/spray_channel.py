@@ -110,6 +110,7 @@ class SprayChannel:
 
     def _send(self, now_s: float) -> None:
         ev = self._pending
+        assert ev is not None, "_send without a pending spray command"
         self._sender.send(spray_command(self.sysid, self.compid, self.spray, ev.on,
                                         min(ev.attempts, 255)))
         ev.attempts += 1

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from companion.offboard.lifecycle_core import LifecycleCore
 from companion.transport import mavlink_codec as codec
-from companion.transport.mavlink_codec import MavCmd, MavResult
+from companion.transport.mavlink_codec import MavCmd, MavResult, MessageSpec
 
 
 def service_streams(lc: LifecycleCore, now: float) -> None:
@@ -63,11 +63,13 @@ def service_streams(lc: LifecycleCore, now: float) -> None:
         return
     mid, hz = lc._streams_todo.pop(0)
     lc._stream_cmd = (mid, hz)
+
+    def interval_command(confirmation: int) -> MessageSpec:
+        return codec.encode_set_message_interval(lc.sysid, lc.compid, mid, hz, confirmation)
+
     lc._start_cmd(f"set_message_interval {codec.message_name(mid)}",
-                    MavCmd.SET_MESSAGE_INTERVAL,
-                    lambda c, mid=mid, hz=hz: codec.encode_set_message_interval(
-                        lc.sysid, lc.compid, mid, hz, c),
-                    lambda: True, now, wait_reason=False)
+                  MavCmd.SET_MESSAGE_INTERVAL, interval_command, lambda: True, now,
+                  wait_reason=False)
 
 
 def restore_streams(lc: LifecycleCore) -> int:

@@ -50,7 +50,7 @@ def endpoints_from_mission(mission: Any, connect: Sequence[str] | None = None,
         if url not in links:
             k = len(links)
             tlog = None if tlog_dir is None else Path(tlog_dir) / f"mavlink-{k}.tlog"
-            signing = {} if signing_key is None else dict(
+            signing: dict[str, Any] = {} if signing_key is None else dict(
                 signer=OutgoingSigner(signing_key, k + 1, clock),
                 verifier=SignatureVerifier(signing_key))
             links[url] = MavLink(url, tlog_path=tlog,

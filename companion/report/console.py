@@ -8,9 +8,13 @@ from __future__ import annotations
 import math
 import sys
 import time
-from typing import IO, Sequence
+from typing import IO, TYPE_CHECKING, Sequence
 
 from companion.report.metrics import Check, Metrics
+
+if TYPE_CHECKING:                 # rich is imported only when a console is drawn
+    from rich.console import JustifyMethod
+    from rich.progress import Progress, TaskID
 
 
 def _is_tty(file: IO[str]) -> bool:
@@ -54,8 +58,8 @@ class SimProgress:
         self._t0_sim: float | None = None
         self._wall0 = 0.0
         self._next_render = 0.0
-        self._progress = None
-        self._task = None
+        self._progress: Progress | None = None
+        self._task: TaskID | None = None
 
     # -- context ---------------------------------------------------------------------------
     def __enter__(self) -> "SimProgress":
@@ -65,13 +69,14 @@ class SimProgress:
             from rich.console import Console
             from rich.progress import BarColumn, Progress, TextColumn
 
-            self._progress = Progress(
+            progress = Progress(
                 TextColumn("[bold]{task.description}"), BarColumn(),
                 TextColumn("sim {task.fields[sim]}  wall {task.fields[wall]}  "
                            "[cyan]x{task.fields[speed]}"),
                 console=Console(file=self.file), transient=False)
-            self._progress.start()
-            self._task = self._progress.add_task(self.label, total=self.total_sim_s or None,
+            self._progress = progress
+            progress.start()
+            self._task = progress.add_task(self.label, total=self.total_sim_s or None,
                                                  sim="0.0 s", wall="0.0 s", speed="-")
         return self
 
@@ -107,7 +112,7 @@ class SimProgress:
         sim = self.sim_t_s - (self._t0_sim or 0.0)
         sp = self.speed_factor
         speed = f"{sp:.1f}" if math.isfinite(sp) else "-"
-        if self._progress is not None:
+        if self._progress is not None and self._task is not None:
             self._progress.update(self._task, completed=sim, sim=f"{sim:.1f} s",
                                   wall=f"{self.wall_s:.1f} s", speed=speed)
         elif final or sim > 0:
@@ -175,7 +180,9 @@ def print_metrics_table(metrics: Metrics, checks: Sequence[Check], *,
 
     con = Console(file=out)
     t = Table(title="Requirements (computed from the log)")
-    for col, just in (("check", "left"), ("value", "right"), ("limit", "right"), ("", "center")):
+    justify: tuple[tuple[str, JustifyMethod], ...] = (
+        ("check", "left"), ("value", "right"), ("limit", "right"), ("", "center"))
+    for col, just in justify:
         t.add_column(col, justify=just)
     for name, val, lim, res in rows:
         t.add_row(name, val, lim, f"[green]{res}" if res == "PASS" else f"[bold red]{res}")

@@ -48,7 +48,7 @@ class SetpointDelay:
         if ticks < 0:
             raise ValueError(f"setpoint delay must be >= 0 ticks, got {ticks}")
         self.ticks = ticks
-        self._q = [deque() for _ in range(n)]
+        self._q: list[deque[tuple[float, np.ndarray]]] = [deque() for _ in range(n)]
 
     def push(self, i: int, thrust_n: float, euler_rad) -> tuple[float, np.ndarray]:
         q = self._q[i]

@@ -180,7 +180,7 @@ class VehicleClock:
         """Vehicle-time seconds on the companion axis (monotonic)."""
         w = self._wall() - self._w0
         newest = self._newest
-        if self._resumed and w - self._resume_w >= self.resume_settle_s:
+        if self._resumed and newest is not None and w - self._resume_w >= self.resume_settle_s:
             # Telemetry is back after the clock ran on.  If we did not read, the socket held
             # the oldest datagrams of the gap (and dropped the rest once full), then fresh ones
             # come: those bring the vehicles' time up to where the clock is.  If it is still

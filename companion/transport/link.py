@@ -169,7 +169,7 @@ class _UdpTransport:
                 pass  # UDP: a full buffer or an ICMP "port unreachable" drops this datagram
 
     def read_available(self) -> list[bytes]:
-        out = []
+        out: list[bytes] = []
         while True:
             try:
                 data, addr = self._sock.recvfrom(65535)
@@ -202,7 +202,7 @@ class _TcpTransport:
             self._sock.setblocking(False)
 
     def read_available(self) -> list[bytes]:
-        out = []
+        out: list[bytes] = []
         while True:
             try:
                 data = self._sock.recv(65536)
@@ -250,7 +250,7 @@ class _SerialTransport:
             view = view[n:]
 
     def read_available(self) -> list[bytes]:
-        out = []
+        out: list[bytes] = []
         while True:
             try:
                 data = os.read(self._fd, 4096)

@@ -377,9 +377,10 @@ def decode_param_value(param_value: float, param_type: int) -> float | int:
     if t == MavParamType.REAL32:
         return float(param_value)
     raw = struct.pack("<f", float(param_value))
-    fmt = {MavParamType.UINT8: "<B3x", MavParamType.INT8: "<b3x",
+    formats: dict[int, str] = {MavParamType.UINT8: "<B3x", MavParamType.INT8: "<b3x",
            MavParamType.UINT16: "<H2x", MavParamType.INT16: "<h2x",
-           MavParamType.UINT32: "<I", MavParamType.INT32: "<i"}.get(t)
+           MavParamType.UINT32: "<I", MavParamType.INT32: "<i"}
+    fmt = formats.get(t)
     if fmt is None:
         raise ValueError(f"unsupported MAV_PARAM_TYPE {param_type}")
     return struct.unpack(fmt, raw)[0]
