@@ -282,7 +282,10 @@ class FormationPilot:
                                            params=pos_params)
             for vid in self.vehicle_ids}
         self.shapers: dict[str, ApfShaper] = {
-            vid: ApfShaper(self.plan.apf_obstacles, apf_params,
+            # The ignore: guidance.apf.CylinderLike (owned by the APF/obstacle session)
+            # declares settable attributes, which a frozen CylinderObstacle cannot match;
+            # fix the Protocol there (read-only properties).
+            vid: ApfShaper(self.plan.apf_obstacles, apf_params,  # type: ignore[arg-type]
                            side_hint_xy=(offsets[vid][0], offsets[vid][1]))
             for vid in self.vehicle_ids}
         self._shaper_state: dict[str, ShaperState] = {}
@@ -416,8 +419,12 @@ class FormationPilot:
             if vid == self.leader_id:
                 st, ref = shaper.step(self._shaper_state[vid], t_s, p0, v0, a0)
                 r0 = ref
-                agent_ref = AgentReference(ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2,
-                                           zero, zero, zero, yaw_d)
+                # The ignores below: AgentReference (companion/formation/agent.py, owned by the
+                # law-unification session) annotates Sequence[float]; these are float64
+                # arrays, which its law reads the same way.  Fix the annotation there.
+                agent_ref = AgentReference(
+                    ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2,  # type: ignore[arg-type]
+                    zero, zero, zero, yaw_d)
             else:
                 if r0 is None:
                     raise RuntimeError(f"{vid} comes before the leader in the graph order")
@@ -435,9 +442,13 @@ class FormationPilot:
                     ref.acc_enu_m_s2, (ref.delta_pos_enu_m + j[0:3]) + sep[0:3],
                     (ref.delta_vel_enu_m_s + j[3:6]) + sep[3:6], ref.delta_acc_enu_m_s2 + j[6:9],
                     ref.clearance_m)
-                agent_ref = AgentReference(ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2,
-                                           ref.delta_pos_enu_m, ref.delta_vel_enu_m_s,
-                                           ref.delta_acc_enu_m_s2, yaw_d)
+                # The ignores below: AgentReference (companion/formation/agent.py, owned by the
+                # law-unification session) annotates Sequence[float]; these are float64
+                # arrays, which its law reads the same way.  Fix the annotation there.
+                agent_ref = AgentReference(
+                    ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2,  # type: ignore[arg-type]
+                    ref.delta_pos_enu_m, ref.delta_vel_enu_m_s,  # type: ignore[arg-type]
+                    ref.delta_acc_enu_m_s2, yaw_d)  # type: ignore[arg-type]
             self._shaper_state[vid] = st
             inbox = {src: self._messages[src] for src in self._listeners[vid]}
             cmd, msg = self.agents[vid].update(t_s, states[vid], agent_ref, inbox)
