@@ -167,13 +167,13 @@ def read_control(value: Any, path: str) -> ControlConfig:
     s.close()
     if c.min_thrust_fraction >= c.max_thrust_fraction:
         raise fail(s.sub("min_thrust_fraction"),
-                    f"must be < max_thrust_fraction ({c.max_thrust_fraction:g})",
-                    c.min_thrust_fraction)
+                   f"must be < max_thrust_fraction ({c.max_thrust_fraction:g})",
+                   c.min_thrust_fraction)
     att = c.attitude
     if (att.sig_mode == "smooth") != (att.sign_mode == "tanh"):
         raise fail(s.sub("attitude.sign_mode"),
-                    "the attitude inner loop smooths both terms or neither: use sig_mode: "
-                    "smooth with sign_mode: tanh, or literal with literal", att.sign_mode)
+                   "the attitude inner loop smooths both terms or neither: use sig_mode: "
+                   "smooth with sign_mode: tanh, or literal with literal", att.sign_mode)
     return c
 
 
@@ -218,7 +218,7 @@ def read_wind(value: Any, path: str) -> WindConfig:
     s.close(allowed_note=f" for wind model '{model}'")
     if "duration_s" in allowed and vals["duration_s"][0] > vals["duration_s"][1]:
         raise fail(s.sub("duration_s"), "must be [min_s, max_s] with min_s <= max_s",
-                    list(vals["duration_s"]))
+                   list(vals["duration_s"]))
     return WindConfig(model=model, **vals)
 
 
@@ -309,7 +309,7 @@ def read_spray(value: Any, path: str) -> SprayConfig | None:
     if on_off[0] == on_off[1]:
         key = "off_value" if command == "do_set_actuator" else "off_pwm_us"
         raise fail(s.sub(key), "must differ from the on value (the boom would never switch)",
-                    on_off[1])
+                   on_off[1])
     return c
 
 

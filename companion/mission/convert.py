@@ -228,7 +228,7 @@ def as_list(value: Any, path: str, *, min_len: int = 0) -> list:
         raise fail(path, f"must be a list, not {_kind(value)}", value)
     if len(value) < min_len:
         raise fail(path, f"must have at least {min_len} element{'s' if min_len > 1 else ''}",
-                    value)
+                   value)
     return list(value)
 
 

@@ -117,7 +117,7 @@ def read_field(value: Any, path: str, base_dir: Path) -> tuple[Field, tuple[Obst
     clearance = s.get("hole_clearance_m", num(ge=0.0, le=10.0), 0.3)
     if overlap >= swath:
         raise fail(s.sub("lane_overlap_m"),
-                    f"must be smaller than field.swath_width_m ({swath:g})", overlap)
+                   f"must be smaller than field.swath_width_m ({swath:g})", overlap)
     s.close()
     problem = geometry.polygon_problem(pts)
     if problem is not None:
@@ -146,7 +146,7 @@ def read_obstacles(value: Any, path: str) -> tuple[Obstacle, ...]:
         oid = s.get("id", text(ident=True))
         if oid in seen:
             raise fail(s.sub("id"), f"duplicate obstacle id, already used by {path}[{seen[oid]}]",
-                        oid)
+                       oid)
         seen[oid] = i
         out.append(Obstacle(
             id=oid,
@@ -160,7 +160,7 @@ def read_obstacles(value: Any, path: str) -> tuple[Obstacle, ...]:
 
 
 def merge_file_obstacles(obstacles: tuple[Obstacle, ...],
-                          from_file: tuple[Obstacle, ...]) -> tuple[Obstacle, ...]:
+                         from_file: tuple[Obstacle, ...]) -> tuple[Obstacle, ...]:
     """The mission's obstacles followed by the boundary file's points (ids must differ)."""
     ids = {o.id for o in obstacles}
     for o in from_file:

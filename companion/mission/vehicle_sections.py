@@ -105,13 +105,13 @@ def read_vehicles(value: Any, path: str) -> tuple[VehicleSpec, ...]:
         vid = s.get("id", text(ident=True))
         if vid in seen_ids:
             raise fail(s.sub("id"),
-                        f"duplicate vehicle id, already used by {path}[{seen_ids[vid]}]", vid)
+                       f"duplicate vehicle id, already used by {path}[{seen_ids[vid]}]", vid)
         seen_ids[vid] = i
         role = s.get("role", choice(ROLES))
         start = s.get("start_enu_m", vector(3, ANY))
         if start[2] < 0.0:
             raise fail(f"{s.sub('start_enu_m')}[2]", "must be >= 0 (on or above the ground)",
-                        start[2])
+                       start[2])
         yaw = s.get("start_yaw_deg", num(gt=-360.0, le=360.0), 0.0)
         if s.has("mavlink"):
             m = Section(s.data["mavlink"], s.sub("mavlink"))
@@ -138,7 +138,7 @@ def read_vehicles(value: Any, path: str) -> tuple[VehicleSpec, ...]:
     leaders = [v.id for v in out if v.is_leader]
     if len(leaders) != 1:
         raise fail(path, f"exactly one vehicle must have role: leader, found {len(leaders)}",
-                    leaders)
+                   leaders)
     return tuple(out)
 
 
@@ -153,7 +153,7 @@ def _mavlink_url(value: Any, path: str) -> str:
     if m is None:
         raise fail(path, "must be a pymavlink connection string such as "
                           "'udpin:0.0.0.0:14540', 'tcp:127.0.0.1:5760' or '/dev/ttyUSB0,921600'",
-                    value)
+                   value)
     if m.group("port") is not None and not 1 <= int(m.group("port")) <= 65535:
         raise fail(path, "port must be 1..65535", value)
     return url
@@ -170,7 +170,7 @@ def read_formation(value: Any, path: str, vehicles: tuple[VehicleSpec, ...]) -> 
     for vid in o.data:
         if vid not in ids:
             raise fail(_join(opath, vid), "unknown vehicle id (vehicles: " + ", ".join(ids) + ")",
-                        vid)
+                       vid)
     for vid in ids:
         offsets[vid] = o.get(vid, vector(3, ANY))
     o.close()
@@ -187,7 +187,7 @@ def read_formation(value: Any, path: str, vehicles: tuple[VehicleSpec, ...]) -> 
             raise fail(fpath, "unknown vehicle id (vehicles: " + ", ".join(ids) + ")", fid)
         if fid == leader:
             raise fail(fpath, "the leader tracks the reference path and receives from no one",
-                        r.data[fid])
+                       r.data[fid])
         src = Section(r.data[fid], fpath, what="a mapping {source_id: weight}")
         if not src.data:
             raise fail(fpath, "must name at least one source vehicle", src.data)

@@ -30,8 +30,8 @@ def step_offboard_requested(lc: LifecycleCore, now: float) -> None:
             lc._arm_local_z = float(lc.status.local_ned_m[2])
         lc._arm_sent = True
         lc._start_cmd("arm", MavCmd.COMPONENT_ARM_DISARM,
-                        lambda c: codec.encode_arm(lc.sysid, lc.compid, True, c),
-                        lambda: lc._hb_after_ack() and lc.status.armed, now)
+                      lambda c: codec.encode_arm(lc.sysid, lc.compid, True, c),
+                      lambda: lc._hb_after_ack() and lc.status.armed, now)
 
 
 def step_arming(lc: LifecycleCore, now: float) -> None:
@@ -107,7 +107,7 @@ def step_safing(lc: LifecycleCore, now: float) -> None:
         return
     if now - lc._t_phase > lc.config.land_timeout_s:
         lc._record(LinkTimeoutError("confirmation of disarmed and out of Offboard",
-                                      lc.config.land_timeout_s, system_id=lc.sysid), now)
+                                    lc.config.land_timeout_s, system_id=lc.sysid), now)
         lc._set_phase(Phase.ABORTED, now)
         return
     settled = lc._hb_after(max(lc._safing_action_s, lc._t_phase))
@@ -122,8 +122,8 @@ def step_safing(lc: LifecycleCore, now: float) -> None:
         lc._safing_action_s = now
         lc._disarm_done = True
         lc._start_cmd("disarm", MavCmd.COMPONENT_ARM_DISARM,
-                        lambda c: codec.encode_arm(lc.sysid, lc.compid, False, c),
-                        lambda: lc._hb_after_ack() and not lc.status.armed, now)
+                      lambda c: codec.encode_arm(lc.sysid, lc.compid, False, c),
+                      lambda: lc._hb_after_ack() and not lc.status.armed, now)
         return
     if lc._offboard_requested and not lc._out_of_offboard and not st.armed and \
             now - lc._hold_sent_s > lc.config.confirm_timeout_s:
@@ -131,9 +131,9 @@ def step_safing(lc: LifecycleCore, now: float) -> None:
         lc._safing_action_s = now
         lc._left_offboard_after_s = now
         lc._start_cmd("set_mode HOLD", MavCmd.DO_SET_MODE,
-                        lambda c: codec.encode_set_mode(lc.sysid, lc.compid, MODE_HOLD, c),
-                        lambda: lc._hb_after_ack() and lc.status.mode != MODE_OFFBOARD,
-                        now)
+                      lambda c: codec.encode_set_mode(lc.sysid, lc.compid, MODE_HOLD, c),
+                      lambda: lc._hb_after_ack() and lc.status.mode != MODE_OFFBOARD,
+                      now)
         return
 
 
@@ -168,9 +168,9 @@ def start_land_cmd(lc: LifecycleCore, now: float) -> None:
     if lc._land_started_s is None:
         lc._land_started_s = now
     lc._start_cmd("land", MavCmd.NAV_LAND,
-                    lambda c: codec.encode_land(lc.sysid, lc.compid, c),
-                    lambda: lc._hb_after_ack() and (lc.status.mode == MODE_LAND
-                                                      or not lc.status.armed), now)
+                  lambda c: codec.encode_land(lc.sysid, lc.compid, c),
+                  lambda: lc._hb_after_ack() and (lc.status.mode == MODE_LAND
+                                                    or not lc.status.armed), now)
 
 
 def watch_disarm(lc: LifecycleCore, now: float) -> None:
@@ -195,5 +195,5 @@ def watch_disarm(lc: LifecycleCore, now: float) -> None:
     t0 = lc._land_started_s if lc._land_started_s is not None else lc._t_phase
     if now - t0 > lc.config.land_timeout_s:
         lc._record(LinkTimeoutError("disarm after landing", lc.config.land_timeout_s,
-                                      system_id=lc.sysid), now)
+                                    system_id=lc.sysid), now)
         lc._set_phase(Phase.ABORTED, now)

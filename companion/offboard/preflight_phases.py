@@ -26,7 +26,7 @@ def step_connecting(lc: LifecycleCore, now: float) -> None:
         step_checking(lc, now)
     elif now - lc._t_phase > lc.config.connect_timeout_s:
         lc._fail(LinkTimeoutError(f"HEARTBEAT from component {lc.compid}",
-                                    lc.config.connect_timeout_s, system_id=lc.sysid), now)
+                                  lc.config.connect_timeout_s, system_id=lc.sysid), now)
 
 
 def provisioned(lc: LifecycleCore, now: float) -> bool:
@@ -124,7 +124,7 @@ def step_checking(lc: LifecycleCore, now: float) -> None:
             "set COM_OBL_RC_ACT=4 (docs/deployment.md)")
     if float(lc.params["COM_DISARM_LAND"]) <= 0.0:
         lc.warnings.append("COM_DISARM_LAND <= 0: PX4 will not auto-disarm after landing; "
-                             "the companion disarms once landed")
+                           "the companion disarms once landed")
     # The vehicle is accepted: now configure its telemetry (nothing is changed on a vehicle
     # the companion refuses), then wait for a position.
     lc._params_ok = True
@@ -166,6 +166,6 @@ def step_streaming(lc: LifecycleCore, now: float) -> None:
         lc._set_phase(Phase.OFFBOARD_REQUESTED, now)
         lc._offboard_requested = True
         lc._start_cmd("set_mode OFFBOARD", MavCmd.DO_SET_MODE,
-                        lambda c: codec.encode_set_mode(lc.sysid, lc.compid,
+                      lambda c: codec.encode_set_mode(lc.sysid, lc.compid,
                                                         MODE_OFFBOARD, c),
-                        lambda: lc._hb_after_ack() and lc.in_offboard, now)
+                      lambda: lc._hb_after_ack() and lc.in_offboard, now)

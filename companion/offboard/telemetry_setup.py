@@ -50,8 +50,8 @@ def service_streams(lc: LifecycleCore, now: float) -> None:
                 lc.stream_results[mid] = "no such stream"
             else:
                 lc.warnings.append(f"SET_MESSAGE_INTERVAL {what} refused by system "
-                                     f"{lc.sysid} (MAV_RESULT_{name}); it stays at the "
-                                     "vehicle's rate")
+                                   f"{lc.sysid} (MAV_RESULT_{name}); it stays at the "
+                                   "vehicle's rate")
         else:
             lc.stream_results[mid] = "NO_ACK"
             lc.warnings.append(
