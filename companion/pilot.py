@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -281,13 +282,16 @@ class FormationPilot:
                                            params=pos_params)
             for vid in self.vehicle_ids}
         self.shapers: dict[str, ApfShaper] = {
-            vid: ApfShaper(self.plan.apf_obstacles, apf_params,
+            # The ignore: guidance.apf.CylinderLike (owned by the APF/obstacle session)
+            # declares settable attributes, which a frozen CylinderObstacle cannot match;
+            # fix the Protocol there (read-only properties).
+            vid: ApfShaper(self.plan.apf_obstacles, apf_params,  # type: ignore[arg-type]
                            side_hint_xy=(offsets[vid][0], offsets[vid][1]))
             for vid in self.vehicle_ids}
         self._shaper_state: dict[str, ShaperState] = {}
         self._messages: dict[str, NeighbourMessage] = {}
         self._listeners = {vid: tuple(self.graph.neighbours(vid)) for vid in self.vehicle_ids}
-        self._fast = None          # arrays of the compiled path (built on first step_rows)
+        self._fast: dict[str, Any] | None = None   # arrays of the compiled path (_arrays)
         self._fast_live = False    # True while the arrays, not the objects, hold the state
 
     def _graph_order(self) -> tuple[str, ...]:
@@ -404,7 +408,7 @@ class FormationPilot:
         self._schedule(t_s, [float(states[v].euler_rad[2]) for v in self.vehicle_ids])
         p0, v0, a0 = self.plan.nominal(t_s)
         out: dict[str, PilotOutput] = {}
-        r0 = None
+        r0: ShapedReference | None = None       # the leader's reference (first in graph order)
         zero = (0.0, 0.0, 0.0)
         index = {v: i for i, v in enumerate(self.vehicle_ids)}
         sep = self._sep
@@ -415,9 +419,15 @@ class FormationPilot:
             if vid == self.leader_id:
                 st, ref = shaper.step(self._shaper_state[vid], t_s, p0, v0, a0)
                 r0 = ref
-                agent_ref = AgentReference(ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2,
-                                           zero, zero, zero, yaw_d)
+                # The ignores below: AgentReference (companion/formation/agent.py, owned by the
+                # law-unification session) annotates Sequence[float]; these are float64
+                # arrays, which its law reads the same way.  Fix the annotation there.
+                agent_ref = AgentReference(
+                    ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2,  # type: ignore[arg-type]
+                    zero, zero, zero, yaw_d)
             else:
+                if r0 is None:
+                    raise RuntimeError(f"{vid} comes before the leader in the graph order")
                 o = self.offsets_enu_m[vid]
                 j = self.join[i]
                 nom = ((r0.pos_enu_m[0] + o[0]) + j[0], (r0.pos_enu_m[1] + o[1]) + j[1],
@@ -432,9 +442,13 @@ class FormationPilot:
                     ref.acc_enu_m_s2, (ref.delta_pos_enu_m + j[0:3]) + sep[0:3],
                     (ref.delta_vel_enu_m_s + j[3:6]) + sep[3:6], ref.delta_acc_enu_m_s2 + j[6:9],
                     ref.clearance_m)
-                agent_ref = AgentReference(ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2,
-                                           ref.delta_pos_enu_m, ref.delta_vel_enu_m_s,
-                                           ref.delta_acc_enu_m_s2, yaw_d)
+                # The ignores below: AgentReference (companion/formation/agent.py, owned by the
+                # law-unification session) annotates Sequence[float]; these are float64
+                # arrays, which its law reads the same way.  Fix the annotation there.
+                agent_ref = AgentReference(
+                    ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2,  # type: ignore[arg-type]
+                    ref.delta_pos_enu_m, ref.delta_vel_enu_m_s,  # type: ignore[arg-type]
+                    ref.delta_acc_enu_m_s2, yaw_d)  # type: ignore[arg-type]
             self._shaper_state[vid] = st
             inbox = {src: self._messages[src] for src in self._listeners[vid]}
             cmd, msg = self.agents[vid].update(t_s, states[vid], agent_ref, inbox)
@@ -501,13 +515,17 @@ class FormationPilot:
                 f["law_prm"], f["law_mem"], f["law_last_t"], f["msgs"], f["out"], f["terms"],
                 f["nom"], f["law_out"], f["own_off"])
 
+    def _arrays(self) -> dict[str, Any]:
+        """The arrays of the compiled path, built on first use."""
+        if self._fast is None:
+            f = self._build_fast()
+            f["args"] = self._kernel_args(f, self.yaw_d_rad, self.join, self.sep_prm, self._sep)
+            self._fast = f
+        return self._fast
+
     def _load_fast(self) -> None:
         """Objects -> arrays (before the first `step_rows` after `reset` or `step`)."""
-        if self._fast is None:
-            self._fast = self._build_fast()
-            self._fast["args"] = self._kernel_args(self._fast, self.yaw_d_rad, self.join,
-                                                   self.sep_prm, self._sep)
-        f = self._fast
+        f = self._arrays()
         if len(self._shaper_state) != len(self.vehicle_ids):
             raise RuntimeError("FormationPilot.step_rows before reset()")
         for i, vid in enumerate(self.vehicle_ids):
@@ -531,7 +549,7 @@ class FormationPilot:
         and the last messages current (`step` does it by itself)."""
         if not self._fast_live:
             return
-        f = self._fast
+        f = self._arrays()
         for i, vid in enumerate(self.vehicle_ids):
             x = f["sh_x"][i]
             self._shaper_state[vid] = ShaperState(float(f["sh_t"][i]), x[0:3].copy(),
@@ -558,7 +576,7 @@ class FormationPilot:
         """
         if not self._fast_live:
             self._load_fast()
-        f = self._fast
+        f = self._arrays()
         self._schedule(t_s, rows[:, 8])
         p, v, a = self.plan.nominal(t_s)
         nominal = f["nom_in"]

@@ -42,7 +42,7 @@ from companion.distributed.vehicle_pilot import (
 from companion.formation.agent import AgentState, NeighbourMessage
 from companion.formation.position import thrust_attitude_from_accel
 from companion.mission.schema import Mission
-from companion.plan import build_flight_plan
+from companion.plan import FlightPlan, build_flight_plan
 from companion.plant import fleet_for
 from companion.recording import TickRecorder
 from companion.report.log import TickLog
@@ -64,7 +64,7 @@ class LoopbackResult:
     """The log, the plan, and per vehicle its modes' first times and its land request."""
 
     log: TickLog
-    plan: object
+    plan: FlightPlan
     hold_started_s: dict[str, float] = field(default_factory=dict)
     hold_ended_s: dict[str, float] = field(default_factory=dict)
     land_requested_s: dict[str, float] = field(default_factory=dict)

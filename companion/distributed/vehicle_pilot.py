@@ -32,7 +32,7 @@ from companion.formation.agent import (
     FormationAgent,
     NeighbourMessage,
 )
-from companion.guidance.apf import ShapedReference
+from companion.guidance.apf import ShapedReference, ShaperState
 from companion.mission.schema import Mission
 from companion.pilot import _MSG_COLS, FormationPilot, PilotOutput, separation_shift
 from companion.plan import FlightPlan
@@ -83,8 +83,8 @@ class VehiclePilot:
                                           params=self.agent.params)
         self._own_shaper = self._fp.shapers[vehicle_id]
         self._lead_shaper = self._fp.shapers[self.leader_id]
-        self._own_st = None
-        self._lead_st = None
+        self._own_st: ShaperState | None = None
+        self._lead_st: ShaperState | None = None
         self._last_msg: NeighbourMessage | None = None
         self.fault_since_s: float | None = None
         self.mode = OK
@@ -129,7 +129,7 @@ class VehiclePilot:
     def step(self, t_s: float, own: AgentState,
              heard: Mapping[str, NeighbourMessage]) -> VehicleStep:
         """One control tick of this vehicle (module docstring)."""
-        if self._own_st is None:
+        if self._own_st is None or self._lead_st is None:
             raise RuntimeError(f"{self.vehicle_id}: VehiclePilot.step before reset()")
         fp = self._fp
         i = self.index
@@ -178,7 +178,7 @@ class VehiclePilot:
         return VehicleStep(PilotOutput(cmd, ref, msg), self.mode, stale)
 
     def _hold(self, t_s: float, own: AgentState, agent_ref: AgentReference):
-        if self.mode == OK:
+        if self.mode == OK or self.fault_since_s is None:
             self._hold_agent.restore(self.agent.memory, self.agent.last_update_s)
             self.fault_since_s = float(t_s)
             self.mode = HOLD
@@ -193,11 +193,15 @@ class VehiclePilot:
         d = agent_ref.deflection_enu_m
         msg = NeighbourMessage(self.vehicle_id, m.t_s, m.pos_enu_m, m.vel_enu_m_s,
                                m.acc_enu_m_s2, (o[0] + d[0], o[1] + d[1], o[2] + d[2]),
-                               tuple(agent_ref.deflection_vel_enu_m_s),
-                               tuple(agent_ref.deflection_acc_enu_m_s2))
+                               _vec3(agent_ref.deflection_vel_enu_m_s),
+                               _vec3(agent_ref.deflection_acc_enu_m_s2))
         return cmd, msg
 
     @property
     def last_message(self) -> NeighbourMessage | None:
         """The message this vehicle broadcast last (its initial one after reset)."""
         return self._last_msg
+
+
+def _vec3(v) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))

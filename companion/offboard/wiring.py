@@ -12,13 +12,8 @@ from typing import Any, Sequence
 
 from companion.errors import MissionError
 from companion.offboard.lifecycle import LifecycleConfig
-from companion.offboard.runner import (
-    Cylinder,
-    LinkLossAction,
-    RunnerConfig,
-    SafetyLimits,
-    VehicleEndpoint,
-)
+from companion.offboard.runner import LinkLossAction, RunnerConfig, VehicleEndpoint
+from companion.offboard.safety import Cylinder, SafetyLimits
 from companion.offboard.state_estimate import FrameMode, GeodeticOrigin, StateEstimator
 from companion.transport.link import MavLink
 
@@ -55,7 +50,7 @@ def endpoints_from_mission(mission: Any, connect: Sequence[str] | None = None,
         if url not in links:
             k = len(links)
             tlog = None if tlog_dir is None else Path(tlog_dir) / f"mavlink-{k}.tlog"
-            signing = {} if signing_key is None else dict(
+            signing: dict[str, Any] = {} if signing_key is None else dict(
                 signer=OutgoingSigner(signing_key, k + 1, clock),
                 verifier=SignatureVerifier(signing_key))
             links[url] = MavLink(url, tlog_path=tlog,
