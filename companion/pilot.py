@@ -30,7 +30,8 @@ from companion.formation.agent import (
     StaleMessageError,
 )
 from companion.formation.graph import FormationGraph
-from companion.formation.position import (
+from companion.formation.position import PositionSmcMemory
+from companion.formation.position_law import (
     LAW_N_OUT,
     OUT_E,
     OUT_EDOT,
@@ -44,7 +45,6 @@ from companion.formation.position import (
     OUT_TRACK,
     OUT_YAW,
     TERM_COLS,
-    PositionSmcMemory,
     agent_law_kernel,
 )
 from companion.guidance.apf import ApfShaper, ShapedReference, ShaperState, _shaper_kernel
@@ -52,7 +52,7 @@ from companion.mission.schema import Mission
 from companion.plan import FlightPlan, apf_params_for, build_flight_plan, position_params_for
 
 # Row layout of `FormationPilot.step_rows` (one row per vehicle, in vehicle_ids order):
-# the shaped reference, then the agent law's output (`companion.formation.position.OUT_*`).
+# the shaped reference, then the agent law's output (`companion.formation.position_law.OUT_*`).
 ROW_REF_POS, ROW_REF_VEL, ROW_REF_ACC = slice(0, 3), slice(3, 6), slice(6, 9)
 ROW_DELTA_POS, ROW_DELTA_VEL, ROW_DELTA_ACC = slice(9, 12), slice(12, 15), slice(15, 18)
 ROW_CLEARANCE = 18

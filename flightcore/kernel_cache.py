@@ -1,7 +1,7 @@
 """Where numba caches the compiled kernels: a directory per version of the kernel sources.
 
 numba keys each cached kernel on its own source file only.  A kernel that calls a kernel of
-another file (the pilot tick calls ``companion.formation.position.agent_law_kernel``; the
+another file (the pilot tick calls ``companion.formation.position_law.agent_law_kernel``; the
 plant's attitude AIFTSMC and the position law call ``flightcore.sliding``) has the callee
 compiled into it, so after an edit or an upgrade of the callee's file numba silently loads the
 old machine code.  Seen here: the pilot's cached tick kept the previous position law after

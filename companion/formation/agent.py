@@ -47,13 +47,28 @@ from companion.formation.position import (
     PositionSmcMemory,
     PositionSmcParams,
     Vec3,
-    consensus_error,
-    position_control,
-    thrust_attitude_from_accel,
+    memory_from_row,
     vec3,
+)
+from companion.formation.position_law import (
+    LAW_N_OUT,
+    OUT_E,
+    OUT_EDOT,
+    OUT_F,
+    OUT_GAINS,
+    OUT_MSG_ACC,
+    OUT_PITCH,
+    OUT_ROLL,
+    OUT_S,
+    OUT_SAT,
+    OUT_THRUST,
+    OUT_TRACK,
+    agent_law_kernel,
 )
 
 _ZERO3: Vec3 = (0.0, 0.0, 0.0)
+# the one law (compiled inside `companion sim`'s tick), run as plain Python on Python floats
+_agent_law = agent_law_kernel.py_func
 
 
 class AgentMessageError(ValueError):
@@ -279,7 +294,7 @@ class FormationAgent:
                 oj = (oj[0] + ovj[0] * age + oaj[0] * h, oj[1] + ovj[1] * age + oaj[1] * h,
                       oj[2] + ovj[2] * age + oaj[2] * h)
                 ovj = (ovj[0] + oaj[0] * age, ovj[1] + oaj[1] * age, ovj[2] + oaj[2] * age)
-            terms.append((w, pj, vj, aj, oj, ovj, oaj))
+            terms.append((w, *pj, *vj, *aj, *oj, *ovj, *oaj))
         if len(terms) != len(weights):
             missing = sorted(set(weights) - set(messages))
             raise MissingNeighbourMessageError(
@@ -291,27 +306,35 @@ class FormationAgent:
         yaw_d = float(own_reference[6])
         o, ov, oa = self._offset(own_reference)
         if self.is_leader:
-            err = consensus_error(pos, vel, _ZERO3, _ZERO3, _ZERO3,
-                                  ((1.0, r, r_dot, r_ddot, _ZERO3, _ZERO3, _ZERO3),))
+            own_off = (0.0,) * 9
+            terms = [(1.0, *r, *r_dot, *r_ddot, *_ZERO3, *_ZERO3, *_ZERO3)]
+        # tuples, not lists: the kernel hands them to compiled helpers without reflection
         else:
-            err = consensus_error(pos, vel, o, ov, oa, terms)
+            own_off = (*o, *ov, *oa)
 
         last = self._last_t_s
         dt_s = 0.0 if last is None else t_s - last
         if dt_s < 0.0:
             raise ValueError(f"{vid}: time went backwards ({last} -> {t_s} s)")
-        p = self.params
-        f, mem, diag = position_control(t_s, dt_s, err, self._memory, p)
-        thrust_n, roll_d, pitch_d = thrust_attitude_from_accel(f, yaw_d, p.mass_kg,
-                                                               p.gravity_m_s2)
-        dm = p._drag_over_m
-        acc = (f[0] - dm[0] * vel[0], f[1] - dm[1] * vel[1], f[2] - dm[2] * vel[2])
-        old = self._memory
-        self._memory = mem
+        mem = [*self._memory.integral, *self._memory.k1_hat, *self._memory.k2_hat]
+        out = [0.0] * LAW_N_OUT
+        code = _agent_law(pos, vel, own_off, tuple(terms), len(terms), r, yaw_d, dt_s, mem,
+                          self.params._kernel_row, out)
+        if code == 1:
+            raise ValueError(f"{vid}: eq. (4) needs f_z + g > 0 (upward thrust)")
+        if code != 0:
+            raise ValueError(f"{vid}: the neighbour weights must sum to > 0")
+        if dt_s > 0.0:
+            self._memory = memory_from_row(mem)
         self._last_t_s = t_s
-        k1, k2 = old.k1_hat, old.k2_hat
+        g = out[OUT_GAINS:OUT_GAINS + 6]   # k1_x, k2_x, k1_y, ...: before this tick's update
         cmd = AttitudeThrustCommand(
-            t_s, thrust_n, (roll_d, pitch_d, yaw_d), f, diag.saturated, diag.s,
-            ((k1[0], k2[0]), (k1[1], k2[1]), (k1[2], k2[2])), err.e_enu_m, err.e_dot_enu_m_s,
-            (pos[0] - r[0], pos[1] - r[1], pos[2] - r[2]))
+            t_s, out[OUT_THRUST], (out[OUT_ROLL], out[OUT_PITCH], yaw_d),
+            (out[OUT_F], out[OUT_F + 1], out[OUT_F + 2]), out[OUT_SAT] != 0.0,
+            (out[OUT_S], out[OUT_S + 1], out[OUT_S + 2]),
+            ((g[0], g[1]), (g[2], g[3]), (g[4], g[5])),
+            (out[OUT_E], out[OUT_E + 1], out[OUT_E + 2]),
+            (out[OUT_EDOT], out[OUT_EDOT + 1], out[OUT_EDOT + 2]),
+            (out[OUT_TRACK], out[OUT_TRACK + 1], out[OUT_TRACK + 2]))
+        acc = (out[OUT_MSG_ACC], out[OUT_MSG_ACC + 1], out[OUT_MSG_ACC + 2])
         return cmd, NeighbourMessage(vid, t_s, pos, vel, acc, o, ov, oa)

@@ -11,7 +11,8 @@ import yaml
 
 from companion.errors import MissionError
 from companion.formation.baselines import CascadedPidGains, law_params_kwargs, pid_as_sliding
-from companion.formation.position import LAW_N_OUT, OUT_F, PositionSmcParams, agent_law_kernel
+from companion.formation.position import PositionSmcParams
+from companion.formation.position_law import LAW_N_OUT, OUT_F, agent_law_kernel
 from companion.mission.load import load_mission, mission_from_dict
 from companion.report import check_requirements, compute_metrics, mission_info_from_mission
 from companion.sim.runner import run_sim

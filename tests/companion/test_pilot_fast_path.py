@@ -1,42 +1,21 @@
 """The compiled paths of `companion sim` give the same floats as the object API of `companion fly`.
 
 `FormationPilot.step_rows` (one numba call per tick: APF shaper + AIFTSMC agent of every
-vehicle on preallocated arrays), `agent_law_kernel` and `TickRecorder.record_rows` are fast
-paths of `FormationPilot.step`, `position_control` + eq. (4) and `TickRecorder.record`; these
-tests require exact equality (the fast path reorders no floating-point operation).
+vehicle on preallocated arrays) and `TickRecorder.record_rows` are fast paths of
+`FormationPilot.step` and `TickRecorder.record`; these tests require exact equality (the fast
+path reorders no floating-point operation).  The position law itself exists once
+(`companion.formation.position_law`); tests/companion/test_position_law.py pins it to
+recorded outputs.
 """
 
 from __future__ import annotations
 
-import math
-import random
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from companion.formation.agent import AgentState
-from companion.formation.position import (
-    LAW_N_OUT,
-    OUT_E,
-    OUT_EDOT,
-    OUT_F,
-    OUT_GAINS,
-    OUT_MSG_ACC,
-    OUT_PITCH,
-    OUT_ROLL,
-    OUT_S,
-    OUT_SAT,
-    OUT_THRUST,
-    OUT_TRACK,
-    TERM_COLS,
-    PositionSmcMemory,
-    PositionSmcParams,
-    agent_law_kernel,
-    consensus_error,
-    position_control,
-    thrust_attitude_from_accel,
-)
 from companion.mission import load_mission
 from companion.pilot import (
     ROW_ACC_CMD,
@@ -168,60 +147,6 @@ def test_that_step_rows_refuses_time_going_backwards(mission):
     p.step_rows(0.1, base)
     with pytest.raises(ValueError, match="backwards"):
         p.step_rows(0.05, base)
-
-
-@pytest.mark.parametrize("params", [
-    PositionSmcParams(drag_n_s_m=(0.3, 0.3, 0.45)),
-    PositionSmcParams.paper_literal(drag_n_s_m=(0.3, 0.3, 0.45)),
-    PositionSmcParams(sig_mode="literal", sign_mode="tanh", adaptive_mode="paper",
-                      anti_windup=False),
-    PositionSmcParams(sign_mode="literal", max_tilt_rad=0.2),
-    PositionSmcParams(adapt_dead_zone_m_s=1.5),
-], ids=["default", "paper", "mixed", "tight-tilt", "dead-zone"])
-def test_that_the_compiled_law_equals_the_pure_functions(params):
-    rng = random.Random(11)
-    kprm = params.kernel_array()
-    for _ in range(500):
-        pos = tuple(rng.uniform(-3, 3) for _ in range(3))
-        vel = tuple(rng.uniform(-2, 2) for _ in range(3))
-        off = [tuple(rng.uniform(-1, 1) for _ in range(3)) for _ in range(3)]
-        n_terms = rng.randint(1, 3)
-        terms = [(rng.uniform(0.2, 2.0),) + tuple(tuple(rng.uniform(-3, 3) for _ in range(3))
-                                                   for _ in range(6)) for _ in range(n_terms)]
-        mem = PositionSmcMemory(tuple(rng.uniform(-1, 1) for _ in range(3)),
-                                tuple(rng.uniform(params.k1_init, params.k1_init + 3)
-                                      for _ in range(3)),
-                                tuple(rng.uniform(params.k2_init, params.k2_init + 2)
-                                      for _ in range(3)))
-        dt = rng.choice((0.0, 0.01, 0.004))
-        yaw = rng.uniform(-math.pi, math.pi)
-        r = tuple(rng.uniform(-3, 3) for _ in range(3))
-
-        err = consensus_error(pos, vel, off[0], off[1], off[2], terms)
-        f, mem2, diag = position_control(0.0, dt, err, mem, params)
-        thrust, roll, pitch = thrust_attitude_from_accel(f, yaw, params.mass_kg,
-                                                         params.gravity_m_s2)
-
-        t_arr = np.array([[w, *p, *v, *a, *o, *ov, *oa] for w, p, v, a, o, ov, oa in terms])
-        assert t_arr.shape[1] == TERM_COLS
-        m_arr = np.array([*mem.integral, *mem.k1_hat, *mem.k2_hat])
-        out = np.full(LAW_N_OUT, np.nan)
-        code = agent_law_kernel(np.array(pos), np.array(vel), np.array([*off[0], *off[1], *off[2]]),
-                                t_arr, n_terms, np.array(r), yaw, dt, m_arr, kprm, out)
-        assert code == 0
-        assert tuple(out[OUT_F:OUT_F + 3]) == f
-        assert (out[OUT_THRUST], out[OUT_ROLL], out[OUT_PITCH]) == (thrust, roll, pitch)
-        assert out[OUT_SAT] == float(diag.saturated)
-        assert tuple(out[OUT_S:OUT_S + 3]) == diag.s
-        assert tuple(out[OUT_E:OUT_E + 3]) == err.e_enu_m
-        assert tuple(out[OUT_EDOT:OUT_EDOT + 3]) == err.e_dot_enu_m_s
-        assert tuple(out[OUT_GAINS:OUT_GAINS + 6]) == tuple(
-            g for k in range(3) for g in (mem.k1_hat[k], mem.k2_hat[k]))
-        assert tuple(out[OUT_TRACK:OUT_TRACK + 3]) == tuple(p - q for p, q in zip(pos, r))
-        dm = params._drag_over_m
-        assert tuple(out[OUT_MSG_ACC:OUT_MSG_ACC + 3]) == tuple(
-            f[k] - dm[k] * vel[k] for k in range(3))
-        assert tuple(m_arr) == (*mem2.integral, *mem2.k1_hat, *mem2.k2_hat)
 
 
 def test_that_record_rows_writes_the_same_log_as_record(mission):
