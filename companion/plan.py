@@ -11,11 +11,12 @@ import math
 from dataclasses import dataclass
 
 from companion.formation.position import PositionSmcParams
-from companion.guidance.apf import ApfParams, CylinderObstacle
+from companion.guidance.apf import ApfParams
 from companion.guidance.coverage import CoveragePlan
 from companion.guidance.field_coverage import plan_field_coverage
 from companion.guidance.reference import PathReference, mission_path
 from companion.mission.schema import Mission
+from companion.obstacle import Obstacle
 
 
 @dataclass(frozen=True, slots=True)
@@ -29,7 +30,7 @@ class FlightPlan:
 
     coverage: CoveragePlan
     path: PathReference
-    apf_obstacles: tuple[CylinderObstacle, ...]
+    apf_obstacles: tuple[Obstacle, ...]
     takeoff_end_s: float
     coverage_start_s: float
     landing_start_s: float
@@ -60,10 +61,9 @@ class FlightPlan:
         return self.path.tag_at(t_s) == "lane"
 
 
-def apf_obstacles_for(mission: Mission) -> tuple[CylinderObstacle, ...]:
-    """Mission obstacles as APF cylinders."""
-    return tuple(CylinderObstacle(tuple(o.center_enu_m), o.radius_m, o.height_m,
-                                  o.influence_distance_m) for o in mission.obstacles)
+def apf_obstacles_for(mission: Mission) -> tuple[Obstacle, ...]:
+    """The mission's obstacles (the APF takes the one obstacle type as it is)."""
+    return tuple(mission.obstacles)
 
 
 def coverage_plan_for(mission: Mission) -> CoveragePlan:

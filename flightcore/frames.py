@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import TypeAlias
 
 import numpy as np
@@ -206,6 +207,16 @@ def body_rates_to_euler_rates(euler_rad: Vec, body_rate_rad_s: Vec) -> np.ndarra
 
 _WGS84_A_M = 6378137.0
 _WGS84_E2 = 6.69437999014e-3
+
+
+@dataclass(frozen=True, slots=True)
+class GeodeticOrigin:
+    """WGS-84 point of the ENU origin [deg, deg, m AMSL]: the mission's ``field.geodetic_origin``,
+    the companion's frame anchor and the plant's home.  One type, shared by both sides."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
 
 
 def geodetic_to_ecef(lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:

@@ -32,41 +32,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Iterable, Protocol
+from typing import Iterable
 
 import numpy as np
 from numba import njit
 
+from companion.obstacle import Obstacle
+
 OBS_CX, OBS_CY, OBS_R, OBS_H, OBS_RHO0, OBS_RHO_CAP = range(6)
 OBS_COLS = 6
-
-
-class CylinderLike(Protocol):
-    """Anything shaped like an obstacle record (``center_enu_m`` is accepted too, as in
-    `companion.mission.schema.Obstacle`)."""
-
-    center_xy_enu_m: object  # (2,) [m; ENU]
-    radius_m: float
-    height_m: float
-    influence_distance_m: float
-
-
-@dataclass(frozen=True, slots=True)
-class CylinderObstacle:
-    """Vertical cylinder on the ground (trunk, pole).
-
-    Attributes
-    ----------
-    center_xy_enu_m : (2,) [m; ENU] axis position.
-    radius_m : float [m], > 0.
-    height_m : float [m], > 0 (top of the cylinder above the ground).
-    influence_distance_m : float [m], > 0: rho0, measured from the surface.
-    """
-
-    center_xy_enu_m: tuple[float, float]
-    radius_m: float
-    height_m: float
-    influence_distance_m: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,7 +104,7 @@ def cap_distance_m(k_r: float, rho0_m: float, max_force: float) -> float:
     return hi
 
 
-def pack_obstacles(obstacles: Iterable[CylinderLike], params: ApfParams,
+def pack_obstacles(obstacles: Iterable[Obstacle], params: ApfParams,
                    inflate_m: float = 0.0) -> np.ndarray:
     """Pack cylinders into the ``(n, 6)`` kernel array.
 
@@ -140,9 +114,7 @@ def pack_obstacles(obstacles: Iterable[CylinderLike], params: ApfParams,
     """
     rows = []
     for i, ob in enumerate(obstacles):
-        c = getattr(ob, "center_xy_enu_m", None)
-        c = ob.center_enu_m if c is None else c  # mission.schema.Obstacle
-        cx, cy = (float(v) for v in np.asarray(c, dtype=float).reshape(2))
+        cx, cy = (float(v) for v in np.asarray(ob.center_enu_m, dtype=float).reshape(2))
         r, h, rho0 = float(ob.radius_m), float(ob.height_m), float(ob.influence_distance_m)
         vals = (cx, cy, r, h, rho0)
         if not all(math.isfinite(v) for v in vals):
@@ -476,7 +448,7 @@ class ApfShaper:
     side it is already on (ties: obstacle kept on the left, i.e. pass on the right).
     """
 
-    def __init__(self, obstacles: Iterable[CylinderLike], params: ApfParams = ApfParams(),
+    def __init__(self, obstacles: Iterable[Obstacle], params: ApfParams = ApfParams(),
                  side_hint_xy: tuple[float, float] = (0.0, 0.0)) -> None:
         self.params = params
         self.obstacles = pack_obstacles(obstacles, params, inflate_m=params.planning_margin_m)

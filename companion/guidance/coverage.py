@@ -407,8 +407,7 @@ def _discs(exclude_discs) -> np.ndarray:
     rows = []
     for d in exclude_discs:
         if hasattr(d, "radius_m"):
-            c = getattr(d, "center_xy_enu_m", None)
-            c = d.center_enu_m if c is None else c
+            c = d.center_enu_m
             rows.append((float(c[0]), float(c[1]), float(d.radius_m)))
         else:
             cx, cy, r = (float(v) for v in d)
@@ -442,7 +441,7 @@ def swath_coverage_map(boundary_enu_m, tracks_xy_enu_m, swath_width_m: float,
     swath_width_m : spray width centred on the vehicle [m]: a cell counts as covered when
         its centre lies within ``swath_width_m / 2`` of a track.
     exclude_discs : obstacle footprints removed from the field: (M, 3) ``[cx, cy, r]`` rows
-        or obstacle records (``center_xy_enu_m``/``center_enu_m`` and ``radius_m``).
+        or obstacles (:class:`companion.obstacle.Obstacle`).
     cell_m : raster cell size [m]; the error of the fraction is about perimeter*cell/area.
     exclude_polygons : holes of the field ((K, 2) rings [m; ENU]) removed from its area.
     """

@@ -16,6 +16,9 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any
 
+from companion.obstacle import Obstacle
+from flightcore.frames import GeodeticOrigin
+
 SCHEMA_VERSION = 1
 
 Vec2 = tuple[float, float]
@@ -31,15 +34,6 @@ LAWS = ("aiftsmc", "linear_smc", "pid", "px4_position")   # control.law, docs/ca
 WIND_MODELS = ("paper", "none", "constant", "gusts", "dryden_like")
 LINK_LOSS_ACTIONS = ("hold", "land")
 SPRAY_COMMANDS = ("do_set_actuator", "do_set_servo")
-
-
-@dataclass(frozen=True, slots=True)
-class GeodeticOrigin:
-    """WGS-84 position of the mission ENU origin (PX4 SITL home by default)."""
-
-    lat_deg: float
-    lon_deg: float
-    alt_amsl_m: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -196,17 +190,6 @@ class Formation:
     def offsets_dict(self) -> dict[str, Vec3]:
         """A fresh ``{vehicle_id: offset_enu_m}`` dict."""
         return {o.vehicle_id: o.offset_enu_m for o in self.offsets}
-
-
-@dataclass(frozen=True, slots=True)
-class Obstacle:
-    """A vertical cylinder (tree, pole) standing on the ground."""
-
-    id: str
-    center_enu_m: Vec2
-    radius_m: float
-    height_m: float
-    influence_distance_m: float        # APF influence distance Pi_obs, from the surface [m]
 
 
 @dataclass(frozen=True, slots=True)

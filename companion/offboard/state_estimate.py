@@ -34,6 +34,7 @@ import numpy as np
 
 from companion import frames
 from companion.velocity_blend import VelocityBlend
+from flightcore.frames import GeodeticOrigin  # noqa: F401  (re-exported: offboard.wiring)
 
 
 class FrameMode(enum.Enum):
@@ -41,15 +42,6 @@ class FrameMode(enum.Enum):
 
     GEODETIC = "geodetic"
     CONFIGURED = "configured"
-
-
-@dataclass(frozen=True, slots=True)
-class GeodeticOrigin:
-    """WGS-84 position of the mission ENU origin [deg, deg, m AMSL]."""
-
-    lat_deg: float
-    lon_deg: float
-    alt_amsl_m: float
 
 
 @dataclass(frozen=True, slots=True)

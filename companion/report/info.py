@@ -12,14 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
-@dataclass(frozen=True, slots=True)
-class ObstacleInfo:
-    """Vertical cylinder obstacle ``[m; ENU]``: centre (x, y), radius, height above ground."""
-
-    center_enu_m: tuple[float, float]
-    radius_m: float
-    height_m: float = math.inf
+from companion.obstacle import Obstacle
 
 
 @dataclass(frozen=True, slots=True)
@@ -45,7 +38,7 @@ class MissionInfo:
     """
 
     field_boundary_enu_m: tuple[tuple[float, float], ...]
-    obstacles: tuple[ObstacleInfo, ...]
+    obstacles: tuple[Obstacle, ...]
     vehicle_ids: tuple[str, ...]
     leader_id: str
     swath_width_m: float
@@ -70,7 +63,7 @@ class MissionInfo:
             raise ValueError(f"field_boundary_enu_m needs >= 3 vertices, got {len(b)}")
         object.__setattr__(self, "field_boundary_enu_m", b)
         object.__setattr__(self, "vehicle_ids", tuple(str(v) for v in self.vehicle_ids))
-        obs = tuple(o if isinstance(o, ObstacleInfo) else ObstacleInfo(*o) for o in self.obstacles)
+        obs = tuple(o if isinstance(o, Obstacle) else Obstacle(*o) for o in self.obstacles)
         object.__setattr__(self, "obstacles", obs)
         object.__setattr__(self, "holes_enu_m", tuple(
             tuple((float(x), float(y)) for x, y in np.asarray(h, float)) for h in self.holes_enu_m))
@@ -105,9 +98,7 @@ def mission_info_from_mission(mission, *, takeoff_end_s: float | None = None,
     leader = next(v.id for v in mission.vehicles if v.role == "leader")
     return MissionInfo(
         field_boundary_enu_m=tuple(tuple(p) for p in mission.field.boundary_enu_m),
-        obstacles=tuple(ObstacleInfo((float(o.center_enu_m[0]), float(o.center_enu_m[1])),
-                                     float(o.radius_m), float(o.height_m))
-                        for o in mission.obstacles),
+        obstacles=tuple(mission.obstacles),
         vehicle_ids=tuple(v.id for v in mission.vehicles),
         leader_id=leader,
         swath_width_m=float(mission.field.swath_width_m),

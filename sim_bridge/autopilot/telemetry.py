@@ -13,13 +13,13 @@ pymavlink message objects; frame conversions all go through ``companion.frames``
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from flightcore import frames
+from flightcore.frames import GeodeticOrigin  # noqa: F401  (re-exported: bridge, vehicle)
 
 HEARTBEAT_ID = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 
@@ -118,15 +118,6 @@ class StreamSchedule:
                     nd = t_s + period
                 self._next_due[mid] = nd
         return out
-
-
-@dataclass(slots=True)
-class GeodeticOrigin:
-    """Geodetic point of the shared world ENU origin (the configured home)."""
-
-    lat_deg: float
-    lon_deg: float
-    alt_amsl_m: float
 
 
 class Snapshot:

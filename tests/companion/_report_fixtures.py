@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from companion.report.info import MissionInfo, ObstacleInfo
+from companion.obstacle import Obstacle
+from companion.report.info import MissionInfo
 from companion.report.log import TickLog
 
 DT = 0.1
@@ -16,7 +17,7 @@ IDS = ("uav1", "uav2", "uav3")
 
 def _info(**kw) -> MissionInfo:
     base = dict(field_boundary_enu_m=((-2, -3), (40, -3), (40, 3), (-2, 3)),
-                obstacles=(ObstacleInfo((20.0, 3.0), 0.5),), vehicle_ids=IDS, leader_id="uav1",
+                obstacles=(Obstacle((20.0, 3.0), 0.5),), vehicle_ids=IDS, leader_id="uav1",
                 swath_width_m=1.0, max_thrust_per_motor_n=8.0)
     base.update(kw)
     return MissionInfo(**base)

@@ -8,7 +8,6 @@ import pytest
 from companion.guidance.apf import (
     ApfParams,
     ApfShaper,
-    CylinderObstacle,
     attractive_force,
     attractive_potential,
     cylinder_distance,
@@ -19,9 +18,10 @@ from companion.guidance.apf import (
     vortex_force,
     vortex_sign,
 )
+from companion.obstacle import Obstacle
 
 PARAMS = ApfParams()
-TREES = [CylinderObstacle((0.0, 0.0), 0.3, 2.5, 1.5), CylinderObstacle((1.5, 1.0), 0.2, 4.0, 1.0)]
+TREES = [Obstacle((0.0, 0.0), 0.3, 2.5, 1.5), Obstacle((1.5, 1.0), 0.2, 4.0, 1.0)]
 
 
 def _num_grad(f, p, h=1e-6):
@@ -114,7 +114,7 @@ def test_that_without_obstacles_the_reference_is_the_nominal():
 
 @pytest.mark.parametrize("y_obs", [0.0, 0.2, -0.4, 0.7])
 def test_that_the_shaped_reference_clears_an_obstacle_on_the_path_and_returns(y_obs):
-    tree = CylinderObstacle((8.0, y_obs), 0.25, 4.0, 1.5)
+    tree = Obstacle((8.0, y_obs), 0.25, 4.0, 1.5)
     a = _fly_lane(ApfShaper([tree], PARAMS))
     assert a[:, 13].min() >= 0.5                       # design clearance of the reference
     dv = np.linalg.norm(np.diff(a[:, 7:10], axis=0), axis=1)
@@ -125,7 +125,7 @@ def test_that_the_shaped_reference_clears_an_obstacle_on_the_path_and_returns(y_
 
 
 def test_that_a_follower_passes_on_the_side_of_its_hint():
-    tree = CylinderObstacle((8.0, 0.0), 0.25, 4.0, 1.5)
+    tree = Obstacle((8.0, 0.0), 0.25, 4.0, 1.5)
     for side in (-1.0, 1.0):
         a = _fly_lane(ApfShaper([tree], PARAMS, side_hint_xy=(0.0, side)))
         at = a[np.argmin(np.abs(a[:, 1] - 8.0))]
@@ -144,7 +144,7 @@ def test_that_step_is_pure_and_rejects_time_going_backwards():
 
 def test_that_bad_obstacles_and_params_are_rejected():
     with pytest.raises(ValueError, match="obstacle 0"):
-        pack_obstacles([CylinderObstacle((0, 0), -1.0, 2.0, 1.0)], PARAMS)
+        pack_obstacles([Obstacle((0, 0), -1.0, 2.0, 1.0)], PARAMS)
     with pytest.raises(ValueError, match="k_a"):
         ApfParams(k_a=0.0)
     assert math.isfinite(ApfShaper(TREES).initial_state().t_s)

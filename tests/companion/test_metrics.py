@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from companion.report.info import MissionInfo, ObstacleInfo
+from companion.obstacle import Obstacle
+from companion.report.info import MissionInfo
 from companion.report.log import TickLog
 from companion.report.metrics import (
     Thresholds,
@@ -108,7 +109,7 @@ def test_that_report_and_guidance_rasterizers_agree_on_a_fleet_log():
 
 @pytest.mark.parametrize("method", ["report", "guidance"])
 def test_that_obstacle_footprints_are_not_part_of_the_field(method):
-    info = MissionInfo(((0, 0), (10, 0), (10, 1), (0, 1)), (ObstacleInfo((5.0, 0.5), 0.3),),
+    info = MissionInfo(((0, 0), (10, 0), (10, 1), (0, 1)), (Obstacle((5.0, 0.5), 0.3),),
                        ("a",), "a", 1.0, 8.0)
     r = coverage_raster(_straight_pass(11.0), info, method=method)
     assert r.fraction == pytest.approx(1.0)
