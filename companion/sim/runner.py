@@ -34,6 +34,12 @@ class SimRun:
     wall_time_s: float
     physics_steps: int          # per vehicle
     all_landed: bool
+    # wall time of the loop's three parts [s]: control (estimate blend, pilot tick, PX4
+    # position stand-in), physics (setpoints + Fleet.step), logging (plant internals,
+    # spray gate, log row); the rest of wall_time_s is the loop itself and progress
+    control_wall_s: float = 0.0
+    physics_wall_s: float = 0.0
+    logging_wall_s: float = 0.0
 
 
 def _states_of(rows: np.ndarray, t_s: float, ids) -> dict[str, AgentState]:
@@ -82,12 +88,15 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
     thrust_col, euler_cols = ROW_THRUST, ROW_EULER_D
     px4_pos = Px4PositionSetpoints(mission, n) if mission.control.law == "px4_position" else None
     delay = SetpointDelay(n, int(round(setpoint_delay_s / dt)))
-    wall0 = time.perf_counter()
+    clock = time.perf_counter
+    wall0 = clock()
+    w_control = w_physics = w_logging = 0.0
     k = 0
     t = 0.0
     n_disarmed = 0
     while t <= t_limit + 1e-9 and n_disarmed < n:
         t = k * dt
+        c0 = clock()
         rows = fleet.estimates          # what the autopilot's estimator reports
         if blend.omega > 0.0:
             rows = rows.copy()
@@ -95,6 +104,8 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
         out = pilot.step_rows(t, rows)
         if px4_pos is not None:         # PX4's position control flies the references
             px4_pos.apply(dt, rows, out)
+        c1 = clock()
+        w_control += c1 - c0
         phase = plan.phase(t)
         for i in range(n):
             if disarmed[i]:
@@ -109,18 +120,24 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
                 fleet.set_setpoint(i, thrust_i, euler_i)
             else:
                 fleet.set_setpoint(i, out[i, thrust_col], out[i, euler_cols])
+        c2 = clock()
         if record:
             _plant_internals(fleet, t, plant)
             spraying = gate.decide(t, rows[:, 0:2], rows[:, 3:5], out[:, ref_cols])
             recorder.record_rows(t, "landed" if n_disarmed == n else phase, spraying,
                                  rows[:, 0:9], out, plant)
+        c3 = clock()
+        w_logging += c3 - c2
         if progress is not None:
             progress.update(t)
+        c4 = clock()
         fleet.step(n_sub)
+        w_physics += (c2 - c1) + (clock() - c4)
         k += 1
     pilot.sync()
-    wall = time.perf_counter() - wall0
-    return SimRun(recorder.log, plan, rate, physics_hz, t, wall, k * n_sub, all(disarmed))
+    wall = clock() - wall0
+    return SimRun(recorder.log, plan, rate, physics_hz, t, wall, k * n_sub, all(disarmed),
+                  w_control, w_physics, w_logging)
 
 
 def _plant_internals(fleet, t_s: float, out: np.ndarray) -> None:
