@@ -34,7 +34,9 @@ def bench_sim(mission_path: Path, repeats: int) -> None:
             w = run.wall_time_s
             results.append((run.sim_time_s / w, run.physics_steps * n / w,
                             run.physics_wall_s / w, run.control_wall_s / w,
-                            run.logging_wall_s / w))
+                            run.logging_wall_s / w,
+                            1.0 - (run.physics_wall_s + run.control_wall_s
+                                   + run.logging_wall_s) / w))
             return results[-1][0]
 
         _median_runs(one, repeats)
@@ -46,10 +48,11 @@ def bench_sim(mission_path: Path, repeats: int) -> None:
               f"{steps / 1e3:7.1f} k vehicle-steps/s (median of {repeats}; "
               f"1 kHz physics, {mission.control.rate_hz:g} Hz control, "
               f"{len(mission.vehicles)} vehicles)")
-        phys, ctrl, logs = (statistics.median(r[k] for r in results) for k in (2, 3, 4))
+        phys, ctrl, logs, rest = (statistics.median(r[k] for r in results)
+                                  for k in (2, 3, 4, 5))
         print(f"    share of each tick's wall time (medians): physics {100 * phys:4.1f} %, "
               f"control {100 * ctrl:4.1f} %, logging {100 * logs:4.1f} %, "
-              f"loop/other {100 * (1.0 - phys - ctrl - logs):4.1f} %")
+              f"loop/other {100 * rest:4.1f} %")
 
 
 def bench_scaling(mission_path: Path, repeats: int, counts=(3, 10, 30, 100),

@@ -25,6 +25,7 @@ def cache_is_warm(prefix: str = "companion") -> bool:
     import companion.pilot  # noqa: F401 - imports every flight kernel
     import companion.recording  # noqa: F401
     import companion.spray  # noqa: F401
+    import companion.velocity_blend  # noqa: F401
 
     for name, mod in list(sys.modules.items()):
         if name != prefix and not name.startswith(prefix + "."):
@@ -74,6 +75,11 @@ def warm_up_flight_kernels(mission, plan, *, file=None) -> float:
     z = np.zeros((len(ids), 2))
     _gate_kernel(z, z, z, 0.0, 0.0, z, np.zeros((3, 2)), np.array([0, 3], dtype=np.int64),
                  0.0, 1.0, np.zeros(len(ids), dtype=np.bool_))
+    from companion.velocity_blend import VelocityBlend
+
+    blend = VelocityBlend(len(ids), 1.0)
+    blend.update(0.0, rows[:, 0:3], rows[:, 3:6])
+    blend.update(np.full(len(ids), 0.01), rows[:, 0:3], rows[:, 3:6])
     took = time.perf_counter() - t0
     if cold:
         print(f"flight kernels compiled in {took:.0f} s", file=out, flush=True)

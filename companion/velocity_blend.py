@@ -16,11 +16,44 @@ velocity it damps with are one consistent signal.  ``omega = 0`` switches it off
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 DAMPING = 0.8
 # a gap longer than this (telemetry lost, vehicle rebooted) restarts the filter
 MAX_GAP_S = 0.5
+
+
+@njit(cache=True)
+def _blend_kernel(t, pos, vel, p, b, out, t_last, gain_e, omega2):
+    """One update of every row in place (``gain_e = 2 damping omega``, ``omega2 = omega^2``).
+
+    Compiled because `companion sim` calls it every tick (as numpy code it took a third of
+    the tick); the operations and their order are those of the numpy version it replaced."""
+    for i in range(p.shape[0]):
+        dt = t[i] - t_last[i]
+        fresh = not (dt > 0.0)                             # first sample, or NaN
+        # a long gap, or time that went back by more than one (the vehicle rebooted: its
+        # time_boot_ms restarted) -- a reordered sample a little older is only ignored
+        if (fresh and math.isnan(t_last[i])) or dt > MAX_GAP_S or dt < -MAX_GAP_S:
+            for k in range(3):
+                p[i, k] = pos[i, k]
+                b[i, k] = 0.0
+                out[i, k] = vel[i, k]
+            t_last[i] = t[i]
+        elif dt > 0.0:
+            h = dt
+            for k in range(3):
+                e = pos[i, k] - p[i, k]
+                v = vel[i, k]
+                pk = p[i, k]
+                bk = b[i, k]
+                p[i, k] = pk + h * (v + bk) + gain_e * h * e
+                b[i, k] = bk + omega2 * h * e
+                out[i, k] = v + b[i, k]
+            t_last[i] = t[i]
 
 
 class VelocityBlend:
@@ -47,28 +80,13 @@ class VelocityBlend:
 
     def update(self, t_s, pos: np.ndarray, vel: np.ndarray) -> np.ndarray:
         """Feed the position and velocity measured at ``t_s`` (scalar or one time per row)."""
-        pos = np.asarray(pos, dtype=float).reshape(self._p.shape)
-        vel = np.asarray(vel, dtype=float).reshape(self._p.shape)
+        # one array layout for every caller: the kernel compiles once (before arming)
+        pos = np.ascontiguousarray(np.asarray(pos, dtype=float).reshape(self._p.shape))
+        vel = np.ascontiguousarray(np.asarray(vel, dtype=float).reshape(self._p.shape))
         if self.omega == 0.0:
             return vel.copy()
-        t = np.broadcast_to(np.asarray(t_s, dtype=float), self._t.shape)
-        dt = t - self._t
-        fresh = ~(dt > 0.0)                                  # first sample, or NaN
-        # a long gap, or time that went back by more than one (the vehicle rebooted: its
-        # time_boot_ms restarted) -- a reordered sample a little older is only ignored
-        restart = fresh & np.isnan(self._t) | (dt > MAX_GAP_S) | (dt < -MAX_GAP_S)
-        step = (dt > 0.0) & ~restart
-        if restart.any():
-            self._p[restart] = pos[restart]
-            self._b[restart] = 0.0
-            self._out[restart] = vel[restart]
-            self._t[restart] = t[restart]
-        if step.any():
-            h = dt[step][:, None]
-            p, b, v = self._p[step], self._b[step], vel[step]
-            e = pos[step] - p
-            self._p[step] = p + h * (v + b) + (2.0 * self.damping * self.omega) * h * e
-            self._b[step] = b + (self.omega * self.omega) * h * e
-            self._out[step] = v + self._b[step]
-            self._t[step] = t[step]
+        t = np.empty(self._t.shape)
+        t[:] = t_s
+        _blend_kernel(t, pos, vel, self._p, self._b, self._out, self._t,
+                      2.0 * self.damping * self.omega, self.omega * self.omega)
         return self._out.copy()

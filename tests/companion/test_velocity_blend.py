@@ -70,3 +70,23 @@ def test_a_reboot_restarts_and_a_reordered_old_sample_is_ignored():
 def test_negative_omega_is_refused():
     with pytest.raises(ValueError, match="omega"):
         VelocityBlend(1, -1.0)
+
+
+def test_that_the_compiled_blend_reproduces_the_numpy_version_bit_for_bit():
+    """3000 updates of 3 rows with steps, repeats, reordered samples, gaps and reboots (scalar
+    and per-row times): the digest of every output was recorded from the numpy version of
+    `VelocityBlend.update` (main ee12444) that the numba kernel replaced."""
+    import hashlib
+
+    rng = np.random.default_rng(5)
+    b = VelocityBlend(3, 2.0)
+    t = np.zeros(3)
+    h = hashlib.sha256()
+    for k in range(3000):
+        t = t + rng.choice([0.004, 0.01, 0.02, 0.0, -0.003, 0.7, -0.9], size=3,
+                           p=[0.3, 0.3, 0.3, 0.04, 0.03, 0.015, 0.015])
+        pos = rng.normal(0, 5, (3, 3))
+        vel = rng.normal(0, 2, (3, 3))
+        out = b.update(t if k % 2 else float(t[0]), pos, vel)
+        h.update(",".join(float(x).hex() for x in out.ravel()).encode())
+    assert h.hexdigest() == "0d6f2095c9774175979775f275b174c64fd858bf8e204bfad6041eab53ca35a2"
