@@ -31,7 +31,8 @@ from companion.formation.agent import (
     StaleMessageError,
 )
 from companion.formation.graph import FormationGraph
-from companion.formation.position import (
+from companion.formation.position import PositionSmcMemory
+from companion.formation.position_law import (
     LAW_N_OUT,
     OUT_E,
     OUT_EDOT,
@@ -45,7 +46,6 @@ from companion.formation.position import (
     OUT_TRACK,
     OUT_YAW,
     TERM_COLS,
-    PositionSmcMemory,
     agent_law_kernel,
 )
 from companion.guidance.apf import ApfShaper, ShapedReference, ShaperState, _shaper_kernel
@@ -53,7 +53,7 @@ from companion.mission.schema import Mission
 from companion.plan import FlightPlan, apf_params_for, build_flight_plan, position_params_for
 
 # Row layout of `FormationPilot.step_rows` (one row per vehicle, in vehicle_ids order):
-# the shaped reference, then the agent law's output (`companion.formation.position.OUT_*`).
+# the shaped reference, then the agent law's output (`companion.formation.position_law.OUT_*`).
 ROW_REF_POS, ROW_REF_VEL, ROW_REF_ACC = slice(0, 3), slice(3, 6), slice(6, 9)
 ROW_DELTA_POS, ROW_DELTA_VEL, ROW_DELTA_ACC = slice(9, 12), slice(12, 15), slice(15, 18)
 ROW_CLEARANCE = 18
@@ -282,10 +282,7 @@ class FormationPilot:
                                            params=pos_params)
             for vid in self.vehicle_ids}
         self.shapers: dict[str, ApfShaper] = {
-            # The ignore: guidance.apf.CylinderLike (owned by the APF/obstacle session)
-            # declares settable attributes, which a frozen CylinderObstacle cannot match;
-            # fix the Protocol there (read-only properties).
-            vid: ApfShaper(self.plan.apf_obstacles, apf_params,  # type: ignore[arg-type]
+            vid: ApfShaper(self.plan.apf_obstacles, apf_params,
                            side_hint_xy=(offsets[vid][0], offsets[vid][1]))
             for vid in self.vehicle_ids}
         self._shaper_state: dict[str, ShaperState] = {}
@@ -419,11 +416,8 @@ class FormationPilot:
             if vid == self.leader_id:
                 st, ref = shaper.step(self._shaper_state[vid], t_s, p0, v0, a0)
                 r0 = ref
-                # The ignores below: AgentReference (companion/formation/agent.py, owned by the
-                # law-unification session) annotates Sequence[float]; these are float64
-                # arrays, which its law reads the same way.  Fix the annotation there.
                 agent_ref = AgentReference(
-                    ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2,  # type: ignore[arg-type]
+                    ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2,
                     zero, zero, zero, yaw_d)
             else:
                 if r0 is None:
@@ -442,13 +436,10 @@ class FormationPilot:
                     ref.acc_enu_m_s2, (ref.delta_pos_enu_m + j[0:3]) + sep[0:3],
                     (ref.delta_vel_enu_m_s + j[3:6]) + sep[3:6], ref.delta_acc_enu_m_s2 + j[6:9],
                     ref.clearance_m)
-                # The ignores below: AgentReference (companion/formation/agent.py, owned by the
-                # law-unification session) annotates Sequence[float]; these are float64
-                # arrays, which its law reads the same way.  Fix the annotation there.
                 agent_ref = AgentReference(
-                    ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2,  # type: ignore[arg-type]
-                    ref.delta_pos_enu_m, ref.delta_vel_enu_m_s,  # type: ignore[arg-type]
-                    ref.delta_acc_enu_m_s2, yaw_d)  # type: ignore[arg-type]
+                    ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2,
+                    ref.delta_pos_enu_m, ref.delta_vel_enu_m_s,
+                    ref.delta_acc_enu_m_s2, yaw_d)
             self._shaper_state[vid] = st
             inbox = {src: self._messages[src] for src in self._listeners[vid]}
             cmd, msg = self.agents[vid].update(t_s, states[vid], agent_ref, inbox)

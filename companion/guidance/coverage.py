@@ -321,13 +321,13 @@ def serpentine_uv(lanes_v, extents, rev: bool, forward_first: bool):
     if rev:
         order = order[::-1]
     dirs = [(forward_first if i % 2 == 0 else not forward_first) for i in range(len(order))]
-    lanes_uv = []
+    lane_rows: list[list[list[float]]] = []
     for i, k in enumerate(order):
         u0, u1 = extents[k]
         if not dirs[i]:
             u0, u1 = u1, u0
-        lanes_uv.append([[u0, lanes_v[k]], [u1, lanes_v[k]]])
-    lanes_uv = np.array(lanes_uv, dtype=float)
+        lane_rows.append([[u0, lanes_v[k]], [u1, lanes_v[k]]])
+    lanes_uv = np.array(lane_rows, dtype=float)
     # join lane i's end E to lane i+1's start S without leaving the field: if S lies further
     # out along-track, cross first and run out along lane i+1's line; if further in, run
     # back along lane i first.  Either way only already-planned (in-field) lines are reused.
@@ -407,8 +407,7 @@ def _discs(exclude_discs) -> np.ndarray:
     rows = []
     for d in exclude_discs:
         if hasattr(d, "radius_m"):
-            c = getattr(d, "center_xy_enu_m", None)
-            c = d.center_enu_m if c is None else c
+            c = d.center_enu_m
             rows.append((float(c[0]), float(c[1]), float(d.radius_m)))
         else:
             cx, cy, r = (float(v) for v in d)
@@ -442,7 +441,7 @@ def swath_coverage_map(boundary_enu_m, tracks_xy_enu_m, swath_width_m: float,
     swath_width_m : spray width centred on the vehicle [m]: a cell counts as covered when
         its centre lies within ``swath_width_m / 2`` of a track.
     exclude_discs : obstacle footprints removed from the field: (M, 3) ``[cx, cy, r]`` rows
-        or obstacle records (``center_xy_enu_m``/``center_enu_m`` and ``radius_m``).
+        or obstacles (:class:`companion.obstacle.Obstacle`).
     cell_m : raster cell size [m]; the error of the fraction is about perimeter*cell/area.
     exclude_polygons : holes of the field ((K, 2) rings [m; ENU]) removed from its area.
     """

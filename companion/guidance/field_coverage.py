@@ -439,7 +439,7 @@ def _transit(spaces: list[_FreeSpace], a, b, warnings: list[str]) -> list:
         inner = space.path(pa, pb)
         if inner is None:
             continue
-        out = []
+        out: list = []
         for p in [pa] + inner + [pb]:
             if math.dist(p, out[-1] if out else a) > 1e-6 and math.dist(p, b) > 1e-6:
                 out.append(p)

@@ -99,8 +99,8 @@ class PathReference:
 
         for i in range(len(wp)):
             if i in holds and holds[i] > 0.0:
-                ph = names[i - 1] if i > 0 else (names[0] if names else "path")
-                add(wp[i], (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, float(holds[i]), ph, "hold")
+                hold_phase = names[i - 1] if i > 0 else (names[0] if names else "path")
+                add(wp[i], (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, float(holds[i]), hold_phase, "hold")
             if i == len(wp) - 1:
                 break
             d = wp[i + 1] - wp[i]

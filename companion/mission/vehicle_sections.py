@@ -71,8 +71,8 @@ def vehicle_model_defaults() -> dict[str, Any]:
             continue
         if f.default is not dataclasses.MISSING:
             val = f.default
-        elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
-            val = f.default_factory()  # type: ignore[misc]
+        elif f.default_factory is not dataclasses.MISSING:
+            val = f.default_factory()
         else:
             continue
         out[f.name] = tuple(float(x) for x in val) if f.name in _VEC3_PARAMS else float(val)

@@ -99,7 +99,7 @@ class Metrics:
 
 
 def _jsonable(x: Any) -> Any:
-    if is_dataclass(x):
+    if is_dataclass(x) and not isinstance(x, type):
         x = asdict(x)
     if isinstance(x, Mapping):
         return {str(k): _jsonable(v) for k, v in x.items()}
@@ -657,8 +657,8 @@ def check_requirements(metrics: Metrics, thresholds: Thresholds = Thresholds(), 
         chi = max(cmd.values(), default=math.nan) if isinstance(cmd, Mapping) else float(cmd)
         out.append(_chk("max_collective_thrust_cmd", chi, "<=", 4.0 * tmax * (1 + 1e-9), "N"))
     else:
-        c = _chk("max_motor_thrust", hi, "<=", tmax * (1 + 1e-9), "N")
-        out.append(Check(c.name, c.value, tmax, c.passed and lo >= -1e-9, "<=", "N"))
+        motor = _chk("max_motor_thrust", hi, "<=", tmax * (1 + 1e-9), "N")
+        out.append(Check(motor.name, motor.value, tmax, motor.passed and lo >= -1e-9, "<=", "N"))
     out.append(_chk("nan_columns", len(m.nan_columns), "==", 0, "count"))
     return out
 

@@ -81,7 +81,7 @@ def _vec3(v: Any, name: str) -> tuple[float, float, float]:
     t = tuple(float(x) for x in v)
     if len(t) != 3 or not all(math.isfinite(x) for x in t):
         raise ValueError(f"{name}: must be 3 finite numbers (got {v!r})")
-    return t  # type: ignore[return-value]
+    return t
 
 
 @dataclass(frozen=True, slots=True)

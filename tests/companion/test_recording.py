@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from companion import pilot as _pl
+from companion.obstacle import Obstacle
 from companion.recording import TickRecorder
-from companion.report.info import MissionInfo, ObstacleInfo
+from companion.report.info import MissionInfo
 from companion.report.metrics import obstacle_clearance_m
 
 
@@ -24,6 +25,6 @@ def test_that_nearest_obstacle_is_the_distance_to_the_cylinder_surface():
     rec.record_rows(0.0, "coverage", 1.0, states, rows)
     logged = rec.log.to_arrays()["nearest_obstacle_m"]
     assert logged == pytest.approx([1.0, 4.5])
-    info = MissionInfo(((-9, -9), (9, -9), (9, 9)), (ObstacleInfo((0.0, 0.0), 0.5, 2.0),),
+    info = MissionInfo(((-9, -9), (9, -9), (9, 9)), (Obstacle((0.0, 0.0), 0.5, 2.0),),
                        ("a", "b"), "a", 1.0, 8.0, receive_weights={"b": {"a": 1.0}})
     assert logged == pytest.approx(obstacle_clearance_m(states[:, :3], info))
