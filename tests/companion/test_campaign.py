@@ -197,8 +197,11 @@ def test_campaign_on_an_existing_scheduler(tmp_path, warm_kernels):
     # the same flights in this process give the same numbers as on the cluster's worker
     local = run_flight(spec.flights()[0])
     got = next(r for r in rows if r["flight_id"] == local["flight_id"])
-    # not bit for bit: the worker is another process, and numpy's SIMD reductions may round
-    # differently with another array alignment (CI saw 0.1307766688037429 vs ...433)
+    # not bit for bit: the worker is another process, whose kernels may be compiled afresh
+    # or loaded from the cache, and numpy's SIMD reductions may round differently with
+    # another array alignment; a 90 s closed-loop flight amplifies such last-bit differences
+    # (CI saw 14 ulp in the formation RMS, 5e-6 relative in the peak tilt).  Another seed or
+    # condition moves these metrics by percent.
     for key in _COMPARED:
         assert math.isfinite(local[key]), key
-        assert math.isclose(got[key], local[key], rel_tol=1e-9, abs_tol=1e-12), key
+        assert math.isclose(got[key], local[key], rel_tol=1e-4), key

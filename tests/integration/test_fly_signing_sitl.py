@@ -20,15 +20,16 @@ from test_fly_field160_sitl import (
     PX4_NOT_COMPARED,
     ROOT,
     _agrees_with_in_process,
-    _fly,  # noqa: F401 - in_process is a fixture
-    )
+    _fly,
+    in_process,  # noqa: F401 - the fixture the test below takes
+)
 
 from companion.transport.signing import load_signing_key, write_signing_key
 
 
 @pytest.mark.timeout(600)      # 90 s of flight; 3-4x that on a loaded 2-core machine
 def test_that_a_provisioned_signed_companion_flies_field160_like_the_unsigned_one(tmp_path,
-                                                                                  in_process):
+                                                                                  in_process):  # noqa: F811
     key_file = tmp_path / "fleet.key"
     key = write_signing_key(key_file)
     summary = _fly(tmp_path / "fly", "--lockstep", "--signing-key-file", str(key_file),

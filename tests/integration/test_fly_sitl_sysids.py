@@ -20,7 +20,8 @@ SYSIDS = (1, 5, 3)
 
 def _short_with_sysids(doc: dict) -> None:
     doc["name"] = "sysids153"
-    doc["field"]["boundary_enu_m"] = [[0.0, -1.2], [2.5, -1.2], [2.5, 1.2], [0.0, 1.2]]
+    # 4 m square: the formation (2 m wide plus a 1.6 m swath) needs 3.6 m across the lanes
+    doc["field"]["boundary_enu_m"] = [[0.0, -2.0], [4.0, -2.0], [4.0, 2.0], [0.0, 2.0]]
     doc["field"]["working_height_m"] = 1.0
     doc["obstacles"] = []
     doc["timing"]["hover_after_takeoff_s"] = 0.5
