@@ -68,44 +68,6 @@ def _slug(name: str) -> str:
     return "".join(c if c.isalnum() else "-" for c in name.lower()).strip("-").replace("--", "-")
 
 
-def _vehicle_end_states(out: Path) -> tuple[bool, str, bool]:
-    """(every vehicle ended disarmed on the ground and none was disarmed in the air, detail,
-    any vehicle ever armed), from each vehicle's own HEARTBEAT and LOCAL_POSITION_NED in the
-    companion's .tlogs."""
-    from pymavlink import mavutil
-
-    problems = []
-    ever_armed = False
-    tlogs = sorted(out.glob("mavlink-*.tlog"))
-    for path in tlogs:
-        conn = mavutil.mavlink_connection(str(path))
-        heights: dict[int, float] = {}
-        armed: dict[int, bool] = {}
-        try:
-            while (m := conn.recv_match()) is not None:
-                src = m.get_srcSystem()
-                if src >= 250:
-                    continue
-                if m.get_type() == "LOCAL_POSITION_NED":
-                    heights[src] = -float(m.z)
-                elif m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
-                    now = bool(m.base_mode & 128)
-                    if armed.get(src) and not now and heights.get(src, 0.0) > 0.3:
-                        problems.append(f"sysid {src} disarmed {heights[src]:.1f} m up")
-                    armed[src] = now
-                    ever_armed = ever_armed or now
-        finally:
-            conn.close()
-        for src, a in armed.items():
-            if a:
-                problems.append(f"sysid {src} still armed at the end")
-            elif heights.get(src, 0.0) > 0.3:
-                problems.append(f"sysid {src} ended {heights[src]:.1f} m up")
-    if not tlogs:
-        problems.append("no .tlog")
-    return not problems, "; ".join(problems), ever_armed
-
-
 def _proxy_lost(lf: dict | None) -> str:
     if not lf:
         return ""
@@ -167,7 +129,10 @@ def read_row(group: str, name: str, spec: str, extra: tuple[str, ...], speed: fl
            "load": (meta.get("load_before"), meta.get("load_after"))}
     warnings = sorted({ln.split("warning: ", 1)[1] for ln in stdout.splitlines()
                        if "warning: " in ln and not any(a in ln for a in _ALWAYS)})
-    ended_ok, detail, ever_armed = _vehicle_end_states(out)
+    from companion.report.vehicle_end_states import vehicle_end_states
+
+    ends = vehicle_end_states(out)
+    ended_ok, detail, ever_armed = ends.safe, ends.detail, ends.ever_armed
     row["ever_armed"] = ever_armed
     try:
         s = json.loads((out / "summary.json").read_text())
