@@ -126,9 +126,9 @@ class _FlyController:
                 for vid, i in self._index.items()}
 
     def after_controller(self, info) -> None:
-        """Ticks after the controller handed over to PX4 (Land): keep the log going (phase
-        ``px4_land``: no setpoints are sent, the metrics leave these rows out), with the plan's
-        landing reference, until every vehicle is landed."""
+        """Ticks after the controller handed over to PX4 (Land or Hold): keep the log going
+        (phase ``px4_land`` / ``px4_hold``: no setpoints are sent, the metrics leave these rows
+        out), with the plan's reference, until every vehicle is landed."""
         from companion.offboard.lifecycle import Phase
 
         t = info.mission_t_s
@@ -140,6 +140,10 @@ class _FlyController:
             self._done = True
         elif phases & {Phase.LANDING, Phase.LANDED}:
             self._tick(t, info.states, "px4_land")
+        elif Phase.HOLDING in phases:
+            # the fleet waits in PX4's Hold before it lands: keep the log going (a gap of
+            # hold_before_land_s would hide where the held vehicles went)
+            self._tick(t, info.states, "px4_hold")
 
 
 def holds_summary(holds) -> dict:

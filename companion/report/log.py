@@ -34,11 +34,13 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-PHASES: tuple[str, ...] = ("takeoff", "coverage", "landing", "landed", "px4_land")
+PHASES: tuple[str, ...] = ("takeoff", "coverage", "landing", "landed", "px4_land", "px4_hold")
 """Mission phases; the ``phase`` column stores the index into this tuple.  ``px4_land``: the
 companion has handed the vehicles to PX4's Land mode (end of mission or a safety landing) and
-sends no setpoints; such rows keep the telemetry, and their command columns are what the law
-would have sent, not flown.  Appended last so that the codes of the others stay the same."""
+sends no setpoints; ``px4_hold``: it holds the fleet in PX4's Hold mode (a vehicle broke a
+safety rule; the others wait before they land) and sends no setpoints.  Such rows keep the
+telemetry, and their command columns are what the law would have sent, not flown.  Appended
+last so that the codes of the others stay the same."""
 
 PHASE_CODE: Mapping[str, int] = {name: i for i, name in enumerate(PHASES)}
 
@@ -73,7 +75,7 @@ COLUMNS: tuple[ColumnSpec, ...] = tuple(
         _C("vehicle", "-", "-", "vehicle id (CSV: id string; in memory: index into vehicle_ids)",
            True),
         _C("phase", "-", "-", "mission phase: takeoff | coverage | landing | landed | px4_land "
-           "(in memory: index into PHASES)", True),
+           "| px4_hold (in memory: index into PHASES)", True),
     ]
     + _xyz("pos_enu", "_m", "m", "ENU world", "vehicle position", True)
     + _xyz("vel_enu", "_m_s", "m/s", "ENU world", "vehicle velocity", True)
