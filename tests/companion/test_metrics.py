@@ -162,10 +162,11 @@ def test_that_a_log_without_phases_fails_the_nan_check():
 
 def test_that_rows_after_the_handover_to_px4_land_are_not_judged_as_control():
     """A drifting on-ground estimate after the companion handed over to PX4's Land mode
-    (phase px4_land) is not a formation or tracking error; the same rows as `landing` are."""
+    (phase px4_land), or a fleet waiting in PX4's Hold (px4_hold), is not a formation or
+    tracking error; the same rows as `landing` are."""
     base = _synthetic()
     rms = {}
-    for label in ("landing", "px4_land"):
+    for label in ("landing", "px4_land", "px4_hold"):
         a = {k: np.array(v, copy=True) for k, v in base.items()}
         late = (a["t_s"] >= 32.0) & (a["phase"] != "landed")
         a["phase"] = a["phase"].astype(object)
@@ -177,6 +178,7 @@ def test_that_rows_after_the_handover_to_px4_land_are_not_judged_as_control():
         assert m.mission_completed
     assert rms["px4_land"][0] == pytest.approx(0.0, abs=1e-12)
     assert rms["px4_land"][1] == pytest.approx(0.05)
+    assert rms["px4_hold"] == rms["px4_land"]
     assert rms["landing"][0] > 0.5 and rms["landing"][1] > 0.5
 
 
