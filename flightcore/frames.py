@@ -101,7 +101,7 @@ def quat_conj(q_wxyz: Vec) -> np.ndarray:
 
 
 def quat_normalize(q_wxyz: Vec) -> np.ndarray:
-    """Unit quaternion with non-negative scalar part (q and -q are the same rotation)."""
+    """Return the unit quaternion with non-negative scalar part (q and -q: same rotation)."""
     q = np.asarray(q_wxyz, dtype=float)
     n = float(np.linalg.norm(q))
     if not math.isfinite(n) or n < 1e-12:
@@ -211,8 +211,11 @@ _WGS84_E2 = 6.69437999014e-3
 
 @dataclass(frozen=True, slots=True)
 class GeodeticOrigin:
-    """WGS-84 point of the ENU origin [deg, deg, m AMSL]: the mission's ``field.geodetic_origin``,
-    the companion's frame anchor and the plant's home.  One type, shared by both sides."""
+    """WGS-84 point of the ENU origin [deg, deg, m AMSL].
+
+    It is the mission's ``field.geodetic_origin``, the companion's frame anchor and the plant's
+    home.  One type, shared by both sides.
+    """
 
     lat_deg: float
     lon_deg: float
@@ -248,8 +251,10 @@ def geodetic_to_enu(lat_deg: float, lon_deg: float, alt_m: float,
 
 def enu_to_geodetic(pos_enu_m: Vec, origin_lat_deg: float, origin_lon_deg: float,
                     origin_alt_m: float) -> tuple[float, float, float]:
-    """ENU [m] in the tangent plane at the origin -> geodetic (deg, deg, m); iterative, exact
-    to um."""
+    """ENU [m] in the tangent plane at the origin -> geodetic (deg, deg, m).
+
+    Iterative, exact to um.
+    """
     ecef = geodetic_to_ecef(origin_lat_deg, origin_lon_deg, origin_alt_m) + \
         _ecef2enu_matrix(origin_lat_deg, origin_lon_deg).T @ np.asarray(pos_enu_m, dtype=float)
     x, y, z = ecef

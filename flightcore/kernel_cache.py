@@ -33,6 +33,7 @@ def source_hash() -> str:
 
 
 def base_dir() -> Path:
+    """Return the root of the kernel caches: $NUMBA_CACHE_DIR, else <XDG cache>/companion-numba."""
     env = os.environ.get("NUMBA_CACHE_DIR")
     if env:
         return Path(env)
@@ -41,8 +42,10 @@ def base_dir() -> Path:
 
 
 def configure() -> str:
-    """Point numba's cache at this source version's directory (before any kernel is
-    defined); returns the directory."""
+    """Point numba's cache at this source version's directory and return that directory.
+
+    Call it before any kernel is defined: numba reads the setting when it compiles.
+    """
     import numba
 
     path = str(base_dir() / source_hash())

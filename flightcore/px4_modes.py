@@ -60,7 +60,7 @@ def encode_custom_mode(main: int, sub: int = 0) -> int:
 
 
 def decode_custom_mode(custom_mode: int) -> tuple[int, int]:
-    """(main, sub) of a ``custom_mode`` word."""
+    """Split a ``custom_mode`` word into its (main, sub) mode pair."""
     return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
 
 

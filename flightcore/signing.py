@@ -183,7 +183,7 @@ class SigningClock:
         self._last = 0
 
     def next(self) -> int:
-        """The timestamp for the next signed packet."""
+        """Return the timestamp for the next signed packet (strictly increasing)."""
         t = max(self._last + 1, ticks_from_unix(self._wall()))
         self._last = t
         return t
@@ -206,8 +206,11 @@ class OutgoingSigner:
         self.clock = clock
 
     def prepare(self, mav: Any) -> None:
-        """Make pymavlink's next ``msg.pack(mav)`` a signed frame with this link id and a fresh
-        timestamp (call before every pack: pymavlink itself only adds one per packet)."""
+        """Make pymavlink's next ``msg.pack(mav)`` a signed frame with a fresh timestamp.
+
+        The frame carries this signer's link id.  Call it before every pack: pymavlink itself
+        only adds one timestamp per packet.
+        """
         s = mav.signing
         s.secret_key = self.key.secret
         s.sign_outgoing = True
@@ -240,7 +243,7 @@ def signature_fields(frame: bytes | bytearray) -> tuple[int, int, int, int, byte
 
 
 def compute_signature(key: SigningKey, frame_without_signature: bytes | bytearray) -> bytes:
-    """The 6-byte signature of a frame whose last 6 bytes (the signature) are cut off."""
+    """Compute the 6-byte signature of a frame whose last 6 bytes (the signature) are cut off."""
     return hashlib.sha256(key.secret + bytes(frame_without_signature)).digest()[:6]
 
 
@@ -261,7 +264,7 @@ class SignatureVerifier:
         self.newest_ticks = 0
 
     def now_ticks(self) -> int:
-        """The receiver's time [signing ticks]."""
+        """Return the receiver's time [signing ticks]."""
         return max(ticks_from_unix(self._wall()), self.newest_ticks)
 
     def check(self, frame: bytes | bytearray) -> Verdict:

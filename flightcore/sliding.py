@@ -11,8 +11,10 @@ from numba import njit
 
 @njit(cache=True)
 def sig(x: float, power: float) -> float:
-    """``|x|**power * sign(x)``: the paper's ``|e|^alpha sgn(e)`` (infinite slope at 0 if
-    power < 1)."""
+    """Return ``|x|**power * sign(x)``, the paper's ``|e|^alpha sgn(e)``.
+
+    The slope at 0 is infinite if power < 1.
+    """
     if x > 0.0:
         return x ** power
     if x < 0.0:
@@ -36,8 +38,9 @@ def sig_smooth(x: float, power: float, eps: float) -> float:
 @njit(cache=True)
 def adapt_gain(k_hat: float, growth: float, rho: float, dt_s: float, leak_per_s: float,
                k_nominal: float, k_min: float, k_max: float) -> float:
-    """One explicit-Euler step of an adaptive gain
-    ``k_hat' = rho*growth - leak*(k_hat - k_nominal)``.
+    """Return the adaptive gain advanced one explicit-Euler step.
+
+    The law is ``k_hat' = rho*growth - leak*(k_hat - k_nominal)``.
 
     ``growth`` is ``|s|^2`` or ``|s|^(lambda+1)``.  With ``leak_per_s = 0`` and
     ``k_max = inf`` this is the paper's law (17)/(29), which can only increase; the leakage
