@@ -138,7 +138,7 @@ MISSION_REMOVED = ("--mission: sim_bridge no longer reads mission files; write t
 
 
 def config_from_args(args) -> BridgeConfig:
-    """The plant configuration: ``--config`` (or the defaults), then the options given."""
+    """Build the plant configuration: ``--config`` (or the defaults), then the options given."""
     if args.mission:
         raise ConfigError("--mission", MISSION_REMOVED.split(": ", 1)[1])
     base = load_config_file(args.config) if args.config else None
@@ -192,14 +192,21 @@ def _write_json_atomic(path: str, data) -> None:
 
 
 def _watch_parent(pid: int, stop: threading.Event) -> None:
-    """Stop the loop when ``pid`` is gone (this process was re-parented): a bridge started by
-    ``companion fly --sitl`` never outlives the companion, even after a SIGKILL."""
+    """Stop the loop when ``pid`` is gone (this process was re-parented).
+
+    A bridge started by ``companion fly --sitl`` thus never outlives the companion, even after
+    a SIGKILL.
+    """
     while not stop.wait(0.25):
         if os.getppid() != pid:
             stop.set()
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``python -m sim_bridge``: the plant until SIGTERM or its duration; return the exit code.
+
+    Exit 2 for a bad configuration, 1 when a port cannot be bound, 0 otherwise.
+    """
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")

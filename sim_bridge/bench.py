@@ -158,6 +158,7 @@ def bench(sim_s: float = 10.0, max_vehicles: int = 200, out=print) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``python -m sim_bridge.bench``: the plant benchmark, or with ``--client`` its client."""
     p = argparse.ArgumentParser(prog="python -m sim_bridge.bench")
     p.add_argument("--client", nargs=4, metavar=("REMOTE_BASE", "LOCAL_BASE", "N", "DURATION_S"))
     p.add_argument("--sim-seconds", type=float, default=10.0)

@@ -51,7 +51,7 @@ MAX_CATCH_UP_WALL_S = 0.05
 
 
 def _inner_loop(cfg: BridgeConfig) -> InnerLoopConfig:
-    """The configuration's inner loop: its kind and gains (``inner_loop_gains``)."""
+    """Build the configuration's inner loop: its kind and gains (``inner_loop_gains``)."""
     gains = dict(cfg.inner_loop_gains or {})
     if "kind" in gains:
         raise ConfigError("inner_loop_gains.kind", "set the kind with inner_loop")
@@ -177,6 +177,7 @@ class SimBridge:
         self._opened = True
 
     def close(self) -> None:
+        """Close every vehicle's endpoints, the control socket and the selector (idempotent)."""
         for eps in self.endpoints:
             for ep, _ in eps:
                 ep.close()
@@ -221,8 +222,10 @@ class SimBridge:
 
     def run(self, duration_s: float | None = None,
             stop_event: threading.Event | None = None) -> None:
-        """Run the loop in the calling thread until ``duration_s`` of simulated time passed or
-        ``stop_event`` is set."""
+        """Run the loop in the calling thread until ``duration_s`` or ``stop_event``.
+
+        ``duration_s`` is simulated time; the loop also ends as soon as ``stop_event`` is set.
+        """
         self.open()
         cfg = self.config
         t_end = None if duration_s is None else self.t_s + duration_s
@@ -271,10 +274,13 @@ class SimBridge:
     # --- fault injection ------------------------------------------------------------------------
 
     def reboot_vehicle(self, i: int, silent_s: float = 0.5) -> None:
-        """Fault injection: vehicle ``i`` goes silent for ``silent_s`` of simulated time, then
-        reports time since a new boot (time_boot_ms from 0).  Only the MAVLink side restarts:
-        the vehicle keeps flying (armed, same mode and stream rates) -- a flight controller that
-        really reboots in the air stops its motors, which no companion can recover."""
+        """Inject a fault: vehicle ``i`` goes silent for ``silent_s``, then reports a new boot.
+
+        ``silent_s`` is simulated time; after it the vehicle reports time since a new boot
+        (time_boot_ms from 0).  Only the MAVLink side restarts: the vehicle keeps flying (armed,
+        same mode and stream rates) -- a flight controller that really reboots in the air stops
+        its motors, which no companion can recover.
+        """
         if not 0 <= i < len(self.vehicles) or not (math.isfinite(silent_s) and silent_s >= 0):
             raise ValueError(f"reboot_vehicle: no vehicle {i} or bad silent_s {silent_s!r}")
         t = self.t_s
@@ -288,8 +294,10 @@ class SimBridge:
         return self.t_s < self._silent_until[i]
 
     def _serve_control(self) -> None:
-        """Control datagrams (``--control-port``, 127.0.0.1 only): JSON
-        ``{"reboot": i, "silent_s": s}``.  Bad ones are counted and ignored."""
+        """Serve the control datagrams (``--control-port``, 127.0.0.1 only).
+
+        Each is JSON ``{"reboot": i, "silent_s": s}``.  Bad ones are counted and ignored.
+        """
         c = self._control
         while c is not None:
             try:
@@ -343,7 +351,7 @@ class SimBridge:
                 ep.send_many(box)
 
     def _period_served(self, i: int, t_ms: int) -> bool:
-        """Has vehicle i got its setpoint for the control period starting at ``t_ms``?
+        """Tell whether vehicle i got its setpoint for the control period starting at ``t_ms``.
 
         A client that stamps SET_ATTITUDE_TARGET.time_boot_ms with the vehicle time of the
         telemetry it answers (the lockstep contract) releases the period with a stamp >= t_ms;
@@ -454,8 +462,11 @@ class SimBridge:
         return self._control.getsockname()[1] if self._control is not None else None
 
     def payload_records(self) -> dict[str, list[dict]]:
-        """Per vehicle: every DO_SET_ACTUATOR / DO_SET_SERVO received (plant time, params,
-        arm state, MAV_RESULT), see ``sim_bridge.autopilot.payload``."""
+        """Return every DO_SET_ACTUATOR / DO_SET_SERVO received, per vehicle.
+
+        Each entry holds plant time, params, arm state and MAV_RESULT; see
+        ``sim_bridge.autopilot.payload``.
+        """
         return {f"sysid{v.sysid}": list(v.payload.records) for v in self.vehicles}
 
     def ports(self) -> list[dict[str, int]]:

@@ -53,11 +53,14 @@ def sih_airframe(sih: dict):
 
 @dataclass
 class Fixture:
+    """The PX4 SIH recordings of ``tests/fixtures/px4_sih``: metadata and traces per airframe."""
+
     meta: dict                  # per airframe: sih, segments, figures
     arrays: dict                # per airframe: {"seg/stream": array}
 
 
 def load_fixture(path: Path = FIXTURE_DIR) -> Fixture:
+    """Read ``meta.json`` and each airframe's ``<airframe>.npz`` (as float arrays) from ``path``."""
     meta = json.loads((path / "meta.json").read_text())
     arrays = {}
     for a in AIRFRAMES:
@@ -72,7 +75,7 @@ _T = TypeVar("_T")
 
 
 def _need(value: _T | None) -> _T:
-    """A recorded column a metric needs (the segment's recording has it)."""
+    """Return a recorded column a metric needs (the segment's recording has it)."""
     if value is None:
         raise ValueError("the recording lacks a column this metric needs")
     return value
@@ -80,8 +83,11 @@ def _need(value: _T | None) -> _T:
 
 @dataclass
 class Trace:
-    """Response on PX4's clock: t [s]; euler (N, 3) NED/FRD [rad]; rates (N, 3) body FRD
-    [rad/s]; q (N, 4) FRD->NED; v_ned (N, 3) [m/s] (None where not recorded)."""
+    """A response trace on PX4's clock, in PX4's frames (NED world, FRD body).
+
+    t [s]; euler (N, 3) NED/FRD [rad]; rates (N, 3) body FRD [rad/s]; q (N, 4) FRD->NED;
+    v_ned (N, 3) [m/s] (None where not recorded).
+    """
 
     t: np.ndarray
     euler: np.ndarray
@@ -154,8 +160,11 @@ def replay(seg: dict, arr: dict, params, inner_loop: str = "px4",
 
 
 def recorded(arr: dict, truth: bool = False) -> Trace:
-    """PX4's response: ATTITUDE (EKF, what PX4 controls on) or, with ``truth``, the SIH truth
-    (attitude from its quaternion, NED velocity)."""
+    """Return PX4's recorded response: ATTITUDE (EKF) or, with ``truth``, the SIH truth.
+
+    ATTITUDE is the estimate PX4 controls on; the truth is the attitude from SIH's quaternion
+    and its NED velocity.
+    """
     if truth:
         g = arr["gt"]
         q = g[:, 1:5] * np.sign(g[:, 1:2] + 1e-12)
@@ -205,6 +214,10 @@ def step_metrics(t, y, t_edge, amp, t_end, band_abs=0.5, pre=0.3, ss_win=0.5) ->
 
 
 def fit_sine(t, y, f):
+    """Least-squares fit of a sine of frequency ``f`` [Hz] to ``y(t)``: (amplitude, phase [rad]).
+
+    An offset and a linear drift are fitted alongside and dropped.
+    """
     X = np.stack([np.sin(2 * np.pi * f * t), np.cos(2 * np.pi * f * t), np.ones_like(t),
                   t - t.mean()], 1)
     c, *_ = np.linalg.lstsq(X, y, rcond=None)
@@ -350,6 +363,8 @@ def _group(name: str) -> str:
 
 @dataclass
 class Row:
+    """One metric of one recorded segment: PX4's value, the emulation's and the tolerance."""
+
     airframe: str
     segment: str
     metric: str
@@ -359,6 +374,7 @@ class Row:
 
     @property
     def ok(self) -> bool | None:
+        """Whether the emulation is within tolerance; None for a report-only metric."""
         if self.tol is None:
             return None
         if self.px4 is None or self.emu is None:
@@ -396,6 +412,7 @@ def _f(x, n=2):
 
 
 def table(rows: list[Row]) -> str:
+    """Format the comparison rows as a Markdown table."""
     out = ["| airframe | segment | metric | PX4 SIH | sim_bridge | tolerance | ok |",
            "|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -406,6 +423,7 @@ def table(rows: list[Row]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``python -m sim_bridge.calibration``; exit 1 if a metric is out of tolerance."""
     ap = argparse.ArgumentParser(prog="python -m sim_bridge.calibration", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--inner-loop", default="px4", choices=("px4", "aiftsmc", "px4_pid"))

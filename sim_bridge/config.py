@@ -126,6 +126,7 @@ class BridgeConfig:
         return self.sysids[i] if self.sysids is not None else self.sysid_base + i
 
     def start_positions(self) -> list[tuple[float, float, float]]:
+        """Return each vehicle's start position [m, world ENU] (default: a line along North)."""
         if self.start_pos_enu_m is not None:
             return [(float(p[0]), float(p[1]), float(p[2])) for p in self.start_pos_enu_m]
         return [(0.0, i * self.start_spacing_m, 0.0) for i in range(self.n_vehicles)]
@@ -143,6 +144,7 @@ class BridgeConfig:
         return self.estimator
 
     def start_yaws(self) -> list[float]:
+        """Return each vehicle's start yaw [rad, ENU: 0 = East] (default: facing North)."""
         if self.start_yaw_rad is not None:
             return [float(v) for v in self.start_yaw_rad]
         return [math.pi / 2] * self.n_vehicles     # facing North, like PX4 at boot
@@ -154,9 +156,12 @@ class BridgeConfig:
     # --- the JSON file form ---------------------------------------------------------------
 
     def to_dict(self) -> dict[str, Any]:
-        """Every field but ``signing_key`` as JSON values (tuples as lists, ``vehicle_params``
-        as its fields); :meth:`from_dict` restores an equal configuration (floats round-trip
-        exactly).  The key stays out of files (``python -m sim_bridge --signing-key-file``)."""
+        """Return every field but ``signing_key`` as JSON values.
+
+        Tuples become lists and ``vehicle_params`` its fields; :meth:`from_dict` restores an
+        equal configuration (floats round-trip exactly).  The key stays out of files
+        (``python -m sim_bridge --signing-key-file``).
+        """
         out: dict[str, Any] = {}
         for f in dataclasses.fields(self):
             if f.name in _NOT_IN_FILES:
@@ -169,9 +174,11 @@ class BridgeConfig:
 
     @classmethod
     def from_dict(cls, data: Any, source: str = "config") -> BridgeConfig:
-        """The configuration of a :meth:`to_dict` mapping (absent keys keep their defaults).
+        """Build the configuration of a :meth:`to_dict` mapping (absent keys keep defaults).
+
         Raises :class:`ConfigError` naming ``source`` and the key for an unknown key or a bad
-        value."""
+        value.
+        """
         if not isinstance(data, dict):
             raise ConfigError(source, f"must be a JSON object (got {type(data).__name__})")
         fields = {f.name for f in dataclasses.fields(cls)}
@@ -207,7 +214,7 @@ _NOT_IN_FILES = frozenset({"signing_key"})
 
 
 def load_config_file(path: str | Path) -> BridgeConfig:
-    """The :class:`BridgeConfig` of a JSON configuration file (:meth:`BridgeConfig.write_json`)."""
+    """Read a :class:`BridgeConfig` from a JSON file (:meth:`BridgeConfig.write_json`)."""
     p = Path(path)
     try:
         data = json.loads(p.read_text())
@@ -269,7 +276,7 @@ def boot_yaws_enu_rad(boot_heading: str | float, mission_yaws_deg) -> tuple[floa
 
 def free_udp_port_block(n: int, start: int | None = None, stop: int = 60000,
                         host: str = "127.0.0.1") -> int:
-    """A port p such that UDP ports p .. p+n-1 can all be bound right now.
+    """Return a port p such that UDP ports p .. p+n-1 can all be bound right now.
 
     Meant for tests running in parallel with each other: without ``start`` the search begins
     at a random point in [20000, 50000) so that parallel runs rarely probe the same block;

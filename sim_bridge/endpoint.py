@@ -58,6 +58,7 @@ class UdpEndpoint:
     # --- lifecycle --------------------------------------------------------------------------
 
     def open(self) -> None:
+        """Bind the non-blocking UDP socket (no-op if open); OSError names the link and port."""
         if self._sock is not None:
             return
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -74,11 +75,13 @@ class UdpEndpoint:
         self._sock = s
 
     def close(self) -> None:
+        """Close the socket (idempotent)."""
         if self._sock is not None:
             self._sock.close()
             self._sock = None
 
     def fileno(self) -> int:
+        """Return the socket's file descriptor for a selector, -1 while closed."""
         return self._sock.fileno() if self._sock is not None else -1
 
     # --- send -------------------------------------------------------------------------------
@@ -129,6 +132,7 @@ class UdpEndpoint:
             self.send_bytes(b"".join(parts), len(parts))
 
     def send_bytes(self, buf: bytes, n_packets: int = 1) -> None:
+        """Send one datagram holding ``n_packets`` packets; failures are counted, not raised."""
         if self._sock is None:
             return
         try:

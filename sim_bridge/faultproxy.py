@@ -1,6 +1,8 @@
-"""UDP link-fault proxy between a MAVLink client (the companion) and the vehicles (sim_bridge
-or PX4 SITL): loss, latency + jitter, reordering, duplication, loss bursts, outages, one-way
-faults, and a vehicle "reboot" (its time_boot_ms restarts, through sim_bridge's control port).
+"""UDP link-fault proxy between a MAVLink client (the companion) and the vehicles.
+
+The vehicles are sim_bridge or PX4 SITL.  Faults: loss, latency + jitter, reordering,
+duplication, loss bursts, outages, one-way faults, and a vehicle "reboot" (its time_boot_ms
+restarts, through sim_bridge's control port).
 
 Layout, per vehicle i: the vehicle sends to ``listen_base + i`` (where the client would have
 listened); the proxy forwards that to ``target_host:target_base + i`` (where the client now
@@ -90,6 +92,7 @@ class LinkFaults:
 
     @property
     def clean(self) -> bool:
+        """Whether these are no faults at all (every field at its default)."""
         return self == LinkFaults()
 
 
@@ -113,6 +116,7 @@ class FaultSpec:
     text: str = ""                      # the spec string it was parsed from, if any
 
     def direction(self, name: str) -> LinkFaults:
+        """Return the faults of direction ``name`` ("up" or "down")."""
         return self.up if name == "up" else self.down
 
 
@@ -211,8 +215,11 @@ def parse_fault_spec(text: str) -> FaultSpec:
 
 @dataclass
 class Decision:
-    """What happens to one datagram: ``delays_s`` per copy sent (empty: lost), ``hold`` (held
-    back behind this many later datagrams; 0: not reordered), and why it was lost."""
+    """What happens to one datagram.
+
+    ``delays_s`` per copy sent (empty: lost), ``hold`` (held back behind this many later
+    datagrams; 0: not reordered), and why it was lost.
+    """
 
     delays_s: list[float] = field(default_factory=list)
     hold: int = 0
@@ -345,6 +352,7 @@ class FaultProxy:
 
     # lifecycle
     def open(self) -> None:
+        """Bind every vehicle's pair of sockets (no-op if open; all or none on OSError)."""
         if self._pairs:
             return
         try:
@@ -356,6 +364,7 @@ class FaultProxy:
             raise
 
     def start(self) -> "FaultProxy":
+        """Open and forward in a daemon thread; return self."""
         self.open()
         self._stop.clear()
         self._thread = threading.Thread(target=self._main, name="faultproxy", daemon=True)
@@ -363,6 +372,7 @@ class FaultProxy:
         return self
 
     def stop(self, timeout_s: float = 5.0) -> None:
+        """Stop the forwarding thread (waiting up to ``timeout_s``) and close the sockets."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout_s)
@@ -388,8 +398,10 @@ class FaultProxy:
 
     # the loop
     def run(self, stop: threading.Event) -> None:
-        """Forward until ``stop`` is set (the thread of :meth:`start` runs this).  Fault times
-        (outages, bursts, reboots) count from here."""
+        """Forward until ``stop`` is set (the thread of :meth:`start` runs this).
+
+        Fault times (outages, bursts, reboots) count from here.
+        """
         self.open()
         self._t0 = self._clock()
         sel = selectors.DefaultSelector()
@@ -458,8 +470,11 @@ class FaultProxy:
                 self._tick_held(p, direction, now, None)
 
     def _tick_held(self, p: _Pair, direction: str, now: float, sent_arrival: int | None) -> None:
-        """A datagram that arrived after a held one went out (``sent_arrival``): one fewer to
-        wait for; a held one goes when none is left or its deadline passed."""
+        """Count a datagram that went out after the held ones (``sent_arrival``).
+
+        Each held one then waits for one fewer; a held one goes when none is left or its
+        deadline passed.
+        """
         held = p.held[direction]
         if not held:
             return
@@ -500,7 +515,7 @@ class FaultProxy:
 
 
 def control_port_reboot_hook(port: int, host: str = "127.0.0.1") -> Callable[[int, float], None]:
-    """A reboot hook that asks sim_bridge's ``--control-port`` to reboot a vehicle."""
+    """Return a reboot hook that asks sim_bridge's ``--control-port`` to reboot a vehicle."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 
     def hook(vehicle: int, silent_s: float) -> None:
@@ -540,6 +555,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``python -m sim_bridge.faultproxy`` until SIGTERM or ``--duration`` (2: bad input)."""
     args = _parser().parse_args(argv)
     try:
         spec = parse_fault_spec(args.faults)

@@ -26,8 +26,10 @@ def _dispatchers(prefix: str):
 
 
 def cache_is_warm(prefix: str = "sim_bridge") -> bool:
-    """True if every cached kernel of the imported ``prefix`` modules has an on-disk index
-    (loading is then quick); False means the first call compiles."""
+    """Tell whether every cached kernel of the imported ``prefix`` modules is on disk.
+
+    True: each has an on-disk index, so loading is quick.  False: the first call compiles.
+    """
     import sim_bridge.dynamics.quadrotor  # noqa: F401 - imports every plant kernel
 
     for f in _dispatchers(prefix):
@@ -46,8 +48,11 @@ def cache_dir() -> str:
 
 
 def warm_up_fleet(fleet) -> float:
-    """Run every plant kernel once on a one-vehicle copy of ``fleet`` (same airframe, wind,
-    inner loop and rate, hence the same compiled specialisations); returns the wall seconds."""
+    """Run every plant kernel once on a one-vehicle copy of ``fleet``; return the wall seconds.
+
+    The copy has the same airframe, wind, inner loop and rate, hence the same compiled
+    specialisations.
+    """
     from sim_bridge.dynamics.quadrotor import ATTITUDE, DISARMED, RATES, Fleet
 
     t0 = time.perf_counter()
