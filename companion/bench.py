@@ -22,7 +22,7 @@ def _median_runs(fn, repeats: int) -> list[float]:
 
 
 def bench_sim(mission_path: Path, repeats: int) -> None:
-    """Simulated seconds per wall second and vehicle-physics-steps per second of `companion sim`."""
+    """Print `companion sim`'s simulated seconds per wall second and vehicle-steps per second."""
     from companion.sim.runner import run_sim
 
     mission = load_mission(mission_path)
@@ -115,8 +115,11 @@ def bench_control(mission_path: Path, repeats: int) -> None:
 
 
 def bench_plant(repeats: int) -> None:
-    """Plant speed (``Fleet.step``, 3 hovering vehicles, 1 kHz) per inner loop: the paper's
-    AIFTSMC on the eq. (1) plant and the PX4-faithful loop on the rigid-body plant."""
+    """Print the plant speed (``Fleet.step``, 3 hovering vehicles, 1 kHz) per inner loop.
+
+    The loops are the paper's AIFTSMC on the eq. (1) plant and the PX4-faithful loop on the
+    rigid-body plant.
+    """
     from sim_bridge.autopilot.inner_loop import InnerLoopConfig
     from sim_bridge.dynamics.quadrotor import bench_fleet
 
@@ -127,6 +130,7 @@ def bench_plant(repeats: int) -> None:
 
 
 def bench_command(opts: BenchOptions) -> int:
+    """Run `companion bench`: each part named in ``opts.only`` in turn; return the exit code."""
     parts = opts.only
     if "sim" in parts:
         bench_sim(opts.mission, opts.repeats)

@@ -153,6 +153,7 @@ def _add_campaign(sub: argparse._SubParsersAction) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """Build the `companion` argument parser with every sub-command."""
     parser = argparse.ArgumentParser(
         prog="companion",
         description="Offboard formation-flight companion: APF guidance + AIFTSMC control, "
@@ -183,7 +184,7 @@ def _fly_options(args: argparse.Namespace) -> FlyOptions:
 
 
 def _run(args: argparse.Namespace) -> int:
-    """The sub-command of ``args``, with typed options (:mod:`companion.options`)."""
+    """Run the sub-command of ``args`` with typed options (:mod:`companion.options`)."""
     from companion import commands
 
     if args.command == "check":
@@ -211,6 +212,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run `companion`; errors print one line and return their exit code (companion.exit_codes)."""
     args = build_parser().parse_args(argv)
     try:
         return _run(args)

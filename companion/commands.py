@@ -1,5 +1,7 @@
-"""The `check`, `sim`, `fly` and `sitl-config` sub-commands (argument handling -> library calls
--> output)."""
+"""The `check`, `sim`, `fly` and `sitl-config` sub-commands.
+
+Each goes argument handling -> library calls -> output.
+"""
 
 from __future__ import annotations
 
@@ -72,8 +74,11 @@ def plan_command(mission_path: Path, out_dir: Path | None = None) -> int:
 
 
 def field_lines(mission: Mission) -> list[str]:
-    """`companion check`'s field description: shape, area (m^2 and ha), holes, and for a field
-    from a file where it came from and the bound of its WGS-84 -> ENU conversion."""
+    """Describe the field for `companion check`: shape, area (m^2 and ha), holes.
+
+    For a field from a file also where it came from and the bound of its WGS-84 -> ENU
+    conversion.
+    """
     f = mission.field
     area = f.sprayable_area_m2
     holes = (f" minus {len(f.holes_enu_m)} hole(s) of {f.holes_area_m2:.1f} m^2 (no-fly, "

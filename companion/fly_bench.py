@@ -62,7 +62,7 @@ def _fly(mission_path: Path, *, speed: float | None, lockstep: bool = False,
 
 
 def _checks(mission: Mission, run: FlyRun) -> tuple[int, int] | None:
-    """(passed, total) requirement checks of the flight's log, as `companion fly` reports."""
+    """Count (passed, total) requirement checks of the flight's log, as `companion fly` does."""
     from companion.report import check_requirements, compute_metrics, mission_info_from_mission
 
     log, plan = run.recorder.log, run.plan
@@ -90,7 +90,7 @@ def _rate_vehicle_time(arr: np.ndarray) -> float:
 
 
 def bench_speed(mission_path: Path, repeats: int, speed: float = 10.0) -> None:
-    """(a): achieved speed factor and setpoint rate, paced at ``speed`` and in lockstep."""
+    """Print (a): achieved speed factor and setpoint rate, paced at ``speed`` and in lockstep."""
     for label, kw in ((f"paced --speed {speed:g}", dict(speed=speed)),
                       ("--lockstep (unpaced)", dict(speed=None, lockstep=True))):
         factors, rates, statuses, ok, passed = [], [], [], 0, []

@@ -50,7 +50,8 @@ def cache_dir() -> str:
 def warm_up_flight_kernels(mission, plan, *, file=None) -> float:
     """One throw-away tick of every compiled path of the flight (pilot object and row paths,
     tick recorder); prints a line first when the kernels must be compiled.  Returns the wall
-    seconds it took."""
+    seconds it took.
+    """
     from companion.formation.agent import AgentState
     from companion.pilot import FormationPilot
     from companion.recording import TickRecorder

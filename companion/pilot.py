@@ -83,7 +83,8 @@ def separation_shift(i, t_s, own_row, msgs, prm, out):
     ``out[3:6]`` its rate (from the relative velocity).  The other vehicles' positions are
     their latest broadcast messages (``msgs`` rows: t, pos, vel, ...) predicted to ``t_s``
     with their velocity: every vehicle hears every broadcast for this, not only its graph
-    neighbours (a proximity layer, not consensus).  Shared by both pilot paths."""
+    neighbours (a proximity layer, not consensus).  Shared by both pilot paths.
+    """
     for k in range(6):
         out[k] = 0.0
     d_act = prm[0]
@@ -222,7 +223,8 @@ def _wrap(a: float) -> float:
 
 def _minjerk(tau: float) -> tuple[float, float, float]:
     """Minimum-jerk blend q(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 and its derivatives (tau
-    clipped to [0, 1])."""
+    clipped to [0, 1]).
+    """
     if tau <= 0.0:
         return 0.0, 0.0, 0.0
     if tau >= 1.0:
@@ -293,7 +295,8 @@ class FormationPilot:
 
     def _graph_order(self) -> tuple[str, ...]:
         """Leader first, then followers once all their sources are placed (the graph is
-        validated to be rooted at the leader, so this terminates)."""
+        validated to be rooted at the leader, so this terminates).
+        """
         placed = [self.leader_id]
         rest = [v for v in self.vehicle_ids if v != self.leader_id]
         while rest:
@@ -305,7 +308,8 @@ class FormationPilot:
 
     def _clear_time(self, height_m: float) -> float:
         """First plan time at which the leader's nominal altitude is ``height_m`` above its
-        start (the formation has climbed clear of the ground); the end of take-off if never."""
+        start (the formation has climbed clear of the ground); the end of take-off if never.
+        """
         z0 = self.plan.nominal(0.0)[0][2]
         t, dt = 0.0, 0.01
         while t < self.plan.takeoff_end_s:
@@ -318,7 +322,8 @@ class FormationPilot:
         """Start a flight at ``t_s`` from the given states (zero deflections, fresh laws).
 
         Reads each vehicle's actual heading (its boot heading) and position: the yaw setpoint
-        starts there, and every follower starts its slot offset at where it stands."""
+        starts there, and every follower starts its slot offset at where it stands.
+        """
         self._fast_live = False
         self._t0 = float(t_s)
         lead = states[self.leader_id].pos_enu_m
@@ -537,7 +542,8 @@ class FormationPilot:
 
     def sync(self) -> None:
         """Arrays -> objects: after `step_rows`, make ``agents``' memories, the shaper states
-        and the last messages current (`step` does it by itself)."""
+        and the last messages current (`step` does it by itself).
+        """
         if not self._fast_live:
             return
         f = self._arrays()

@@ -53,7 +53,8 @@ class FlightPlan:
 
     def spraying(self, t_s: float) -> bool:
         """Spray on during the coverage phase (lanes and the turns between them): the
-        whole-phase flag of missions without a ``spray`` section."""
+        whole-phase flag of missions without a ``spray`` section.
+        """
         return self.coverage_start_s <= t_s < self.landing_start_s
 
     def on_lane(self, t_s: float) -> bool:
@@ -69,7 +70,8 @@ def apf_obstacles_for(mission: Mission) -> tuple[Obstacle, ...]:
 def coverage_plan_for(mission: Mission) -> CoveragePlan:
     """The lanes of the mission's field (any simple polygon with holes, see
     `companion.guidance.field_coverage`); the heading is guidance.lane_heading_deg or the one
-    with the fewest turns."""
+    with the fewest turns.
+    """
     f, g = mission.field, mission.guidance
     offsets_xy = [(o.offset_enu_m[0], o.offset_enu_m[1]) for o in mission.formation.offsets]
     heading = None if g.lane_heading_deg is None else math.radians(g.lane_heading_deg)

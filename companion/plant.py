@@ -56,7 +56,8 @@ def bridge_config_for(mission: Mission, *, boot_heading: str | float = "north",
     loop with the mission's attitude gains (the same InnerLoopConfig as :func:`fleet_for`),
     estimator, physics rate and seed; every vehicle boots with ``boot_heading``
     (``north``, ``mission`` = ``vehicles[].start_yaw_deg``, or a compass heading in degrees).
-    ``fields``: further BridgeConfig fields (speed, ports, lockstep settings)."""
+    ``fields``: further BridgeConfig fields (speed, ports, lockstep settings).
+    """
     from sim_bridge.config import BridgeConfig, boot_yaws_enu_rad
 
     vs = mission.vehicles
@@ -82,7 +83,8 @@ def bridge_config_for(mission: Mission, *, boot_heading: str | float = "north",
 def url_base_port(mission: Mission) -> int | None:
     """The first port of the vehicles' ``mavlink.url`` when every vehicle has one and they
     are consecutive (the plant sends vehicle i to base + i); None when no vehicle has one.
-    Raises MissionError naming the key for a layout the plant cannot serve."""
+    Raises MissionError naming the key for a layout the plant cannot serve.
+    """
     urls = [v.mavlink.url for v in mission.vehicles]
     if not any(urls):
         return None

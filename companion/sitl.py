@@ -46,7 +46,8 @@ def sitl_bridge_config(mission: Mission, speed: float, local_base: int, remote_b
     and ``remote_base + i`` (companion); a GCS link to ``gcs_port`` (``--gcs-port``, its local
     ports anywhere free) or none.  ``extra``: more BridgeConfig fields (lockstep settings,
     ``record_setpoint_arrivals``, signing, control port).  Raises :class:`SitlBridgeError` for
-    a setting the plant refuses (nothing has been started then)."""
+    a setting the plant refuses (nothing has been started then).
+    """
     try:
         return bridge_config_for(mission, boot_heading=boot_heading, speed=speed,
                                  local_base_port=local_base, remote_base_port=remote_base,
@@ -188,7 +189,8 @@ class BridgeProcess:
 class FaultProxyProcess(BridgeProcess):
     """``python -m sim_bridge.faultproxy`` as a child process of ``companion fly --sitl
     --link-faults`` (its own process: in ours it would take the interpreter from the flight
-    loop at every datagram).  Same start / stop / stats as :class:`BridgeProcess`."""
+    loop at every datagram).  Same start / stop / stats as :class:`BridgeProcess`.
+    """
 
     def __init__(self, n: int, listen_base: int, target_base: int, spec_text: str,
                  log_path: str | Path, control_port: int | None = None, speed: float = 1.0,

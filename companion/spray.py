@@ -54,7 +54,8 @@ def spray_command_id(spray: SprayConfig) -> int:
 def _gate_kernel(pos, vel, ref, nx, ny, offsets, ring_xy, ring_start, min_speed2, detour2,
                  out):
     """out[i] = vehicle i inside the field and outside its holes (even-odd over every ring),
-    at least at the minimum speed, and off its lane track by at most the detour limit."""
+    at least at the minimum speed, and off its lane track by at most the detour limit.
+    """
     for i in range(pos.shape[0]):
         x, y = pos[i, 0], pos[i, 1]
         inside = False
@@ -94,7 +95,8 @@ class SprayGate:
 
     def decide(self, t_s: float, pos_xy, vel_xy, ref_xy) -> np.ndarray:
         """(N,) bool: boom on.  ``pos_xy``, ``vel_xy``: estimated position / velocity,
-        ``ref_xy``: the shaped references (pilot rows) [m, m/s; ENU], (N, 2) each."""
+        ``ref_xy``: the shaped references (pilot rows) [m, m/s; ENU], (N, 2) each.
+        """
         if not self.gated:
             return np.full(self._n, self.plan.spraying(t_s))
         if not self.plan.on_lane(t_s):

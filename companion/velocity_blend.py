@@ -31,7 +31,8 @@ def _blend_kernel(t, pos, vel, p, b, out, t_last, gain_e, omega2):
     """One update of every row in place (``gain_e = 2 damping omega``, ``omega2 = omega^2``).
 
     Compiled because `companion sim` calls it every tick (as numpy code it took a third of
-    the tick); the operations and their order are those of the numpy version it replaced."""
+    the tick); the operations and their order are those of the numpy version it replaced.
+    """
     for i in range(p.shape[0]):
         dt = t[i] - t_last[i]
         fresh = not (dt > 0.0)                             # first sample, or NaN

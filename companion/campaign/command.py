@@ -11,6 +11,7 @@ from companion.campaign.summary import write_summary
 
 
 def campaign_command(args) -> int:
+    """Run `companion campaign`: fly what is not yet in the results, summarise, print the table."""
     spec = load_campaign(args.campaign)
     if args.workers < 1:
         raise SystemExit("companion campaign: --workers must be >= 1")

@@ -33,7 +33,7 @@ def _scaled_estimator(kind: str, scale: float, seed: int):
 
 
 def _wind_table(mission, item: dict[str, Any], horizon_s: float):
-    """The mission's paper wind x wind_scale + Dryden-like turbulence + gusts, one table."""
+    """Tabulate the mission's paper wind x wind_scale + Dryden-like turbulence + gusts."""
     from sim_bridge.dynamics import wind as w
 
     dt = 0.01
@@ -60,6 +60,11 @@ def _wind_table(mission, item: dict[str, Any], horizon_s: float):
 
 
 def build_fleet(mission, item: dict[str, Any], horizon_s: float):
+    """Build the plant of one campaign flight: the mission's fleet under the item's conditions.
+
+    The item scales mass, offsets the start headings, picks the estimator, may weaken one rotor
+    and sets the wind table up to ``horizon_s`` [s].
+    """
     from companion.plant import inner_loop_for
     from sim_bridge.dynamics.quadrotor import Fleet
 

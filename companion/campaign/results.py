@@ -31,10 +31,17 @@ _DIGEST_PREFIX = "# campaign "
 
 
 class CampaignMismatch(CompanionError):
+    """The output directory's results file belongs to another campaign (digest differs)."""
+
     exit_code = EXIT_USAGE           # the output directory holds another campaign
 
 
 class ResultsFile:
+    """The campaign's CSV of flight results, appended one row per flight, resumable.
+
+    The first line carries the campaign digest; ``done_ids`` holds the flights already in it.
+    """
+
     def __init__(self, path: Path, digest: str) -> None:
         self.path = Path(path)
         self.digest = digest
@@ -60,6 +67,7 @@ class ResultsFile:
             self.done_ids.add(row["flight_id"])
 
     def append(self, row: dict[str, Any]) -> None:
+        """Append one flight's row and flush it, so an interrupted campaign keeps it."""
         with self.path.open("a", newline="") as f:
             f.write(_line(row))
             f.flush()

@@ -21,6 +21,8 @@ from companion.campaign.spec import CampaignSpec
 
 @dataclass(frozen=True, slots=True)
 class CampaignRun:
+    """What one :func:`run_campaign` call did: where the results are, flights flown, wall time."""
+
     results_path: Path
     flown: int                  # flights flown by this call
     skipped: int                # already in the results file
@@ -29,6 +31,7 @@ class CampaignRun:
 
     @property
     def flights_per_min(self) -> float:
+        """Flights flown by this call per minute of wall time (NaN if no time passed)."""
         return 60.0 * self.flown / self.wall_s if self.wall_s > 0 else float("nan")
 
 
@@ -48,7 +51,8 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, *, scheduler: str | None = N
                  ) -> CampaignRun:
     """Fly every flight of ``spec`` not yet in ``out_dir/flights.csv``.
 
-    ``max_flights``: stop after this many new flights (to run a campaign in slices)."""
+    ``max_flights``: stop after this many new flights (to run a campaign in slices).
+    """
     from distributed import as_completed
 
     out_dir = Path(out_dir)

@@ -42,6 +42,8 @@ class Ranges:
 
 @dataclass(frozen=True, slots=True)
 class CampaignSpec:
+    """A validated campaign file: the mission, controllers, flights per controller, ranges."""
+
     name: str
     mission_path: str                         # resolved, absolute
     controllers: tuple[str, ...]
@@ -57,8 +59,11 @@ class CampaignSpec:
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
     def flights(self) -> list[dict[str, Any]]:
-        """Every work item, each a plain dict (sent to Dask workers).  Index-major: a
-        campaign cut short (``--max-flights``, an interruption) holds complete pairs."""
+        """Return every work item, each a plain dict (sent to Dask workers).
+
+        Index-major: a campaign cut short (``--max-flights``, an interruption) holds complete
+        pairs.
+        """
         out = []
         for k in range(self.flights_per_controller):
             for law in self.controllers:
@@ -70,7 +75,7 @@ class CampaignSpec:
 
 
 def draw_conditions(seed: int, index: int, r: Ranges) -> dict[str, Any]:
-    """The conditions of flight ``index`` (identical for every controller)."""
+    """Draw the conditions of flight ``index`` (identical for every controller)."""
     rng = np.random.default_rng([int(seed), int(index)])
 
     def u(rg: Range) -> float:

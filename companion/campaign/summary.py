@@ -1,5 +1,7 @@
-"""Campaign statistics: per controller mean, median, 95 % CI, failure rates; paired
-differences against the AIFTSMC (same conditions per flight index), and the plots.
+"""Campaign statistics, paired differences against the AIFTSMC, and the plots.
+
+Per controller: mean, median, 95 % CI and failure rates; the paired differences compare the
+same conditions per flight index.
 
 CI of a mean: Student t on the flights (finite values only); CI of a rate: Wilson score.
 A paired difference decides "wins"/"loses" only when its 95 % CI excludes zero, else "tie".
@@ -37,6 +39,7 @@ SEVERITIES = {
 
 
 def mean_ci(x) -> tuple[float, float, float]:
+    """Return (mean, low, high): the mean of the finite values and its 95 % Student-t CI."""
     x = np.asarray([v for v in x if isinstance(v, float) and math.isfinite(v)], dtype=float)
     if x.size == 0:
         return math.nan, math.nan, math.nan
@@ -48,6 +51,7 @@ def mean_ci(x) -> tuple[float, float, float]:
 
 
 def wilson(k: int, n: int) -> tuple[float, float, float]:
+    """Return (rate, low, high): ``k / n`` and its 95 % Wilson score interval."""
     if n == 0:
         return math.nan, math.nan, math.nan
     z = 1.959963984540054
@@ -59,6 +63,7 @@ def wilson(k: int, n: int) -> tuple[float, float, float]:
 
 
 def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Summarise result rows: per controller statistics and the paired differences to AIFTSMC."""
     ctrls = list(dict.fromkeys(r["controller"] for r in rows))
     per: dict[str, Any] = {}
     for c in ctrls:
@@ -104,6 +109,7 @@ def _f(v: float, nd: int = 3) -> str:
 
 
 def markdown(summary: dict[str, Any]) -> str:
+    """Format a :func:`summarise` result as the Markdown table of ``summary.md``."""
     per = summary["controllers"]
     lines = ["| controller | flights | fails a check: rate [95 % CI] | safety failure: rate "
              "[95 % CI] | " + " | ".join(f"{lab}: mean [95 % CI] / median"
@@ -135,6 +141,7 @@ def markdown(summary: dict[str, Any]) -> str:
 
 
 def write_summary(rows: list[dict[str, Any]], out_dir: Path, plots: bool = True) -> dict:
+    """Write ``summary.json``, ``summary.md`` and (``plots``) the figures; return the summary."""
     out_dir = Path(out_dir)
     s = summarise(rows)
     (out_dir / "summary.json").write_text(json.dumps(s, indent=2, default=float))
@@ -145,6 +152,7 @@ def write_summary(rows: list[dict[str, Any]], out_dir: Path, plots: bool = True)
 
 
 def write_plots(rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
+    """Plot each metric's distribution per controller into ``out_dir``; return the PNG paths."""
     import matplotlib
 
     matplotlib.use("Agg")

@@ -95,7 +95,7 @@ def _nan_to_null(params):
 
 
 def _item(seq: int, command: int, frame: int, params, altitude: float | None = None) -> dict:
-    """A QGroundControl SimpleItem (MissionItem.cc keys); NaN params are saved as null."""
+    """Build a QGroundControl SimpleItem (MissionItem.cc keys); NaN params are saved as null."""
     it = {"type": "SimpleItem", "autoContinue": True, "command": int(command),
           "doJumpId": int(seq), "frame": int(frame), "params": _nan_to_null(list(params))}
     if altitude is not None:
@@ -124,7 +124,7 @@ def _waypoint(seq: int, xy, mission: Mission) -> dict:
 
 
 def _survey_items(track: VehicleTrack, mission: Mission, first_seq: int) -> list[dict]:
-    """The vehicle's track as waypoints, with spray on/off items where the spray switches."""
+    """Return the vehicle's track as waypoints, with spray on/off items where the spray switches."""
     items: list[dict] = []
     seq = first_seq
     path, kinds = track.path_xy_enu_m, track.kinds
@@ -162,7 +162,7 @@ def _segment_of(path, kinds, pt) -> int:
 
 
 def qgc_plan(mission: Mission, plan, vehicle_id: str) -> dict:
-    """The QGroundControl plan (a dict ready for ``json.dump``) of one vehicle."""
+    """Build the QGroundControl plan (a dict ready for ``json.dump``) of one vehicle."""
     track = vehicle_tracks(mission, plan)[vehicle_id]
     f, g, sf = mission.field, mission.guidance, mission.safety
     start = track.start_enu_m
@@ -227,7 +227,7 @@ def _ring(xy, mission: Mission) -> list[list[float]]:
 
 
 def geojson_plan(mission: Mission, plan) -> dict:
-    """A GeoJSON FeatureCollection of the field, geofence, obstacles, paths and spray lanes."""
+    """Build the GeoJSON FeatureCollection of field, geofence, obstacles, paths and spray lanes."""
     f = mission.field
     outer = Polygon(f.boundary_enu_m)
     ccw = shapely.geometry.polygon.orient(Polygon(f.boundary_enu_m, [list(h) for h in

@@ -27,7 +27,8 @@ __all__ = ["ConversionError", "wgs84_to_enu", "enu_to_wgs84", "conversion_error"
 def wgs84_to_enu(lat_deg, lon_deg, origin) -> np.ndarray:
     """(K, 2) [m; mission ENU] of points on the ground at ``origin.alt_amsl_m``.
 
-    ``origin``: anything with ``lat_deg``, ``lon_deg``, ``alt_amsl_m`` (GeodeticOrigin)."""
+    ``origin``: anything with ``lat_deg``, ``lon_deg``, ``alt_amsl_m`` (GeodeticOrigin).
+    """
     lat = np.asarray(lat_deg, dtype=float)
     lon = np.asarray(lon_deg, dtype=float)
     e, n, _u = pymap3d.geodetic2enu(lat, lon, np.full(lat.shape, origin.alt_amsl_m),
@@ -69,7 +70,8 @@ class ConversionError:
     ``vertical_m`` is the largest drop of the ground below the tangent plane (altitude, not
     position).  ``flight_frame_m`` is the largest horizontal difference between pymap3d's
     ENU and ``companion.frames.geodetic_to_enu`` (what the vehicles' positions are computed
-    with), i.e. how far apart QGroundControl draws the field and a vehicle standing on it."""
+    with), i.e. how far apart QGroundControl draws the field and a vehicle standing on it.
+    """
 
     horizontal_m: float
     vertical_m: float

@@ -140,7 +140,8 @@ def import_field(path: str | Path, origin, *, feature=None, display_path: str | 
     """Read ``path`` and convert the selected field polygon to mission ENU.
 
     ``origin``: GeodeticOrigin of the mission; ``feature``: name (str) or index (int) of the
-    field polygon when the file has several; ``display_path``: how errors name the file."""
+    field polygon when the file has several; ``display_path``: how errors name the file.
+    """
     shown = display_path or str(path)
     try:
         ff = read_field_file(path)

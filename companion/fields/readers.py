@@ -1,5 +1,7 @@
-"""Field files -> WGS-84 features: GeoJSON (RFC 7946), KML 2.2 (Google Earth, QGroundControl
-export) and QGroundControl ``.plan`` (survey polygon, geofence polygons and circles).
+"""Field files -> WGS-84 features: GeoJSON, KML 2.2 and QGroundControl ``.plan``.
+
+GeoJSON is RFC 7946; KML as Google Earth and QGroundControl export it; ``.plan`` gives the
+survey polygon, geofence polygons and circles.
 
 Everything is read into :class:`GeoPolygon` (outer ring + holes, ``(lat, lon)`` pairs in
 degrees) and :class:`GeoPoint` (a point obstacle with a radius) records that know their
@@ -35,8 +37,10 @@ class FieldFileError(ValueError):
 
 @dataclass(frozen=True, slots=True)
 class GeoPolygon:
-    """A polygon feature: outer ring and holes, each a list of ``(lat, lon)`` [deg], open
-    (the closing vertex removed)."""
+    """A polygon feature: outer ring and holes, each a list of ``(lat, lon)`` [deg].
+
+    The rings are open (the closing vertex removed).
+    """
 
     where: str                       # "feature 0 ('north plot')"
     name: str | None
@@ -73,7 +77,8 @@ class FieldFile:
 def read_field_file(path: str | Path) -> FieldFile:
     """Read a field file, choosing the format by extension (.geojson/.json, .kml, .plan).
 
-    Raises ``FieldFileError`` (bad content, naming the feature) or ``OSError``."""
+    Raises ``FieldFileError`` (bad content, naming the feature) or ``OSError``.
+    """
     p = Path(path)
     ext = p.suffix.lower()
     if ext in (".geojson", ".json"):

@@ -225,7 +225,7 @@ class FormationAgent:
                    params: PositionSmcParams | None = None,
                    max_message_age_s: float | None = None,
                    extrapolate_messages: bool = True) -> FormationAgent:
-        """The agent of *vehicle_id*: takes only that vehicle's row of *graph*."""
+        """Build the agent of *vehicle_id*: it takes only that vehicle's row of *graph*."""
         return cls(vehicle_id, graph.neighbours(vehicle_id),
                    is_leader=vehicle_id == graph.leader_id,
                    nominal_offset_enu_m=nominal_offset_enu_m, params=params,
@@ -248,8 +248,11 @@ class FormationAgent:
         return self._last_t_s
 
     def restore(self, memory: PositionSmcMemory, last_update_s: float | None) -> None:
-        """Set the law memory and the time of the last update (hand-over from a compiled
-        fast path that ran this agent's law on arrays, see `FormationPilot.step_rows`)."""
+        """Set the law memory and the time of the last update.
+
+        This is the hand-over from a compiled fast path that ran this agent's law on arrays
+        (see `FormationPilot.step_rows`).
+        """
         self._memory = memory
         self._last_t_s = None if last_update_s is None else float(last_update_s)
 

@@ -53,7 +53,8 @@ LINEAR_SMC_EPS_M_S = 0.02       # boundary layer of tanh(s / eps), the AIFTSMC's
 def pid_as_sliding(g: CascadedPidGains) -> tuple[float, float, float]:
     """``(k1, c2, c3)`` with ``(s + k1)(s^2 + c2 s + c3)`` equal to the cascade's polynomial.
 
-    ``k1`` is the real root's magnitude; a stable cascade (all gains > 0) always has one."""
+    ``k1`` is the real root's magnitude; a stable cascade (all gains > 0) always has one.
+    """
     kd = g.vel_p_1_s
     kp = g.vel_p_1_s * g.pos_p_1_s + g.vel_i_1_s2
     ki = g.vel_i_1_s2 * g.pos_p_1_s
@@ -74,7 +75,8 @@ def law_params_kwargs(law: str, aiftsmc_kwargs: dict[str, Any],
     """``PositionSmcParams`` keyword arguments of ``law`` from the mission's AIFTSMC ones.
 
     Vehicle limits (mass, drag, tilt, thrust range) are kept; ``px4_position`` keeps the
-    AIFTSMC (the companion's law then only produces diagnostics, PX4 flies the vehicle)."""
+    AIFTSMC (the companion's law then only produces diagnostics, PX4 flies the vehicle).
+    """
     if law not in LAWS:
         raise ValueError(f"control.law: must be one of {', '.join(LAWS)} (got {law!r})")
     kw = dict(aiftsmc_kwargs)

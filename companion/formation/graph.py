@@ -133,7 +133,7 @@ class FormationGraph:
         return (self.leader_id, *self.follower_ids)
 
     def neighbours(self, vehicle_id: str) -> Mapping[str, float]:
-        """Sources of *vehicle_id* with weights (the leader as ``b_i``); ``{}`` for the leader."""
+        """Return the sources of *vehicle_id* with weights (leader as ``b_i``); ``{}`` for it."""
         try:
             return self.receive[vehicle_id]
         except KeyError:

@@ -69,7 +69,7 @@ _ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
 
 def vec3(v: Sequence[float]) -> Vec3:
-    """A length-3 sequence (tuple, list, ndarray) as a tuple of Python floats."""
+    """Convert a length-3 sequence (tuple, list, ndarray) to a tuple of Python floats."""
     if type(v) is tuple and len(v) == 3:
         return v
     tolist = getattr(v, "tolist", None)
@@ -194,7 +194,7 @@ class PositionSmcParams:
         return cls(**kw)  # type: ignore[arg-type]
 
     def kernel_array(self) -> np.ndarray:
-        """The parameters packed for the law kernels (layout ``position_law.LAW_*``)."""
+        """Pack the parameters for the law kernels (layout ``position_law.LAW_*``)."""
         return np.array(self._kernel_row, dtype=np.float64)
 
 
@@ -282,7 +282,7 @@ def position_control(t_s: float, dt_s: float, err: ConsensusError, memory: Posit
 
 
 def memory_from_row(mem: Sequence[float]) -> PositionSmcMemory:
-    """The law memory of a row ``(integral (3), k1_hat (3), k2_hat (3))`` (layout ``MEM_*``)."""
+    """Unpack the law memory of a row ``(integral (3), k1_hat (3), k2_hat (3))`` (``MEM_*``)."""
     return PositionSmcMemory((mem[0], mem[1], mem[2]), (mem[3], mem[4], mem[5]),
                              (mem[6], mem[7], mem[8]))
 

@@ -41,10 +41,12 @@ TERM_COLS = 19
 
 @njit(cache=True)
 def consensus_kernel(pos, vel, own_off, terms, n_terms):
-    """Errors (11)/(12) and the feedforward of (15): ``(e, e_dot, a_ff, D)`` (tuples of 3 and
-    ``D = sum w``).  ``own_off`` (9,): own offset, its rate and acceleration; ``terms`` rows
-    ``(w, pos, vel, acc, offset, offset_vel, offset_acc)`` of the first ``n_terms``
-    neighbours (the leader: one term ``(1, r, r', r'', 0, 0, 0)``)."""
+    """Return the errors (11)/(12) and the feedforward of (15): ``(e, e_dot, a_ff, D)``.
+
+    The first three are tuples of 3 and ``D = sum w``.  ``own_off`` (9,): own offset, its rate
+    and acceleration; ``terms`` rows ``(w, pos, vel, acc, offset, offset_vel, offset_acc)`` of
+    the first ``n_terms`` neighbours (the leader: one term ``(1, r, r', r'', 0, 0, 0)``).
+    """
     d = 0.0
     sq_x = 0.0
     sq_y = 0.0
@@ -96,8 +98,10 @@ def law_axis(e, ed, integral, k1, k2, drag_over_m, vel, acc_ff, c1, c2, c3, inv_
 
 @njit(cache=True)
 def saturate_kernel(fx, fy, fz, g, acc_min, acc_max, tan_tilt):
-    """Autopilot-like limit of f: ``(fx, fy, f_z + g, saturated)`` (see ``saturate_accel``);
-    the third value is the clamped specific thrust along z, not f_z."""
+    """Limit f like an autopilot: return ``(fx, fy, f_z + g, saturated)``.
+
+    See ``saturate_accel``; the third value is the clamped specific thrust along z, not f_z.
+    """
     az = fz + g
     saturated = False
     if az < acc_min:
@@ -142,8 +146,10 @@ def advance_axis(dt_s, s, sg, f_unsat, f_sat, saturated, anti_windup, bounded, d
 
 @njit(cache=True)
 def eq4_kernel(fx, fy, az, yaw_d, mass):
-    """Eq. (4) from the horizontal f and the specific thrust ``az = f_z + g > 0``:
-    ``(thrust_n, roll, pitch)``."""
+    """Return eq. (4)'s ``(thrust_n, roll, pitch)`` [N, rad] from f and ``az = f_z + g > 0``.
+
+    f is the horizontal specific force, ``az`` the specific thrust along z.
+    """
     c = math.cos(yaw_d)
     sn = math.sin(yaw_d)
     norm = math.sqrt(fx * fx + fy * fy + az * az)
@@ -157,10 +163,13 @@ def eq4_kernel(fx, fy, az, yaw_d, mass):
 
 @njit(cache=True)
 def position_law_kernel(e, ed, ff, vel, d, dt_s, mem, prm):
-    """(13), (16)-(19) and the saturation for one agent, from the consensus error ``e``,
-    ``ed``, feedforward ``ff``, own velocity (tuples of 3), ``D`` and the memory ``mem`` (a
-    9-tuple, layout ``MEM_*``).  Returns ``(f_sat, f_z + g after the limit, saturated, s,
-    f_unsat, mem')`` (``mem'`` advanced by ``dt_s``; ``dt_s = 0``: unchanged)."""
+    """Evaluate (13), (16)-(19) and the saturation for one agent.
+
+    The inputs are the consensus error ``e``, ``ed``, feedforward ``ff``, own velocity (tuples
+    of 3), ``D`` and the memory ``mem`` (a 9-tuple, layout ``MEM_*``).  Returns ``(f_sat,
+    f_z + g after the limit, saturated, s, f_unsat, mem')`` (``mem'`` advanced by ``dt_s``;
+    ``dt_s = 0``: unchanged).
+    """
     c1 = prm[LAW_C1]
     c2 = prm[LAW_C2]
     c3 = prm[LAW_C3]
@@ -208,8 +217,10 @@ def position_law_kernel(e, ed, ff, vel, d, dt_s, mem, prm):
 
 @njit(cache=True)
 def agent_law_kernel(pos, vel, own_off, terms, n_terms, r, yaw_d, dt_s, mem, prm, out):
-    """One agent's tick of (11)-(19) + eq. (4), in place: ``mem`` (9,) is advanced by ``dt_s``
-    (unchanged for ``dt_s == 0``), ``out`` (LAW_N_OUT,) gets the command and diagnostics.
+    """Run one agent's tick of (11)-(19) + eq. (4) in place.
+
+    ``mem`` (9,) is advanced by ``dt_s`` (unchanged for ``dt_s == 0``), ``out`` (LAW_N_OUT,)
+    gets the command and diagnostics.
 
     ``pos``, ``vel`` (3,): own state; ``own_off`` (9,): own offset, its velocity and
     acceleration (zero for the leader); ``terms`` (>= n_terms, TERM_COLS): the neighbour terms

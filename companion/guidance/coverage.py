@@ -109,7 +109,8 @@ def validate_boundary(boundary_enu_m, key_path: str = "field.boundary_enu_m") ->
 
 def lane_direction_rad(lane_direction, boundary_enu_m=None) -> float:
     """``"x"`` -> 0, ``"y"`` -> pi/2, ``"longest_edge"`` -> direction of the longest boundary
-    edge, a number -> itself [rad]."""
+    edge, a number -> itself [rad].
+    """
     if isinstance(lane_direction, str):
         if lane_direction == "x":
             return 0.0
@@ -303,7 +304,8 @@ def plan_coverage(boundary_enu_m, lane_spacing_m: float, *, band_m: tuple[float,
 
 def _nearest_entry(lanes_v, extents, s_uv) -> tuple[float, bool, bool]:
     """(distance, reversed lane order, first lane forward) of the lane-end corner nearest to
-    the point ``s_uv`` (the first or last lane, either end)."""
+    the point ``s_uv`` (the first or last lane, either end).
+    """
     cands = []
     for rev in (False, True):
         k0 = len(lanes_v) - 1 if rev else 0
@@ -316,7 +318,8 @@ def _nearest_entry(lanes_v, extents, s_uv) -> tuple[float, bool, bool]:
 def serpentine_uv(lanes_v, extents, rev: bool, forward_first: bool):
     """Boustrophedon through lanes at cross-track ``lanes_v`` with along-track ``extents``
     ([u0, u1] each), in reversed order if ``rev``, the first lane run towards +u if
-    ``forward_first``.  Returns (lanes (n, 2, 2), waypoints [(u, v)], segment kinds)."""
+    ``forward_first``.  Returns (lanes (n, 2, 2), waypoints [(u, v)], segment kinds).
+    """
     order = list(range(len(lanes_v)))
     if rev:
         order = order[::-1]
@@ -479,6 +482,7 @@ def swath_coverage_fraction(boundary_enu_m, tracks_xy_enu_m, swath_width_m: floa
                             exclude_discs=None, cell_m: float = 0.05,
                             exclude_polygons=()) -> float:
     """Covered fraction of the field area (obstacle footprints and holes excluded); see
-    `swath_coverage_map`."""
+    `swath_coverage_map`.
+    """
     return swath_coverage_map(boundary_enu_m, tracks_xy_enu_m, swath_width_m,
                               exclude_discs, cell_m, exclude_polygons).fraction

@@ -66,7 +66,8 @@ class _Layout:
 
 def heading_candidates(field: Polygon, limit_deg: float = 0.5) -> list[float]:
     """Lane headings [rad, in [0, pi)] worth trying: every edge direction of the boundary,
-    the holes and the convex hull, duplicates (within ``limit_deg``) removed, longest first."""
+    the holes and the convex hull, duplicates (within ``limit_deg``) removed, longest first.
+    """
     rings = [field.exterior] + list(field.interiors) + [field.convex_hull.exterior]
     edges = []
     for r in rings:
@@ -232,7 +233,8 @@ class _FreeSpace:
 
 def _free_regions(field_uv: Polygon, holes_uv, offsets_uv, clearance: float):
     """Transit regions for the leader, strictest first: every vehicle inside the field and
-    clear of the holes; the leader inside the field, every vehicle clear of the holes."""
+    clear of the holes; the leader inside the field, every vehicle clear of the holes.
+    """
     no_fly = shapely.union_all([h.buffer(clearance, join_style="mitre") for h in holes_uv]) \
         if holes_uv else None
     shifted_no_fly = None
@@ -259,7 +261,8 @@ def plan_field_coverage(boundary_enu_m, holes_enu_m=(), *, offsets_xy_enu_m,
 
     ``offsets_xy_enu_m``: every vehicle's offset from the leader (followers'; the leader's
     (0, 0) is added); ``lane_direction``: theta [rad; ENU] or None (fewest turns).
-    ``start_xy_enu_m``: where the leader starts (the plan begins at the nearest lane end)."""
+    ``start_xy_enu_m``: where the leader starts (the plan begins at the nearest lane end).
+    """
     pts = validate_boundary(boundary_enu_m, key_path)
     holes = []
     for k, h in enumerate(holes_enu_m):
@@ -374,7 +377,8 @@ def _repair_lanes(field_uv: Polygon, cell_lanes, offsets_uv, no_fly, swath_m, ce
     edge stop where the first vehicle meets the hole's clearance, and the wedge between the
     edge and the cut line of the neighbouring cell stays unsprayed.  Each gap (largest first)
     gets the lane -- with one of the vehicles on the gap's mid line -- that sprays most of it
-    while every vehicle stays clear of the holes."""
+    while every vehicle stays clear of the holes.
+    """
     half = 0.5 * swath_m
     covered = shapely.union_all([g for _c, lv, ex in cell_lanes
                                  for g in _swept(lv, ex, offsets_uv, half)])
@@ -411,7 +415,8 @@ def _polygons_of(geom) -> list[Polygon]:
 def _reroute_blocked_turns(wps, kinds, offsets_uv, no_fly, spaces, warnings):
     """A turn between two lanes at a slanted hole edge can sweep a vehicle into the hole's
     clearance (the lane ends are clear, the cross-track move between them need not be):
-    such a turn is flown as a transit path instead (through the free region)."""
+    such a turn is flown as a transit path instead (through the free region).
+    """
     if no_fly is None:
         return wps, kinds
     inner = no_fly.buffer(-1e-6)
@@ -433,7 +438,8 @@ def _reroute_blocked_turns(wps, kinds, offsets_uv, no_fly, spaces, warnings):
 
 def _transit(spaces: list[_FreeSpace], a, b, warnings: list[str]) -> list:
     """Points between lane end ``a`` and lane start ``b`` (lane frame): into the strictest
-    free region that connects them, along its shortest path, and out again."""
+    free region that connects them, along its shortest path, and out again.
+    """
     for space in spaces:
         pa, pb = space.project(a), space.project(b)
         inner = space.path(pa, pb)

@@ -149,7 +149,8 @@ class PathReference:
 
     def sample_tuple(self, t_s: float) -> tuple[float, ...]:
         """(x, y, z, vx, vy, vz, ax, ay, az) at ``t_s`` as plain floats (held before 0 and
-        after ``duration_s``)."""
+        after ``duration_s``).
+        """
         if t_s <= 0.0 or not self._seg:
             x, y, z = self._start if t_s <= 0.0 or not self._seg else self._end
             return (x, y, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)

@@ -1,5 +1,6 @@
 """Mission sections of the flight settings: ``guidance``, ``control`` (with the AIFTSMC
-gains), ``autopilot``, ``wind``, ``timing``, ``safety``, ``sim``, ``spray`` and ``transport``."""
+gains), ``autopilot``, ``wind``, ``timing``, ``safety``, ``sim``, ``spray`` and ``transport``.
+"""
 
 from __future__ import annotations
 
@@ -264,7 +265,8 @@ def read_sim(value: Any, path: str) -> SimConfig:
 
 def _signing_key_path(base_dir: Path | None) -> Conv:
     """A key file path (relative to the mission file), checked like ``companion fly`` reads it:
-    present, owner-only, 32 bytes.  The key is not kept."""
+    present, owner-only, 32 bytes.  The key is not kept.
+    """
     def conv(value: Any, path: str) -> str:
         from companion.transport.signing import SigningKeyError, load_signing_key
 

@@ -1,6 +1,7 @@
 """Converters of the strict mission loader: each checks one YAML value (type, bounds,
 NaN / inf) and raises a :class:`~companion.errors.MissionError` naming its key path;
-:class:`Section` reads one mapping and rejects unknown keys."""
+:class:`Section` reads one mapping and rejects unknown keys.
+"""
 
 from __future__ import annotations
 
@@ -240,13 +241,15 @@ ANY = num()
 
 def field_defaults(cls: type) -> dict[str, Any]:
     """The field defaults of a mission dataclass (``companion.mission.schema``): the one place
-    where the default of each optional key is written."""
+    where the default of each optional key is written.
+    """
     return {f.name: f.default for f in dataclasses.fields(cls)
             if f.default is not dataclasses.MISSING}
 
 
 def read_fields(s: Section, cls: type, convs: Mapping[str, Conv]) -> dict[str, Any]:
     """Each key of ``convs`` read from ``s`` with its converter, in that order; a missing key
-    takes the field default of ``cls``.  Returns the keyword arguments of ``cls``."""
+    takes the field default of ``cls``.  Returns the keyword arguments of ``cls``.
+    """
     defaults = field_defaults(cls)
     return {key: s.get(key, conv, defaults[key]) for key, conv in convs.items()}

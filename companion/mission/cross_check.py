@@ -1,6 +1,7 @@
 """Checks across mission sections, run after every section was read (so the first error
 reported is the most local one): separations, starts, obstacles in the field, heights,
-rates, wind table length, thrust margin."""
+rates, wind table length, thrust margin.
+"""
 
 from __future__ import annotations
 

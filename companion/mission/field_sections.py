@@ -1,5 +1,6 @@
 """Mission sections of the ground: ``field`` (inline ENU polygon or a WGS-84 field file,
-its geodetic origin) and ``obstacles`` (merged with the trees of the field file)."""
+its geodetic origin) and ``obstacles`` (merged with the trees of the field file).
+"""
 
 from __future__ import annotations
 
@@ -58,7 +59,8 @@ def _feature_selector(value: Any, path: str):
 
 def _import_boundary(value: Any, path: str, origin: GeodeticOrigin, base_dir: Path):
     """``field.boundary``: a file name, or {file, feature, obstacle_height_m,
-    obstacle_influence_distance_m}; returns (FieldImport, height default, influence default)."""
+    obstacle_influence_distance_m}; returns (FieldImport, height default, influence default).
+    """
     from companion.fields.import_field import FieldImportError, import_field
 
     spec = {"file": value} if isinstance(value, str) else value

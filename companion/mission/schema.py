@@ -53,7 +53,8 @@ class FieldSource:
 @dataclass(frozen=True, slots=True)
 class Field:
     """The crop field: a simple polygon in mission ENU (with holes: no-fly, no-spray zones)
-    plus spraying geometry."""
+    plus spraying geometry.
+    """
 
     boundary_enu_m: tuple[Vec2, ...]   # (K, 2) vertices, implicitly closed, either orientation
     working_height_m: float            # flight/spray height above ground [m; ENU z]
@@ -98,7 +99,8 @@ class Field:
 @dataclass(frozen=True, slots=True)
 class VehicleModel:
     """Rigid-body and rotor parameters of the airframe (same field names as
-    ``sim_bridge.dynamics.params.QuadrotorParams``; see ``Mission.vehicle_params()``)."""
+    ``sim_bridge.dynamics.params.QuadrotorParams``; see ``Mission.vehicle_params()``).
+    """
 
     mass_kg: float
     inertia_kg_m2: Vec3                # diag(Jx, Jy, Jz) [kg m^2; body FLU]
@@ -181,7 +183,8 @@ class Formation:
 
     def receive_map(self) -> dict[str, dict[str, float]]:
         """A fresh ``{follower_id: {source_id: weight}}`` dict, the input of
-        ``companion.formation.graph.FormationGraph.from_receive_map``."""
+        ``companion.formation.graph.FormationGraph.from_receive_map``.
+        """
         out: dict[str, dict[str, float]] = {}
         for e in self.edges:
             out.setdefault(e.follower_id, {})[e.source_id] = e.weight
@@ -197,7 +200,8 @@ class GuidanceConfig:
     """APF shaping and coverage-path parameters (owned by ``companion.guidance``).
 
     ``apf_kwargs()`` / ``coverage_kwargs()`` map them onto ``guidance.apf.ApfParams`` and
-    ``guidance.coverage.plan_coverage``."""
+    ``guidance.coverage.plan_coverage``.
+    """
 
     k_attraction: float = 3.0          # k_a, Table I
     k_repulsion: float = 0.5           # k_r, Table I
@@ -237,7 +241,8 @@ class GuidanceConfig:
 
     def coverage_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of ``companion.guidance.coverage.plan_coverage`` taken from here
-        (``lane_direction`` in radians or ``"longest_edge"``)."""
+        (``lane_direction`` in radians or ``"longest_edge"``).
+        """
         heading = ("longest_edge" if self.lane_heading_deg is None
                    else math.radians(self.lane_heading_deg))
         return {"lane_direction": heading, "edge_overlap_m": self.edge_overlap_m,
@@ -299,7 +304,8 @@ class AutopilotConfig:
 
     def estimator_kind(self) -> str:
         """The simulated autopilot's estimate: "ekf" (PX4-EKF-like errors,
-        sim_bridge.autopilot.estimator) or "ideal" (the truth)."""
+        sim_bridge.autopilot.estimator) or "ideal" (the truth).
+        """
         if self.estimator == "auto":
             return "ekf" if self.inner_loop == "px4" else "ideal"
         return self.estimator
@@ -310,7 +316,8 @@ class WindConfig:
     """Disturbance model.  Key names are the keyword arguments of the builders in
     ``sim_bridge.dynamics.wind`` (``paper_wind``, ``constant_wind``, ``gust_wind``,
     ``dryden_like_wind``); only the keys of the selected model may appear in the file, the
-    others keep the builders' defaults here.  ``as_config()`` feeds ``wind_from_config``."""
+    others keep the builders' defaults here.  ``as_config()`` feeds ``wind_from_config``.
+    """
 
     model: str                         # see WIND_MODELS
     force_scale: Vec3 = (1.0, 1.0, 1.0)   # paper: per-axis factors on the paper's force
@@ -333,7 +340,8 @@ class WindConfig:
 
     def as_config(self) -> dict[str, Any]:
         """``{"model": ..., <the selected model's keys>}`` for ``wind_from_config``
-        (vectors as lists)."""
+        (vectors as lists).
+        """
         out: dict[str, Any] = {"model": self.model}
         for key in WIND_MODEL_KEYS[self.model]:
             val = getattr(self, key)
@@ -398,7 +406,8 @@ class SprayConfig:
     by less than ``detour_off_m`` (obstacle detours); switched with MAVLink as PX4 sprayers
     are: ``do_set_actuator`` (MAV_CMD_DO_SET_ACTUATOR 187: param ``actuator`` = the value, the
     output that has "Peripheral via Actuator Set <actuator>" as its function) or
-    ``do_set_servo`` (MAV_CMD_DO_SET_SERVO 183: servo ``servo_instance``, PWM)."""
+    ``do_set_servo`` (MAV_CMD_DO_SET_SERVO 183: servo ``servo_instance``, PWM).
+    """
 
     command: str = "do_set_actuator"   # see SPRAY_COMMANDS
     actuator: int = 1                  # do_set_actuator: 1..6 (param1..param6)
@@ -460,7 +469,8 @@ class Mission:
         """Keyword arguments of ``companion.formation.position.PositionSmcParams``.
 
         That law uses one value per gain for x, y and z; per-axis values that differ raise
-        :class:`MissionError` (the loader calls this, so a mission never gets that far)."""
+        :class:`MissionError` (the loader calls this, so a mission never gets that far).
+        """
         from companion.errors import MissionError
 
         g, vm, c = self.control.position, self.vehicle_model, self.control
@@ -488,7 +498,8 @@ class Mission:
 
     def inner_loop_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of ``sim_bridge.autopilot.inner_loop.InnerLoopConfig`` (the
-        attitude gains and the autopilot block)."""
+        attitude gains and the autopilot block).
+        """
         g, a = self.control.attitude, self.autopilot
         return {
             "kind": a.inner_loop, "c1": g.c1, "c2": g.c2, "c3": g.c3, "alpha": g.alpha,

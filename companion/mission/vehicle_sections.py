@@ -1,6 +1,7 @@
 """Mission sections of the vehicles: ``vehicle_model`` (airframe defaults from
 :mod:`flightcore.vehicle`), ``vehicles`` (ids, roles, starts, MAVLink endpoints) and
-``formation`` (offsets and graph)."""
+``formation`` (offsets and graph).
+"""
 
 from __future__ import annotations
 
@@ -55,7 +56,8 @@ _MAY_BE_ZERO = ("drag_trans_n_s_m", "drag_rot_n_m_s2", "rotor_inertia_kg_m2")
 
 def vehicle_model_defaults() -> dict[str, Any]:
     """Default airframe parameters: the field defaults of
-    ``sim_bridge.dynamics.params.QuadrotorParams`` where it defines them, else the fallback."""
+    ``sim_bridge.dynamics.params.QuadrotorParams`` where it defines them, else the fallback.
+    """
     out = dict(_VEHICLE_MODEL_FALLBACK)
     try:
         import dataclasses

@@ -1,5 +1,6 @@
 """The mission YAML parser: a safe loader that rejects duplicate keys and reads 1e-3 as a
-float; syntax errors name the line and column."""
+float; syntax errors name the line and column.
+"""
 
 from __future__ import annotations
 

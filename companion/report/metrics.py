@@ -199,7 +199,8 @@ def reference_errors(arrays: LogArrays, info: MissionInfo,
     o_i) - (pos_j - o_j))``, is ``sum_j w_ij (slot_i - slot_j)`` with the graph weights of
     ``info.receive_weights``.  A neighbour's slot error is interpolated onto vehicle *i*'s
     ticks when they differ (logs whose vehicles have ticks of their own).  Leader: NaN
-    formation error."""
+    formation error.
+    """
     rows = _vehicle_rows(arrays, info.vehicle_ids) if rows is None else rows
     t_all = np.asarray(arrays["t_s"], dtype=float)
 
@@ -256,7 +257,8 @@ def obstacle_clearance_m(pos_enu_m: np.ndarray, info: MissionInfo) -> np.ndarray
 @dataclass(frozen=True)
 class CoverageRaster:
     """Coverage raster over the field bounding box; cell (i, j) centre is
-    ``(x0 + (j + 0.5) res, y0 + (i + 0.5) res)``."""
+    ``(x0 + (j + 0.5) res, y0 + (i + 0.5) res)``.
+    """
 
     covered: np.ndarray   # (ny, nx) bool: sprayed
     eligible: np.ndarray  # (ny, nx) bool: inside the field and outside every obstacle footprint
@@ -490,7 +492,8 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
 
 def _spray_metrics(arrays: LogArrays, info: MissionInfo, rows, t_air: float) -> dict:
     """On time, switches and sprayed track length per vehicle; how far outside the sprayable
-    area (field minus holes) a sprayed sample was; how deep into a hole any vehicle flew."""
+    area (field minus holes) a sprayed sample was; how deep into a hole any vehicle flew.
+    """
     import shapely
     from shapely.geometry import Polygon
 
@@ -553,7 +556,8 @@ def _chattering(t: np.ndarray, channels: dict[str, np.ndarray],
 
 def nan_check(arrays: LogArrays, ids: tuple[str, ...]) -> list[str]:
     """``"vehicle:column"`` for every required column with a non-finite value, every
-    column with an infinity, and every optional column that is NaN only part of the time."""
+    column with an infinity, and every optional column that is NaN only part of the time.
+    """
     rows = _vehicle_rows(arrays, ids)
     bad = []
     phase = np.asarray(arrays["phase"])
@@ -586,7 +590,8 @@ class Thresholds:
     < 0.15 m (issue 2 had 0.05 / 0.08 m, met by the paper's idealised attitude AIFTSMC; issue 8
     sets them for PX4's inner loop, whose lag the position loop must live with); minimum
     vehicle-vehicle distance >= 0.7 m, obstacle-surface clearance >= 0.3 m, coverage >= 99 %;
-    flown tilt (telemetry attitude, not the command) <= 15 deg."""
+    flown tilt (telemetry attitude, not the command) <= 15 deg.
+    """
 
     min_obstacle_clearance_m: float = 0.3
     min_separation_m: float = 0.7
@@ -625,7 +630,8 @@ def check_requirements(metrics: Metrics, thresholds: Thresholds = Thresholds(), 
     """Evaluate the issue's requirements; the CLI exits non-zero if any fails.
 
     ``spray_gated`` (the mission has a spray section) adds the no-spraying-outside check,
-    ``has_holes`` the no-fly check of the holes."""
+    ``has_holes`` the no-fly check of the holes.
+    """
     m, th = metrics, thresholds
     out = [_chk("mission_completed", 1.0 if m.mission_completed else 0.0, "==", 1.0, "")]
     for vid, c in m.min_obstacle_clearance_m.items():

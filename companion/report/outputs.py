@@ -14,7 +14,8 @@ def write_outputs(out: Path, log, mission: Mission, plan, extra: dict, *, plots:
 
     ``completed``: how the flight itself ended, when the caller knows (MAVLink runs): a flight
     that was interrupted or lost a vehicle is not a completed mission even if the log ends with
-    every vehicle landed."""
+    every vehicle landed.
+    """
     import dataclasses
 
     from companion.report import check_requirements, compute_metrics, mission_info_from_mission

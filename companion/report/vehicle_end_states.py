@@ -33,7 +33,8 @@ class VehicleEndStates:
 
 def vehicle_end_states(out_dir: Path) -> VehicleEndStates:
     """Read every ``mavlink-*.tlog`` in *out_dir*; no tlog at all is a problem (nothing to
-    judge by)."""
+    judge by).
+    """
     from pymavlink import mavutil
 
     problems: list[str] = []

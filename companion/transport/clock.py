@@ -124,7 +124,8 @@ class VehicleClock:
 
     def attach_pump(self, pump: Callable[[float], None]) -> None:
         """``pump(timeout_s)``: wait up to ``timeout_s`` [wall s] for data on the links and
-        dispatch it (calling :meth:`observe_boot_ms`); used while the clock waits for news."""
+        dispatch it (calling :meth:`observe_boot_ms`); used while the clock waits for news.
+        """
         self._pump = pump
 
     def observe_boot_ms(self, sysid: int, time_boot_ms: int) -> None:
@@ -220,7 +221,8 @@ class VehicleClock:
         that spun through it ran as a CPU hog, which the scheduler preempts for whole time
         slices (several periods) when the plant and other processes share the cores.  When the
         clock stands at its lead limit, it waits on the links (the attached pump) for newer
-        vehicle time instead."""
+        vehicle time instead.
+        """
         while True:
             now = self.now_s()
             dt = t_s - now
@@ -283,7 +285,8 @@ class LockstepClock:
 
     def attach_pump(self, pump: Callable[[float], None]) -> None:
         """``pump(timeout_s)``: wait up to ``timeout_s`` [wall s] for data on the links and
-        dispatch everything that arrived (calling :meth:`observe_boot_ms`)."""
+        dispatch everything that arrived (calling :meth:`observe_boot_ms`).
+        """
         self._pump = pump
 
     def observe_boot_ms(self, sysid: int, time_boot_ms: int) -> None:

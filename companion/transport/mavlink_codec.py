@@ -285,7 +285,8 @@ def encode_set_actuator(target_system: int, target_component: int, actuator: int
                         confirmation: int = 0) -> MessageSpec:
     """DO_SET_ACTUATOR (187): param ``actuator`` (1..6) = ``value`` in [-1, 1], the other five
     NaN (PX4: leave those outputs unchanged), param7 the index of the set of six (PX4 maps
-    param N to the output whose function is "Peripheral via Actuator Set N")."""
+    param N to the output whose function is "Peripheral via Actuator Set N").
+    """
     if not 1 <= actuator <= 6:
         raise ValueError(f"actuator must be 1..6, got {actuator}")
     p = [math.nan] * 6
@@ -313,7 +314,8 @@ def encode_setup_signing(target_system: int, target_component: int, secret_key: 
     """SETUP_SIGNING (256): the 32-byte key and the timestamp [10 us since 2015] to start at.
 
     The key crosses the link in clear: send it only over a link nobody else can hear (PX4
-    accepts it on USB only); the link never writes it to the .tlog."""
+    accepts it on USB only); the link never writes it to the .tlog.
+    """
     key = bytes(secret_key)
     if len(key) != 32:
         raise ValueError("SETUP_SIGNING needs a 32-byte key")
@@ -330,7 +332,8 @@ STREAM_DEFAULT = None
 
 def message_interval_us(rate_hz: float | None) -> float:
     """SET_MESSAGE_INTERVAL param2: -1 stops (``rate_hz`` 0), 0 is the default rate (None),
-    otherwise the period [us] of ``rate_hz``."""
+    otherwise the period [us] of ``rate_hz``.
+    """
     if rate_hz is None:
         return 0.0
     r = float(rate_hz)
@@ -343,7 +346,8 @@ def encode_set_message_interval(target_system: int, target_component: int, messa
                                 rate_hz: float | None, confirmation: int = 0) -> MessageSpec:
     """SET_MESSAGE_INTERVAL (511): p1 message id, p2 interval [us] (see
     :func:`message_interval_us`); p3-p7 zero (PX4 answers FAILED to a non-zero p3/p4/p7, and NaN
-    is not zero there)."""
+    is not zero there).
+    """
     return encode_command_long(target_system, target_component, MavCmd.SET_MESSAGE_INTERVAL,
                                (float(message_id), message_interval_us(rate_hz), 0, 0, 0, 0, 0),
                                confirmation)

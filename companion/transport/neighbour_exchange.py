@@ -98,7 +98,8 @@ def encode_plan_progress(stamp_s: float, mission_t_s: float, phase: str) -> list
 
 def encode_land_all() -> MessageSpec:
     """"Land all": MAV_CMD_NAV_LAND to every system (target 0); companions obey it and
-    land their own vehicle (an autopilot receiving it directly lands too, as intended)."""
+    land their own vehicle (an autopilot receiving it directly lands too, as intended).
+    """
     return ("command_long", dict(target_system=0, target_component=0,
                                  command=int(MavCmd.NAV_LAND), confirmation=0,
                                  param1=math.nan, param2=math.nan, param3=math.nan,
@@ -118,7 +119,8 @@ class PlanProgress:
 @dataclass(frozen=True, slots=True)
 class ReceivedNeighbour:
     """A complete neighbour message: fleet stamp [s] and the message (``t_s`` = that stamp
-    converted to the receiver's mission time by the caller's ``mission_offset_s``)."""
+    converted to the receiver's mission time by the caller's ``mission_offset_s``).
+    """
 
     stamp_s: float
     message: NeighbourMessage

@@ -1,5 +1,6 @@
 """MAVLink 2 signing for the companion's links: re-exported from :mod:`flightcore.signing`,
-which the plant's signing gate shares (one implementation of key, signer and verifier)."""
+which the plant's signing gate shares (one implementation of key, signer and verifier).
+"""
 
 from flightcore.signing import *  # noqa: F403 - the whole public API of flightcore.signing
 from flightcore.signing import __all__  # noqa: F401
