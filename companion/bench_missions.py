@@ -6,7 +6,7 @@ import copy
 
 
 def n_vehicle_mission(base: dict, n: int, duration_s: float) -> dict:
-    """Return the base mission with n vehicles in a line (1 m apart, chain graph), duration_s."""
+    """Return the n-vehicle base mission in a line (1 m apart, chain graph), cut at duration_s."""
     d = copy.deepcopy(base)
     leader = d["vehicles"][0]
     vehicles, offsets, receive = [], {}, {}

@@ -21,7 +21,7 @@ FIRST_COMPILE_ESTIMATE_S = 15
 
 
 def cache_is_warm(prefix: str = "companion") -> bool:
-    """True if every cached kernel of the imported ``prefix`` modules has an on-disk index."""
+    """Tell whether every cached kernel of the imported ``prefix`` modules has an on-disk index."""
     import companion.pilot  # noqa: F401 - imports every flight kernel
     import companion.recording  # noqa: F401
     import companion.spray  # noqa: F401
@@ -48,9 +48,10 @@ def cache_dir() -> str:
 
 
 def warm_up_flight_kernels(mission, plan, *, file=None) -> float:
-    """One throw-away tick of every compiled path of the flight (pilot object and row paths,
-    tick recorder); prints a line first when the kernels must be compiled.  Returns the wall
-    seconds it took.
+    """Run one throw-away tick of every compiled path of the flight; return the wall seconds.
+
+    The paths are the pilot's object and row paths and the tick recorder.  Prints a line first
+    when the kernels must be compiled.
     """
     from companion.formation.agent import AgentState
     from companion.pilot import FormationPilot

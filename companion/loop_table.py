@@ -121,6 +121,7 @@ def _line(loop: str, name: str, r: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``python -m companion.loop_table``: print the inner-loop tables (``--fly``: MAVLink)."""
     p = argparse.ArgumentParser(prog="python -m companion.loop_table", description=__doc__)
     p.add_argument("mission", type=Path, nargs="?", default=Path("missions/field160.yaml"))
     p.add_argument("--fly", action="store_true",

@@ -25,7 +25,7 @@ class MissionOverrides:
     estimator: str | None = None        # --estimator: autopilot.estimator
 
     def apply(self, mission: Mission) -> Mission:
-        """The mission with these overrides applied."""
+        """Return the mission with these overrides applied."""
         if self.inner_loop and self.inner_loop != mission.autopilot.inner_loop:
             mission = dataclasses.replace(mission, autopilot=dataclasses.replace(
                 mission.autopilot, inner_loop=self.inner_loop))

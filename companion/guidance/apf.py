@@ -273,9 +273,10 @@ def surface_clearance_m(pos_enu_m: np.ndarray, obstacles: np.ndarray) -> float:
 
 
 def vortex_sign(travel_xy: np.ndarray, side_xy: np.ndarray) -> float:
-    """Circulation sign that makes a vehicle travelling along ``travel_xy`` pass the obstacle
-    on the side ``side_xy`` points to: +1 (counter-clockwise seen from above, obstacle on the
-    vehicle's left) when ``side_xy`` is to the right of the travel direction, else -1.
+    """Return the circulation sign that passes the obstacle on the side ``side_xy`` points to.
+
+    The vehicle travels along ``travel_xy``.  +1 (counter-clockwise seen from above, obstacle on
+    the vehicle's left) when ``side_xy`` is to the right of the travel direction, else -1.
     """
     cz = float(travel_xy[0]) * float(side_xy[1]) - float(travel_xy[1]) * float(side_xy[0])
     return 1.0 if cz < 0.0 else -1.0

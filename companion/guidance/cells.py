@@ -1,5 +1,7 @@
-"""Boustrophedon cell decomposition (Choset and Pignon, "Coverage path planning: the
-boustrophedon cellular decomposition", 1997) of a polygon with holes, with shapely.
+"""Boustrophedon cell decomposition of a polygon with holes, with shapely.
+
+After Choset and Pignon, "Coverage path planning: the boustrophedon cellular decomposition",
+1997.
 
 In the lane frame (u along the lanes, v across them) a line v = const meets the field in one
 or more intervals; the number changes only at vertices (Choset's IN / OUT events, where a

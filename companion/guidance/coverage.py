@@ -1,5 +1,6 @@
-"""Boustrophedon (lawnmower) coverage of a field polygon for the leader's slot, and a
-raster swath-coverage measure.
+"""Boustrophedon (lawnmower) coverage of a field polygon for the leader's slot.
+
+Also a raster swath-coverage measure.
 
 Geometry.  Lanes are straight lines along the lane direction ``u`` (unit vector at angle
 ``theta`` from East, counter-clockwise); lanes are stacked along the cross-track axis
@@ -108,7 +109,9 @@ def validate_boundary(boundary_enu_m, key_path: str = "field.boundary_enu_m") ->
 
 
 def lane_direction_rad(lane_direction, boundary_enu_m=None) -> float:
-    """``"x"`` -> 0, ``"y"`` -> pi/2, ``"longest_edge"`` -> direction of the longest boundary
+    """Resolve a lane direction to an angle [rad from East, CCW].
+
+    ``"x"`` -> 0, ``"y"`` -> pi/2, ``"longest_edge"`` -> direction of the longest boundary
     edge, a number -> itself [rad].
     """
     if isinstance(lane_direction, str):
@@ -303,8 +306,10 @@ def plan_coverage(boundary_enu_m, lane_spacing_m: float, *, band_m: tuple[float,
 
 
 def _nearest_entry(lanes_v, extents, s_uv) -> tuple[float, bool, bool]:
-    """(distance, reversed lane order, first lane forward) of the lane-end corner nearest to
-    the point ``s_uv`` (the first or last lane, either end).
+    """Find the lane-end corner nearest to the point ``s_uv`` (lane frame).
+
+    Returns (distance, reversed lane order, first lane forward); the corner is on the first or
+    last lane, either end.
     """
     cands = []
     for rev in (False, True):
@@ -316,9 +321,11 @@ def _nearest_entry(lanes_v, extents, s_uv) -> tuple[float, bool, bool]:
 
 
 def serpentine_uv(lanes_v, extents, rev: bool, forward_first: bool):
-    """Boustrophedon through lanes at cross-track ``lanes_v`` with along-track ``extents``
-    ([u0, u1] each), in reversed order if ``rev``, the first lane run towards +u if
-    ``forward_first``.  Returns (lanes (n, 2, 2), waypoints [(u, v)], segment kinds).
+    """Build the boustrophedon through lanes at cross-track ``lanes_v`` (lane frame).
+
+    Along-track ``extents`` are [u0, u1] each; lanes are in reversed order if ``rev``, the
+    first lane run towards +u if ``forward_first``.  Returns (lanes (n, 2, 2), waypoints
+    [(u, v)], segment kinds).
     """
     order = list(range(len(lanes_v)))
     if rev:
@@ -481,8 +488,9 @@ def swath_coverage_map(boundary_enu_m, tracks_xy_enu_m, swath_width_m: float,
 def swath_coverage_fraction(boundary_enu_m, tracks_xy_enu_m, swath_width_m: float,
                             exclude_discs=None, cell_m: float = 0.05,
                             exclude_polygons=()) -> float:
-    """Covered fraction of the field area (obstacle footprints and holes excluded); see
-    `swath_coverage_map`.
+    """Return the covered fraction of the field area (obstacle footprints and holes excluded).
+
+    See `swath_coverage_map`.
     """
     return swath_coverage_map(boundary_enu_m, tracks_xy_enu_m, swath_width_m,
                               exclude_discs, cell_m, exclude_polygons).fraction

@@ -1,5 +1,6 @@
-"""Coverage of any simple field polygon with holes: boustrophedon cells, lanes per cell, and
-transits between cells that stay inside the field and outside the holes.
+"""Coverage of any simple field polygon with holes: boustrophedon cells and lanes per cell.
+
+The transits between cells stay inside the field and outside the holes.
 
 :func:`plan_field_coverage` is the planner `companion.plan` calls:
 
@@ -65,8 +66,10 @@ class _Layout:
 
 
 def heading_candidates(field: Polygon, limit_deg: float = 0.5) -> list[float]:
-    """Lane headings [rad, in [0, pi)] worth trying: every edge direction of the boundary,
-    the holes and the convex hull, duplicates (within ``limit_deg``) removed, longest first.
+    """Return the lane headings [rad, in [0, pi)] worth trying, longest edge first.
+
+    They are every edge direction of the boundary, the holes and the convex hull, duplicates
+    (within ``limit_deg``) removed.
     """
     rings = [field.exterior] + list(field.interiors) + [field.convex_hull.exterior]
     edges = []
@@ -156,7 +159,10 @@ def _intersect(a: list[tuple[float, float]], b: list[tuple[float, float]]):
 
 
 def _trim_lane(v: float, ext: list[float], core_mid: float, offsets_uv, no_fly):
-    """The lane's along-track range with every vehicle's track outside ``no_fly``, or None."""
+    """Return the lane's along-track range keeping every vehicle's track outside ``no_fly``.
+
+    None if there is none.
+    """
     allowed = [(ext[0], ext[1])]
     for a, c in offsets_uv:
         free = _intervals_minus((ext[0] + a, ext[1] + a), v + c, no_fly)
@@ -232,8 +238,10 @@ class _FreeSpace:
 
 
 def _free_regions(field_uv: Polygon, holes_uv, offsets_uv, clearance: float):
-    """Transit regions for the leader, strictest first: every vehicle inside the field and
-    clear of the holes; the leader inside the field, every vehicle clear of the holes.
+    """Return the transit regions for the leader, strictest first.
+
+    First: every vehicle inside the field and clear of the holes; then: the leader inside the
+    field, every vehicle clear of the holes.
     """
     no_fly = shapely.union_all([h.buffer(clearance, join_style="mitre") for h in holes_uv]) \
         if holes_uv else None
@@ -413,9 +421,10 @@ def _polygons_of(geom) -> list[Polygon]:
 
 
 def _reroute_blocked_turns(wps, kinds, offsets_uv, no_fly, spaces, warnings):
-    """A turn between two lanes at a slanted hole edge can sweep a vehicle into the hole's
-    clearance (the lane ends are clear, the cross-track move between them need not be):
-    such a turn is flown as a transit path instead (through the free region).
+    """Replace a turn that would sweep a vehicle into a hole's clearance by a transit path.
+
+    A turn between two lanes at a slanted hole edge can do that (the lane ends are clear, the
+    cross-track move between them need not be); such a turn is flown through the free region.
     """
     if no_fly is None:
         return wps, kinds
@@ -437,8 +446,10 @@ def _reroute_blocked_turns(wps, kinds, offsets_uv, no_fly, spaces, warnings):
 
 
 def _transit(spaces: list[_FreeSpace], a, b, warnings: list[str]) -> list:
-    """Points between lane end ``a`` and lane start ``b`` (lane frame): into the strictest
-    free region that connects them, along its shortest path, and out again.
+    """Return the points between lane end ``a`` and lane start ``b`` (lane frame).
+
+    The path goes into the strictest free region that connects them, along its shortest path,
+    and out again.
     """
     for space in spaces:
         pa, pb = space.project(a), space.project(b)

@@ -126,7 +126,7 @@ class PathReference:
         self.phases: tuple[Phase, ...] = tuple(ph)
 
     def phase(self, name: str) -> Phase:
-        """The (first) phase called ``name``; KeyError if absent."""
+        """Return the (first) phase called ``name``; KeyError if absent."""
         for p in self.phases:
             if p.name == name:
                 return p
@@ -148,8 +148,9 @@ class PathReference:
         return self._tags[bisect.bisect_right(self._t0, t_s) - 1]
 
     def sample_tuple(self, t_s: float) -> tuple[float, ...]:
-        """(x, y, z, vx, vy, vz, ax, ay, az) at ``t_s`` as plain floats (held before 0 and
-        after ``duration_s``).
+        """Return (x, y, z, vx, vy, vz, ax, ay, az) at ``t_s`` as plain floats [m, s; ENU].
+
+        The state is held before 0 and after ``duration_s``.
         """
         if t_s <= 0.0 or not self._seg:
             x, y, z = self._start if t_s <= 0.0 or not self._seg else self._end
@@ -194,9 +195,11 @@ def mission_path(plan: CoveragePlan, start_pos_enu_m, *, working_height_m: float
                  cruise_speed_m_s: float = 1.0, vertical_speed_m_s: float = 0.5,
                  max_accel_m_s2: float = 1.0, max_jerk_m_s3: float = 2.0,
                  hover_after_takeoff_s: float = 3.0, land_z_m: float = 0.0) -> PathReference:
-    """Leader path: vertical take-off from ``start_pos_enu_m`` to ``working_height_m`` (then
-    hover ``hover_after_takeoff_s`` so the followers can join), transit to the first lane,
-    the lawnmower of ``plan`` at working height, vertical descent to ``land_z_m`` at the end.
+    """Build the leader path from take-off through the lawnmower of ``plan`` to landing.
+
+    Vertical take-off from ``start_pos_enu_m`` to ``working_height_m`` (then hover
+    ``hover_after_takeoff_s`` so the followers can join), transit to the first lane, the
+    lawnmower at working height, vertical descent to ``land_z_m`` at the end.
 
     Phases: ``takeoff`` (climb + hover), ``transit``, ``coverage``, ``landing``.
     """

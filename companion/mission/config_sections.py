@@ -1,5 +1,7 @@
-"""Mission sections of the flight settings: ``guidance``, ``control`` (with the AIFTSMC
-gains), ``autopilot``, ``wind``, ``timing``, ``safety``, ``sim``, ``spray`` and ``transport``.
+"""Mission sections of the flight settings.
+
+They are ``guidance``, ``control`` (with the AIFTSMC gains), ``autopilot``, ``wind``,
+``timing``, ``safety``, ``sim``, ``spray`` and ``transport``.
 """
 
 from __future__ import annotations
@@ -68,6 +70,7 @@ _ATTITUDE_DEFAULTS: dict[str, Any] = {
 
 
 def read_guidance(value: Any, path: str) -> GuidanceConfig:
+    """Read the ``guidance`` section at ``path`` (absent: the defaults)."""
     s = Section({} if value is None else value, path)
     g = GuidanceConfig(**read_fields(s, GuidanceConfig, {
         "k_attraction": POS,
@@ -98,6 +101,10 @@ def read_guidance(value: Any, path: str) -> GuidanceConfig:
 
 
 def read_gains(value: Any, path: str, defaults: Mapping[str, Any]) -> SlidingModeGains:
+    """Read one AIFTSMC gain block (``control.position`` or ``control.attitude``) at ``path``.
+
+    Absent keys take ``defaults``; lambda must be < 1 unless ``allow_paper_lambda`` is set.
+    """
     s = Section({} if value is None else value, path)
     d = defaults
     pos3 = per_axis(POS)
@@ -150,6 +157,7 @@ def _yaw_or_boot(value: Any, path: str) -> float | None:
 
 
 def read_control(value: Any, path: str) -> ControlConfig:
+    """Read the ``control`` section at ``path``: rate, both gain blocks, tilt and yaw settings."""
     s = Section({} if value is None else value, path)
     rate_hz = s.get("rate_hz", num(ge=10.0, le=1000.0), field_defaults(ControlConfig)["rate_hz"])
     position = read_gains(s.raw("position", None), s.sub("position"), _POSITION_DEFAULTS)
@@ -179,6 +187,7 @@ def read_control(value: Any, path: str) -> ControlConfig:
 
 
 def read_autopilot(value: Any, path: str) -> AutopilotConfig:
+    """Read the ``autopilot`` section at ``path``: inner loop, physics rate, hover thrust."""
     s = Section({} if value is None else value, path)
     a = AutopilotConfig(**read_fields(s, AutopilotConfig, {
         "inner_loop": choice(INNER_LOOPS),
@@ -192,6 +201,7 @@ def read_autopilot(value: Any, path: str) -> AutopilotConfig:
 
 
 def read_wind(value: Any, path: str) -> WindConfig:
+    """Read the ``wind`` section at ``path``; only the selected model's keys are allowed."""
     s = Section({"model": "none"} if value is None else value, path)
     model = s.get("model", choice(WIND_MODELS))
     allowed = WIND_MODEL_KEYS[model]
@@ -224,6 +234,7 @@ def read_wind(value: Any, path: str) -> WindConfig:
 
 
 def read_timing(value: Any, path: str) -> TimingConfig:
+    """Read the ``timing`` section at ``path`` (the removed ``hover_before_landing_s`` fails)."""
     s = Section({} if value is None else value, path)
     if s.has("hover_before_landing_s"):          # removed key: never held the vehicles
         raise MissionError(s.sub("hover_before_landing_s"),
@@ -239,6 +250,7 @@ def read_timing(value: Any, path: str) -> TimingConfig:
 
 
 def read_safety(value: Any, path: str) -> SafetyConfig:
+    """Read the ``safety`` section at ``path``: separations, tilt, geofence, link loss."""
     s = Section({} if value is None else value, path)
     c = SafetyConfig(**read_fields(s, SafetyConfig, {
         "min_separation_m": num(gt=0.0, le=100.0),
@@ -254,6 +266,7 @@ def read_safety(value: Any, path: str) -> SafetyConfig:
 
 
 def read_sim(value: Any, path: str) -> SimConfig:
+    """Read the ``sim`` section at ``path``: duration limit [s] and seed."""
     s = Section({} if value is None else value, path)
     c = SimConfig(**read_fields(s, SimConfig, {
         "duration_limit_s": num(gt=0.0, le=86400.0),
@@ -264,8 +277,10 @@ def read_sim(value: Any, path: str) -> SimConfig:
 
 
 def _signing_key_path(base_dir: Path | None) -> Conv:
-    """A key file path (relative to the mission file), checked like ``companion fly`` reads it:
-    present, owner-only, 32 bytes.  The key is not kept.
+    """Return a converter of a signing key file path (relative to the mission file).
+
+    The file is checked like ``companion fly`` reads it: present, owner-only, 32 bytes.  The key
+    is not kept.
     """
     def conv(value: Any, path: str) -> str:
         from companion.transport.signing import SigningKeyError, load_signing_key
@@ -287,6 +302,7 @@ def _signing_key_path(base_dir: Path | None) -> Conv:
 
 
 def read_spray(value: Any, path: str) -> SprayConfig | None:
+    """Read the ``spray`` section at ``path`` (None if absent: no spray commands are sent)."""
     if value is None:
         return None
     s = Section(value, path)
@@ -316,6 +332,7 @@ def read_spray(value: Any, path: str) -> SprayConfig | None:
 
 
 def read_transport(value: Any, path: str, base_dir: Path | None = None) -> TransportConfig:
+    """Read the ``transport`` section at ``path``; the key file resolves against ``base_dir``."""
     s = Section({} if value is None else value, path)
     c = TransportConfig(**read_fields(s, TransportConfig, {
         "setpoint_rate_hz": num(ge=5.0, le=250.0),

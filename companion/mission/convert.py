@@ -1,6 +1,8 @@
-"""Converters of the strict mission loader: each checks one YAML value (type, bounds,
-NaN / inf) and raises a :class:`~companion.errors.MissionError` naming its key path;
-:class:`Section` reads one mapping and rejects unknown keys.
+"""Converters of the strict mission loader, and the mapping reader :class:`Section`.
+
+Each converter checks one YAML value (type, bounds, NaN / inf) and raises a
+:class:`~companion.errors.MissionError` naming its key path; :class:`Section` reads one mapping
+and rejects unknown keys.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ Conv = Callable[[Any, str], Any]
 
 # --------------------------------------------------------------------------- formatting
 def _fmt(value: Any) -> str:
-    """A value as it would look in YAML (for the ``(got X)`` part of messages)."""
+    """Format a value as it would look in YAML (for the ``(got X)`` part of messages)."""
     if value is None:
         return "null"
     if isinstance(value, bool):
@@ -59,6 +61,7 @@ def _kind(value: Any) -> str:
 
 
 def fail(path: str, problem: str, got: Any = REQUIRED) -> MissionError:
+    """Build the MissionError of key ``path``, with ``(got X)`` appended when ``got`` is given."""
     if got is not REQUIRED:
         problem = f"{problem} (got {_fmt(got)})"
     return MissionError(path, problem)
@@ -98,6 +101,7 @@ def num(*, gt: float | None = None, ge: float | None = None,
 
 
 def integer(*, ge: int | None = None, le: int | None = None) -> Conv:
+    """Return an integer converter with optional bounds (bools refused)."""
     def conv(value: Any, path: str) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise fail(path, f"must be an integer, not {_kind(value)}", value)
@@ -111,6 +115,7 @@ def integer(*, ge: int | None = None, le: int | None = None) -> Conv:
 
 
 def boolean(value: Any, path: str) -> bool:
+    """Convert a YAML ``true`` / ``false`` (nothing else)."""
     if not isinstance(value, bool):
         raise fail(path, f"must be true or false, not {_kind(value)}", value)
     return value
@@ -120,6 +125,7 @@ _ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_\-]{0,31}$")
 
 
 def text(*, ident: bool = False, allow_empty: bool = False) -> Conv:
+    """Return a string converter: non-empty unless ``allow_empty``, an identifier if ``ident``."""
     def conv(value: Any, path: str) -> str:
         if not isinstance(value, str):
             raise fail(path, f"must be a string, not {_kind(value)}", value)
@@ -134,6 +140,7 @@ def text(*, ident: bool = False, allow_empty: bool = False) -> Conv:
 
 
 def choice(options: tuple[str, ...]) -> Conv:
+    """Return a converter that accepts only one of the strings ``options``."""
     def conv(value: Any, path: str) -> str:
         if not isinstance(value, str) or value not in options:
             raise fail(path, "must be one of " + ", ".join(options), value)
@@ -143,6 +150,7 @@ def choice(options: tuple[str, ...]) -> Conv:
 
 
 def optional(inner: Conv) -> Conv:
+    """Return a converter that passes None (YAML ``null``) through and converts the rest."""
     def conv(value: Any, path: str) -> Any:
         return None if value is None else inner(value, path)
 
@@ -150,7 +158,7 @@ def optional(inner: Conv) -> Conv:
 
 
 def vector(n: int, elem: Conv) -> Conv:
-    """A list of exactly ``n`` elements -> tuple."""
+    """Return a converter of a list of exactly ``n`` elements to a tuple."""
 
     def conv(value: Any, path: str) -> tuple:
         if not isinstance(value, (list, tuple)):
@@ -163,7 +171,7 @@ def vector(n: int, elem: Conv) -> Conv:
 
 
 def per_axis(elem: Conv) -> Conv:
-    """A scalar (same value on all three axes) or a 3-list -> 3-tuple."""
+    """Return a converter of a scalar (same on all three axes) or a 3-list to a 3-tuple."""
     vec = vector(3, elem)
 
     def conv(value: Any, path: str) -> tuple:
@@ -195,14 +203,17 @@ class Section:
         self.known: list[str] = []
 
     def sub(self, key: str) -> str:
+        """Return the key path of ``key`` in this mapping (for messages and nested sections)."""
         return _join(self.path, key)
 
     def has(self, key: str) -> bool:
+        """Tell whether ``key`` is present, and mark it known (so :meth:`close` accepts it)."""
         if key not in self.known:
             self.known.append(key)
         return key in self.data
 
     def get(self, key: str, conv: Conv, default: Any = REQUIRED) -> Any:
+        """Return ``key`` converted by ``conv``, or ``default``; a missing required key fails."""
         if key not in self.known:
             self.known.append(key)
         if key not in self.data:
@@ -212,9 +223,11 @@ class Section:
         return conv(self.data[key], self.sub(key))
 
     def raw(self, key: str, default: Any = REQUIRED) -> Any:
+        """Return ``key``'s value unconverted (like :meth:`get`), for a nested reader."""
         return self.get(key, lambda v, _p: v, default)
 
     def close(self, allowed_note: str = "") -> None:
+        """Reject the first key no reader asked for, naming it, the allowed keys and a hint."""
         for k in self.data:
             if k not in self.known:
                 hint = difflib.get_close_matches(k, self.known, n=1)
@@ -225,6 +238,7 @@ class Section:
 
 
 def as_list(value: Any, path: str, *, min_len: int = 0) -> list:
+    """Check that ``value`` is a list of at least ``min_len`` elements; return it as a list."""
     if not isinstance(value, (list, tuple)):
         raise fail(path, f"must be a list, not {_kind(value)}", value)
     if len(value) < min_len:
@@ -240,16 +254,18 @@ ANY = num()
 
 
 def field_defaults(cls: type) -> dict[str, Any]:
-    """The field defaults of a mission dataclass (``companion.mission.schema``): the one place
-    where the default of each optional key is written.
+    """Return the field defaults of a mission dataclass (``companion.mission.schema``).
+
+    The dataclass is the one place where the default of each optional key is written.
     """
     return {f.name: f.default for f in dataclasses.fields(cls)
             if f.default is not dataclasses.MISSING}
 
 
 def read_fields(s: Section, cls: type, convs: Mapping[str, Conv]) -> dict[str, Any]:
-    """Each key of ``convs`` read from ``s`` with its converter, in that order; a missing key
-    takes the field default of ``cls``.  Returns the keyword arguments of ``cls``.
+    """Read each key of ``convs`` from ``s`` with its converter; return ``cls``'s keyword args.
+
+    The keys are read in that order; a missing key takes the field default of ``cls``.
     """
     defaults = field_defaults(cls)
     return {key: s.get(key, conv, defaults[key]) for key, conv in convs.items()}

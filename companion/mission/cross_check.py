@@ -1,6 +1,7 @@
-"""Checks across mission sections, run after every section was read (so the first error
-reported is the most local one): separations, starts, obstacles in the field, heights,
-rates, wind table length, thrust margin.
+"""Checks across mission sections, run after every section was read.
+
+Running them last makes the first error reported the most local one.  They check
+separations, starts, obstacles in the field, heights, rates, wind table length, thrust margin.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from companion.mission.schema import (
 
 
 def _check_field_fits_formation(m: Mission) -> None:
-    """A field narrower everywhere than the formation's sprayed width cannot be flown."""
+    """Reject a field narrower everywhere than the formation's sprayed width: it cannot be flown."""
     from companion.fields.import_field import widest_inscribed_circle_m
 
     fld = m.field
@@ -37,6 +38,7 @@ def _check_field_fits_formation(m: Mission) -> None:
 
 
 def cross_check(m: Mission) -> None:
+    """Check the mission across sections; raise MissionError naming the key path at fault."""
     safety, fld = m.safety, m.field
     # formation: distinct places, at least min_separation_m apart
     offs = m.formation.offsets

@@ -1,5 +1,7 @@
-"""Mission sections of the ground: ``field`` (inline ENU polygon or a WGS-84 field file,
-its geodetic origin) and ``obstacles`` (merged with the trees of the field file).
+"""Mission sections of the ground: ``field`` and ``obstacles``.
+
+``field`` is an inline ENU polygon or a WGS-84 field file, with its geodetic origin;
+``obstacles`` are merged with the trees of the field file.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ def _ring(value: Any, path: str) -> tuple:
 
 
 def read_origin(s: Section) -> GeodeticOrigin:
+    """Read ``field.geodetic_origin`` [deg, deg, m AMSL]; absent: PX4 SITL's default home."""
     if s.has("geodetic_origin"):
         g = Section(s.data["geodetic_origin"], s.sub("geodetic_origin"))
         origin = GeodeticOrigin(
@@ -58,8 +61,10 @@ def _feature_selector(value: Any, path: str):
 
 
 def _import_boundary(value: Any, path: str, origin: GeodeticOrigin, base_dir: Path):
-    """``field.boundary``: a file name, or {file, feature, obstacle_height_m,
-    obstacle_influence_distance_m}; returns (FieldImport, height default, influence default).
+    """Import ``field.boundary``: a file name, or {file, feature, obstacle_height_m, ...}.
+
+    The mapping form also takes obstacle_influence_distance_m.  Returns (FieldImport, height
+    default, influence default).
     """
     from companion.fields.import_field import FieldImportError, import_field
 
@@ -79,7 +84,7 @@ def _import_boundary(value: Any, path: str, origin: GeodeticOrigin, base_dir: Pa
 
 
 def read_field(value: Any, path: str, base_dir: Path) -> tuple[Field, tuple[Obstacle, ...]]:
-    """The field section; also the obstacles that came with a boundary file."""
+    """Read the field section; also return the obstacles that came with a boundary file."""
     s = Section(value, path)
     origin = read_origin(s)
     has_file, has_enu = s.has("boundary"), s.has("boundary_enu_m")
@@ -139,6 +144,7 @@ def read_field(value: Any, path: str, base_dir: Path) -> tuple[Field, tuple[Obst
 
 
 def read_obstacles(value: Any, path: str) -> tuple[Obstacle, ...]:
+    """Read the ``obstacles`` list at ``path`` (cylinders in mission ENU [m]; ids unique)."""
     items = as_list([] if value is None else value, path)
     out: list[Obstacle] = []
     seen: dict[str, int] = {}
@@ -163,7 +169,7 @@ def read_obstacles(value: Any, path: str) -> tuple[Obstacle, ...]:
 
 def merge_file_obstacles(obstacles: tuple[Obstacle, ...],
                          from_file: tuple[Obstacle, ...]) -> tuple[Obstacle, ...]:
-    """The mission's obstacles followed by the boundary file's points (ids must differ)."""
+    """Return the mission's obstacles followed by the boundary file's points (ids must differ)."""
     ids = {o.id for o in obstacles}
     for o in from_file:
         if o.id in ids:

@@ -36,13 +36,13 @@ def _orient(a: Pt, b: Pt, c: Pt, eps: float) -> int:
 
 
 def _on_segment(a: Pt, b: Pt, p: Pt, eps: float) -> bool:
-    """p (already known collinear with a-b) lies within the segment's bounding box."""
+    """Tell whether p (known collinear with a-b) lies within the segment's bounding box."""
     return (min(a[0], b[0]) - eps <= p[0] <= max(a[0], b[0]) + eps
             and min(a[1], b[1]) - eps <= p[1] <= max(a[1], b[1]) + eps)
 
 
 def segments_intersect(a: Pt, b: Pt, c: Pt, d: Pt, eps: float = 1e-12) -> bool:
-    """Closed segments a-b and c-d share at least one point (touching counts)."""
+    """Tell whether closed segments a-b and c-d share at least one point (touching counts)."""
     o1, o2 = _orient(a, b, c, eps), _orient(a, b, d, eps)
     o3, o4 = _orient(c, d, a, eps), _orient(c, d, b, eps)
     if o1 != o2 and o3 != o4 and 0 not in (o1, o2, o3, o4):
@@ -105,7 +105,7 @@ def polygon_problem(pts: Sequence[Pt]) -> str | None:
 
 
 def point_in_polygon(p: Pt, pts: Sequence[Pt]) -> bool:
-    """True if ``p`` is inside the polygon or on its boundary (even-odd rule)."""
+    """Tell whether ``p`` is inside the polygon or on its boundary (even-odd rule)."""
     if distance_to_boundary(p, pts) <= 1e-9:
         return True
     x, y = p

@@ -52,8 +52,9 @@ class FieldSource:
 
 @dataclass(frozen=True, slots=True)
 class Field:
-    """The crop field: a simple polygon in mission ENU (with holes: no-fly, no-spray zones)
-    plus spraying geometry.
+    """The crop field: a simple polygon in mission ENU [m] plus spraying geometry.
+
+    Holes are no-fly, no-spray zones.
     """
 
     boundary_enu_m: tuple[Vec2, ...]   # (K, 2) vertices, implicitly closed, either orientation
@@ -98,8 +99,10 @@ class Field:
 
 @dataclass(frozen=True, slots=True)
 class VehicleModel:
-    """Rigid-body and rotor parameters of the airframe (same field names as
-    ``sim_bridge.dynamics.params.QuadrotorParams``; see ``Mission.vehicle_params()``).
+    """Rigid-body and rotor parameters of the airframe.
+
+    Same field names as ``sim_bridge.dynamics.params.QuadrotorParams``; see
+    ``Mission.vehicle_params()``.
     """
 
     mass_kg: float
@@ -142,6 +145,7 @@ class VehicleSpec:
 
     @property
     def is_leader(self) -> bool:
+        """Whether this vehicle is the formation leader."""
         return self.role == "leader"
 
 
@@ -168,10 +172,13 @@ class GraphEdge:
 
 @dataclass(frozen=True, slots=True)
 class Formation:
+    """The formation: every vehicle's offset from the leader and the communication graph."""
+
     offsets: tuple[FormationOffset, ...]   # one per vehicle, in vehicles order
     edges: tuple[GraphEdge, ...]
 
     def offset_enu_m(self, vehicle_id: str) -> Vec3:
+        """Return the offset of ``vehicle_id`` from the leader [m; ENU]; KeyError if unknown."""
         for o in self.offsets:
             if o.vehicle_id == vehicle_id:
                 return o.offset_enu_m
@@ -182,8 +189,9 @@ class Formation:
         return tuple(e for e in self.edges if e.follower_id == follower_id)
 
     def receive_map(self) -> dict[str, dict[str, float]]:
-        """A fresh ``{follower_id: {source_id: weight}}`` dict, the input of
-        ``companion.formation.graph.FormationGraph.from_receive_map``.
+        """Return a fresh ``{follower_id: {source_id: weight}}`` dict.
+
+        It is the input of ``companion.formation.graph.FormationGraph.from_receive_map``.
         """
         out: dict[str, dict[str, float]] = {}
         for e in self.edges:
@@ -191,7 +199,7 @@ class Formation:
         return out
 
     def offsets_dict(self) -> dict[str, Vec3]:
-        """A fresh ``{vehicle_id: offset_enu_m}`` dict."""
+        """Return a fresh ``{vehicle_id: offset_enu_m}`` dict."""
         return {o.vehicle_id: o.offset_enu_m for o in self.offsets}
 
 
@@ -240,8 +248,9 @@ class GuidanceConfig:
         }
 
     def coverage_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of ``companion.guidance.coverage.plan_coverage`` taken from here
-        (``lane_direction`` in radians or ``"longest_edge"``).
+        """Return the keyword arguments of ``companion.guidance.coverage.plan_coverage``.
+
+        ``lane_direction`` is in radians or ``"longest_edge"``.
         """
         heading = ("longest_edge" if self.lane_heading_deg is None
                    else math.radians(self.lane_heading_deg))
@@ -276,6 +285,8 @@ class SlidingModeGains:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ControlConfig:
+    """The ``control`` section: control rate, AIFTSMC gains, tilt limit and yaw schedule."""
+
     rate_hz: float = 100.0             # companion control rate
     position: SlidingModeGains
     attitude: SlidingModeGains
@@ -294,6 +305,8 @@ class ControlConfig:
 
 @dataclass(frozen=True, slots=True)
 class AutopilotConfig:
+    """The ``autopilot`` section: the simulated PX4's inner loop, physics rate and estimator."""
+
     inner_loop: str = "px4"            # "aiftsmc" | "px4" | "px4_pid"
     physics_rate_hz: float = 1000.0
     hover_thrust: float | None = None  # MPC_THR_HOVER in (0, 1); None: read it / derive it
@@ -303,8 +316,9 @@ class AutopilotConfig:
                                        # EKF drift) | "ekf" | "auto" (ekf for px4)
 
     def estimator_kind(self) -> str:
-        """The simulated autopilot's estimate: "ekf" (PX4-EKF-like errors,
-        sim_bridge.autopilot.estimator) or "ideal" (the truth).
+        """Return the simulated autopilot's estimate: "ekf" or "ideal".
+
+        "ekf" gives PX4-EKF-like errors (sim_bridge.autopilot.estimator), "ideal" the truth.
         """
         if self.estimator == "auto":
             return "ekf" if self.inner_loop == "px4" else "ideal"
@@ -313,10 +327,12 @@ class AutopilotConfig:
 
 @dataclass(frozen=True, slots=True)
 class WindConfig:
-    """Disturbance model.  Key names are the keyword arguments of the builders in
-    ``sim_bridge.dynamics.wind`` (``paper_wind``, ``constant_wind``, ``gust_wind``,
-    ``dryden_like_wind``); only the keys of the selected model may appear in the file, the
-    others keep the builders' defaults here.  ``as_config()`` feeds ``wind_from_config``.
+    """Disturbance model of the ``wind`` section.
+
+    Key names are the keyword arguments of the builders in ``sim_bridge.dynamics.wind``
+    (``paper_wind``, ``constant_wind``, ``gust_wind``, ``dryden_like_wind``); only the keys of the
+    selected model may appear in the file, the others keep the builders' defaults here.
+    ``as_config()`` feeds ``wind_from_config``.
     """
 
     model: str                         # see WIND_MODELS
@@ -339,8 +355,9 @@ class WindConfig:
     seed: int = 0                      # gusts, dryden_like
 
     def as_config(self) -> dict[str, Any]:
-        """``{"model": ..., <the selected model's keys>}`` for ``wind_from_config``
-        (vectors as lists).
+        """Return ``{"model": ..., <the selected model's keys>}`` for ``wind_from_config``.
+
+        Vectors are lists.
         """
         out: dict[str, Any] = {"model": self.model}
         for key in WIND_MODEL_KEYS[self.model]:
@@ -363,6 +380,8 @@ WIND_MODEL_KEYS: dict[str, tuple[str, ...]] = {
 
 @dataclass(frozen=True, slots=True)
 class TimingConfig:
+    """The ``timing`` section: hover after take-off, metrics transient, landing timeout [s]."""
+
     hover_after_takeoff_s: float = 3.0 # hold at working height before coverage
     transient_s: float = 10.0          # metrics ignore the first transient_s of flight
     land_timeout_s: float = 60.0       # give up waiting for touchdown/disarm after this
@@ -370,6 +389,8 @@ class TimingConfig:
 
 @dataclass(frozen=True, slots=True)
 class SafetyConfig:
+    """The ``safety`` section: separation, clearance, tilt and altitude limits, link loss."""
+
     min_separation_m: float = 0.7
     min_obstacle_clearance_m: float = 0.3
     max_tilt_deg: float = 35.0         # land if exceeded
@@ -381,12 +402,16 @@ class SafetyConfig:
 
 @dataclass(frozen=True, slots=True)
 class SimConfig:
+    """The ``sim`` section: the flight's duration limit [s] and the random seed."""
+
     duration_limit_s: float = 900.0
     seed: int = 0
 
 
 @dataclass(frozen=True, slots=True)
 class TransportConfig:
+    """The ``transport`` section: setpoint and heartbeat rates, command retries, signing."""
+
     setpoint_rate_hz: float = 100.0
     heartbeat_rate_hz: float = 1.0     # the companion's HEARTBEAT on each link
     command_ack_timeout_s: float = 1.0
@@ -453,13 +478,16 @@ class Mission:
 
     @property
     def leader(self) -> VehicleSpec:
+        """The leader's vehicle entry."""
         return next(v for v in self.vehicles if v.is_leader)
 
     @property
     def vehicle_ids(self) -> tuple[str, ...]:
+        """The vehicle ids in mission order."""
         return tuple(v.id for v in self.vehicles)
 
     def vehicle(self, vehicle_id: str) -> VehicleSpec:
+        """Return the vehicle entry of ``vehicle_id``; KeyError if unknown."""
         for v in self.vehicles:
             if v.id == vehicle_id:
                 return v
@@ -497,8 +525,9 @@ class Mission:
         return out
 
     def inner_loop_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of ``sim_bridge.autopilot.inner_loop.InnerLoopConfig`` (the
-        attitude gains and the autopilot block).
+        """Return the keyword arguments of ``sim_bridge.autopilot.inner_loop.InnerLoopConfig``.
+
+        They come from the attitude gains and the autopilot block.
         """
         g, a = self.control.attitude, self.autopilot
         return {
@@ -512,7 +541,7 @@ class Mission:
         }
 
     def vehicle_params(self):
-        """The airframe as ``sim_bridge.dynamics.params.QuadrotorParams``."""
+        """Return the airframe as ``sim_bridge.dynamics.params.QuadrotorParams``."""
         # lazy import: the companion core does not need the plant to load a mission
         from flightcore.vehicle import QuadrotorParams
 

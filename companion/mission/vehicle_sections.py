@@ -1,6 +1,7 @@
-"""Mission sections of the vehicles: ``vehicle_model`` (airframe defaults from
-:mod:`flightcore.vehicle`), ``vehicles`` (ids, roles, starts, MAVLink endpoints) and
-``formation`` (offsets and graph).
+"""Mission sections of the vehicles: ``vehicle_model``, ``vehicles`` and ``formation``.
+
+``vehicle_model`` takes its airframe defaults from :mod:`flightcore.vehicle`, ``vehicles``
+holds ids, roles, starts and MAVLink endpoints, ``formation`` the offsets and graph.
 """
 
 from __future__ import annotations
@@ -55,8 +56,10 @@ _MAY_BE_ZERO = ("drag_trans_n_s_m", "drag_rot_n_m_s2", "rotor_inertia_kg_m2")
 
 
 def vehicle_model_defaults() -> dict[str, Any]:
-    """Default airframe parameters: the field defaults of
-    ``sim_bridge.dynamics.params.QuadrotorParams`` where it defines them, else the fallback.
+    """Return the default airframe parameters.
+
+    They are the field defaults of ``sim_bridge.dynamics.params.QuadrotorParams`` where it
+    defines them, else the fallback.
     """
     out = dict(_VEHICLE_MODEL_FALLBACK)
     try:
@@ -83,6 +86,7 @@ def vehicle_model_defaults() -> dict[str, Any]:
 
 
 def read_vehicle_model(value: Any, path: str) -> VehicleModel:
+    """Read the ``vehicle_model`` section at ``path`` (absent keys: the airframe defaults)."""
     defaults = vehicle_model_defaults()
     s = Section({} if value is None else value, path)
     vals = {}
@@ -97,6 +101,7 @@ def read_vehicle_model(value: Any, path: str) -> VehicleModel:
 
 
 def read_vehicles(value: Any, path: str) -> tuple[VehicleSpec, ...]:
+    """Read the ``vehicles`` list at ``path``: unique ids and system ids, one leader."""
     items = as_list(value, path, min_len=1)
     out: list[VehicleSpec] = []
     seen_ids: dict[str, int] = {}
@@ -162,6 +167,7 @@ def _mavlink_url(value: Any, path: str) -> str:
 
 
 def read_formation(value: Any, path: str, vehicles: tuple[VehicleSpec, ...]) -> Formation:
+    """Read the ``formation`` section at ``path``: an offset per vehicle and the graph edges."""
     s = Section(value, path)
     ids = [v.id for v in vehicles]
     leader = next(v.id for v in vehicles if v.is_leader)

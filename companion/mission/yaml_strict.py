@@ -1,5 +1,6 @@
-"""The mission YAML parser: a safe loader that rejects duplicate keys and reads 1e-3 as a
-float; syntax errors name the line and column.
+"""The mission YAML parser: a safe loader that rejects duplicate keys.
+
+It also reads 1e-3 as a float; syntax errors name the line and column.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ _StrictLoader.add_implicit_resolver(
 
 
 def parse_yaml(text_: str, source: str) -> Any:
+    """Parse mission YAML; a syntax error or duplicate key is a MissionError naming ``source``."""
     try:
         return yaml.load(text_, Loader=_StrictLoader)  # noqa: S506 - safe loader subclass
     except yaml.MarkedYAMLError as exc:
