@@ -77,12 +77,13 @@ _ERR_TIME, _ERR_STALE, _ERR_EQ4 = 1, 2, 3
 
 @njit(cache=True)
 def separation_shift(i, t_s, own_row, msgs, prm, out):
-    """Vehicle-vehicle repulsion of follower ``i``: the shift of its slot away from every other
-    vehicle closer than ``prm[0]`` (horizontal distance d), ``k (d_act - d)^2`` per vehicle
-    (``k = prm[1]``), the sum bounded to ``prm[2]`` m; ``out[0:3]`` shift [m; ENU, z = 0],
-    ``out[3:6]`` its rate (from the relative velocity).  The other vehicles' positions are
-    their latest broadcast messages (``msgs`` rows: t, pos, vel, ...) predicted to ``t_s``
-    with their velocity: every vehicle hears every broadcast for this, not only its graph
+    """Compute follower ``i``'s vehicle-vehicle repulsion: its slot shift and the shift's rate.
+
+    The slot shifts away from every other vehicle closer than ``prm[0]`` (horizontal distance d),
+    ``k (d_act - d)^2`` per vehicle (``k = prm[1]``), the sum bounded to ``prm[2]`` m; ``out[0:3]``
+    shift [m; ENU, z = 0], ``out[3:6]`` its rate (from the relative velocity).  The other vehicles'
+    positions are their latest broadcast messages (``msgs`` rows: t, pos, vel, ...) predicted to
+    ``t_s`` with their velocity: every vehicle hears every broadcast for this, not only its graph
     neighbours (a proximity layer, not consensus).  Shared by both pilot paths.
     """
     for k in range(6):
@@ -222,8 +223,9 @@ def _wrap(a: float) -> float:
 
 
 def _minjerk(tau: float) -> tuple[float, float, float]:
-    """Minimum-jerk blend q(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 and its derivatives (tau
-    clipped to [0, 1]).
+    """Return the minimum-jerk blend q(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 and 2 derivatives.
+
+    tau is clipped to [0, 1].
     """
     if tau <= 0.0:
         return 0.0, 0.0, 0.0
@@ -294,8 +296,9 @@ class FormationPilot:
         self._fast_live = False    # True while the arrays, not the objects, hold the state
 
     def _graph_order(self) -> tuple[str, ...]:
-        """Leader first, then followers once all their sources are placed (the graph is
-        validated to be rooted at the leader, so this terminates).
+        """Order the vehicles: leader first, then followers once all their sources are placed.
+
+        The graph is validated to be rooted at the leader, so this terminates.
         """
         placed = [self.leader_id]
         rest = [v for v in self.vehicle_ids if v != self.leader_id]
@@ -307,8 +310,10 @@ class FormationPilot:
         return tuple(placed)
 
     def _clear_time(self, height_m: float) -> float:
-        """First plan time at which the leader's nominal altitude is ``height_m`` above its
-        start (the formation has climbed clear of the ground); the end of take-off if never.
+        """Return the first plan time [s] the leader's nominal altitude is ``height_m`` up.
+
+        The height is above its start (the formation has climbed clear of the ground); the end
+        of take-off if never.
         """
         z0 = self.plan.nominal(0.0)[0][2]
         t, dt = 0.0, 0.01
@@ -353,9 +358,10 @@ class FormationPilot:
             self._messages[vid] = self.agents[vid].initial_message(t_s, states[vid], ref)
 
     def _schedule(self, t_s: float, yaws) -> None:
-        """This tick's yaw setpoints and join offsets (in place; plain float arithmetic, the
-        same numbers for `step` and `step_rows`).  ``yaws``: every vehicle's actual yaw [rad],
-        in ``vehicle_ids`` order (None at reset).
+        """Update the tick's yaw setpoints and join offsets in place.
+
+        Plain float arithmetic: the same numbers for `step` and `step_rows`.  ``yaws``: every
+        vehicle's actual yaw [rad], in ``vehicle_ids`` order (None at reset).
 
         Yaw: the boot heading, or a minimum-jerk turn from it to ``control.yaw_deg`` at the
         mean rate ``yaw_slew_rate_deg_s`` starting at reset.  Join: each follower holds its
@@ -453,7 +459,7 @@ class FormationPilot:
         return out
 
     def _message_rows(self) -> np.ndarray:
-        """The latest message of every vehicle as rows of the compiled path's layout."""
+        """Return the latest message of every vehicle as rows of the compiled path's layout."""
         rows = np.zeros((len(self.vehicle_ids), _MSG_COLS))
         for i, vid in enumerate(self.vehicle_ids):
             m = self._messages[vid]
@@ -512,7 +518,7 @@ class FormationPilot:
                 f["nom"], f["law_out"], f["own_off"])
 
     def _arrays(self) -> dict[str, Any]:
-        """The arrays of the compiled path, built on first use."""
+        """Return the arrays of the compiled path, built on first use."""
         if self._fast is None:
             f = self._build_fast()
             f["args"] = self._kernel_args(f, self.yaw_d_rad, self.join, self.sep_prm, self._sep)
@@ -541,8 +547,10 @@ class FormationPilot:
         self._fast_live = True
 
     def sync(self) -> None:
-        """Arrays -> objects: after `step_rows`, make ``agents``' memories, the shaper states
-        and the last messages current (`step` does it by itself).
+        """Copy the compiled path's arrays back into the objects after `step_rows`.
+
+        That makes ``agents``' memories, the shaper states and the last messages current
+        (`step` does it by itself).
         """
         if not self._fast_live:
             return

@@ -42,7 +42,7 @@ class FlightPlan:
         return v[0:3], v[3:6], v[6:9]
 
     def phase(self, t_s: float) -> str:
-        """takeoff | coverage | landing | landed (by plan time)."""
+        """Return the phase at plan time ``t_s``: takeoff | coverage | landing | landed."""
         if t_s < self.takeoff_end_s:
             return "takeoff"
         if t_s < self.landing_start_s:
@@ -52,24 +52,26 @@ class FlightPlan:
         return "landed"
 
     def spraying(self, t_s: float) -> bool:
-        """Spray on during the coverage phase (lanes and the turns between them): the
-        whole-phase flag of missions without a ``spray`` section.
+        """Tell whether the spray is on: during the coverage phase (lanes and turns between).
+
+        This is the whole-phase flag of missions without a ``spray`` section.
         """
         return self.coverage_start_s <= t_s < self.landing_start_s
 
     def on_lane(self, t_s: float) -> bool:
-        """The leader's nominal point is on a lane (not a turn, transit, take-off, landing)."""
+        """Tell whether the leader's nominal point is on a lane (not turn, transit, take-off...)."""
         return self.path.tag_at(t_s) == "lane"
 
 
 def apf_obstacles_for(mission: Mission) -> tuple[Obstacle, ...]:
-    """The mission's obstacles (the APF takes the one obstacle type as it is)."""
+    """Return the mission's obstacles (the APF takes the one obstacle type as it is)."""
     return tuple(mission.obstacles)
 
 
 def coverage_plan_for(mission: Mission) -> CoveragePlan:
-    """The lanes of the mission's field (any simple polygon with holes, see
-    `companion.guidance.field_coverage`); the heading is guidance.lane_heading_deg or the one
+    """Plan the lanes of the mission's field (any simple polygon with holes).
+
+    See `companion.guidance.field_coverage`; the heading is guidance.lane_heading_deg or the one
     with the fewest turns.
     """
     f, g = mission.field, mission.guidance
@@ -100,7 +102,7 @@ def build_flight_plan(mission: Mission) -> FlightPlan:
 
 
 def apf_params_for(mission: Mission) -> ApfParams:
-    """The APF shaper parameters of the mission."""
+    """Return the APF shaper parameters of the mission."""
     return ApfParams(**mission.guidance.apf_kwargs())
 
 

@@ -23,21 +23,21 @@ if TYPE_CHECKING:
 
 
 def inner_loop_for(mission: Mission):
-    """The autopilot inner loop (`sim_bridge.autopilot.inner_loop.InnerLoopConfig`)."""
+    """Build the autopilot inner loop (`sim_bridge.autopilot.inner_loop.InnerLoopConfig`)."""
     from sim_bridge.autopilot.inner_loop import InnerLoopConfig
 
     return InnerLoopConfig(**mission.inner_loop_kwargs())
 
 
 def wind_for(mission: Mission):
-    """The disturbance model (`sim_bridge.dynamics.wind`)."""
+    """Build the mission's disturbance model (`sim_bridge.dynamics.wind`)."""
     from sim_bridge.dynamics.wind import wind_from_config
 
     return wind_from_config(mission.wind.as_config())
 
 
 def fleet_for(mission: Mission) -> Fleet:
-    """The in-process plant for all vehicles of the mission (`companion sim`)."""
+    """Build the in-process plant for all vehicles of the mission (`companion sim`)."""
     from sim_bridge.autopilot.estimator import EstimatorConfig
     from sim_bridge.dynamics.quadrotor import Fleet
 
@@ -51,12 +51,13 @@ def fleet_for(mission: Mission) -> Fleet:
 
 def bridge_config_for(mission: Mission, *, boot_heading: str | float = "north",
                       **fields: Any) -> BridgeConfig:
-    """A `sim_bridge` configuration emulating the mission's vehicles: system ids (any order),
-    start points, local origins, geodetic home = the mission's origin, airframe, wind, inner
-    loop with the mission's attitude gains (the same InnerLoopConfig as :func:`fleet_for`),
-    estimator, physics rate and seed; every vehicle boots with ``boot_heading``
-    (``north``, ``mission`` = ``vehicles[].start_yaw_deg``, or a compass heading in degrees).
-    ``fields``: further BridgeConfig fields (speed, ports, lockstep settings).
+    """Build a `sim_bridge` configuration emulating the mission's vehicles.
+
+    It holds system ids (any order), start points, local origins, geodetic home = the mission's
+    origin, airframe, wind, inner loop with the mission's attitude gains (the same InnerLoopConfig
+    as :func:`fleet_for`), estimator, physics rate and seed; every vehicle boots with
+    ``boot_heading`` (``north``, ``mission`` = ``vehicles[].start_yaw_deg``, or a compass heading in
+    degrees).  ``fields``: further BridgeConfig fields (speed, ports, lockstep settings).
     """
     from sim_bridge.config import BridgeConfig, boot_yaws_enu_rad
 
@@ -81,9 +82,10 @@ def bridge_config_for(mission: Mission, *, boot_heading: str | float = "north",
 
 
 def url_base_port(mission: Mission) -> int | None:
-    """The first port of the vehicles' ``mavlink.url`` when every vehicle has one and they
-    are consecutive (the plant sends vehicle i to base + i); None when no vehicle has one.
-    Raises MissionError naming the key for a layout the plant cannot serve.
+    """Return the first port of the vehicles' ``mavlink.url`` (None when no vehicle has one).
+
+    Every vehicle must have one and they must be consecutive (the plant sends vehicle i to
+    base + i).  Raises MissionError naming the key for a layout the plant cannot serve.
     """
     urls = [v.mavlink.url for v in mission.vehicles]
     if not any(urls):

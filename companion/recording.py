@@ -59,7 +59,8 @@ _I_SPRAY = COL["spraying"]
 @njit(cache=True)
 def _record_kernel(blk, phase_code, spraying, states, state_cols, prow, row_src, row_dst,
                    form_src, form_dst, leader, thrust_full, obs, plant, plant_cols, has_plant):
-    """Fill one tick's log block (N, n_columns) from (N, 9) states and pilot rows;
+    """Fill one tick's log block (N, n_columns) from (N, 9) states and pilot rows.
+
     ``spraying``: (N,) boom state per vehicle (1.0 on).
     """
     n = blk.shape[0]
@@ -105,8 +106,10 @@ class TickRecorder:
 
     def __init__(self, vehicle_ids: Sequence[str], leader_id: str, obstacles_xyrh,
                  max_collective_thrust_n: float, capacity_ticks: int = 16384) -> None:
-        """``obstacles_xyrh``: ``(x, y, radius, height)`` per obstacle cylinder [m; ENU] (the
-        log's ``nearest_obstacle_m`` is the distance to its surface).
+        """Set up the recorder of the vehicles ``vehicle_ids`` (the leader is ``leader_id``).
+
+        ``obstacles_xyrh``: ``(x, y, radius, height)`` per obstacle cylinder [m; ENU] (the log's
+        ``nearest_obstacle_m`` is the distance to its surface).
         """
         self.vehicle_ids = tuple(vehicle_ids)
         self.leader_id = leader_id
@@ -121,9 +124,11 @@ class TickRecorder:
 
     def record(self, t_s: float, phase: str, spraying, states: np.ndarray,
                outputs: Mapping[str, PilotOutput], plant: np.ndarray | None = None) -> None:
-        """``states``: (N, 9) pos, vel, euler [ENU/FLU]; ``spraying``: one flag for the fleet
-        or (N,) flags, one per vehicle; ``plant``: (N, 16) plant internals (torque demand,
-        motor thrusts, attitude sliding surfaces, wind) or None (MAVLink runs).
+        """Record one tick at ``t_s`` [s] of every vehicle.
+
+        ``states``: (N, 9) pos, vel, euler [ENU/FLU]; ``spraying``: one flag for the fleet or
+        (N,) flags, one per vehicle; ``plant``: (N, 16) plant internals (torque demand, motor
+        thrusts, attitude sliding surfaces, wind) or None (MAVLink runs).
         """
         prow = self._prow
         for i, vid in enumerate(self.vehicle_ids):

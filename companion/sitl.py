@@ -41,12 +41,13 @@ class SitlBridgeError(CompanionError):
 def sitl_bridge_config(mission: Mission, speed: float, local_base: int, remote_base: int,
                        boot_heading: str = "north", gcs_port: int | None = None,
                        **extra: Any) -> BridgeConfig:
-    """The `sim_bridge` configuration of ``--sitl``: the mission's vehicles
-    (:func:`companion.plant.bridge_config_for`) on loopback ports ``local_base + i`` (plant)
-    and ``remote_base + i`` (companion); a GCS link to ``gcs_port`` (``--gcs-port``, its local
-    ports anywhere free) or none.  ``extra``: more BridgeConfig fields (lockstep settings,
-    ``record_setpoint_arrivals``, signing, control port).  Raises :class:`SitlBridgeError` for
-    a setting the plant refuses (nothing has been started then).
+    """Build the `sim_bridge` configuration of ``--sitl``.
+
+    The mission's vehicles (:func:`companion.plant.bridge_config_for`) on loopback ports
+    ``local_base + i`` (plant) and ``remote_base + i`` (companion); a GCS link to ``gcs_port``
+    (``--gcs-port``, its local ports anywhere free) or none.  ``extra``: more BridgeConfig fields
+    (lockstep settings, ``record_setpoint_arrivals``, signing, control port).  Raises
+    :class:`SitlBridgeError` for a setting the plant refuses (nothing has been started then).
     """
     try:
         return bridge_config_for(mission, boot_heading=boot_heading, speed=speed,
@@ -170,10 +171,11 @@ class BridgeProcess:
 
     @property
     def running(self) -> bool:
+        """Whether the child process was started and has not exited."""
         return self.proc is not None and self.proc.poll() is None
 
     def stats(self) -> dict | None:
-        """The child's exit report (sim/wall time, lockstep timeouts, counters), if written."""
+        """Return the child's exit report (sim/wall time, lockstep timeouts, counters), if any."""
         try:
             return json.loads(self.stats_path.read_text())
         except (OSError, ValueError):
@@ -187,9 +189,11 @@ class BridgeProcess:
 
 
 class FaultProxyProcess(BridgeProcess):
-    """``python -m sim_bridge.faultproxy`` as a child process of ``companion fly --sitl
-    --link-faults`` (its own process: in ours it would take the interpreter from the flight
-    loop at every datagram).  Same start / stop / stats as :class:`BridgeProcess`.
+    """``python -m sim_bridge.faultproxy`` as a child process of ``companion fly --sitl``.
+
+    Started for ``--link-faults``, in its own process: in ours it would take the interpreter
+    from the flight loop at every datagram.  Same start / stop / stats as
+    :class:`BridgeProcess`.
     """
 
     def __init__(self, n: int, listen_base: int, target_base: int, spec_text: str,

@@ -1,5 +1,6 @@
-"""Spraying: which vehicle's boom is on at each control tick (:class:`SprayGate`), and the
-MAVLink command that switches it (:func:`spray_command`).
+"""Spraying: which vehicle's boom is on at each control tick, and the command that switches it.
+
+The gate is :class:`SprayGate`, the MAVLink command :func:`spray_command`.
 
 The same gate runs in `companion sim` and `companion fly`.  A vehicle sprays when
 
@@ -28,7 +29,7 @@ __all__ = ["SprayGate", "spray_command", "spray_value"]
 
 
 def spray_value(spray: SprayConfig, on: bool) -> float:
-    """The commanded value: actuator value in [-1, 1] or PWM [us]."""
+    """Return the commanded value: actuator value in [-1, 1] or PWM [us]."""
     if spray.command == "do_set_actuator":
         return spray.on_value if on else spray.off_value
     return spray.on_pwm_us if on else spray.off_pwm_us
@@ -53,8 +54,10 @@ def spray_command_id(spray: SprayConfig) -> int:
 @njit(cache=True)
 def _gate_kernel(pos, vel, ref, nx, ny, offsets, ring_xy, ring_start, min_speed2, detour2,
                  out):
-    """out[i] = vehicle i inside the field and outside its holes (even-odd over every ring),
-    at least at the minimum speed, and off its lane track by at most the detour limit.
+    """Set out[i] to whether vehicle i may spray.
+
+    That is: inside the field and outside its holes (even-odd over every ring), at least at the
+    minimum speed, and off its lane track by at most the detour limit.
     """
     for i in range(pos.shape[0]):
         x, y = pos[i, 0], pos[i, 1]
@@ -94,8 +97,10 @@ class SprayGate:
         self._out = np.zeros(self._n, dtype=np.bool_)
 
     def decide(self, t_s: float, pos_xy, vel_xy, ref_xy) -> np.ndarray:
-        """(N,) bool: boom on.  ``pos_xy``, ``vel_xy``: estimated position / velocity,
-        ``ref_xy``: the shaped references (pilot rows) [m, m/s; ENU], (N, 2) each.
+        """Return (N,) bool: each vehicle's boom on at ``t_s``.
+
+        ``pos_xy``, ``vel_xy``: estimated position / velocity, ``ref_xy``: the shaped references
+        (pilot rows) [m, m/s; ENU], (N, 2) each.
         """
         if not self.gated:
             return np.full(self._n, self.plan.spraying(t_s))

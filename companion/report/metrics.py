@@ -190,8 +190,10 @@ def _axis_stats(t: np.ndarray, e: np.ndarray, in_window: np.ndarray, t0: float) 
 def reference_errors(arrays: LogArrays, info: MissionInfo,
                      rows: Mapping[str, np.ndarray] | None = None
                      ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """Tracking and eq. (11) formation errors of every vehicle from the log, ``(M, 3)`` [m; ENU]
-    on that vehicle's time-sorted rows: ``(slot, formation)``.
+    """Return every vehicle's ``(slot, formation)`` errors from the log, ``(M, 3)`` [m; ENU].
+
+    The slot error is tracking, the formation error that of eq. (11), both on that vehicle's
+    time-sorted rows.
 
     ``slot_i = pos_i - ref_i`` (``pos_enu_*`` minus ``ref_enu_*``).  Every reference is the
     leader's reference plus that vehicle's offset (slot, APF deflection, join and separation
@@ -224,7 +226,7 @@ def reference_errors(arrays: LogArrays, info: MissionInfo,
 
 
 def _on_times(t: np.ndarray, ts: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Samples ``v (M, 3)`` taken at ``ts`` put on the times ``t`` (exact when equal)."""
+    """Put samples ``v (M, 3)`` taken at ``ts`` on the times ``t`` (exact when equal)."""
     if ts.size == t.size and np.array_equal(ts, t):
         return v
     out = np.full((t.size, 3), np.nan)
@@ -256,8 +258,9 @@ def obstacle_clearance_m(pos_enu_m: np.ndarray, info: MissionInfo) -> np.ndarray
 # coverage
 @dataclass(frozen=True)
 class CoverageRaster:
-    """Coverage raster over the field bounding box; cell (i, j) centre is
-    ``(x0 + (j + 0.5) res, y0 + (i + 0.5) res)``.
+    """Coverage raster over the field bounding box [m; ENU].
+
+    Cell (i, j) centre is ``(x0 + (j + 0.5) res, y0 + (i + 0.5) res)``.
     """
 
     covered: np.ndarray   # (ny, nx) bool: sprayed
@@ -282,7 +285,7 @@ class CoverageRaster:
 
 
 def spray_tracks(arrays: LogArrays, info: MissionInfo) -> list[np.ndarray]:
-    """xy polylines ``(M,2)`` of contiguous spraying stretches, over all vehicles."""
+    """Return the xy polylines ``(M,2)`` of contiguous spraying stretches, over all vehicles."""
     rows = _vehicle_rows(arrays, info.vehicle_ids)
     x, y = np.asarray(arrays["pos_enu_x_m"]), np.asarray(arrays["pos_enu_y_m"])
     spr = np.asarray(arrays["spraying"])
@@ -491,8 +494,10 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
 
 
 def _spray_metrics(arrays: LogArrays, info: MissionInfo, rows, t_air: float) -> dict:
-    """On time, switches and sprayed track length per vehicle; how far outside the sprayable
-    area (field minus holes) a sprayed sample was; how deep into a hole any vehicle flew.
+    """Compute the spray metrics: per vehicle on time, switches and sprayed track length.
+
+    Also how far outside the sprayable area (field minus holes) a sprayed sample was, and how
+    deep into a hole any vehicle flew.
     """
     import shapely
     from shapely.geometry import Polygon
@@ -555,8 +560,10 @@ def _chattering(t: np.ndarray, channels: dict[str, np.ndarray],
 
 
 def nan_check(arrays: LogArrays, ids: tuple[str, ...]) -> list[str]:
-    """``"vehicle:column"`` for every required column with a non-finite value, every
-    column with an infinity, and every optional column that is NaN only part of the time.
+    """List ``"vehicle:column"`` for every column whose non-finite values are a defect.
+
+    Those are every required column with a non-finite value, every column with an infinity,
+    and every optional column that is NaN only part of the time.
     """
     rows = _vehicle_rows(arrays, ids)
     bad = []

@@ -21,6 +21,8 @@ _ARMED_BIT = 128            # MAV_MODE_FLAG_SAFETY_ARMED
 
 @dataclass(frozen=True)
 class VehicleEndStates:
+    """How the vehicles of a MAVLink flight ended, judged from its tlogs."""
+
     safe: bool                      # every vehicle ended disarmed on the ground, none fell
     problems: tuple[str, ...]       # what was not safe, per vehicle ("sysid 2 still armed ...")
     ever_armed: bool                # any vehicle armed at all during the flight
@@ -28,12 +30,14 @@ class VehicleEndStates:
 
     @property
     def detail(self) -> str:
+        """The problems as one line ("; "-separated), empty when safe."""
         return "; ".join(self.problems)
 
 
 def vehicle_end_states(out_dir: Path) -> VehicleEndStates:
-    """Read every ``mavlink-*.tlog`` in *out_dir*; no tlog at all is a problem (nothing to
-    judge by).
+    """Judge the vehicles' end states from every ``mavlink-*.tlog`` in *out_dir*.
+
+    No tlog at all is a problem (nothing to judge by).
     """
     from pymavlink import mavutil
 

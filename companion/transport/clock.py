@@ -24,7 +24,7 @@ class Clock(Protocol):
     """What the companion needs of a clock."""
 
     def now_s(self) -> float:
-        """Current time [s]."""
+        """Return the current time [s]."""
         ...
 
     def sleep_until(self, t_s: float) -> None:
@@ -123,8 +123,10 @@ class VehicleClock:
         return self._newest is not None
 
     def attach_pump(self, pump: Callable[[float], None]) -> None:
-        """``pump(timeout_s)``: wait up to ``timeout_s`` [wall s] for data on the links and
-        dispatch it (calling :meth:`observe_boot_ms`); used while the clock waits for news.
+        """Attach ``pump(timeout_s)``, which the clock calls while it waits for news.
+
+        The pump waits up to ``timeout_s`` [wall s] for data on the links and dispatches it
+        (calling :meth:`observe_boot_ms`).
         """
         self._pump = pump
 
@@ -284,8 +286,10 @@ class LockstepClock:
         return len(self._latest_ms) == len(self._sysids)
 
     def attach_pump(self, pump: Callable[[float], None]) -> None:
-        """``pump(timeout_s)``: wait up to ``timeout_s`` [wall s] for data on the links and
-        dispatch everything that arrived (calling :meth:`observe_boot_ms`).
+        """Attach ``pump(timeout_s)``, which the clock calls while it waits.
+
+        The pump waits up to ``timeout_s`` [wall s] for data on the links and dispatches
+        everything that arrived (calling :meth:`observe_boot_ms`).
         """
         self._pump = pump
 
@@ -357,7 +361,7 @@ class FakeClock:
         self.on_advance = on_advance
 
     def now_s(self) -> float:
-        """Current fake time."""
+        """Return the current fake time [s]."""
         return self._t_s
 
     def advance(self, dt_s: float) -> None:

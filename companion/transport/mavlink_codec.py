@@ -186,7 +186,7 @@ def check_hover_thrust(hover_thrust: float, source: str = "MPC_THR_HOVER") -> fl
 
 def normalize_thrust(thrust_n: float, hover_thrust: float, mass_kg: float,
                      gravity_m_s2: float) -> float:
-    """Collective thrust [N] -> PX4 normalized thrust, ``F * hover / (m g)`` clamped to [0, 1].
+    """Map collective thrust [N] to PX4 normalized thrust, ``F * hover / (m g)`` in [0, 1].
 
     PX4's own position controller uses this linear model (normalized thrust proportional to
     specific force, ``hover`` <-> 1 g; PositionControl.cpp ``_accelerationControl``).
@@ -239,7 +239,7 @@ def encode_attitude_target(t_boot_ms: int, target_system: int, target_component:
 
 
 def encode_heartbeat_companion() -> MessageSpec:
-    """The companion's own HEARTBEAT: onboard controller, no autopilot, active."""
+    """Encode the companion's own HEARTBEAT: onboard controller, no autopilot, active."""
     return ("heartbeat", dict(
         type=int(MavType.ONBOARD_CONTROLLER), autopilot=int(MavAutopilot.INVALID),
         base_mode=0, custom_mode=0, system_status=int(MavState.ACTIVE), mavlink_version=3))
@@ -283,9 +283,10 @@ def encode_land(target_system: int, target_component: int, confirmation: int = 0
 def encode_set_actuator(target_system: int, target_component: int, actuator: int,
                         value: float, actuator_set: int = 0,
                         confirmation: int = 0) -> MessageSpec:
-    """DO_SET_ACTUATOR (187): param ``actuator`` (1..6) = ``value`` in [-1, 1], the other five
-    NaN (PX4: leave those outputs unchanged), param7 the index of the set of six (PX4 maps
-    param N to the output whose function is "Peripheral via Actuator Set N").
+    """Encode DO_SET_ACTUATOR (187): param ``actuator`` (1..6) = ``value`` in [-1, 1].
+
+    The other five are NaN (PX4: leave those outputs unchanged), param7 the index of the set of
+    six (PX4 maps param N to the output whose function is "Peripheral via Actuator Set N").
     """
     if not 1 <= actuator <= 6:
         raise ValueError(f"actuator must be 1..6, got {actuator}")
@@ -331,8 +332,10 @@ STREAM_DEFAULT = None
 
 
 def message_interval_us(rate_hz: float | None) -> float:
-    """SET_MESSAGE_INTERVAL param2: -1 stops (``rate_hz`` 0), 0 is the default rate (None),
-    otherwise the period [us] of ``rate_hz``.
+    """Return SET_MESSAGE_INTERVAL's param2 for ``rate_hz``.
+
+    -1 stops (``rate_hz`` 0), 0 is the default rate (None), otherwise the period [us] of
+    ``rate_hz``.
     """
     if rate_hz is None:
         return 0.0
@@ -344,9 +347,10 @@ def message_interval_us(rate_hz: float | None) -> float:
 
 def encode_set_message_interval(target_system: int, target_component: int, message_id: int,
                                 rate_hz: float | None, confirmation: int = 0) -> MessageSpec:
-    """SET_MESSAGE_INTERVAL (511): p1 message id, p2 interval [us] (see
-    :func:`message_interval_us`); p3-p7 zero (PX4 answers FAILED to a non-zero p3/p4/p7, and NaN
-    is not zero there).
+    """Encode SET_MESSAGE_INTERVAL (511): p1 message id, p2 interval [us].
+
+    p2 comes from :func:`message_interval_us`; p3-p7 are zero (PX4 answers FAILED to a non-zero
+    p3/p4/p7, and NaN is not zero there).
     """
     return encode_command_long(target_system, target_component, MavCmd.SET_MESSAGE_INTERVAL,
                                (float(message_id), message_interval_us(rate_hz), 0, 0, 0, 0, 0),

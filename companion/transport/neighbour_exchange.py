@@ -68,7 +68,7 @@ def _ned(v) -> list[float]:
 
 
 def encode_neighbour_message(stamp_s: float, msg: NeighbourMessage) -> list[MessageSpec]:
-    """The three exchange messages of ``msg`` stamped at fleet time ``stamp_s`` [s]."""
+    """Encode the three exchange messages of ``msg`` stamped at fleet time ``stamp_s`` [s]."""
     ms = fleet_ms(stamp_s)
     p, v, a = _ned(msg.pos_enu_m), _ned(msg.vel_enu_m_s), _ned(msg.acc_enu_m_s2)
     o, ov, oa = _ned(msg.offset_enu_m), _ned(msg.offset_vel), _ned(msg.offset_acc)
@@ -86,7 +86,7 @@ def encode_neighbour_message(stamp_s: float, msg: NeighbourMessage) -> list[Mess
 
 
 def encode_plan_progress(stamp_s: float, mission_t_s: float, phase: str) -> list[MessageSpec]:
-    """The leader's plan progress: mission time and phase at fleet time ``stamp_s``."""
+    """Encode the leader's plan progress: mission time and phase at fleet time ``stamp_s``."""
     if phase not in PHASE_CODES:
         raise ValueError(f"unknown phase {phase!r} (one of {sorted(PHASE_CODES)})")
     ms = fleet_ms(stamp_s)
@@ -97,8 +97,10 @@ def encode_plan_progress(stamp_s: float, mission_t_s: float, phase: str) -> list
 
 
 def encode_land_all() -> MessageSpec:
-    """"Land all": MAV_CMD_NAV_LAND to every system (target 0); companions obey it and
-    land their own vehicle (an autopilot receiving it directly lands too, as intended).
+    """Encode "land all": MAV_CMD_NAV_LAND to every system (target 0).
+
+    Companions obey it and land their own vehicle (an autopilot receiving it directly lands
+    too, as intended).
     """
     return ("command_long", dict(target_system=0, target_component=0,
                                  command=int(MavCmd.NAV_LAND), confirmation=0,
@@ -118,8 +120,10 @@ class PlanProgress:
 
 @dataclass(frozen=True, slots=True)
 class ReceivedNeighbour:
-    """A complete neighbour message: fleet stamp [s] and the message (``t_s`` = that stamp
-    converted to the receiver's mission time by the caller's ``mission_offset_s``).
+    """A complete neighbour message: fleet stamp [s] and the message.
+
+    The message's ``t_s`` is that stamp converted to the receiver's mission time by the
+    caller's ``mission_offset_s``.
     """
 
     stamp_s: float

@@ -1,5 +1,6 @@
-"""MAVLink 2 signing for the companion's links: re-exported from :mod:`flightcore.signing`,
-which the plant's signing gate shares (one implementation of key, signer and verifier).
+"""MAVLink 2 signing for the companion's links, re-exported from :mod:`flightcore.signing`.
+
+The plant's signing gate shares it: one implementation of key, signer and verifier.
 """
 
 from flightcore.signing import *  # noqa: F403 - the whole public API of flightcore.signing
