@@ -91,7 +91,8 @@ class _Wire:
 
     def deliver(self, t_s: float, blocked) -> dict[str, list[bytes]]:
         """Send every datagram due by ``t_s`` (unless its receiver is blocked) and read them
-        back from the receivers' sockets (waits until all arrived: loopback, 1 s cap)."""
+        back from the receivers' sockets (waits until all arrived: loopback, 1 s cap).
+        """
         expect = {vid: 0 for vid in self.ids}
         while self.queue and self.queue[0][0] <= t_s + 1e-9:
             _, dst, data = self.queue.popleft()
@@ -234,7 +235,8 @@ def fly_loopback(mission: Mission, *, delay_s: float = 0.0, drop=None, kill=None
 
 def land_setpoint(row, yaw_rad: float, mass_kg: float, g: float = 9.81):
     """PX4 Land as an attitude/thrust setpoint: brake horizontally (1/s), descend at 0.7 m/s
-    (MPC_LAND_SPEED), motors off below 5 cm."""
+    (MPC_LAND_SPEED), motors off below 5 cm.
+    """
     if row[2] < 0.05:
         return 0.0, np.array([0.0, 0.0, yaw_rad])
     a = np.array([-1.0 * row[3], -1.0 * row[4], 1.5 * (-0.7 - row[5])])
@@ -248,7 +250,8 @@ def land_setpoint(row, yaw_rad: float, mass_kg: float, g: float = 9.81):
 
 def _receive(got, parsers, receivers, errors: list[str]) -> None:
     """Parse what each companion received into its receiver; a message it cannot use is
-    dropped and its error kept (a peer's bad message must not stop this companion)."""
+    dropped and its error kept (a peer's bad message must not stop this companion).
+    """
     for vid, chunks in got.items():
         for data in chunks:
             for msg in parsers[vid].parse(data):
@@ -285,7 +288,8 @@ def formation_rms(metrics) -> dict[str, float]:
 
 def slot_error_rms(mission: Mission, result: LoopbackResult, after_s: float) -> dict[str, float]:
     """Each follower's RMS of |pos - pos_leader - offset| (3-D, logged positions) after
-    ``after_s`` [m]: the geometry actually flown, not the controller's own error."""
+    ``after_s`` [m]: the geometry actually flown, not the controller's own error.
+    """
     from companion.report.metrics import align_fleet
 
     ids = tuple(v.id for v in mission.vehicles)

@@ -65,7 +65,8 @@ class PeerExchange:
 
     def poll(self) -> list[str]:
         """Read what arrived; returns the vehicles whose message completed.  A message this
-        companion cannot use is dropped and its error kept in ``decode_errors``."""
+        companion cannot use is dropped and its error kept in ``decode_errors``.
+        """
         done = []
         for msg in self.link.poll():
             try:
@@ -79,7 +80,8 @@ class PeerExchange:
 
     def heard(self, mission_start_fleet_s: float) -> dict[str, NeighbourMessage]:
         """The latest complete message of every vehicle heard, its ``t_s`` in mission time
-        (fleet stamp minus the fleet time at which the mission started)."""
+        (fleet stamp minus the fleet time at which the mission started).
+        """
         out = {}
         for vid, r in self.receiver.latest.items():
             m = r.message

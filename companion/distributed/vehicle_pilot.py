@@ -49,7 +49,8 @@ OK, HOLD, LAND = "ok", "hold", "land"
 @dataclass(frozen=True, slots=True)
 class VehicleStep:
     """One tick of one vehicle: its output (setpoint, reference, outgoing message), its mode
-    (``ok`` / ``hold`` / ``land``) and which neighbours were stale."""
+    (``ok`` / ``hold`` / ``land``) and which neighbours were stale.
+    """
 
     output: PilotOutput
     mode: str
@@ -91,7 +92,8 @@ class VehiclePilot:
 
     def reset(self, t_s: float, own: AgentState, heard: Mapping[str, NeighbourMessage]) -> None:
         """Start at mission time ``t_s``; ``heard`` must hold a message of every other vehicle
-        (their initial broadcast: a follower waits for them before it arms)."""
+        (their initial broadcast: a follower waits for them before it arms).
+        """
         fp = self._fp
         missing = [v for v in fp.vehicle_ids if v != self.vehicle_id and v not in heard]
         if missing:

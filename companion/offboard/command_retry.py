@@ -1,6 +1,7 @@
 """One MAVLink command in flight: sent, retried until its COMMAND_ACK, then confirmed by the
 state the vehicle reports (HEARTBEAT mode / armed flag); a refusal becomes
-:class:`OffboardRejectedError` with PX4's STATUSTEXT reason when one follows in time."""
+:class:`OffboardRejectedError` with PX4's STATUSTEXT reason when one follows in time.
+"""
 
 from __future__ import annotations
 
@@ -33,7 +34,8 @@ class PendingCommand:
 
     def on_ack(self, msg: Any, now: float, own_system: int | None) -> None:
         """Take a COMMAND_ACK (``own_system``: the companion's system id, to skip ACKs meant
-        for another client)."""
+        for another client).
+        """
         if self.done or msg.command != self.command or self.acked_s is not None:
             return                              # PX4 may ACK twice; late ACKs are ignored
         tgt = (getattr(msg, "target_system", 0), getattr(msg, "target_component", 0))
@@ -50,7 +52,8 @@ class PendingCommand:
                 last_reason: Callable[[float], str | None],
                 vehicle_state: Callable[[], str]) -> None:
         """Send, retry, time out or confirm (``last_reason(since)``: PX4's last warning text
-        since then; ``vehicle_state()``: its mode and armed flag, for the error message)."""
+        since then; ``vehicle_state()``: its mode and armed flag, for the error message).
+        """
         if self.rejected is not None:
             result, t_rej = self.rejected
             reason = last_reason(self.sent_s - 0.5)

@@ -1,7 +1,8 @@
 """Phase handlers from the Offboard request on: OFFBOARD_REQUESTED, ARMING, FLYING, HOLDING,
 LANDING, FAILSAFE, SAFING (undo on the ground what was started), and the terminal LANDED /
 ABORTED; plus the transitions into landing and safing.  Each handler is ``handler(lc, now)``,
-dispatched from the table in :mod:`companion.offboard.lifecycle`."""
+dispatched from the table in :mod:`companion.offboard.lifecycle`.
+"""
 
 from __future__ import annotations
 

@@ -1,7 +1,8 @@
 """Phase handlers before take-off: CONNECTING (and signing provisioning), CHECKING (identity,
 parameters, then the telemetry set-up), WAIT_POSITION and STREAMING (until the Offboard
 request).  Each is ``handler(lc, now)``, dispatched from the table in
-:mod:`companion.offboard.lifecycle`."""
+:mod:`companion.offboard.lifecycle`.
+"""
 
 from __future__ import annotations
 

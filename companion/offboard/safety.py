@@ -1,6 +1,7 @@
 """Safety limits of an airborne vehicle and their geometry: geofence polygon (inside test and
 distance to its edges), altitude, tilt, separation and obstacle clearance.  Checked by the
-flight driver (:mod:`companion.offboard.runner`) every tick; a violation lands the vehicle."""
+flight driver (:mod:`companion.offboard.runner`) every tick; a violation lands the vehicle.
+"""
 
 from __future__ import annotations
 
@@ -64,7 +65,8 @@ def check_safety(limits: SafetyLimits, vehicle_id: str, state: VehicleStateEstim
                  others: Sequence[VehicleStateEstimate]) -> str | None:
     """The first violated limit of one airborne vehicle as a message, or None.
 
-    Runs every tick for every airborne vehicle: plain float arithmetic, no small numpy ops."""
+    Runs every tick for every airborne vehicle: plain float arithmetic, no small numpy ops.
+    """
     px, py, pz = (float(c) for c in state.pos_enu_m)
     if limits.geofence_enu_m is not None:
         poly = limits.geofence_enu_m

@@ -201,7 +201,8 @@ class StateEstimator:
     def estimate(self) -> VehicleStateEstimate:
         """The current state; aligns on first use if needed; raises ValueError without data.
 
-        Between two telemetry updates the same (frozen) object is returned."""
+        Between two telemetry updates the same (frozen) object is returned.
+        """
         if not self.has_data:
             raise ValueError(f"{self.vehicle_id}: no LOCAL_POSITION_NED / ATTITUDE_QUATERNION yet")
         if self._offset_enu_m is None:

@@ -1,5 +1,6 @@
 """Telemetry set-up in CHECKING (SET_MESSAGE_INTERVAL per stream, one command at a time) and
-its undoing at the end of the flight."""
+its undoing at the end of the flight.
+"""
 
 from __future__ import annotations
 

@@ -42,7 +42,8 @@ class VehicleStatus:
     @property
     def yaw_enu_rad(self) -> float:
         """Yaw [rad; ENU, from East CCW] of the last ATTITUDE_QUATERNION (0 before one);
-        computed when asked (the safe setpoints), not per message."""
+        computed when asked (the safe setpoints), not per message.
+        """
         q = self.q_frd2ned
         if q is None:
             return 0.0
@@ -62,7 +63,8 @@ class VehicleStatus:
     def apply_telemetry(self, mtype: str, msg: Any, now: float) -> bool:
         """Take one telemetry stream message (not HEARTBEAT, ACK, STATUSTEXT, PARAM_VALUE);
         False if ``mtype`` is none of them.  The 50 Hz streams first: this runs for every
-        message of the vehicle."""
+        message of the vehicle.
+        """
         if mtype == "ATTITUDE_QUATERNION":
             q1, q2, q3, q4 = msg.q1, msg.q2, msg.q3, msg.q4
             n2 = q1 * q1 + q2 * q2 + q3 * q3 + q4 * q4

@@ -23,7 +23,8 @@ class Px4PositionSetpoints:
 
     Normalised thrust maps to force linearly, ``T_norm * 4 T_max`` (as PX4 SIH and the
     plant's ``px4`` inner loop do); MPC_THR_HOVER is the mission model's hover thrust, the
-    controller's belief (the velocity integral absorbs a heavier or lighter vehicle)."""
+    controller's belief (the velocity integral absorbs a heavier or lighter vehicle).
+    """
 
     def __init__(self, mission: Mission, n: int) -> None:
         vm = mission.vehicle_model

@@ -1,5 +1,7 @@
-"""Emulated PX4 Commander + Navigator: arming, modes, offboard proof-of-life and failsafe,
-auto modes (Hold, Takeoff, Land, Return), land detection and auto-disarm.
+"""Emulated PX4 Commander + Navigator.
+
+It covers arming, modes, offboard proof-of-life and failsafe, auto modes (Hold, Takeoff, Land,
+Return), land detection and auto-disarm.
 
 Pure logic on simulated time ``t_s``: the caller feeds plant kinematics in ``update`` and gets
 back the ``PlantCommand`` to apply.  STATUSTEXTs go out through the injected ``text`` callback
@@ -99,9 +101,11 @@ class Commander:
     # --- derived state --------------------------------------------------------------------
 
     def booted(self, t_s: float) -> bool:
+        """Tell whether the emulated boot is over at ``t_s`` (``boot_ready_s`` reached)."""
         return t_s >= self.boot_ready_s
 
     def offboard_signal_ok(self, t_s: float) -> bool:
+        """Tell whether an offboard setpoint arrived within ``COM_OF_LOSS_T`` before ``t_s``."""
         sp = self.last_offboard
         return sp is not None and t_s < sp.t_s + self.params.f("COM_OF_LOSS_T")
 
@@ -132,12 +136,15 @@ class Commander:
         return True
 
     def base_mode(self) -> int:
+        """Return HEARTBEAT.base_mode: the control flags of the mode, and the armed flag."""
         return base_mode(control_flags(self.nav, self.offboard_attitude_flag), self.armed)
 
     def custom_mode(self) -> int:
+        """Return HEARTBEAT.custom_mode: PX4's (main, sub) mode word of the nav state."""
         return self.nav.custom_mode
 
     def system_status(self, t_s: float) -> int:
+        """Return HEARTBEAT.system_status (MAV_STATE) at ``t_s``, as PX4 reports it."""
         if self.terminated:
             return MavState.FLIGHT_TERMINATION
         if self.armed:
@@ -147,6 +154,7 @@ class Commander:
         return MavState.UNINIT
 
     def landed_state(self) -> LandedState:
+        """Return EXTENDED_SYS_STATE.landed_state: on ground, taking off, in air or landing."""
         if self.landed:
             return LandedState.ON_GROUND
         if self.nav is NavState.TAKEOFF:
@@ -159,6 +167,7 @@ class Commander:
     # --- inputs ---------------------------------------------------------------------------
 
     def on_gcs_heartbeat(self, t_s: float) -> None:
+        """Note a GCS HEARTBEAT at ``t_s`` (for the GCS link-loss failsafe)."""
         self.last_gcs_heartbeat_t = t_s
 
     def on_offboard_setpoint(self, sp: OffboardSetpoint) -> None:
@@ -169,6 +178,7 @@ class Commander:
     # --- commands -------------------------------------------------------------------------
 
     def arm(self, t_s: float, kin: VehicleKinematics) -> MavResult:
+        """Arm if PX4's arming checks pass (else TEMPORARILY_REJECTED and PX4's STATUSTEXT)."""
         if self.armed:
             return MavResult.ACCEPTED
         if self.arming_denials(t_s):
@@ -189,6 +199,7 @@ class Commander:
         return MavResult.ACCEPTED
 
     def disarm(self, t_s: float, forced: bool) -> MavResult:
+        """Disarm; in the air only if ``forced`` (the 21196 magic number), as PX4."""
         if not self.armed:
             return MavResult.ACCEPTED
         if not self.landed and not forced:
@@ -198,6 +209,7 @@ class Commander:
         return MavResult.ACCEPTED
 
     def terminate(self, t_s: float) -> MavResult:
+        """Flight termination: cut the motors of an armed vehicle for good (DENIED if disarmed)."""
         if not self.armed:
             return MavResult.DENIED
         self._disarm("flight termination")
@@ -217,6 +229,7 @@ class Commander:
         return MavResult.ACCEPTED
 
     def takeoff(self, t_s: float, alt_amsl_m: float, kin: VehicleKinematics) -> MavResult:
+        """Enter Takeoff to ``alt_amsl_m`` [m AMSL] (NaN: PX4's default takeoff altitude)."""
         if math.isfinite(alt_amsl_m):
             self._takeoff_requested_alt_agl = alt_amsl_m - (self.amsl_z0_m + self.ground_z_m)
         else:
@@ -224,6 +237,7 @@ class Commander:
         return self.set_mode(t_s, NavState.TAKEOFF, kin)
 
     def land(self, t_s: float, kin: VehicleKinematics) -> MavResult:
+        """Enter Land at the current position, even where the mode's checks would refuse it."""
         result = self.set_mode(t_s, NavState.LAND, kin, force=True)
         self._text(Severity.INFO, "Landing at current position\t")
         return result

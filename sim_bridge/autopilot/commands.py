@@ -66,8 +66,10 @@ def _nan_to_zero(v: float) -> float:
 
 
 def _int_param(v: float, lo: int, hi: int) -> int | None:
-    """A command parameter as an integer in [lo, hi] (NaN: 0), or None if it is not one (an
-    infinite or huge float would raise in int(), or overflow the field it is echoed in)."""
+    """Return a command parameter as an integer in [lo, hi] (NaN: 0), or None if it is not one.
+
+    An infinite or huge float would raise in int(), or overflow the field it is echoed in.
+    """
     v = _nan_to_zero(v)
     if not math.isfinite(v) or not lo <= v <= hi:
         return None
@@ -130,6 +132,7 @@ def execute(vehicle, link, command: int, p: list[float], t_s: float) -> CommandR
 
 
 def request_message(vehicle, link, msg_id: int, p: list[float], t_s: float) -> CommandReply:
+    """Answer MAV_CMD_REQUEST_MESSAGE for ``msg_id``: the message once, or DENIED."""
     if msg_id == mavlink.MAVLINK_MSG_ID_MESSAGE_INTERVAL:
         inner = _int_param(p[1], 0, _MSG_ID_MAX)
         if inner is None:

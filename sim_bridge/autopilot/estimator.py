@@ -37,8 +37,10 @@ _DEG = math.pi / 180.0
 
 @dataclass(frozen=True, slots=True)
 class EstimatorConfig:
-    """Error statistics (f450 recording, PX4 main 02e73e3b, SIH).  ``kind``: "ekf" adds the
-    errors, "ideal" reports the truth."""
+    """Error statistics of the estimate (f450 recording, PX4 main 02e73e3b, SIH).
+
+    ``kind``: "ekf" adds the errors, "ideal" reports the truth.
+    """
 
     kind: str = "ekf"
     seed: int = 0
@@ -63,12 +65,15 @@ class EstimatorConfig:
 
     @property
     def enabled(self) -> bool:
+        """Whether errors are added (kind "ekf")."""
         return self.kind == "ekf"
 
 
 class EstimateErrors:
-    """Per-vehicle estimate errors: ``rows`` (N, 16) offsets to add to the plant rows
-    (pos 0:3, vel 3:6, Euler angles 6:9; the rest stays 0)."""
+    """Per-vehicle estimate errors: ``rows`` (N, 16) offsets to add to the plant rows.
+
+    The offsets are pos 0:3, vel 3:6, Euler angles 6:9; the rest stays 0.
+    """
 
     def __init__(self, n_vehicles: int, config: EstimatorConfig) -> None:
         self.config = c = config

@@ -151,7 +151,7 @@ class InnerLoopConfig:
 
     @classmethod
     def paper_literal(cls, **overrides: Any) -> InnerLoopConfig:
-        """The paper as printed: literal sig, unbounded adaptive gains, lambda = 1.2."""
+        """Return the paper as printed: literal sig, unbounded adaptive gains, lambda = 1.2."""
         base = cls(smooth_sig=False, bounded_gains=False, lam=(1.2, 1.2, 1.2))
         return replace(base, **overrides) if overrides else base
 
@@ -199,7 +199,7 @@ def wrap_pi(a: float) -> float:
 
 @njit(cache=True, fastmath=_FASTMATH)
 def reset_memory(mem: np.ndarray, x: np.ndarray, cfg: np.ndarray) -> None:
-    """Controller memory for a vehicle at rest in plant state ``x``."""
+    """Reset the controller memory to a vehicle at rest in plant state ``x``."""
     for k in range(3):
         mem[M_FILT + k] = x[6 + k]
         mem[M_FILTD + k] = 0.0
@@ -310,8 +310,10 @@ def aiftsmc_torque(x: np.ndarray, eta_d: np.ndarray, deta_d: np.ndarray, ddeta_d
 @njit(cache=True, fastmath=_FASTMATH)
 def rate_pid_torque(x: np.ndarray, rate_sp: np.ndarray, cfg: np.ndarray, mem: np.ndarray,
                     dt: float, integrate: bool, tau_out: np.ndarray) -> None:
-    """PX4 mc_rate_control-style PID on the rates, D on the measurement, clamped integrator;
-    the normalised output times ``torque_scale_n_m`` is the torque."""
+    """Run a PX4 mc_rate_control-style PID on the rates: D on the measurement, integrator clamped.
+
+    The normalised output times ``torque_scale_n_m`` is the torque.
+    """
     for k in range(3):
         rate = x[9 + k]
         err = rate_sp[k] - rate
@@ -382,8 +384,10 @@ def allocate(thrust_n: float, tau: np.ndarray, par: np.ndarray, out: np.ndarray)
 def inner_loop_step(mode: int, setpoint: np.ndarray, x: np.ndarray, landed: bool,
                     par: np.ndarray, cfg: np.ndarray, mem: np.ndarray, dt: float,
                     scratch: np.ndarray, motor_cmd_out: np.ndarray) -> None:
-    """One inner-loop update: setpoint row ``[mode, thrust_n, a0, a1, a2, ...]`` (angles in
-    ATTITUDE mode, rates in RATES mode) -> motor thrust commands (4,) [N].
+    """Run one inner-loop update: setpoint row -> motor thrust commands (4,) [N].
+
+    The setpoint row is ``[mode, thrust_n, a0, a1, a2, ...]`` (angles in ATTITUDE mode, rates in
+    RATES mode).
 
     ``scratch`` is a (>= 12,) work array.  Integrators and adaptive gains are frozen while
     ``landed`` (PX4 freezes its rate integrators on the ground likewise).

@@ -71,10 +71,12 @@ class NavState(enum.Enum):
 
     @property
     def is_auto(self) -> bool:
+        """Whether this is an auto mode (PX4 main mode AUTO: Hold, Takeoff, Land, Return...)."""
         return self.value[0] == MainMode.AUTO
 
     @property
     def needs_manual(self) -> bool:
+        """Whether this mode needs manual control input (an RC or joystick)."""
         return self in _MANUAL_MODES
 
 

@@ -46,6 +46,8 @@ def decode_bytewise(wire_value: float, param_type: ParamType) -> float | int:
 
 @dataclass(slots=True)
 class Param:
+    """One PX4 parameter: name, MAVLink type, current value and index in the table."""
+
     name: str
     param_type: ParamType
     value: float | int
@@ -86,6 +88,7 @@ class ParamStore:
         return name in self._by_name
 
     def get(self, name: str) -> float | int:
+        """Return the value of parameter ``name`` (KeyError if PX4 has no such parameter)."""
         return self._by_name[name].value
 
     def f(self, name: str) -> float:
@@ -93,6 +96,7 @@ class ParamStore:
         return float(self._by_name[name].value)
 
     def set(self, name: str, value: float | int) -> Param:
+        """Set parameter ``name``, rounded to its type (REAL32: float32), and return it."""
         p = self._by_name[name]
         self.version += 1
         p.value = float(value) if p.param_type is ParamType.REAL32 else int(value)
@@ -109,6 +113,7 @@ class ParamStore:
         return None
 
     def all(self) -> list[Param]:
+        """Return every parameter in index order."""
         return list(self._by_index)
 
     def hash_check(self) -> int:
@@ -131,6 +136,7 @@ def param_value_fields(p: Param, count: int) -> dict:
 
 
 def hash_check_fields(store: ParamStore) -> dict:
+    """Return the PARAM_VALUE fields of the ``_HASH_CHECK`` pseudo parameter of ``store``."""
     return dict(param_id=HASH_CHECK_NAME.encode(),
                 param_value=encode_bytewise(store.hash_check(), ParamType.UINT32),
                 param_type=int(ParamType.UINT32), param_count=len(store),

@@ -27,6 +27,7 @@ class PayloadOutputs:
         self.records: list[dict] = []
 
     def command(self, command: int, p: list[float], t_s: float, armed: bool) -> MavResult:
+        """Apply a DO_SET_ACTUATOR / DO_SET_SERVO (params ``p``), record it, return the result."""
         if command == _DO_SET_ACTUATOR:
             index = int(p[6]) if math.isfinite(p[6]) else 0
             outputs = self.actuator_sets.setdefault(index, [math.nan] * 6)
@@ -42,5 +43,5 @@ class PayloadOutputs:
         return result
 
     def value(self, actuator: int, actuator_set: int = 0) -> float:
-        """Current value of "Peripheral via Actuator Set ``actuator``" (NaN: never set)."""
+        """Return the value of "Peripheral via Actuator Set ``actuator``" (NaN: never set)."""
         return self.actuator_sets.get(actuator_set, [math.nan] * 6)[actuator - 1]

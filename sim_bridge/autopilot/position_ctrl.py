@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True, slots=True)
 class PositionGains:
+    """Gains and limits of the simple position controller (PX4 MPC_* defaults) [1/s, m/s]."""
+
     kp_xy_1_s: float = 0.95          # PX4 MPC_XY_P default
     kp_z_1_s: float = 1.0            # PX4 MPC_Z_P default
     kv_xy_1_s: float = 1.8           # PX4 MPC_XY_VEL_P_ACC default

@@ -1,5 +1,7 @@
-"""PX4-faithful inner loop (inner-loop kind ``px4``): mc_att_control + mc_rate_control +
-control allocation, as numba kernels, with the gains read from the vehicle's PX4 parameters.
+"""PX4-faithful inner loop (inner-loop kind ``px4``), as numba kernels.
+
+It is mc_att_control + mc_rate_control + control allocation, with the gains read from the
+vehicle's PX4 parameters.
 
 Behaviour emulated (PX4 ``main`` 2026-03, written from its documented/observed behaviour):
 
@@ -88,8 +90,10 @@ _ILIM = ("MC_RR_INT_LIM", "MC_PR_INT_LIM", "MC_YR_INT_LIM")
 
 
 def px4_param_array(get: Callable[[str], float], rate_hz: float = PX4_RATE_HZ) -> np.ndarray:
-    """Pack the PX4 parameters the ``px4`` inner loop uses; ``get(name)`` returns a value
-    (e.g. ``ParamStore.f``)."""
+    """Pack the PX4 parameters the ``px4`` inner loop uses.
+
+    ``get(name)`` returns a value (e.g. ``ParamStore.f``).
+    """
     a = np.zeros(N_PX)
     for k in range(3):
         a[X_ATT_P + k] = float(get(f"MC_{_AXES[k]}_P"))
@@ -120,8 +124,10 @@ def default_px4_param_array() -> np.ndarray:
 
 @njit(cache=True, fastmath=_FASTMATH)
 def biquad_coeffs(fs: float, fc: float):
-    """2nd-order Butterworth low-pass (bilinear, pre-warped): (b0, b1, b2, a1, a2);
-    (1, 0, 0, 0, 0) = pass-through when fc <= 0 or fc >= fs/2."""
+    """Return the 2nd-order Butterworth low-pass (bilinear, pre-warped): (b0, b1, b2, a1, a2).
+
+    (1, 0, 0, 0, 0) = pass-through when fc <= 0 or fc >= fs/2.
+    """
     if fc <= 0.0 or fc >= 0.5 * fs:
         return 1.0, 0.0, 0.0, 0.0, 0.0
     ohm = math.tan(math.pi * fc / fs)
@@ -164,6 +170,7 @@ def euler_to_quat(phi: float, theta: float, psi: float):
 
 @njit(cache=True, fastmath=_FASTMATH)
 def qmul(a0, a1, a2, a3, b0, b1, b2, b3):
+    """Return the Hamilton product a * b of two quaternions given as (w, x, y, z) scalars."""
     return (a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
             a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
             a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
@@ -203,8 +210,10 @@ def body_to_euler_rates(phi: float, theta: float, p: float, q: float, r: float):
 @njit(cache=True, fastmath=_FASTMATH)
 def attitude_rate_setpoint(q0, q1, q2, q3, d0, d1, d2, d3, pxp: np.ndarray,
                            out: np.ndarray) -> None:
-    """PX4 AttitudeControl::update: current q, desired qd (body -> world) -> body-rate
-    setpoint (clamped), written to ``out``."""
+    """Run PX4 AttitudeControl::update: write the clamped body-rate setpoint to ``out``.
+
+    From the current q and desired qd (body -> world).
+    """
     yaw_w = pxp[X_YAW_W]
     ez0, ez1, ez2 = _dcm_z(q0, q1, q2, q3)
     dz0, dz1, dz2 = _dcm_z(d0, d1, d2, d3)
@@ -287,8 +296,11 @@ _SY = (-1.0, -1.0, 1.0, 1.0)
 @njit(cache=True, fastmath=_FASTMATH)
 def allocate_px4(thrust: float, tq: np.ndarray, airmode: int, u: np.ndarray,
                  work: np.ndarray, unalloc: np.ndarray) -> None:
-    """Normalised collective ``thrust`` and torque ``tq`` (3) -> actuators ``u`` (4) in
-    [0, 1]; ``unalloc`` (3) = demanded minus achieved normalised torque.  ``work`` >= 16."""
+    """Allocate normalised collective ``thrust`` and torque ``tq`` (3) to actuators ``u`` (4).
+
+    ``u`` is in [0, 1]; ``unalloc`` (3) = demanded minus achieved normalised torque.  ``work``
+    >= 16.
+    """
     vr = work[0:4]
     vp = work[4:8]
     vy = work[8:12]
@@ -353,9 +365,12 @@ def px4_reset(pxm: np.ndarray, x: np.ndarray, pxp: np.ndarray) -> None:
 @njit(cache=True, fastmath=_FASTMATH)
 def px4_update(mode: int, sp: np.ndarray, x: np.ndarray, landed: bool, tmax: float,
                pxp: np.ndarray, pxm: np.ndarray, scratch: np.ndarray) -> None:
-    """One controller cycle (1 / X_RATE_HZ): plant row ``x`` (Euler rates in [9:12]),
-    setpoint row ``[mode, thrust_n, a0, a1, a2]`` (Euler angles for ATTITUDE, body rates FLU
-    for RATES) -> held motor commands ``pxm[Y_CMD:Y_CMD+4]`` [N].  ``scratch`` >= 32."""
+    """Run one controller cycle (1 / X_RATE_HZ): set the held motor commands [N].
+
+    Plant row ``x`` (Euler rates in [9:12]), setpoint row ``[mode, thrust_n, a0, a1, a2]``
+    (Euler angles for ATTITUDE, body rates FLU for RATES) -> held motor commands
+    ``pxm[Y_CMD:Y_CMD+4]`` [N].  ``scratch`` >= 32.
+    """
     fs = pxp[X_RATE_HZ]
     dt = 1.0 / fs
     gb0, gb1, gb2, ga1, ga2 = biquad_coeffs(fs, pxp[X_GYRO_FC])

@@ -1,5 +1,7 @@
-"""PX4-faithful multicopter position controller (the structure of PX4's ``mc_pos_control``
-``PositionControl``), written in ENU / z-up so no frame conversion is needed here.
+"""PX4-faithful multicopter position controller, written in ENU / z-up.
+
+It has the structure of PX4's ``mc_pos_control`` ``PositionControl``; ENU / z-up means no frame
+conversion is needed here.
 
 Structure, as in PX4 (learned from its source, not copied), per control update:
 
@@ -68,8 +70,10 @@ class Px4PositionParams:
 
 
 def _constrain_xy(v0x, v0y, v1x, v1y, vmax):
-    """PX4's ``ControlMath::constrainXY``: ``v0 + v1`` limited to ``vmax``, keeping ``v0``
-    (the position correction) whole if it fits and cutting ``v1`` (the feed-forward)."""
+    """Limit ``v0 + v1`` to ``vmax`` like PX4's ``ControlMath::constrainXY``.
+
+    ``v0`` (the position correction) is kept whole if it fits and ``v1`` (the feed-forward) cut.
+    """
     sx, sy = v0x + v1x, v0y + v1y
     if math.hypot(sx, sy) <= vmax:
         return sx, sy
@@ -95,6 +99,7 @@ class Px4PositionControl:
         self.last_acc_sp = (0.0, 0.0, 0.0)
 
     def reset(self) -> None:
+        """Clear the velocity integrator and the derivative's previous velocity."""
         self.vel_int = [0.0, 0.0, 0.0]
         self._vel_prev = None
 

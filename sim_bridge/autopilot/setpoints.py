@@ -54,7 +54,7 @@ _THRUST_BODY_OFFSET = 39   # bytes: the base payload of SET_ATTITUDE_TARGET; ext
 
 
 def raw_payload(msg) -> bytes:
-    """The payload bytes as received (pymavlink's ``get_payload`` is offset for MAVLink 2)."""
+    """Return the payload bytes as received (pymavlink's ``get_payload`` is offset for v2)."""
     buf = bytes(msg.get_msgbuf() or b"")
     if not buf:
         return b""
@@ -63,7 +63,7 @@ def raw_payload(msg) -> bytes:
 
 
 def thrust_body_from_payload(payload: bytes) -> tuple[float, float, float]:
-    """The MAVLink 2 extension ``thrust_body`` (pymavlink's common dialect does not decode it).
+    """Decode the MAVLink 2 extension ``thrust_body`` (pymavlink's common dialect does not).
 
     MAVLink 2 trims trailing zero bytes, so a short payload means zeros.
     """
@@ -79,7 +79,7 @@ def target_ok(target_system: int, target_component: int, own_sysid: int, own_com
 def decode_set_attitude_target(msg, t_s: float, mass_kg: float, gravity_m_s2: float,
                                hover_thrust: float,
                                thrust_full_n: float | None = None) -> OffboardSetpoint:
-    """Validated, converted setpoint; raises ``SetpointRejected``.
+    """Validate and convert a SET_ATTITUDE_TARGET; raise ``SetpointRejected`` if refused.
 
     The caller has already done the target check.  ``thrust_full_n``: collective thrust at
     normalised thrust 1 for a thrust model linear in the motor command (the ``px4`` inner

@@ -64,10 +64,12 @@ class SigningGate:
 
     @property
     def keyed(self) -> bool:
+        """Whether a signing key is set."""
         return self.verifier is not None
 
     @property
     def key(self) -> SigningKey | None:
+        """The current signing key, or None."""
         return self.verifier.key if self.verifier is not None else None
 
     def _set_key(self, key: SigningKey | None) -> None:
@@ -87,7 +89,7 @@ class SigningGate:
     # --- incoming -------------------------------------------------------------------------------
 
     def admit(self, msg) -> bool:
-        """True if ``msg`` may be handled; SETUP_SIGNING is consumed here (always False)."""
+        """Tell whether ``msg`` may be handled; SETUP_SIGNING is consumed here (always False)."""
         mid = msg.get_msgId()
         v = self.verifier
         if v is None:

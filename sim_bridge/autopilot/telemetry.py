@@ -82,6 +82,7 @@ class StreamSchedule:
         self._next_due = {mid: 0.0 for mid in default_rates_hz}
 
     def known(self, msg_id: int) -> bool:
+        """Tell whether ``msg_id`` is a stream this vehicle can send."""
         return msg_id in self.defaults
 
     def set_interval(self, msg_id: int, interval_us: float, t_s: float) -> None:
@@ -153,33 +154,40 @@ class Snapshot:
 
     @property
     def vel_ned(self) -> np.ndarray:
+        """Velocity [m/s; NED]."""
         return self._get("vn", lambda: frames.enu_to_ned(self.vel_enu))
 
     @property
     def euler_ned(self) -> tuple[float, float, float]:
+        """Roll, pitch, yaw [rad] of body FRD in NED."""
         return self._get("en", lambda: frames.euler_enu_to_ned(*self.euler))
 
     @property
     def rates_frd(self) -> np.ndarray:
+        """Body rates [rad/s; FRD]."""
         return self._get("wf", lambda: frames.flu_to_frd(
             frames.euler_rates_to_body_rates(self.euler, self.euler_rate)))
 
     @property
     def q_flu2enu(self) -> np.ndarray:
+        """Attitude quaternion (w, x, y, z), body FLU -> world ENU."""
         return self._get("qe", lambda: frames.euler_zyx_to_quat(*self.euler))
 
     @property
     def q_frd2ned(self) -> np.ndarray:
+        """Attitude quaternion (w, x, y, z), body FRD -> world NED (as PX4 sends it)."""
         return self._get("qn", lambda: frames.q_flu2enu_to_q_frd2ned(self.q_flu2enu))
 
     @property
     def geodetic(self) -> tuple[float, float, float]:
+        """WGS-84 position (lat [deg], lon [deg], alt [m AMSL])."""
         o = self.origin
         return self._get("geo", lambda: frames.enu_to_geodetic(self.pos_enu, o.lat_deg, o.lon_deg,
                                                                 o.alt_amsl_m))
 
     @property
     def specific_force_frd(self) -> np.ndarray:
+        """Specific force [m/s^2; body FRD]: what an accelerometer measures (-g on z at rest)."""
         def f():
             r = frames.quat_to_rotmat(self.q_flu2enu)         # R_flu2enu
             return frames.flu_to_frd(r.T @ self.acc_fn())
@@ -210,10 +218,12 @@ class MessageFactory:
         self.v = vehicle          # EmulatedVehicle (commander, params, home, uid)
 
     def build(self, msg_id: int, s: Snapshot):
+        """Build message ``msg_id`` from snapshot ``s``; None if unknown or not available yet."""
         fn = self._builders.get(msg_id)
         return None if fn is None else fn(self, s)
 
     def heartbeat(self, s: Snapshot):
+        """Build HEARTBEAT: PX4 autopilot, the commander's modes and system status."""
         c = self.v.commander
         return mavlink.MAVLink_heartbeat_message(
             type=int(self.v.params.get("MAV_TYPE")), autopilot=mavlink.MAV_AUTOPILOT_PX4,
@@ -221,6 +231,7 @@ class MessageFactory:
             system_status=int(c.system_status(s.t_s)), mavlink_version=3)
 
     def sys_status(self, s: Snapshot):
+        """Build SYS_STATUS: sensor bits (pre-arm check when arming would pass), battery."""
         c = self.v.commander
         if c.booted(s.t_s):
             present, enabled, health = SENSORS_PRESENT, SENSORS_ENABLED, SENSORS_HEALTH
@@ -238,10 +249,12 @@ class MessageFactory:
             onboard_control_sensors_health_extended=1)
 
     def extended_sys_state(self, s: Snapshot):
+        """Build EXTENDED_SYS_STATE: the commander's landed state."""
         return mavlink.MAVLink_extended_sys_state_message(
             vtol_state=0, landed_state=int(self.v.commander.landed_state()))
 
     def attitude(self, s: Snapshot):
+        """Build ATTITUDE: Euler angles FRD in NED [rad] and body rates FRD [rad/s]."""
         r, p, y = s.euler_ned
         w = s.rates_frd
         return mavlink.MAVLink_attitude_message(
@@ -249,6 +262,7 @@ class MessageFactory:
             rollspeed=w[0], pitchspeed=w[1], yawspeed=w[2])
 
     def attitude_quaternion(self, s: Snapshot):
+        """Build ATTITUDE_QUATERNION: FRD -> NED quaternion and body rates FRD [rad/s]."""
         q = s.q_frd2ned
         w = s.rates_frd
         return mavlink.MAVLink_attitude_quaternion_message(
@@ -256,11 +270,13 @@ class MessageFactory:
             rollspeed=w[0], pitchspeed=w[1], yawspeed=w[2], repr_offset_q=[0.0, 0.0, 0.0, 0.0])
 
     def local_position_ned(self, s: Snapshot):
+        """Build LOCAL_POSITION_NED: position from the start point and velocity [m, m/s; NED]."""
         p, v = s.pos_ned_local, s.vel_ned
         return mavlink.MAVLink_local_position_ned_message(
             time_boot_ms=_ms(s.stamp_s), x=p[0], y=p[1], z=p[2], vx=v[0], vy=v[1], vz=v[2])
 
     def global_position_int(self, s: Snapshot):
+        """Build GLOBAL_POSITION_INT (None before the first GPS fix)."""
         if not self.v.commander.booted(s.t_s):
             return None                      # no GPS fix yet (PX4: first one ~1.5 s after boot)
         lat, lon, alt = s.geodetic
@@ -273,6 +289,7 @@ class MessageFactory:
             hdg=_cdeg(s.euler_ned[2]))
 
     def gps_raw_int(self, s: Snapshot):
+        """Build GPS_RAW_INT: a 3-D fix at the true position (None before the first fix)."""
         if not self.v.commander.booted(s.t_s):
             return None
         lat, lon, alt = s.geodetic
@@ -285,6 +302,7 @@ class MessageFactory:
             alt_ellipsoid=_i32(alt * 1000), h_acc=900, v_acc=1780, vel_acc=400, hdg_acc=0, yaw=0)
 
     def highres_imu(self, s: Snapshot):
+        """Build HIGHRES_IMU: specific force and rates (body FRD), standard-atmosphere pressure."""
         a = s.specific_force_frd
         w = s.rates_frd
         alt = self.v.origin.alt_amsl_m + s.pos_enu[2]
@@ -296,6 +314,7 @@ class MessageFactory:
             fields_updated=0x1A3F, id=0)
 
     def altitude(self, s: Snapshot):
+        """Build ALTITUDE: AMSL, local, relative to home, and clearance above the ground [m]."""
         c = self.v.commander
         amsl = self.v.origin.alt_amsl_m + s.pos_enu[2]
         return mavlink.MAVLink_altitude_message(
@@ -304,6 +323,7 @@ class MessageFactory:
             altitude_terrain=math.nan, bottom_clearance=s.pos_enu[2] - c.ground_z_m)
 
     def vfr_hud(self, s: Snapshot):
+        """Build VFR_HUD: ground speed, heading, throttle (armed only), altitude and climb."""
         v = s.vel_enu
         c = self.v.commander
         return mavlink.MAVLink_vfr_hud_message(
@@ -313,6 +333,7 @@ class MessageFactory:
             alt=self.v.origin.alt_amsl_m + s.pos_enu[2], climb=v[2])
 
     def attitude_target(self, s: Snapshot):
+        """Build ATTITUDE_TARGET: the attitude setpoint in use (FRD -> NED) and its rates."""
         c = self.v.commander
         q = c.att_sp_q_frd2ned
         if q is None:
@@ -325,9 +346,11 @@ class MessageFactory:
             thrust=float(c.att_sp_thrust_norm))
 
     def timesync(self, s: Snapshot):
+        """Build a TIMESYNC request stamped with the vehicle time [ns]."""
         return mavlink.MAVLink_timesync_message(tc1=0, ts1=_us(s.stamp_s) * 1000)
 
     def battery_status(self, s: Snapshot):
+        """Build BATTERY_STATUS: a full battery at a constant 16.2 V."""
         return mavlink.MAVLink_battery_status_message(
             id=0, battery_function=1, type=1, temperature=32767,
             voltages=[16200] + [65535] * 9, current_battery=-100, current_consumed=0,
@@ -335,6 +358,7 @@ class MessageFactory:
             voltages_ext=[0, 0, 0, 0], mode=0, fault_bitmask=0)
 
     def home_position(self, s: Snapshot):
+        """Build HOME_POSITION: geodetic and local (NED from start) home (None before boot)."""
         c = self.v.commander
         if not c.booted(s.t_s):
             return None                      # home not valid yet
@@ -348,6 +372,7 @@ class MessageFactory:
             approach_x=0.0, approach_y=0.0, approach_z=0.0, time_usec=_us(s.stamp_s))
 
     def autopilot_version(self, s: Snapshot):
+        """Build AUTOPILOT_VERSION: PX4's capabilities and version words, this vehicle's uid."""
         return mavlink.MAVLink_autopilot_version_message(
             capabilities=AUTOPILOT_CAPABILITIES, flight_sw_version=FLIGHT_SW_VERSION,
             middleware_sw_version=FLIGHT_SW_VERSION, os_sw_version=OS_SW_VERSION, board_version=1,

@@ -105,6 +105,7 @@ class EmulatedVehicle:
         self._snapshot = None
 
     def snapshot(self) -> Snapshot:
+        """Return this tick's telemetry snapshot (built once per plant update, then shared)."""
         if self._snapshot is None:
             k = self.kin
             self._snapshot = Snapshot(self.t_s, k.pos_enu_m, k.vel_enu_m_s, k.euler_rad,
@@ -217,8 +218,10 @@ class EmulatedVehicle:
         self._reply(link, msg, int(msg.command), reply, marks)
 
     def _reply(self, link: VehicleLink, msg, command: int, reply, marks=None) -> None:
-        """Requested messages, then the ACK(s), then STATUSTEXTs the command produced (PX4's
-        order on the wire: the ACK precedes "Armed by external command")."""
+        """Send the requested messages, then the ACK(s), then the STATUSTEXTs of the command.
+
+        That is PX4's order on the wire: the ACK precedes "Armed by external command".
+        """
         ack = mavlink.MAVLink_command_ack_message(
             command=command, result=int(reply.result), progress=0, result_param2=0,
             target_system=msg.get_srcSystem(), target_component=msg.get_srcComponent())

@@ -213,10 +213,13 @@ def _fleet_kernel(states, mem, setpoints, landed, accel, motor_cmd, motor_eff, p
 @njit(cache=True, fastmath=_FASTMATH)
 def rigid_rhs(x: np.ndarray, motor_cmd: np.ndarray, w: np.ndarray, par: np.ndarray,
               dx: np.ndarray) -> None:
-    """Rigid-body time derivative for the ``px4`` inner loop: like ``eq1_rhs`` but with
-    ``x[9:12]`` the *body* rates (p, q, r; FLU), Euler kinematics ``eta' = T(eta) omega`` and
-    Euler's equation ``J omega' = tau - omega x J omega - drag`` (quadratic ``drag_rot`` and
-    linear ``drag_rot_lin``, SIH's ``SIH_KDW``) -- no Euler-rate-as-body-rate simplification."""
+    """Return the rigid-body time derivative for the ``px4`` inner loop.
+
+    Like ``eq1_rhs`` but with ``x[9:12]`` the *body* rates (p, q, r; FLU), Euler kinematics ``eta' =
+    T(eta) omega`` and Euler's equation ``J omega' = tau - omega x J omega - drag`` (quadratic
+    ``drag_rot`` and linear ``drag_rot_lin``, SIH's ``SIH_KDW``) -- no Euler-rate-as-body-rate
+    simplification.
+    """
     m = par[P_MASS]
     jx, jy, jz = par[P_JX], par[P_JY], par[P_JZ]
     l = par[P_ARM]
@@ -265,8 +268,11 @@ def rigid_rhs(x: np.ndarray, motor_cmd: np.ndarray, w: np.ndarray, par: np.ndarr
 @njit(cache=True, fastmath=_FASTMATH)
 def _fleet_kernel_px4(states, mem, setpoints, landed, accel, motor_cmd, motor_eff, par, pxp,
                       pxm, wind_kind, wind_par, wind_table, k0, dt, n_steps):
-    """``_fleet_kernel`` for the ``px4`` inner loop: PX4 controller cycles at their own rate,
-    rigid-body RK4 on body rates (the row keeps Euler rates in [9:12] for its readers)."""
+    """Step the fleet with the ``px4`` inner loop (``_fleet_kernel``'s counterpart).
+
+    PX4 controller cycles run at their own rate, rigid-body RK4 on body rates (the row keeps
+    Euler rates in [9:12] for its readers).
+    """
     n_veh = states.shape[0]
     k1 = np.empty(16)
     k2 = np.empty(16)
@@ -462,8 +468,11 @@ class Fleet:
 
     @property
     def estimates(self) -> np.ndarray:
-        """(N, 16) rows as the autopilot's estimator reports them (read-only): the plant rows
-        plus the estimate errors (pos, vel, Euler angles), or ``states`` itself when ideal."""
+        """Return the (N, 16) rows as the autopilot's estimator reports them (read-only).
+
+        They are the plant rows plus the estimate errors (pos, vel, Euler angles), or ``states``
+        itself when ideal.
+        """
         if self._est is None:
             return self._states_ro
         return self._est_ro
@@ -503,9 +512,12 @@ class Fleet:
         self._est_rows[i] = self._states[i]
 
     def set_px4_params(self, i: int, get) -> None:
-        """Vehicle ``i``'s PX4 parameters for the ``px4`` inner loop; ``get(name)`` returns a
-        value (``ParamStore.f``, ``dict.__getitem__``).  Takes effect at the next controller
-        cycle (filter states are kept, as PX4 keeps them across a parameter change)."""
+        """Set vehicle ``i``'s PX4 parameters for the ``px4`` inner loop.
+
+        ``get(name)`` returns a value (``ParamStore.f``, ``dict.__getitem__``).  Takes effect at
+        the next controller cycle (filter states are kept, as PX4 keeps them across a parameter
+        change).
+        """
         rate = float(self._pxp[i, X_RATE_HZ])
         self._pxp[i] = px4_param_array(get, rate)
 
@@ -570,8 +582,11 @@ class Fleet:
 
     # --- telemetry --------------------------------------------------------------------------
     def accel_enu_m_s2(self, i: int) -> np.ndarray:
-        """Specific force of vehicle ``i`` over the last step [m/s^2; ENU]: kinematic
-        acceleration minus gravity (what an accelerometer measures, ~ +g up in hover)."""
+        """Return vehicle ``i``'s specific force over the last step [m/s^2; ENU].
+
+        It is the kinematic acceleration minus gravity (what an accelerometer measures, ~ +g up
+        in hover).
+        """
         a = self._accel[i].copy()
         a[2] += self.params.gravity_m_s2
         return a
@@ -585,8 +600,11 @@ class Fleet:
         return self._motor_cmd[i].copy()
 
     def inner_loop_diagnostics(self, i: int) -> dict[str, np.ndarray]:
-        """Attitude-loop internals of vehicle ``i``: sliding surface, adaptive gains,
-        filtered desired angles/rates and the torque demand before allocation."""
+        """Return the attitude-loop internals of vehicle ``i``.
+
+        They are the sliding surface, adaptive gains, filtered desired angles/rates and the
+        torque demand before allocation.
+        """
         m = self._mem[i]
         if self._px4:
             x = self._pxm[i]
@@ -598,8 +616,11 @@ class Fleet:
                 "torque_demand_n_m": m[24:27].copy()}
 
     def attitude_internals(self) -> tuple[np.ndarray, np.ndarray]:
-        """All vehicles' torque demand before allocation (N, 3) [N m; body FLU] and attitude
-        sliding surfaces (N, 3), as read-only views (for per-tick logging without copies)."""
+        """Return all vehicles' torque demand and attitude sliding surfaces as read-only views.
+
+        The torque demand is before allocation (N, 3) [N m; body FLU], the surfaces (N, 3); views
+        let the log read them each tick without copies.
+        """
         torque = self._mem[:, 24:27].view()
         surface = self._mem[:, 21:24].view()
         torque.flags.writeable = False
@@ -613,8 +634,10 @@ class Fleet:
 
 def bench_fleet(n_vehicles: int = 3, sim_seconds: float = 20.0, repeats: int = 5,
                 inner_loop: InnerLoopConfig | None = None, verbose: bool = True) -> float:
-    """Median vehicle-physics-steps per second of ``Fleet.step`` for hovering vehicles under
-    the paper's wind (compile excluded).  Prints and returns the number."""
+    """Measure the median vehicle-physics-steps per second of ``Fleet.step``; print, return it.
+
+    The vehicles hover under the paper's wind; the compile is excluded.
+    """
     from sim_bridge.dynamics.wind import paper_wind
 
     params = QuadrotorParams()

@@ -117,7 +117,7 @@ def no_wind() -> KernelWind:
 
 def paper_wind(force_scale: Any = (1.0, 1.0, 1.0),
                torque_scale: Any = (1.0, 1.0, 1.0)) -> KernelWind:
-    """The paper's section-V d_ext(t), each axis multiplied by its scale factor."""
+    """Build the paper's section-V d_ext(t), each axis multiplied by its scale factor."""
     p = np.concatenate([np.asarray(force_scale, float), np.asarray(torque_scale, float)])
     if p.shape != (6,):
         raise ValueError("force_scale and torque_scale need 3 elements each")
@@ -138,8 +138,11 @@ def gust_wind(seed: int = 0, mean_force_enu_n: Any = (0.0, 0.0, 0.0),
               torque_amplitude_n_m: Any = (0.02, 0.02, 0.02),
               mean_interval_s: float = 8.0, duration_s: Any = (1.0, 4.0),
               horizon_s: float = 1200.0, table_dt_s: float = 0.01) -> KernelWind:
-    """Seeded (1 - cos) gusts: start times Poisson(mean_interval_s), durations uniform in
-    ``duration_s``, signed amplitudes uniform in [-A, A] per axis; gusts may overlap."""
+    """Build seeded (1 - cos) gusts; they may overlap.
+
+    Start times are Poisson(mean_interval_s), durations uniform in ``duration_s``, signed
+    amplitudes uniform in [-A, A] per axis.
+    """
     rng = np.random.default_rng(seed)
     n = int(math.ceil(horizon_s / table_dt_s)) + 1
     t = np.arange(n) * table_dt_s
@@ -166,8 +169,10 @@ def dryden_like_wind(seed: int = 0, mean_force_enu_n: Any = (0.0, 0.0, 0.0),
                      sigma_torque_n_m: Any = (0.02, 0.02, 0.02),
                      correlation_time_s: float = 2.0, horizon_s: float = 1200.0,
                      table_dt_s: float = 0.01) -> KernelWind:
-    """Seeded exponentially-correlated (first-order filtered white) noise with standard
-    deviations ``sigma_*`` and correlation time ``correlation_time_s``, plus a mean force."""
+    """Build seeded exponentially-correlated noise (first-order filtered white) plus a mean force.
+
+    The noise has standard deviations ``sigma_*`` and correlation time ``correlation_time_s``.
+    """
     if correlation_time_s <= 0.0:
         raise ValueError("correlation_time_s must be > 0")
     rng = np.random.default_rng(seed)
@@ -192,11 +197,12 @@ _VECTOR_KEYS = {"force_scale", "torque_scale", "force_enu_n", "torque_body_n_m",
 
 
 def wind_from_config(cfg: dict | None, path: str = "wind") -> KernelWind:
-    """Build a model from a mission ``wind`` mapping, e.g. ``{"model": "paper",
-    "torque_scale": [1, 1, 0.3]}``.  The other keys are the keyword arguments of the
-    matching constructor (``paper_wind``, ``constant_wind``, ``gust_wind``,
-    ``dryden_like_wind``).  Errors are :class:`flightcore.errors.ConfigError` naming the key
-    path."""
+    """Build a disturbance model from a mission ``wind`` mapping.
+
+    E.g. ``{"model": "paper", "torque_scale": [1, 1, 0.3]}``.  The other keys are the keyword
+    arguments of the matching constructor (``paper_wind``, ``constant_wind``, ``gust_wind``,
+    ``dryden_like_wind``).  Errors are :class:`flightcore.errors.ConfigError` naming the key path.
+    """
     if cfg is None:
         return no_wind()
     if not isinstance(cfg, dict):
