@@ -48,8 +48,11 @@ if TYPE_CHECKING:                       # the plant side is imported only when -
 
 @dataclass(frozen=True, slots=True)
 class FlyRun:
-    """What :func:`fly_run` flew: the runner's result, the recorded ticks, the plan and the
-    ``summary.json`` extras, and the plant's counters (``--sitl``)."""
+    """What :func:`fly_run` flew.
+
+    The runner's result, the recorded ticks, the plan and the ``summary.json`` extras, and the
+    plant's counters (``--sitl``).
+    """
 
     result: FlightResult
     recorder: TickRecorder
@@ -73,7 +76,8 @@ class _FlyController:
     Uses the pilot's compiled path (``step_rows`` + ``TickRecorder.record_rows``: one numba
     call each per tick, the same floats as ``step`` / ``record``, see
     tests/companion/test_pilot_fast_path.py); the object path cost ~0.3 ms per vehicle and
-    tick, a third of the tick budget at --speed 10."""
+    tick, a third of the tick budget at --speed 10.
+    """
 
     def __init__(self, mission: Mission, plan, recorder: TickRecorder) -> None:
         self.pilot = FormationPilot(mission, plan)
@@ -126,9 +130,11 @@ class _FlyController:
                 for vid, i in self._index.items()}
 
     def after_controller(self, info) -> None:
-        """Ticks after the controller handed over to PX4 (Land or Hold): keep the log going
-        (phase ``px4_land`` / ``px4_hold``: no setpoints are sent, the metrics leave these rows
-        out), with the plan's reference, until every vehicle is landed."""
+        """Keep the log going after the controller handed over to PX4 (Land or Hold).
+
+        The ticks are logged as phase ``px4_land`` / ``px4_hold`` (no setpoints are sent, the
+        metrics leave these rows out), with the plan's reference, until every vehicle is landed.
+        """
         from companion.offboard.lifecycle import Phase
 
         t = info.mission_t_s
@@ -213,10 +219,13 @@ def fly_mission(mission: Mission, opts: FlyOptions, out: Path) -> int:
 def fly_run(mission: Mission, opts: FlyOptions, out: Path, *,
             record_setpoint_arrivals: bool = False, mission_duration_s: float | None = None,
             tick_hook: Callable[[TickInfo], None] | None = None) -> FlyRun:
-    """Fly (no output files).  Used by :func:`fly_mission` and the benchmark
-    (``record_setpoint_arrivals``: the plant keeps each setpoint's arrival time;
-    ``mission_duration_s``: land after that much mission time; ``tick_hook(info)``: called
-    with the runner's TickInfo every tick, for tests that disturb a flight)."""
+    """Fly the mission through MAVLink and return what was flown (no output files).
+
+    Used by :func:`fly_mission` and the benchmark (``record_setpoint_arrivals``: the plant keeps
+    each setpoint's arrival time; ``mission_duration_s``: land after that much mission time;
+    ``tick_hook(info)``: called with the runner's TickInfo every tick, for tests that disturb a
+    flight).
+    """
     from companion.offboard.lifecycle import lockstep_stream_rates
     from companion.offboard.runner import fly
     from companion.offboard.wiring import (
@@ -454,8 +463,11 @@ def link_faults_from_options(opts: FlyOptions, n_vehicles: int) -> FaultSpec | N
 
 def signing_from_options(mission: Mission,
                          opts: FlyOptions) -> tuple[Path | None, SigningKey | None, bool]:
-    """(key file, SigningKey or None, provision?) from ``--signing-key-file`` (else the
-    mission's ``transport.signing_key_file``) and ``--provision-signing``."""
+    """Return (key file, SigningKey or None, provision?) of the run.
+
+    From ``--signing-key-file`` (else the mission's ``transport.signing_key_file``) and
+    ``--provision-signing``.
+    """
     from companion.errors import MissionError
     from companion.transport.signing import load_signing_key
 

@@ -1,5 +1,6 @@
-"""One `VehiclePilot` per vehicle, exchanging over real MAVLink bytes on loopback UDP, against
-the in-process plant: the distributed law with the network in the loop, deterministic.
+"""The distributed law with the network in the loop, deterministic, against the in-process plant.
+
+One `VehiclePilot` per vehicle, exchanging over real MAVLink bytes on loopback UDP.
 
 Every tick each companion encodes its message (`neighbour_exchange`, its own system id,
 component 191) and sends the bytes on a UDP socket to every other companion's socket; each
@@ -90,8 +91,10 @@ class _Wire:
         self.queue.append((due_s, dst, data))
 
     def deliver(self, t_s: float, blocked) -> dict[str, list[bytes]]:
-        """Send every datagram due by ``t_s`` (unless its receiver is blocked) and read them
-        back from the receivers' sockets (waits until all arrived: loopback, 1 s cap).
+        """Send every datagram due by ``t_s`` and read them back from the receivers' sockets.
+
+        A datagram whose receiver is blocked is not sent; the read waits until all arrived
+        (loopback, 1 s cap).
         """
         expect = {vid: 0 for vid in self.ids}
         while self.queue and self.queue[0][0] <= t_s + 1e-9:
@@ -234,8 +237,9 @@ def fly_loopback(mission: Mission, *, delay_s: float = 0.0, drop=None, kill=None
 
 
 def land_setpoint(row, yaw_rad: float, mass_kg: float, g: float = 9.81):
-    """PX4 Land as an attitude/thrust setpoint: brake horizontally (1/s), descend at 0.7 m/s
-    (MPC_LAND_SPEED), motors off below 5 cm.
+    """Return PX4's Land as an attitude/thrust setpoint.
+
+    It brakes horizontally (1/s), descends at 0.7 m/s (MPC_LAND_SPEED), motors off below 5 cm.
     """
     if row[2] < 0.05:
         return 0.0, np.array([0.0, 0.0, yaw_rad])
@@ -249,8 +253,10 @@ def land_setpoint(row, yaw_rad: float, mass_kg: float, g: float = 9.81):
 
 
 def _receive(got, parsers, receivers, errors: list[str]) -> None:
-    """Parse what each companion received into its receiver; a message it cannot use is
-    dropped and its error kept (a peer's bad message must not stop this companion).
+    """Parse what each companion received into its receiver.
+
+    A message it cannot use is dropped and its error kept (a peer's bad message must not stop
+    this companion).
     """
     for vid, chunks in got.items():
         for data in chunks:
@@ -271,7 +277,7 @@ def _note_mode(result: LoopbackResult, vid: str, t: float, mode: str) -> None:
 
 
 def flight_metrics(mission: Mission, result: LoopbackResult):
-    """The usual metrics (companion.report.metrics) of a loopback flight."""
+    """Compute the usual metrics (companion.report.metrics) of a loopback flight."""
     from companion.report.info import mission_info_from_mission
     from companion.report.metrics import compute_metrics
 
@@ -287,8 +293,10 @@ def formation_rms(metrics) -> dict[str, float]:
 
 
 def slot_error_rms(mission: Mission, result: LoopbackResult, after_s: float) -> dict[str, float]:
-    """Each follower's RMS of |pos - pos_leader - offset| (3-D, logged positions) after
-    ``after_s`` [m]: the geometry actually flown, not the controller's own error.
+    """Return each follower's RMS of |pos - pos_leader - offset| [m] after ``after_s``.
+
+    3-D, from the logged positions: the geometry actually flown, not the controller's own
+    error.
     """
     from companion.report.metrics import align_fleet
 

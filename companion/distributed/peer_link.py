@@ -1,5 +1,7 @@
-"""A companion's link to the other companions (``--peers URL``): the neighbour exchange on a
-real MAVLink connection, from the vehicle's system id and component 191.
+"""A companion's link to the other companions (``--peers URL``).
+
+It carries the neighbour exchange on a real MAVLink connection, from the vehicle's system id
+and component 191.
 
 The building block of the per-vehicle companion process (not built yet, docs/deployment.md
 section 8): it publishes this vehicle's neighbour message (and, on the leader, the plan
@@ -25,7 +27,7 @@ from companion.transport.neighbour_exchange import (
 
 
 class PeerExchange:
-    """This vehicle's side of the exchange on one MAVLink link (module docstring)."""
+    """One vehicle's side of the exchange on one MAVLink link (module docstring)."""
 
     def __init__(self, mission: Mission, vehicle_id: str, url: str, *,
                  tlog_path=None) -> None:
@@ -40,10 +42,12 @@ class PeerExchange:
         self.decode_errors: list[str] = []
 
     def connect(self) -> "PeerExchange":
+        """Open the MAVLink connection; return self."""
         self.link.connect()
         return self
 
     def close(self) -> None:
+        """Close the MAVLink connection."""
         self.link.close()
 
     def publish(self, stamp_s: float, msg: NeighbourMessage) -> None:
@@ -55,7 +59,7 @@ class PeerExchange:
             self.link.send(spec)
 
     def publish_progress(self, stamp_s: float, mission_t_s: float, phase: str) -> None:
-        """The leader's plan progress (mission time and phase at fleet time ``stamp_s``)."""
+        """Send the leader's plan progress (mission time and phase at fleet time ``stamp_s``)."""
         for spec in encode_plan_progress(stamp_s, mission_t_s, phase):
             self.link.send(spec)
 
@@ -64,8 +68,10 @@ class PeerExchange:
         self.link.send(encode_land_all())
 
     def poll(self) -> list[str]:
-        """Read what arrived; returns the vehicles whose message completed.  A message this
-        companion cannot use is dropped and its error kept in ``decode_errors``.
+        """Read what arrived; return the vehicles whose message completed.
+
+        A message this companion cannot use is dropped and its error kept in
+        ``decode_errors``.
         """
         done = []
         for msg in self.link.poll():
@@ -79,8 +85,9 @@ class PeerExchange:
         return done
 
     def heard(self, mission_start_fleet_s: float) -> dict[str, NeighbourMessage]:
-        """The latest complete message of every vehicle heard, its ``t_s`` in mission time
-        (fleet stamp minus the fleet time at which the mission started).
+        """Return the latest complete message of every vehicle heard, ``t_s`` in mission time.
+
+        Mission time is the fleet stamp minus the fleet time at which the mission started.
         """
         out = {}
         for vid, r in self.receiver.latest.items():

@@ -48,8 +48,10 @@ OK, HOLD, LAND = "ok", "hold", "land"
 
 @dataclass(frozen=True, slots=True)
 class VehicleStep:
-    """One tick of one vehicle: its output (setpoint, reference, outgoing message), its mode
-    (``ok`` / ``hold`` / ``land``) and which neighbours were stale.
+    """One tick of one vehicle: its output, its mode and which neighbours were stale.
+
+    The output is setpoint, reference and outgoing message; the mode ``ok`` / ``hold`` /
+    ``land``.
     """
 
     output: PilotOutput
@@ -91,8 +93,10 @@ class VehiclePilot:
         self.mode = OK
 
     def reset(self, t_s: float, own: AgentState, heard: Mapping[str, NeighbourMessage]) -> None:
-        """Start at mission time ``t_s``; ``heard`` must hold a message of every other vehicle
-        (their initial broadcast: a follower waits for them before it arms).
+        """Start at mission time ``t_s``.
+
+        ``heard`` must hold a message of every other vehicle (their initial broadcast: a
+        follower waits for them before it arms).
         """
         fp = self._fp
         missing = [v for v in fp.vehicle_ids if v != self.vehicle_id and v not in heard]

@@ -1,6 +1,7 @@
-"""One MAVLink command in flight: sent, retried until its COMMAND_ACK, then confirmed by the
-state the vehicle reports (HEARTBEAT mode / armed flag); a refusal becomes
-:class:`OffboardRejectedError` with PX4's STATUSTEXT reason when one follows in time.
+"""One MAVLink command in flight: sent, retried until its COMMAND_ACK, then confirmed.
+
+The confirmation is the state the vehicle reports (HEARTBEAT mode / armed flag); a refusal
+becomes :class:`OffboardRejectedError` with PX4's STATUSTEXT reason when one follows in time.
 """
 
 from __future__ import annotations
@@ -33,8 +34,9 @@ class PendingCommand:
         self.error: OffboardRejectedError | None = None
 
     def on_ack(self, msg: Any, now: float, own_system: int | None) -> None:
-        """Take a COMMAND_ACK (``own_system``: the companion's system id, to skip ACKs meant
-        for another client).
+        """Take a COMMAND_ACK.
+
+        ``own_system`` is the companion's system id, to skip ACKs meant for another client.
         """
         if self.done or msg.command != self.command or self.acked_s is not None:
             return                              # PX4 may ACK twice; late ACKs are ignored
@@ -51,8 +53,10 @@ class PendingCommand:
     def service(self, now: float, cfg: LifecycleConfig, sysid: int, sender: Sender,
                 last_reason: Callable[[float], str | None],
                 vehicle_state: Callable[[], str]) -> None:
-        """Send, retry, time out or confirm (``last_reason(since)``: PX4's last warning text
-        since then; ``vehicle_state()``: its mode and armed flag, for the error message).
+        """Send, retry, time out or confirm.
+
+        ``last_reason(since)``: PX4's last warning text since then; ``vehicle_state()``: its mode
+        and armed flag, for the error message.
         """
         if self.rejected is not None:
             result, t_rej = self.rejected

@@ -1,7 +1,8 @@
-"""Phase handlers from the Offboard request on: OFFBOARD_REQUESTED, ARMING, FLYING, HOLDING,
-LANDING, FAILSAFE, SAFING (undo on the ground what was started), and the terminal LANDED /
-ABORTED; plus the transitions into landing and safing.  Each handler is ``handler(lc, now)``,
-dispatched from the table in :mod:`companion.offboard.lifecycle`.
+"""Phase handlers from the Offboard request on, and the transitions into landing and safing.
+
+The phases are OFFBOARD_REQUESTED, ARMING, FLYING, HOLDING, LANDING, FAILSAFE, SAFING (undo on
+the ground what was started), and the terminal LANDED / ABORTED.  Each handler is
+``handler(lc, now)``, dispatched from the table in :mod:`companion.offboard.lifecycle`.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from companion.transport.mavlink_codec import (
 
 
 def step_offboard_requested(lc: LifecycleCore, now: float) -> None:
+    """Wait for the Offboard mode command; then ARMING (its failure: safing)."""
     cmd = lc._cmd
     if cmd is None:
         return
@@ -36,6 +38,7 @@ def step_offboard_requested(lc: LifecycleCore, now: float) -> None:
 
 
 def step_arming(lc: LifecycleCore, now: float) -> None:
+    """Wait for the arm command; then FLYING (its failure: safing)."""
     cmd = lc._cmd
     if cmd is None:
         return
@@ -47,6 +50,7 @@ def step_arming(lc: LifecycleCore, now: float) -> None:
 
 
 def step_flying(lc: LifecycleCore, now: float) -> None:
+    """Watch a flying vehicle: disarmed in flight is recorded, PX4 leaving Offboard is FAILSAFE."""
     st = lc.status
     if not lc._hb_after(lc._t_phase):
         return
@@ -71,6 +75,7 @@ def step_flying(lc: LifecycleCore, now: float) -> None:
 
 
 def step_holding(lc: LifecycleCore, now: float) -> None:
+    """Hold: a failed Hold command lands instead; a disarm ends the flight."""
     cmd = lc._cmd
     if cmd is not None and cmd.error is not None:
         lc._record(cmd.error, now)
@@ -79,6 +84,7 @@ def step_holding(lc: LifecycleCore, now: float) -> None:
 
 
 def step_landing(lc: LifecycleCore, now: float) -> None:
+    """Land: resend a failed NAV_LAND, watch for the disarm."""
     cmd = lc._cmd
     if cmd is not None and cmd.error is not None:
         # NAV_LAND is always allowed by PX4; keep trying rather than give up.
@@ -88,6 +94,7 @@ def step_landing(lc: LifecycleCore, now: float) -> None:
 
 
 def step_failsafe(lc: LifecycleCore, now: float) -> None:
+    """PX4 failsafe: if our land command failed, send it again; watch for the disarm."""
     cmd = lc._cmd
     if cmd is not None and cmd.error is not None:
         start_land_cmd(lc, now)
@@ -139,19 +146,23 @@ def step_safing(lc: LifecycleCore, now: float) -> None:
 
 
 def step_landed(lc: LifecycleCore, now: float) -> None:
+    """Do nothing: LANDED is terminal."""
     pass
 
 
 def step_aborted(lc: LifecycleCore, now: float) -> None:
+    """Do nothing: ABORTED is terminal."""
     pass
 
 
 def fail_and_safe(lc: LifecycleCore, err: CompanionError, now: float) -> None:
+    """Record ``err`` and go to SAFING."""
     lc._record(err, now)
     enter_safing(lc, now)
 
 
 def enter_safing(lc: LifecycleCore, now: float) -> None:
+    """Enter SAFING (drop the command in flight) and run its first step now."""
     lc._cmd = None
     lc._set_phase(Phase.SAFING, now)
     lc._left_offboard_after_s = now
@@ -159,12 +170,14 @@ def enter_safing(lc: LifecycleCore, now: float) -> None:
 
 
 def enter_landing(lc: LifecycleCore, now: float) -> None:
+    """Enter LANDING and send NAV_LAND."""
     lc._set_phase(Phase.LANDING, now)
     lc._land_started_s = now
     start_land_cmd(lc, now)
 
 
 def start_land_cmd(lc: LifecycleCore, now: float) -> None:
+    """Send NAV_LAND, confirmed by PX4's Land mode or a disarm."""
     lc._left_offboard_after_s = now
     if lc._land_started_s is None:
         lc._land_started_s = now
@@ -175,6 +188,11 @@ def start_land_cmd(lc: LifecycleCore, now: float) -> None:
 
 
 def watch_disarm(lc: LifecycleCore, now: float) -> None:
+    """End the flight (LANDED) on a disarm; disarm a vehicle left armed on the ground.
+
+    A vehicle on the ground but still armed is disarmed after ``COM_DISARM_LAND`` + 3 s; no
+    disarm within ``land_timeout_s`` of the landing start is ABORTED.
+    """
     st = lc.status
     if lc._hb_after(lc._t_phase) and not st.armed:
         # Disarmed: done.  PX4 may show Offboard again (it returns to the user-intended mode

@@ -80,8 +80,7 @@ assert set(PHASE_HANDLERS) == set(Phase), "a phase without a handler"
 
 
 class VehicleLifecycle(LifecycleCore):
-    """State machine of one vehicle (see module docstring; constructor: :class:`LifecycleCore`).
-    """
+    """State machine of one vehicle (see module docstring; constructor: :class:`LifecycleCore`)."""
 
     @property
     def terminal(self) -> bool:
@@ -143,7 +142,7 @@ class VehicleLifecycle(LifecycleCore):
                         lambda: self._hb_after_ack() and self.status.mode == MODE_HOLD, now)
 
     def set_spray(self, on: bool) -> None:
-        """The gate's boom state for this tick (acted on only while FLYING)."""
+        """Set the gate's boom state for this tick (acted on only while FLYING)."""
         if self.spray is not None and self.phase is Phase.FLYING:
             self.spray.want(on, self._clock.now_s())
 

@@ -1,5 +1,7 @@
-"""What a vehicle lifecycle is configured with: its phases, the parameters and telemetry
-streams it sets up, and :class:`LifecycleConfig` (timing and behaviour).
+"""What a vehicle lifecycle is configured with.
+
+Its phases, the parameters and telemetry streams it sets up, and :class:`LifecycleConfig`
+(timing and behaviour).
 """
 
 from __future__ import annotations
@@ -83,9 +85,11 @@ _ATTITUDE_ID = 30
 
 
 def lockstep_stream_rates(rates: tuple[tuple[int, float], ...]) -> tuple[tuple[int, float], ...]:
-    """``rates`` without the change to ATTITUDE: a lockstep companion's clock needs a stamped
-    message in *every* control period, and PX4's / sim_bridge's 100 Hz ATTITUDE on the plant's
-    10 ms grid is that message (a rate set later would start on the grid of the command).
+    """Return ``rates`` without the change to ATTITUDE.
+
+    A lockstep companion's clock needs a stamped message in *every* control period, and PX4's /
+    sim_bridge's 100 Hz ATTITUDE on the plant's 10 ms grid is that message (a rate set later
+    would start on the grid of the command).
     """
     return tuple((mid, hz) for mid, hz in rates if mid != _ATTITUDE_ID)
 

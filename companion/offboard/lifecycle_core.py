@@ -1,5 +1,7 @@
-"""The state every lifecycle part reads and writes, and the transitions they share: phase
-changes, recorded failures, the command in flight (:mod:`companion.offboard.command_retry`).
+"""The state every lifecycle part reads and writes, and the transitions they share.
+
+Those are phase changes, recorded failures, the command in flight
+(:mod:`companion.offboard.command_retry`).
 
 :class:`~companion.offboard.lifecycle.VehicleLifecycle` adds the public interface; the phase
 handlers (:mod:`~companion.offboard.preflight_phases`, :mod:`~companion.offboard.flight_phases`)

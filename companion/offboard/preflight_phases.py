@@ -1,7 +1,8 @@
-"""Phase handlers before take-off: CONNECTING (and signing provisioning), CHECKING (identity,
-parameters, then the telemetry set-up), WAIT_POSITION and STREAMING (until the Offboard
-request).  Each is ``handler(lc, now)``, dispatched from the table in
-:mod:`companion.offboard.lifecycle`.
+"""Phase handlers before take-off.
+
+CONNECTING (and signing provisioning), CHECKING (identity, parameters, then the telemetry
+set-up), WAIT_POSITION and STREAMING (until the Offboard request).  Each is
+``handler(lc, now)``, dispatched from the table in :mod:`companion.offboard.lifecycle`.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from companion.transport.signing import ticks_from_unix
 
 
 def step_connecting(lc: LifecycleCore, now: float) -> None:
+    """Wait for the first HEARTBEAT (then provision signing if asked); time out otherwise."""
     if lc.status.heartbeat_count > 0:
         if lc.config.provision_signing and not provisioned(lc, now):
             return
@@ -54,6 +56,7 @@ def provisioned(lc: LifecycleCore, now: float) -> bool:
 
 
 def step_checking(lc: LifecycleCore, now: float) -> None:
+    """Check identity and the PX4 parameters the flight needs, then set up the telemetry."""
     st = lc.status
     if not lc._param_sent:     # first tick in CHECKING: identity checks
         if lc.config.signing_key is not None and not st.heartbeat_signed \
@@ -135,6 +138,7 @@ def step_checking(lc: LifecycleCore, now: float) -> None:
 
 
 def step_wait_position(lc: LifecycleCore, now: float) -> None:
+    """Wait for fresh local and global position, home and the pre-arm checks; then STREAMING."""
     st = lc.status
     fresh = lc.config.link_timeout_s
     local_ok = now - st.last_local_s <= fresh
@@ -163,6 +167,7 @@ def step_wait_position(lc: LifecycleCore, now: float) -> None:
 
 
 def step_streaming(lc: LifecycleCore, now: float) -> None:
+    """Stream setpoints; once told to proceed and the stream is healthy, request Offboard."""
     if lc._proceed and lc._stream_ok(now):
         lc._set_phase(Phase.OFFBOARD_REQUESTED, now)
         lc._offboard_requested = True

@@ -1,6 +1,8 @@
-"""Safety limits of an airborne vehicle and their geometry: geofence polygon (inside test and
-distance to its edges), altitude, tilt, separation and obstacle clearance.  Checked by the
-flight driver (:mod:`companion.offboard.runner`) every tick; a violation lands the vehicle.
+"""Safety limits of an airborne vehicle and their geometry.
+
+They are the geofence polygon (inside test and distance to its edges), altitude, tilt,
+separation and obstacle clearance.  Checked by the flight driver
+(:mod:`companion.offboard.runner`) every tick; a violation lands the vehicle.
 """
 
 from __future__ import annotations
@@ -63,7 +65,7 @@ def _distance_to_polygon_edges(p, poly) -> float:
 
 def check_safety(limits: SafetyLimits, vehicle_id: str, state: VehicleStateEstimate,
                  others: Sequence[VehicleStateEstimate]) -> str | None:
-    """The first violated limit of one airborne vehicle as a message, or None.
+    """Return the first violated limit of one airborne vehicle as a message, or None.
 
     Runs every tick for every airborne vehicle: plain float arithmetic, no small numpy ops.
     """

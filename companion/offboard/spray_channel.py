@@ -1,6 +1,8 @@
-"""One vehicle's spray boom over MAVLink: the mission's spray command (DO_SET_ACTUATOR or
-DO_SET_SERVO) sent on every change of the wanted state, retried until its COMMAND_ACK, and
-every switch logged (time, state, result, attempts) for the run summary.
+"""One vehicle's spray boom over MAVLink.
+
+The mission's spray command (DO_SET_ACTUATOR or DO_SET_SERVO) is sent on every change of the
+wanted state, retried until its COMMAND_ACK, and every switch logged (time, state, result,
+attempts) for the run summary.
 
 Owned by :class:`~companion.offboard.lifecycle.VehicleLifecycle`, which calls :meth:`want`
 while flying, :meth:`force_off` the moment the vehicle leaves the formation flight (landing,
@@ -33,6 +35,7 @@ class SprayEvent:
     ack_t_s: float | None = None
 
     def as_dict(self) -> dict:
+        """Return the switch as a plain dict for summary.json."""
         return {"t_s": self.t_s, "on": self.on, "value": self.value, "reason": self.reason,
                 "attempts": self.attempts, "result": self.result, "ack_t_s": self.ack_t_s}
 
@@ -117,7 +120,7 @@ class SprayChannel:
         self._sent_s = now_s
 
     def summary(self) -> dict:
-        """Counts and events for summary.json."""
+        """Return the counts and events for summary.json."""
         results = [e.result for e in self.events]
         return {"switches": len(self.events),
                 "accepted": sum(r == "ACCEPTED" for r in results),

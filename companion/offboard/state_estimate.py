@@ -199,7 +199,7 @@ class StateEstimator:
         return offset.copy()
 
     def estimate(self) -> VehicleStateEstimate:
-        """The current state; aligns on first use if needed; raises ValueError without data.
+        """Return the current state; align on first use if needed; ValueError without data.
 
         Between two telemetry updates the same (frozen) object is returned.
         """

@@ -1,5 +1,6 @@
-"""Telemetry set-up in CHECKING (SET_MESSAGE_INTERVAL per stream, one command at a time) and
-its undoing at the end of the flight.
+"""Telemetry set-up in CHECKING and its undoing at the end of the flight.
+
+The set-up is SET_MESSAGE_INTERVAL per stream, one command at a time.
 """
 
 from __future__ import annotations

@@ -41,8 +41,9 @@ class VehicleStatus:
 
     @property
     def yaw_enu_rad(self) -> float:
-        """Yaw [rad; ENU, from East CCW] of the last ATTITUDE_QUATERNION (0 before one);
-        computed when asked (the safe setpoints), not per message.
+        """Yaw [rad; ENU, from East CCW] of the last ATTITUDE_QUATERNION (0 before one).
+
+        Computed when asked (the safe setpoints), not per message.
         """
         q = self.q_frd2ned
         if q is None:
@@ -54,16 +55,19 @@ class VehicleStatus:
 
     @property
     def armed(self) -> bool:
+        """Whether the last HEARTBEAT had the armed flag."""
         return bool(self.base_mode & MavModeFlag.SAFETY_ARMED)
 
     @property
     def mode(self) -> Px4Mode:
+        """PX4 mode of the last HEARTBEAT's custom_mode."""
         return Px4Mode.from_custom_mode(self.custom_mode)
 
     def apply_telemetry(self, mtype: str, msg: Any, now: float) -> bool:
-        """Take one telemetry stream message (not HEARTBEAT, ACK, STATUSTEXT, PARAM_VALUE);
-        False if ``mtype`` is none of them.  The 50 Hz streams first: this runs for every
-        message of the vehicle.
+        """Take one telemetry stream message (not HEARTBEAT, ACK, STATUSTEXT, PARAM_VALUE).
+
+        Return False if ``mtype`` is none of them.  The 50 Hz streams come first: this runs for
+        every message of the vehicle.
         """
         if mtype == "ATTITUDE_QUATERNION":
             q1, q2, q3, q4 = msg.q1, msg.q2, msg.q3, msg.q4

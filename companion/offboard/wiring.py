@@ -85,7 +85,7 @@ def runner_config_from_mission(mission: Any, setpoint_rate_hz: float | None = No
 
 def estimators_from_mission(mission: Any, mode: FrameMode | None = None,
                             sysids: dict[str, int] | None = None) -> dict[str, StateEstimator]:
-    """A :class:`StateEstimator` per vehicle.
+    """Build a :class:`StateEstimator` per vehicle.
 
     Default mode: GEODETIC against ``field.geodetic_origin`` for every vehicle whose
     ``origin_enu_m`` was defaulted (``origin_from_start``), CONFIGURED with ``origin_enu_m``

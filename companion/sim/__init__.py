@@ -1,0 +1,1 @@
+"""In-process flight: `companion sim` against the sim_bridge plant, no MAVLink (`.runner`)."""

@@ -34,6 +34,11 @@ class Px4PositionSetpoints:
         self.controllers = [Px4PositionControl(prm) for _ in range(n)]
 
     def apply(self, dt_s: float, rows: np.ndarray, out: np.ndarray) -> None:
+        """Replace each pilot row's thrust and attitude by PX4's position control of its reference.
+
+        ``rows``: the vehicles' state rows (pos 0:3, vel 3:6); ``out``: the pilot rows, in place
+        (thrust [N], Euler angles [rad; FLU in ENU]).
+        """
         for i, ctl in enumerate(self.controllers):
             o = out[i]
             thrust, euler = ctl.update(dt_s, rows[i, 0:3], rows[i, 3:6], o[ROW_REF_POS],
@@ -52,6 +57,7 @@ class SetpointDelay:
         self._q: list[deque[tuple[float, np.ndarray]]] = [deque() for _ in range(n)]
 
     def push(self, i: int, thrust_n: float, euler_rad) -> tuple[float, np.ndarray]:
+        """Queue vehicle ``i``'s setpoint; return the one ``ticks`` older (the oldest before)."""
         q = self._q[i]
         q.append((float(thrust_n), np.array(euler_rad, dtype=np.float64)))
         if len(q) > self.ticks + 1:

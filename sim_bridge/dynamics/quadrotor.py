@@ -215,10 +215,10 @@ def rigid_rhs(x: np.ndarray, motor_cmd: np.ndarray, w: np.ndarray, par: np.ndarr
               dx: np.ndarray) -> None:
     """Return the rigid-body time derivative for the ``px4`` inner loop.
 
-    Like ``eq1_rhs`` but with ``x[9:12]`` the *body* rates (p, q, r; FLU), Euler kinematics ``eta' =
-    T(eta) omega`` and Euler's equation ``J omega' = tau - omega x J omega - drag`` (quadratic
-    ``drag_rot`` and linear ``drag_rot_lin``, SIH's ``SIH_KDW``) -- no Euler-rate-as-body-rate
-    simplification.
+    Like ``eq1_rhs`` but with ``x[9:12]`` the *body* rates (p, q, r; FLU), Euler kinematics
+    ``eta' = T(eta) omega`` and Euler's equation ``J omega' = tau - omega x J omega - drag``
+    (quadratic ``drag_rot`` and linear ``drag_rot_lin``, SIH's ``SIH_KDW``) -- no
+    Euler-rate-as-body-rate simplification.
     """
     m = par[P_MASS]
     jx, jy, jz = par[P_JX], par[P_JY], par[P_JZ]
