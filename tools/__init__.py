@@ -1,0 +1,1 @@
+"""Contributor tools: the CI gates runner and the scripts behind the tables in docs/."""

@@ -38,6 +38,7 @@ def _run(name: str, cmd: list[str]) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the gates, the fast tier and with ``--all`` the slow tier; return the first failure."""
     p = argparse.ArgumentParser(prog="python -m tools.check", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--all", action="store_true", help="also run the slow tier afterwards")

@@ -84,6 +84,7 @@ def _proxy_lost(lf: dict | None) -> str:
 
 def run_row(group: str, name: str, spec: str, extra: tuple[str, ...], speed: float,
             key_file: Path) -> dict:
+    """Fly one row (fault ``spec``, ``extra`` flags) into a directory of its own; return its row."""
     out = OUT / _slug(name)
     mission = MISSION
     if "RETRIES10" in extra:        # the mission's remedy for a lossy link: more retries
@@ -119,7 +120,7 @@ def run_row(group: str, name: str, spec: str, extra: tuple[str, ...], speed: flo
 
 
 def read_row(group: str, name: str, spec: str, extra: tuple[str, ...], speed: float) -> dict:
-    """The table row of a run directory (also what ``--reparse`` rebuilds)."""
+    """Read the table row of a run directory (also what ``--reparse`` rebuilds)."""
     out = OUT / _slug(name)
     meta = json.loads((out / "run.json").read_text()) if (out / "run.json").exists() else {}
     console = (out / "console.txt").read_text() if (out / "console.txt").exists() else ""
@@ -207,6 +208,7 @@ def _rms(value) -> str:
 
 
 def markdown(rows: list[dict]) -> str:
+    """Format the rows as the Markdown table of docs/reliability.md."""
     head = ("| fault (spec) | outcome | checks | formation RMS (worst axis) | min separation | "
             "lost by the proxy | all disarmed on the ground | what the companion logged |\n"
             "|---|---|---|---|---|---|---|---|\n")
@@ -230,6 +232,7 @@ def markdown(rows: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``python -m tools.fault_table``: fly the chosen rows and print the table."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--speed", type=float, default=1.0)
     p.add_argument("--only", action="append", default=None,

@@ -38,6 +38,7 @@ def _row(law: str) -> str:
 
 
 def main() -> int:
+    """Fly field160 once per law and print the table."""
     print("| law | checks | formation RMS (worst axis) | leader RMS | min separation | coverage |")
     print("|---|---|---|---|---|---|")
     for law in LAWS:

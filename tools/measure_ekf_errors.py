@@ -34,6 +34,7 @@ def _euler(q):
 
 
 def read(tlog: Path, t_lo: float, t_hi: float):
+    """Read vehicle 1's ATTITUDE, SIH truth and LOCAL_POSITION_NED between t_lo and t_hi [s]."""
     log = mavutil.mavlink_connection(str(tlog), dialect="common")
     att, truth, lpn = [], [], []
     last_att_ms = None
@@ -67,6 +68,7 @@ def _wrap(a):
 
 
 def corr_time(x, dt):
+    """Return the correlation time [s] of ``x``: where its autocorrelation falls below 1/e."""
     x = x - x.mean()
     if x.std() == 0:
         return 0.0
@@ -90,6 +92,7 @@ def delay(est, tru, dt, max_lag_s=0.3):
 
 
 def figures(err, dt, win_s=1.0):
+    """Return an error's statistics: mean, rms, slow / fast parts' std, slow correlation time."""
     k = max(1, int(win_s / dt))
     slow = np.convolve(err, np.ones(k) / k, mode="same")
     fast = err - slow
@@ -101,6 +104,7 @@ def figures(err, dt, win_s=1.0):
 
 
 def main(root: Path) -> None:
+    """Print the estimate-error statistics of every airframe's recording under ``root``."""
     dt = 0.01
     for air in ("f450", "default_airframe"):
         segs = json.load(open(root / air / "segments.json"))["segments"]

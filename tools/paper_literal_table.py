@@ -56,6 +56,7 @@ def _flight(mission) -> dict[str, str]:
 
 
 def main() -> int:
+    """Fly the three columns' flights and print the table."""
     base = load_mission(ROOT / "missions" / "field160.yaml")
     aiftsmc = dataclasses.replace(base, autopilot=dataclasses.replace(base.autopilot,
                                                                       inner_loop="aiftsmc"))

@@ -1,5 +1,7 @@
-"""Soak: fly field160 again and again in one process, with link faults drawn at random, until
-the flights add up to the asked vehicle time; report that nothing was lost and nothing grew.
+"""Soak: fly field160 again and again in one process, with link faults drawn at random.
+
+It flies until the flights add up to the asked vehicle time, then reports that nothing was lost
+and nothing grew.
 
     python tools/soak.py --vehicle-minutes 60 --speed 10        # the issue's hour
     python tools/soak.py --vehicle-minutes 5 --speed 10         # the short version
@@ -92,8 +94,10 @@ def _fly_once(k: int, spec: str | None, speed: float, out: Path, lockstep: bool 
 
 def run_soak(vehicle_minutes: float, speed: float, seed: int, out: Path, keep: bool = False,
              command: str = "", lockstep: bool = False) -> dict:
-    """Fly until the flights add up to *vehicle_minutes*; the summary (also written to
-    ``<out>/soak-summary.json``)."""
+    """Fly until the flights add up to *vehicle_minutes*; return the summary.
+
+    The summary is also written to ``<out>/soak-summary.json``.
+    """
     out.mkdir(parents=True, exist_ok=True)
     rng = random.Random(seed)
     usage = {"start": _process_usage()}
@@ -151,6 +155,7 @@ def _summary(command: str, speed: float, seed: int, flights: list[dict], vehicle
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the soak; exit 1 if a flight lost log rows or left a vehicle unsafe."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--vehicle-minutes", type=float, default=60.0,
                    help="stop once the flights' vehicle time adds up to this")
