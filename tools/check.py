@@ -1,7 +1,7 @@
 """``python -m tools.check``: what CI runs, for a contributor's machine, fast tier first.
 
 1. the lint gate ``ruff check companion sim_bridge flightcore tests``,
-2. the type gate ``mypy flightcore sim_bridge``,
+2. the type gate ``mypy flightcore sim_bridge companion``,
 3. the fast test tier ``python -m pytest -q -m "not slow"``,
 4. with ``--all``: the slow tier ``python -m pytest -q -m slow`` (the whole-mission flights,
    MAVLink SITL runs, fuzz profiles).
@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 GATES = (
     ("ruff", [sys.executable, "-m", "ruff", "check", "companion", "sim_bridge", "flightcore",
               "tests"]),
-    ("mypy", [sys.executable, "-m", "mypy", "flightcore", "sim_bridge"]),
+    ("mypy", [sys.executable, "-m", "mypy", "flightcore", "sim_bridge", "companion"]),
 )
 
 
