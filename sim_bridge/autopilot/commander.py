@@ -18,6 +18,11 @@ from collections.abc import Callable
 from sim_bridge.autopilot.modes import MavState, NavState, base_mode, control_flags
 from sim_bridge.autopilot.params import ParamStore
 from sim_bridge.autopilot.position_ctrl import PositionGains, position_control
+from sim_bridge.autopilot.px4_position import (
+    Px4PositionControl,
+    Px4PositionParams,
+    setpoint_valid,
+)
 from sim_bridge.autopilot.types import (
     PLANT_DISARMED,
     LandedState,
@@ -25,6 +30,7 @@ from sim_bridge.autopilot.types import (
     OffboardSetpoint,
     PlantCommand,
     PlantMode,
+    PositionSetpoint,
     Severity,
     VehicleKinematics,
 )
@@ -39,6 +45,9 @@ _LAND_HYST_S = 0.5
 _TAKEOFF_AGL_M = 0.05
 _TAKEOFF_VZ_M_S = 0.2
 _IDLE_THRUST_FRACTION = 0.1     # of the weight: motors idling on the ground while armed
+# mc_pos_control runs on each vehicle_local_position update: EKF2's filter period,
+# EKF2_PREDICT_US = 10 ms by default (the autopilot tick is 5 ms)
+POS_CONTROL_PERIOD_S = 0.01
 
 
 class _RtlPhase(enum.Enum):
@@ -73,7 +82,24 @@ class Commander:
         self._landed_t_s = 0.0
         self.home_enu_m = [float(v) for v in start_pos_enu_m]
         self.home_yaw_rad = start_yaw_rad
-        self.last_offboard: OffboardSetpoint | None = None
+        # the newest offboard setpoint of either stream: its offboard_control_mode flags
+        # choose the controller (PX4: position > velocity > acceleration > attitude > rates)
+        self.last_offboard: OffboardSetpoint | PositionSetpoint | None = None
+        # PX4's trajectory_setpoint: the newest position setpoint received *in* Offboard
+        self.trajectory_sp: PositionSetpoint | None = None
+        # mc_pos_control of the offboard position stream (None until it first runs: PX4's
+        # POSITION_TARGET_LOCAL_NED stream is silent while its topic is not advertised)
+        self.pos_control: Px4PositionControl | None = None
+        self.pos_sp_t_s = 0.0
+        self.pos_sp_enu: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+        self.pos_sp_yaw_enu = math.nan
+        self.pos_sp_yaw_rate_enu = math.nan
+        self.invalid_position_setpoints = 0
+        self._pos_cmd: PlantCommand | None = None
+        self._pos_run_t_s = 0.0
+        # collective thrust [N] at normalised thrust 1 (the px4 inner loop, linear in the
+        # motor command); None: PX4's hover model (set by the vehicle)
+        self.thrust_full_n: float | None = None
         self.offboard_attitude_flag = False      # latched offboard_control_mode.attitude
         self.last_gcs_heartbeat_t: float | None = None
         self._gains = PositionGains()
@@ -161,10 +187,14 @@ class Commander:
     def on_gcs_heartbeat(self, t_s: float) -> None:
         self.last_gcs_heartbeat_t = t_s
 
-    def on_offboard_setpoint(self, sp: OffboardSetpoint) -> None:
+    def on_offboard_setpoint(self, sp: OffboardSetpoint | PositionSetpoint) -> None:
         """Proof of life (``offboard_control_mode``) plus the setpoint itself."""
         self.last_offboard = sp
-        self.offboard_attitude_flag = sp.attitude
+        # control_mode.cpp: position / velocity / acceleration control enable the attitude
+        # controller too (HEARTBEAT base_mode shows STABILIZE, 0x91 armed)
+        self.offboard_attitude_flag = sp.attitude or isinstance(sp, PositionSetpoint)
+        if isinstance(sp, PositionSetpoint) and sp.in_offboard:
+            self.trajectory_sp = sp
 
     # --- commands -------------------------------------------------------------------------
 
@@ -231,6 +261,11 @@ class Commander:
     # --- mode entry -----------------------------------------------------------------------
 
     def _enter(self, nav: NavState, t_s: float, kin: VehicleKinematics) -> None:
+        if nav is not self.nav:
+            # a fresh mc_pos_control run per Offboard entry (its integral starts at zero), and
+            # no trajectory setpoint until one arrives in the new mode
+            self.trajectory_sp = None
+            self.pos_control = None
         self.nav = nav
         pos = kin.pos_enu_m
         if nav is NavState.HOLD:
@@ -283,6 +318,8 @@ class Commander:
         self.failsafe = False
         self._takeoff_started = False
         self._text(Severity.INFO, f"Disarmed by {reason}\t")
+        self.pos_control = None
+        self.trajectory_sp = None
         # PX4 returns to the last user mode that does not prevent arming and is not takeoff.
         self.nav = self.intended = self.nav_after_disarm
         self._hold_pos = None
@@ -302,7 +339,7 @@ class Commander:
             cmd = PLANT_DISARMED
             self._record_sp(t_s, (0.0, 0.0, float(kin.euler_rad[2])), 0.0)
         elif self.nav is NavState.OFFBOARD:
-            cmd = self._offboard_command(t_s)
+            cmd = self._offboard_command(t_s, kin)
         else:
             cmd = self._auto_command(t_s, kin)
         self._last_cmd = cmd
@@ -362,10 +399,12 @@ class Commander:
                     t_s - self.armed_t_s >= delay + self.params.f("COM_SPOOLUP_TIME"):
                 self._disarm("auto preflight disarming")
 
-    def _offboard_command(self, t_s: float) -> PlantCommand:
+    def _offboard_command(self, t_s: float, kin: VehicleKinematics) -> PlantCommand:
         sp = self.last_offboard
         if sp is None:
             return self._idle(t_s, self.att_sp_euler_enu[2])
+        if isinstance(sp, PositionSetpoint):
+            return self._offboard_position(t_s, kin)
         if sp.attitude:
             assert sp.euler_enu_rad is not None        # decoded with every attitude setpoint
             self.att_sp_t_s = sp.t_s
@@ -377,6 +416,68 @@ class Commander:
             return PlantCommand(PlantMode.ATTITUDE, sp.thrust_n, sp.euler_enu_rad)
         self.rates_sp_frd = sp.body_rates_frd_rad_s
         return PlantCommand(PlantMode.RATES, sp.thrust_n, sp.body_rates_flu_rad_s)
+
+    def _position_params(self) -> Px4PositionParams:
+        """PX4's MPC_* parameters; the hover thrust is PX4's converged hover-thrust estimate
+        (MPC_USE_HTE): the plant's true one when its thrust is linear in the command."""
+        f = self.params.f
+        hover = (self.mass_kg * self.g / self.thrust_full_n if self.thrust_full_n
+                 else f("MPC_THR_HOVER"))
+        return Px4PositionParams(
+            mpc_xy_p=f("MPC_XY_P"), mpc_z_p=f("MPC_Z_P"), mpc_xy_vel_p_acc=f("MPC_XY_VEL_P_ACC"),
+            mpc_xy_vel_i_acc=f("MPC_XY_VEL_I_ACC"), mpc_xy_vel_d_acc=f("MPC_XY_VEL_D_ACC"),
+            mpc_z_vel_p_acc=f("MPC_Z_VEL_P_ACC"), mpc_z_vel_i_acc=f("MPC_Z_VEL_I_ACC"),
+            mpc_z_vel_d_acc=f("MPC_Z_VEL_D_ACC"), mpc_xy_vel_max=f("MPC_XY_VEL_MAX"),
+            mpc_z_vel_max_up=f("MPC_Z_VEL_MAX_UP"), mpc_z_vel_max_dn=f("MPC_Z_VEL_MAX_DN"),
+            mpc_tiltmax_air_deg=f("MPC_TILTMAX_AIR"), mpc_thr_min=f("MPC_THR_MIN"),
+            mpc_thr_max=f("MPC_THR_MAX"), mpc_thr_hover=hover,
+            mpc_thr_xy_marg=f("MPC_THR_XY_MARG"))
+
+    def _offboard_position(self, t_s: float, kin: VehicleKinematics) -> PlantCommand:
+        """PX4's mc_pos_control on the trajectory setpoint, into the plant's attitude loop.
+
+        No setpoint yet in this Offboard entry, or an invalid one (an axis with nothing, x
+        without y): PX4's failsafe setpoint, "stop and wait" (zero velocity on every axis).
+        """
+        if self.pos_control is None:
+            self.pos_control = Px4PositionControl(self._position_params())
+            self._pos_cmd = None
+            self._pos_run_t_s = t_s
+        elif self._pos_cmd is not None and t_s - self._pos_run_t_s < POS_CONTROL_PERIOD_S - 1e-9:
+            return self._pos_cmd                # between two local-position updates
+        ctl = self.pos_control
+        dt_s, self._pos_run_t_s = t_s - self._pos_run_t_s, t_s
+        traj = self.trajectory_sp
+        yaw_now = float(kin.euler_rad[2])
+        nan3 = (math.nan, math.nan, math.nan)
+        if traj is not None and setpoint_valid(traj.pos_enu_m, traj.vel_enu_m_s,
+                                               traj.acc_enu_m_s2):
+            pos_sp, vel_sp, acc_sp = traj.pos_enu_m, traj.vel_enu_m_s, traj.acc_enu_m_s2
+            yaw_sp, yaw_rate = traj.yaw_enu_rad, traj.yaw_rate_enu_rad_s
+        else:
+            if traj is not None:
+                self.invalid_position_setpoints += 1
+            pos_sp, vel_sp, acc_sp = nan3, (0.0, 0.0, 0.0), nan3
+            yaw_sp, yaw_rate = math.nan, math.nan
+        if math.isnan(yaw_sp):
+            # PX4 holds the current yaw; a yaw rate is the attitude loop's feed-forward, here
+            # integrated over the tick (the plant's attitude loop takes no rate feed-forward)
+            yaw_sp = yaw_now + (0.0 if math.isnan(yaw_rate) else yaw_rate * POS_CONTROL_PERIOD_S)
+        thrust_norm, euler = ctl.update(dt_s, kin.pos_enu_m, kin.vel_enu_m_s,
+                                        pos_sp, vel_sp, acc_sp, yaw_sp)
+        self.pos_sp_t_s = t_s
+        self.pos_sp_enu = (float(pos_sp[0]), float(pos_sp[1]), float(pos_sp[2]))
+        self.pos_sp_yaw_enu = yaw_sp
+        self.pos_sp_yaw_rate_enu = yaw_rate
+        thrust_n = (thrust_norm * self.thrust_full_n if self.thrust_full_n
+                    else thrust_norm * self.mass_kg * self.g / self.params.f("MPC_THR_HOVER"))
+        self.att_sp_t_s = t_s
+        self.att_sp_euler_enu = euler
+        self.att_sp_q_frd2ned = None
+        self.att_sp_thrust_norm = thrust_norm
+        self.rates_sp_frd = (0.0, 0.0, 0.0)
+        self._pos_cmd = PlantCommand(PlantMode.ATTITUDE, thrust_n, euler)
+        return self._pos_cmd
 
     def _idle(self, t_s: float, yaw: float) -> PlantCommand:
         thrust = _IDLE_THRUST_FRACTION * self.mass_kg * self.g

@@ -84,6 +84,28 @@ def _constrain_xy(v0x, v0y, v1x, v1y, vmax):
     return v0x + s * v1x, v0y + s * v1y
 
 
+def _zero_nan(v: float) -> float:
+    return 0.0 if math.isnan(v) else v
+
+
+def _add_if_not_nan(setpoint: float, addition: float) -> float:
+    """PX4's ``ControlMath::addIfNotNan``: the sum, or whichever of the two is a number."""
+    if math.isnan(setpoint):
+        return addition
+    if math.isnan(addition):
+        return setpoint
+    return setpoint + addition
+
+
+def setpoint_valid(pos_sp, vel_sp, acc_sp) -> bool:
+    """PX4's ``PositionControl::_inputValid``: every axis has a position, velocity or
+    acceleration setpoint, and x and y come in pairs for each of the three."""
+    for k in range(3):
+        if math.isnan(pos_sp[k]) and math.isnan(vel_sp[k]) and math.isnan(acc_sp[k]):
+            return False
+    return all(math.isnan(v[0]) == math.isnan(v[1]) for v in (pos_sp, vel_sp, acc_sp))
+
+
 class Px4PositionControl:
     """One vehicle's position controller with its integrator and velocity-derivative state."""
 
@@ -100,14 +122,25 @@ class Px4PositionControl:
 
     def update(self, dt_s: float, pos, vel, pos_sp, vel_ff, acc_ff, yaw_sp_rad: float
                ) -> tuple[float, tuple[float, float, float]]:
-        """``(thrust_norm in [0, 1], (roll, pitch, yaw) [rad; FLU in ENU])``."""
+        """``(thrust_norm in [0, 1], (roll, pitch, yaw) [rad; FLU in ENU])``.
+
+        A NaN setpoint component is "not controlled", as in PX4 (``addIfNotNan``): a NaN
+        position adds no P term, a NaN velocity no feed-forward, a NaN acceleration no
+        feed-forward; an axis must keep at least one of the three (:func:`setpoint_valid`).
+        With every component finite the arithmetic is the same as without NaN handling.
+        """
         p = self.p
         # 1. position P with velocity limits
         v0x = p.mpc_xy_p * (pos_sp[0] - pos[0])
         v0y = p.mpc_xy_p * (pos_sp[1] - pos[1])
-        vsx, vsy = _constrain_xy(v0x, v0y, vel_ff[0], vel_ff[1], p.mpc_xy_vel_max)
-        vsz = min(max(vel_ff[2] + p.mpc_z_p * (pos_sp[2] - pos[2]), -p.mpc_z_vel_max_dn),
-                  p.mpc_z_vel_max_up)
+        fx, fy = vel_ff[0], vel_ff[1]
+        if math.isnan(v0x) and math.isnan(fx):
+            vsx, vsy = math.nan, math.nan       # x and y come in pairs (setpoint_valid)
+        else:
+            vsx, vsy = _constrain_xy(_zero_nan(v0x), _zero_nan(v0y), _zero_nan(fx),
+                                     _zero_nan(fy), p.mpc_xy_vel_max)
+        vz = _add_if_not_nan(vel_ff[2], p.mpc_z_p * (pos_sp[2] - pos[2]))
+        vsz = vz if math.isnan(vz) else min(max(vz, -p.mpc_z_vel_max_dn), p.mpc_z_vel_max_up)
         self.last_vel_sp = (vsx, vsy, vsz)
         # 2. velocity PID (D on the measured velocity)
         if self._vel_prev is None or dt_s <= 0.0:
@@ -119,7 +152,10 @@ class Px4PositionControl:
         kp = (p.mpc_xy_vel_p_acc, p.mpc_xy_vel_p_acc, p.mpc_z_vel_p_acc)
         ki = (p.mpc_xy_vel_i_acc, p.mpc_xy_vel_i_acc, p.mpc_z_vel_i_acc)
         kd = (p.mpc_xy_vel_d_acc, p.mpc_xy_vel_d_acc, p.mpc_z_vel_d_acc)
-        acc = [acc_ff[k] + kp[k] * err[k] + self.vel_int[k] - kd[k] * vdot[k] for k in range(3)]
+        acc = [acc_ff[k] if math.isnan(err[k]) else
+               _zero_nan(acc_ff[k]) + kp[k] * err[k] + self.vel_int[k] - kd[k] * vdot[k]
+               for k in range(3)]
+        err = [_zero_nan(e) for e in err]        # PX4: the integral never takes a NaN
         self.last_acc_sp = (acc[0], acc[1], acc[2])
         # 3. acceleration -> thrust vector (normalised, z-up)
         bx, by, bz = acc[0], acc[1], G_M_S2     # direction of (a_x, a_y, g), z-up

@@ -35,6 +35,7 @@ ONBOARD_RATES_HZ: dict[int, float] = {
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
     mavlink.MAVLINK_MSG_ID_ALTITUDE: 10.0,
     mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET: 10.0,
+    mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
     mavlink.MAVLINK_MSG_ID_TIMESYNC: 10.0,
     mavlink.MAVLINK_MSG_ID_VFR_HUD: 10.0,
     mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 8.0,
@@ -324,6 +325,34 @@ class MessageFactory:
             body_roll_rate=r[0], body_pitch_rate=r[1], body_yaw_rate=r[2],
             thrust=float(c.att_sp_thrust_norm))
 
+    def position_target_local_ned(self, s: Snapshot):
+        """PX4's echo of mc_pos_control's setpoint (``vehicle_local_position_setpoint``): the
+        position setpoint, the velocity and acceleration setpoints the controller made of it,
+        yaw and yaw rate; IGNORE bits for what is NaN.  Silent until the controller ran."""
+        c = self.v.commander
+        ctl = c.pos_control
+        if ctl is None:
+            return None
+        p = frames.enu_to_ned(np.subtract(c.pos_sp_enu, s.start_enu))
+        v = frames.enu_to_ned(ctl.last_vel_sp)
+        a = frames.enu_to_ned(ctl.last_acc_sp)
+        yaw = c.pos_sp_yaw_enu
+        yaw_ned = math.nan if math.isnan(yaw) else frames.euler_enu_to_ned(0.0, 0.0, yaw)[2]
+        yaw_rate_ned = -c.pos_sp_yaw_rate_enu
+        mask = 0
+        for bit, value in enumerate([*p, *v, *a]):
+            if not math.isfinite(value):
+                mask |= 1 << bit
+        if math.isnan(yaw_ned):
+            mask |= 1024
+        if math.isnan(yaw_rate_ned):
+            mask |= 2048
+        return mavlink.MAVLink_position_target_local_ned_message(
+            time_boot_ms=_ms(max(0.0, c.pos_sp_t_s - self.v.boot_offset_s)),
+            coordinate_frame=mavlink.MAV_FRAME_LOCAL_NED, type_mask=mask,
+            x=p[0], y=p[1], z=p[2], vx=v[0], vy=v[1], vz=v[2], afx=a[0], afy=a[1], afz=a[2],
+            yaw=yaw_ned, yaw_rate=yaw_rate_ned)
+
     def timesync(self, s: Snapshot):
         return mavlink.MAVLink_timesync_message(tc1=0, ts1=_us(s.stamp_s) * 1000)
 
@@ -367,6 +396,7 @@ class MessageFactory:
         mavlink.MAVLINK_MSG_ID_ALTITUDE: altitude,
         mavlink.MAVLINK_MSG_ID_VFR_HUD: vfr_hud,
         mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET: attitude_target,
+        mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: position_target_local_ned,
         mavlink.MAVLINK_MSG_ID_TIMESYNC: timesync,
         mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: battery_status,
         mavlink.MAVLINK_MSG_ID_HOME_POSITION: home_position,

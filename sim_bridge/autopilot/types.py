@@ -84,6 +84,32 @@ class OffboardSetpoint:
     stamp_ms: int = 0              # the sender's time_boot_ms (lockstep: the period it answers)
 
 
+@dataclass(frozen=True, slots=True)
+class PositionSetpoint:
+    """A SET_POSITION_TARGET_LOCAL_NED that PX4 would publish, converted to the plant's ENU.
+
+    NaN components are the ones the ``type_mask`` ignores (PX4's "not controlled").
+    ``position`` / ``velocity`` / ``acceleration`` are the ``offboard_control_mode`` flags the
+    message feeds (any finite component); ``in_offboard``: it arrived while the vehicle was in
+    Offboard, so PX4 published it as its trajectory setpoint (before that it is only proof of
+    life).  Positions are in the plant's world ENU (the vehicle's local origin added).
+    """
+
+    t_s: float
+    pos_enu_m: tuple[float, float, float]
+    vel_enu_m_s: tuple[float, float, float]
+    acc_enu_m_s2: tuple[float, float, float]
+    yaw_enu_rad: float             # NaN: hold the current yaw
+    yaw_rate_enu_rad_s: float      # NaN: none (z-up: counter-clockwise positive)
+    position: bool
+    velocity: bool
+    acceleration: bool
+    in_offboard: bool
+    stamp_ms: int = 0              # the sender's time_boot_ms (lockstep: the period it answers)
+    attitude = False               # never the attitude / rates branch (Commander reads these)
+    body_rates = False
+
+
 @dataclass(slots=True)
 class VehicleKinematics:
     """Per-tick view of one plant row, in the core's frames (ENU / FLU)."""

@@ -15,6 +15,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.autopilot import commands
 from sim_bridge.autopilot.commander import Commander
+from sim_bridge.autopilot.modes import NavState
 from sim_bridge.autopilot.params import (
     HASH_CHECK_NAME,
     ParamStore,
@@ -24,6 +25,7 @@ from sim_bridge.autopilot.params import (
     param_value_fields,
 )
 from sim_bridge.autopilot.payload import PayloadOutputs
+from sim_bridge.autopilot.position_target import PositionTargetDropped, decode_position_target
 from sim_bridge.autopilot.setpoints import SetpointRejected, decode_set_attitude_target, target_ok
 from sim_bridge.autopilot.signing_gate import SigningGate
 from sim_bridge.autopilot.telemetry import (
@@ -33,7 +35,7 @@ from sim_bridge.autopilot.telemetry import (
     StreamSchedule,
     statustext_chunks,
 )
-from sim_bridge.autopilot.types import VehicleKinematics
+from sim_bridge.autopilot.types import Severity, VehicleKinematics
 
 COMPID_AUTOPILOT = 1
 _PARAMS_PER_S = 1000.0       # PARAM_REQUEST_LIST pacing (PX4 SITL: 889 values in 0.87 s)
@@ -71,9 +73,6 @@ class EmulatedVehicle:
         overrides = {"MAV_SYS_ID": sysid}
         overrides.update(param_overrides or {})
         self.params = ParamStore(overrides)
-        # collective thrust [N] at normalised thrust 1 when the plant's thrust is linear in
-        # the motor command (the ``px4`` inner loop); None: PX4's hover model
-        self.thrust_full_n: float | None = None
         self.stats: Counter = Counter()
         self._text_id = 0
         self.signing = SigningGate(sysid, self.stats, self.text, key=signing_key,
@@ -89,6 +88,16 @@ class EmulatedVehicle:
                                    start_yaw_rad, origin.alt_amsl_m, boot_ready_s, self.text)
         self.factory = MessageFactory(self)
         self.payload = PayloadOutputs()
+
+    @property
+    def thrust_full_n(self) -> float | None:
+        """Collective thrust [N] at normalised thrust 1 when the plant's thrust is linear in
+        the motor command (the ``px4`` inner loop); None: PX4's hover model."""
+        return self.commander.thrust_full_n
+
+    @thrust_full_n.setter
+    def thrust_full_n(self, value: float | None) -> None:
+        self.commander.thrust_full_n = value
 
     # --- state in ---------------------------------------------------------------------------
 
@@ -153,6 +162,8 @@ class EmulatedVehicle:
             return
         if mid == mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
             self._on_set_attitude_target(msg, t_s)
+        elif mid == mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+            self._on_set_position_target(msg, t_s)
         elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             if msg.type == mavlink.MAV_TYPE_GCS or msg.get_srcSystem() == self.sysid:
                 self.commander.on_gcs_heartbeat(t_s)
@@ -201,6 +212,20 @@ class EmulatedVehicle:
             self.stats["setpoint_rejected_" + err.reason] += 1
             return
         self.stats["setpoints_accepted"] += 1
+        self.commander.on_offboard_setpoint(sp)
+
+    def _on_set_position_target(self, msg, t_s: float) -> None:
+        if not self._for_us(msg):
+            return
+        try:
+            sp = decode_position_target(msg, t_s, self.start_enu, self.kin.euler_rad,
+                                        self.commander.nav is NavState.OFFBOARD)
+        except PositionTargetDropped as err:
+            self.stats["position_target_dropped_" + err.reason] += 1
+            self.text(Severity.CRITICAL, err.text)      # PX4's mavlink_log_critical
+            return
+        self.stats["setpoints_accepted"] += 1
+        self.stats["position_targets_accepted"] += 1
         self.commander.on_offboard_setpoint(sp)
 
     def _on_command(self, msg, link: VehicleLink, t_s: float) -> None:
