@@ -24,6 +24,7 @@ SITL = (
     "sim_bridge/test_mavsdk_client.py",
     "sim_bridge/test_protocol_cli.py",
     "sim_bridge/test_protocol_lockstep.py",
+    "sim_bridge/test_protocol_position_target.py",
 )
 SLOW = SITL + (
     "fuzz",
