@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from companion.exit_codes import EXIT_MISSION_ERROR, EXIT_OK, EXIT_REQUIREMENTS_FAILED, EXIT_USAGE  # noqa: F401 - re-exported
+from companion.mission.schema import LAWS
 from companion.options import (
     BENCH_PARTS,
     BenchOptions,
@@ -41,6 +42,10 @@ def _add_inner_loop(p: argparse.ArgumentParser) -> None:
                    help="override autopilot.estimator of the mission (simulated autopilot's "
                         "state estimate: ekf = PX4-EKF-like errors, ideal = truth, auto = ekf "
                         "for the px4 inner loop)")
+    p.add_argument("--law", choices=LAWS, default=None,
+                   help="override control.law of the mission (the position law, "
+                        "docs/campaign.md; px4_position: PX4's own position controller fed "
+                        "SET_POSITION_TARGET_LOCAL_NED)")
 
 
 def _add_sim(sub: argparse._SubParsersAction) -> None:
@@ -169,7 +174,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _overrides(args: argparse.Namespace) -> MissionOverrides:
-    return MissionOverrides(inner_loop=args.inner_loop, estimator=args.estimator)
+    return MissionOverrides(inner_loop=args.inner_loop, estimator=args.estimator,
+                            law=args.law)
 
 
 def _fly_options(args: argparse.Namespace) -> FlyOptions:

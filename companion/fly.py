@@ -28,7 +28,14 @@ from companion.formation.agent import AgentState
 from companion.mission.schema import Mission
 from companion.offboard.runner import FlightResult, TickInfo
 from companion.options import FlyOptions
-from companion.pilot import ROW_EULER_D, ROW_REF_POS, ROW_THRUST, FormationPilot
+from companion.pilot import (
+    ROW_EULER_D,
+    ROW_REF_ACC,
+    ROW_REF_POS,
+    ROW_REF_VEL,
+    ROW_THRUST,
+    FormationPilot,
+)
 from companion.plan import FlightPlan, build_flight_plan
 from companion.recording import TickRecorder
 from companion.sitl import (  # noqa: F401 - re-exported
@@ -41,6 +48,7 @@ from companion.sitl import (  # noqa: F401 - re-exported
     sitl_bridge_config,
 )
 from companion.spray import SprayGate
+from companion.transport.mavlink_codec import PositionTarget
 from flightcore.signing import SigningKey
 
 if TYPE_CHECKING:                       # the plant side is imported only when --sitl flies
@@ -88,6 +96,17 @@ class _FlyController:
         self._started = False
         self._done = False
         self.last_t_s = 0.0
+        # control.law px4_position: each vehicle's formation reference goes to PX4 as
+        # SET_POSITION_TARGET_LOCAL_NED; the log's command columns get the companion's replica
+        # of PX4's position controller on its own estimate (PX4 flies its own copy on its own
+        # estimate), as companion sim logs what its in-process PX4 controller flew
+        self._px4_position = None
+        self._started_px4 = False
+        self._period_s = 1.0 / mission.control.rate_hz
+        if mission.control.law == "px4_position":
+            from companion.sim.setpoint_paths import Px4PositionSetpoints
+
+            self._px4_position = Px4PositionSetpoints(mission, len(self.ids))
 
     def _tick(self, t_s: float, states, phase: str | None):
         rows = self._rows
@@ -106,6 +125,10 @@ class _FlyController:
                                    for vid, i in self._index.items()})
             self._started = True
         out = self.pilot.step_rows(t_s, rows)
+        if self._px4_position is not None:
+            dt = t_s - self.last_t_s if self._started_px4 else self._period_s
+            self._started_px4 = True
+            self._px4_position.apply(dt, rows, out)
         self.last_t_s = t_s
         if phase is None:
             ref = out[:, ROW_REF_POS.start:ROW_REF_POS.start + 2]
@@ -119,6 +142,16 @@ class _FlyController:
         out = self._tick(t_s, states, None)
         if out is None:
             return {}
+        if self._px4_position is not None:
+            targets = {vid: PositionTarget(
+                tuple(float(x) for x in out[i, ROW_REF_POS]),       # type: ignore[arg-type]
+                tuple(float(x) for x in out[i, ROW_REF_VEL]),       # type: ignore[arg-type]
+                tuple(float(x) for x in out[i, ROW_REF_ACC]),       # type: ignore[arg-type]
+                float(out[i, ROW_EULER_D][2])) for vid, i in self._index.items()}
+            if self.gate.gated:
+                return {vid: (targets[vid], bool(self.spray_on[i]))
+                        for vid, i in self._index.items()}
+            return {vid: (targets[vid],) for vid in self.ids}
         if self.gate.gated:      # the lifecycle sends the spray command on each change
             return {vid: (float(out[i, ROW_THRUST]), out[i, ROW_EULER_D].copy(),
                           bool(self.spray_on[i])) for vid, i in self._index.items()}
@@ -223,12 +256,6 @@ def fly_run(mission: Mission, opts: FlyOptions, out: Path, *,
     from companion.report.console import SimProgress
     from companion.transport.clock import LockstepClock, VehicleClock, WallClock
 
-    if mission.control.law == "px4_position":
-        # would otherwise fly the AIFTSMC silently (docs/campaign.md, "Not done")
-        from companion.errors import MissionError
-        raise MissionError("control.law", "px4_position flies in-process only (companion sim, "
-                                          "companion campaign): sending "
-                                          "SET_POSITION_TARGET_LOCAL_NED is not built yet")
     sitl = opts.sitl
     in_thread = opts.sitl_thread
     lockstep = opts.lockstep

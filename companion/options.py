@@ -23,6 +23,7 @@ class MissionOverrides:
 
     inner_loop: str | None = None       # --inner-loop: autopilot.inner_loop
     estimator: str | None = None        # --estimator: autopilot.estimator
+    law: str | None = None              # --law: control.law
 
     def apply(self, mission: Mission) -> Mission:
         """The mission with these overrides applied."""
@@ -32,6 +33,9 @@ class MissionOverrides:
         if self.estimator and self.estimator != mission.autopilot.estimator:
             mission = dataclasses.replace(mission, autopilot=dataclasses.replace(
                 mission.autopilot, estimator=self.estimator))
+        if self.law and self.law != mission.control.law:
+            mission = dataclasses.replace(mission, control=dataclasses.replace(
+                mission.control, law=self.law))
         return mission
 
 

@@ -224,6 +224,27 @@ class VehicleLifecycle(LifecycleCore):
         self.setpoints_sent += 1
         return spec
 
+    def stream_position(self, target: codec.PositionTarget | None,
+                        local_origin_enu_m: Any) -> MessageSpec | None:
+        """``control.law: px4_position``: in FLYING send ``target`` as
+        SET_POSITION_TARGET_LOCAL_NED (PX4's own position controller flies it); otherwise,
+        or while the vehicle's local->mission offset is unknown, :meth:`stream`'s own safe
+        attitude setpoint (PX4 switches its offboard control mode with the message type)."""
+        if (self.phase is not Phase.FLYING or target is None or local_origin_enu_m is None
+                or not self.wants_setpoints):
+            return self.stream()
+        now = self._clock.now_s()
+        stamp = getattr(self._clock, "stamp_ms", None)
+        t_boot_ms = stamp(now) if stamp is not None else int(now * 1000.0)
+        spec = codec.encode_position_target(t_boot_ms, self.sysid, self.compid, target,
+                                            local_origin_enu_m)
+        self._sender.send(spec)
+        if self._t_stream_start is None:
+            self._t_stream_start = now
+            self._stream_count_at_start = self.setpoints_sent
+        self.setpoints_sent += 1
+        return spec
+
     def step(self) -> None:
         """Advance timers and the state machine (call every tick)."""
         now = self._clock.now_s()

@@ -33,19 +33,22 @@ from companion.offboard.safety import Cylinder, SafetyLimits, check_safety
 from companion.offboard.state_estimate import StateEstimator, VehicleStateEstimate
 from companion.transport.clock import Clock
 from companion.transport.link import LinkOpenError, MavLink, wait_any_readable
+from companion.transport.mavlink_codec import PositionTarget
 
 # the safety limits live in companion.offboard.safety; re-exported as part of the driver's API
 __all__ = ["Cylinder", "ExitStatus", "FlightResult", "LinkLossAction", "RunnerConfig",
            "SafetyLimits", "VehicleEndpoint", "check_safety", "fly"]
 
 ControllerStep = Callable[[float, Mapping[str, VehicleStateEstimate]],
-                          Mapping[str, tuple[float, Any]]]
+                          Mapping[str, tuple[Any, ...]]]
 """``controller_step(t_s, states) -> {vehicle_id: (thrust_n, euler_d_rad (3,)[, spray_on])}``.
 
 ``t_s`` is mission time [s] (0 when all vehicles are armed); ``states`` holds every vehicle with
 an estimate; commands are collective thrust [N] and desired (roll, pitch, yaw) [rad; body FLU in
 ENU], optionally the spray boom state (sent by the lifecycle as the mission's spray command on
-a change).  Vehicles missing from the returned mapping get a level hover setpoint."""
+a change).  Or, for PX4's own position control (``control.law: px4_position``),
+``(PositionTarget[, spray_on])``: sent as SET_POSITION_TARGET_LOCAL_NED in the vehicle's local
+NED frame.  Vehicles missing from the returned mapping get a level hover setpoint."""
 
 
 class ExitStatus(enum.Enum):
@@ -168,7 +171,7 @@ class TickInfo:
     mission_t_s: float | None                   # None before all vehicles are armed
     phases: Mapping[str, Phase]
     states: Mapping[str, VehicleStateEstimate]
-    commands: Mapping[str, tuple[float, Any]]
+    commands: Mapping[str, tuple[Any, ...]]
     hold: str | None = None                     # why mission time was held this tick
 
 
@@ -253,7 +256,7 @@ class _Flight:
         self.t_end_mission = 0.0
         self.mission_t = 0.0
         self._prev_now: float | None = None
-        self._last_commands: Mapping[str, tuple[float, Any]] = {}
+        self._last_commands: Mapping[str, tuple[Any, ...]] = {}
         self.holds: list[MissionHold] = []
         self._holding = False
         self._hold_stale = False
@@ -366,7 +369,7 @@ class _Flight:
             self._fleet_rules(now, t_begin)
             # 4. states, controller, safety, stream
             states = self._states()
-            commands: Mapping[str, tuple[float, Any]] = {}
+            commands: Mapping[str, tuple[Any, ...]] = {}
             flying = [v for v, lc in self.lcs.items() if lc.phase is Phase.FLYING]
             hold = None
             if self.mission_t0 is not None:
@@ -400,12 +403,16 @@ class _Flight:
                     self._land_all("mission complete")
             for vid, lc in self.lcs.items():
                 cmd = commands.get(vid)
-                if cmd is not None:
+                if cmd is None:
+                    lc.stream()
+                elif isinstance(cmd[0], PositionTarget):
+                    lc.stream_position(cmd[0], self.estimators[vid].offset_enu_m)
+                    if len(cmd) > 1:
+                        lc.set_spray(bool(cmd[1]))
+                else:
                     lc.stream(cmd[0], cmd[1])
                     if len(cmd) > 2:
                         lc.set_spray(bool(cmd[2]))
-                else:
-                    lc.stream()
             for lk in self.links:
                 lk.service(now)
             if self.on_tick is not None:

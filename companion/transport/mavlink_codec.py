@@ -55,6 +55,26 @@ class AttitudeTargetMask(IntFlag):
     ATTITUDE_AND_THRUST = BODY_ROLL_RATE_IGNORE | BODY_PITCH_RATE_IGNORE | BODY_YAW_RATE_IGNORE
 
 
+#: SET_POSITION_TARGET_LOCAL_NED type_mask: position + velocity + acceleration + yaw used,
+#: only the yaw rate ignored (POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+POSITION_TARGET_PVA_YAW = 2048
+MAV_FRAME_LOCAL_NED = 1
+
+
+@dataclass(frozen=True, slots=True)
+class PositionTarget:
+    """A position setpoint for PX4's own position controller, in the mission's frames.
+
+    pos_enu_m [m; mission ENU], vel_enu_m_s [m/s] and acc_enu_m_s2 [m/s^2] (feed-forwards),
+    yaw_enu_rad [rad; from East, counter-clockwise].  Sent as SET_POSITION_TARGET_LOCAL_NED
+    by :func:`encode_position_target`."""
+
+    pos_enu_m: tuple[float, float, float]
+    vel_enu_m_s: tuple[float, float, float]
+    acc_enu_m_s2: tuple[float, float, float]
+    yaw_enu_rad: float
+
+
 class MavCmd(IntEnum):
     """MAV_CMD values used by the companion."""
 
@@ -236,6 +256,32 @@ def encode_attitude_target(t_boot_ms: int, target_system: int, target_component:
         q=[float(c) for c in q_frd2ned],
         body_roll_rate=0.0, body_pitch_rate=0.0, body_yaw_rate=0.0,
         thrust=thrust))
+
+
+def encode_position_target(t_boot_ms: int, target_system: int, target_component: int,
+                           target: PositionTarget, local_origin_enu_m: Iterable[float]
+                           ) -> MessageSpec:
+    """SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED, type_mask 2048: position, velocity
+    and acceleration feed-forward and yaw; PX4 runs its mc_pos_control on them).
+
+    ``local_origin_enu_m``: where the vehicle's local NED origin lies in mission ENU (the
+    state estimator's offset): local NED = ENU->NED of (mission ENU - origin).
+    """
+    origin = np.asarray(list(local_origin_enu_m), dtype=float)
+    vals = [*target.pos_enu_m, *target.vel_enu_m_s, *target.acc_enu_m_s2, target.yaw_enu_rad]
+    if not all(math.isfinite(float(v)) for v in vals) or not np.all(np.isfinite(origin)):
+        raise ValueError(f"non-finite position target {target} (origin {origin.tolist()})")
+    p = frames.enu_to_ned(np.asarray(target.pos_enu_m, dtype=float) - origin)
+    v = frames.enu_to_ned(target.vel_enu_m_s)
+    a = frames.enu_to_ned(target.acc_enu_m_s2)
+    yaw_ned = frames.euler_enu_to_ned(0.0, 0.0, float(target.yaw_enu_rad))[2]
+    return ("set_position_target_local_ned", dict(
+        time_boot_ms=int(t_boot_ms) & 0xFFFFFFFF,
+        target_system=int(target_system), target_component=int(target_component),
+        coordinate_frame=MAV_FRAME_LOCAL_NED, type_mask=POSITION_TARGET_PVA_YAW,
+        x=float(p[0]), y=float(p[1]), z=float(p[2]),
+        vx=float(v[0]), vy=float(v[1]), vz=float(v[2]),
+        afx=float(a[0]), afy=float(a[1]), afz=float(a[2]), yaw=float(yaw_ned), yaw_rate=0.0))
 
 
 def encode_heartbeat_companion() -> MessageSpec:
