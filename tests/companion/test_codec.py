@@ -204,3 +204,34 @@ def test_that_set_message_interval_encodes_px4_interval_semantics():
         codec.encode_set_message_interval(3, 1, 30, -1.0)
     assert codec.message_name(31) == "ATTITUDE_QUATERNION"
     assert codec.message_name(54321) == "MSG_54321"
+
+
+def test_that_a_position_target_is_local_ned_and_decodes_back_to_the_same_enu_in_the_plant():
+    from sim_bridge.autopilot.position_target import decode_position_target
+
+    origin = (3.0, -2.0, 0.5)                    # the vehicle's local NED origin, mission ENU
+    target = codec.PositionTarget((5.0, 1.0, 2.5), (1.0, -0.5, 0.2), (0.3, 0.1, -0.4),
+                                  math.radians(30.0))
+    spec = codec.encode_position_target(4321, 3, 1, target, origin)
+    (msg,) = codec.message_from_bytes(codec.Codec(250, 191).encode(spec))
+    assert msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
+    assert (msg.target_system, msg.target_component) == (3, 1)
+    assert (msg.coordinate_frame, msg.type_mask) == (1, 2048)    # LOCAL_NED; yaw rate ignored
+    # local NED: North = ENU y - origin y, East = ENU x - origin x, Down = -(z - origin z)
+    assert (msg.x, msg.y, msg.z) == pytest.approx((3.0, 2.0, -2.0), abs=1e-6)
+    assert (msg.vx, msg.vy, msg.vz) == pytest.approx((-0.5, 1.0, -0.2), abs=1e-6)
+    assert (msg.afx, msg.afy, msg.afz) == pytest.approx((0.1, 0.3, 0.4), abs=1e-6)
+    assert msg.yaw == pytest.approx(math.radians(60.0), abs=1e-6)   # heading from North, cw
+    sp = decode_position_target(msg, 0.0, origin, (0.0, 0.0, 0.0), True)
+    assert sp.pos_enu_m == pytest.approx(target.pos_enu_m, abs=1e-6)
+    assert sp.vel_enu_m_s == pytest.approx(target.vel_enu_m_s, abs=1e-6)
+    assert sp.acc_enu_m_s2 == pytest.approx(target.acc_enu_m_s2, abs=1e-6)
+    assert sp.yaw_enu_rad == pytest.approx(target.yaw_enu_rad, abs=1e-6)
+    assert (sp.position, sp.velocity, sp.acceleration) == (True, True, True)
+    assert math.isnan(sp.yaw_rate_enu_rad_s)
+
+
+def test_that_a_non_finite_position_target_is_not_encoded():
+    bad = codec.PositionTarget((math.nan, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+    with pytest.raises(ValueError, match="non-finite position target"):
+        codec.encode_position_target(0, 1, 1, bad, (0.0, 0.0, 0.0))
