@@ -62,6 +62,7 @@ def test_that_px4_position_control_flies_the_mission_through_mavlink_and_tracks(
     m = summary["metrics"]
     assert m["mission_completed"] is True
     assert m["leader_tracking_rms_m"] < 0.3, m["leader_tracking_rms_m"]
-    for vid, axes in m["formation"].items():       # eq. (11) error of each follower
+    for vid in m["follower_ids"]:                  # eq. (11) error of each follower
+        axes = m["formation"][vid]
         assert max(a["rms_m"] for a in axes.values()) < 0.15, (vid, axes)
     assert m["min_separation_m"] > 0.7
