@@ -3,7 +3,8 @@
 :func:`fly` is the loop behind ``companion fly``.  Per tick (``setpoint_rate_hz`` on the injected
 clock): read every link, feed lifecycles and state estimators, step the lifecycles, call the
 formation controller for the flying vehicles, check the safety limits, send one
-SET_ATTITUDE_TARGET per vehicle that needs one, and the companion HEARTBEAT at 1 Hz per link.
+SET_ATTITUDE_TARGET per vehicle that needs one (SET_POSITION_TARGET_LOCAL_NED in FLYING with
+``control.law: px4_position``), and the companion HEARTBEAT at 1 Hz per link.
 
 Fleet rules (``docs/notes/offboard.md``):
 
