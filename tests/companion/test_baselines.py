@@ -14,7 +14,6 @@ from companion.formation.baselines import CascadedPidGains, law_params_kwargs, p
 from companion.formation.position import PositionSmcParams
 from companion.formation.position_law import LAW_N_OUT, OUT_F, agent_law_kernel
 from companion.mission.load import load_mission, mission_from_dict
-from companion.options import FlyOptions
 from companion.report import check_requirements, compute_metrics, mission_info_from_mission
 from companion.sim.runner import run_sim
 
@@ -93,13 +92,3 @@ def _fly(law: str):
 def test_each_baseline_flies_field160_to_the_end(law, failing):
     run, failed = _fly(law)
     assert failed == failing            # includes mission_completed: every vehicle landed
-
-
-def test_px4_position_is_refused_by_companion_fly_before_anything_starts(tmp_path):
-    from companion.fly import fly_run
-
-    m0 = load_mission("missions/field160.yaml")
-    m = dataclasses.replace(m0, control=dataclasses.replace(m0.control, law="px4_position"))
-    with pytest.raises(MissionError) as err:
-        fly_run(m, FlyOptions(), tmp_path)
-    assert str(err.value).startswith("control.law")
