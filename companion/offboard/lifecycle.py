@@ -225,10 +225,13 @@ class VehicleLifecycle(LifecycleCore):
 
     def stream_position(self, target: codec.PositionTarget | None,
                         local_origin_enu_m: Any) -> MessageSpec | None:
-        """``control.law: px4_position``: in FLYING send ``target`` as
-        SET_POSITION_TARGET_LOCAL_NED (PX4's own position controller flies it); otherwise,
-        or while the vehicle's local->mission offset is unknown, :meth:`stream`'s own safe
-        attitude setpoint (PX4 switches its offboard control mode with the message type)."""
+        """Stream a position target in FLYING (``control.law: px4_position``), else a safe setpoint.
+
+        In FLYING ``target`` goes out as SET_POSITION_TARGET_LOCAL_NED (PX4's own position
+        controller flies it); otherwise, or while the vehicle's local->mission offset is
+        unknown, :meth:`stream`'s own safe attitude setpoint (PX4 switches its offboard
+        control mode with the message type).
+        """
         if (self.phase is not Phase.FLYING or target is None or local_origin_enu_m is None
                 or not self.wants_setpoints):
             return self.stream()

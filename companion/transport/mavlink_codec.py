@@ -67,7 +67,8 @@ class PositionTarget:
 
     pos_enu_m [m; mission ENU], vel_enu_m_s [m/s] and acc_enu_m_s2 [m/s^2] (feed-forwards),
     yaw_enu_rad [rad; from East, counter-clockwise].  Sent as SET_POSITION_TARGET_LOCAL_NED
-    by :func:`encode_position_target`."""
+    by :func:`encode_position_target`.
+    """
 
     pos_enu_m: tuple[float, float, float]
     vel_enu_m_s: tuple[float, float, float]
@@ -261,8 +262,10 @@ def encode_attitude_target(t_boot_ms: int, target_system: int, target_component:
 def encode_position_target(t_boot_ms: int, target_system: int, target_component: int,
                            target: PositionTarget, local_origin_enu_m: Iterable[float]
                            ) -> MessageSpec:
-    """SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED, type_mask 2048: position, velocity
-    and acceleration feed-forward and yaw; PX4 runs its mc_pos_control on them).
+    """Encode a position target as SET_POSITION_TARGET_LOCAL_NED in the vehicle's local NED.
+
+    MAV_FRAME_LOCAL_NED, type_mask 2048: position, velocity and acceleration feed-forward and
+    yaw; PX4 runs its mc_pos_control on them.
 
     ``local_origin_enu_m``: where the vehicle's local NED origin lies in mission ENU (the
     state estimator's offset): local NED = ENU->NED of (mission ENU - origin).

@@ -432,8 +432,11 @@ class Commander:
         return PlantCommand(PlantMode.RATES, sp.thrust_n, sp.body_rates_flu_rad_s)
 
     def _position_params(self) -> Px4PositionParams:
-        """PX4's MPC_* parameters; the hover thrust is PX4's converged hover-thrust estimate
-        (MPC_USE_HTE): the plant's true one when its thrust is linear in the command."""
+        """Collect PX4's MPC_* parameters for the position controller.
+
+        The hover thrust is PX4's converged hover-thrust estimate (MPC_USE_HTE): the plant's
+        true one when its thrust is linear in the command.
+        """
         f = self.params.f
         hover = (self.mass_kg * self.g / self.thrust_full_n if self.thrust_full_n
                  else f("MPC_THR_HOVER"))

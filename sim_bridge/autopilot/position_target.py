@@ -1,5 +1,7 @@
-"""SET_POSITION_TARGET_LOCAL_NED (#84) handled as PX4's ``mavlink_receiver.cpp``
-``handle_message_set_position_target_local_ned`` does (learned from its source, not copied).
+"""SET_POSITION_TARGET_LOCAL_NED (#84) handled as PX4's mavlink receiver handles it.
+
+As ``mavlink_receiver.cpp`` ``handle_message_set_position_target_local_ned`` does (learned
+from its source, not copied):
 
 * Target check: ``target_system`` / ``target_component`` ours or 0, else ignored (the caller).
 * Frame ``MAV_FRAME_LOCAL_NED`` (1): every component whose ``type_mask`` IGNORE bit is set
@@ -86,7 +88,7 @@ def _any_finite(v) -> bool:
 
 def decode_position_target(msg, t_s: float, local_origin_enu_m, euler_enu_rad,
                            in_offboard: bool) -> PositionSetpoint:
-    """The setpoint PX4 would publish (world ENU); raises ``PositionTargetDropped``.
+    """Return the setpoint PX4 would publish (world ENU); raise ``PositionTargetDropped``.
 
     ``local_origin_enu_m``: the vehicle's local NED origin in the plant's world ENU;
     ``euler_enu_rad``: its attitude (FLU in ENU), used by ``MAV_FRAME_BODY_NED``.

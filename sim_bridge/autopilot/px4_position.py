@@ -102,8 +102,11 @@ def _add_if_not_nan(setpoint: float, addition: float) -> float:
 
 
 def setpoint_valid(pos_sp, vel_sp, acc_sp) -> bool:
-    """PX4's ``PositionControl::_inputValid``: every axis has a position, velocity or
-    acceleration setpoint, and x and y come in pairs for each of the three."""
+    """Check the setpoint as PX4's ``PositionControl::_inputValid`` does.
+
+    Valid: every axis has a position, velocity or acceleration setpoint, and x and y come in
+    pairs for each of the three.
+    """
     for k in range(3):
         if math.isnan(pos_sp[k]) and math.isnan(vel_sp[k]) and math.isnan(acc_sp[k]):
             return False

@@ -347,9 +347,12 @@ class MessageFactory:
             thrust=float(c.att_sp_thrust_norm))
 
     def position_target_local_ned(self, s: Snapshot):
-        """PX4's echo of mc_pos_control's setpoint (``vehicle_local_position_setpoint``): the
-        position setpoint, the velocity and acceleration setpoints the controller made of it,
-        yaw and yaw rate; IGNORE bits for what is NaN.  Silent until the controller ran."""
+        """Build PX4's POSITION_TARGET_LOCAL_NED echo of mc_pos_control's setpoint.
+
+        As ``vehicle_local_position_setpoint``: the position setpoint, the velocity and
+        acceleration setpoints the controller made of it, yaw and yaw rate; IGNORE bits for
+        what is NaN.  Silent (None) until the controller ran.
+        """
         c = self.v.commander
         ctl = c.pos_control
         if ctl is None:

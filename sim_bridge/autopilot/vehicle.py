@@ -91,8 +91,10 @@ class EmulatedVehicle:
 
     @property
     def thrust_full_n(self) -> float | None:
-        """Collective thrust [N] at normalised thrust 1 when the plant's thrust is linear in
-        the motor command (the ``px4`` inner loop); None: PX4's hover model."""
+        """Collective thrust [N] at normalised thrust 1, or None for PX4's hover model.
+
+        Set when the plant's thrust is linear in the motor command (the ``px4`` inner loop).
+        """
         return self.commander.thrust_full_n
 
     @thrust_full_n.setter
