@@ -111,6 +111,35 @@ def _add_fly(sub: argparse._SubParsersAction) -> None:
                         "127.0.0.1:PORT, for QGroundControl (it listens on 14550)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--quiet", action="store_true")
+    _add_distributed(p)
+
+
+def _add_distributed(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("one companion per drone (docs/deployment.md section 8)")
+    g.add_argument("--vehicle", default=None, metavar="ID",
+                   help="fly only this mission vehicle, with its autopilot on the one "
+                        "--connect URL and the other companions on --peers")
+    g.add_argument("--peers", default=None, metavar="URL",
+                   help="with --vehicle: MAVLink link to the other companions (e.g. "
+                        "udpout:ROUTER:PORT of a mavlink-router forwarding between them)")
+    g.add_argument("--fleet-clock", choices=("system", "vehicle"), default="system",
+                   help="with --vehicle: the exchange's time stamps: the system clock "
+                        "(GNSS-disciplined on every drone) or the vehicle's time_boot_ms "
+                        "(one sim_bridge plant)")
+    g.add_argument("--distributed", action="store_true",
+                   help="with --sitl: one companion process per vehicle (--vehicle), wired "
+                        "through a UDP relay on loopback; logs merged")
+    g.add_argument("--mission-duration-s", type=float, default=None, metavar="S",
+                   help="land after S s of mission time")
+    g.add_argument("--land-after-s", type=float, default=None, metavar="S",
+                   help="neighbour fault: land after S s of hold (default 5)")
+    g.add_argument("--kill-companion", default=None, metavar="ID@T",
+                   help="with --distributed, fault test: the companion of ID kills itself "
+                        "(SIGKILL) at mission time T s")
+    g.add_argument("--peer-drop", default=None, metavar="ID@T0-T1",
+                   help="with --distributed, fault test: the relay delivers nothing to ID "
+                        "from mission time T0 to T1 s (the leader's T_MISSION)")
+    g.add_argument("--die-at-mission-s", type=float, default=None, help=argparse.SUPPRESS)
 
 
 def _add_bench(sub: argparse._SubParsersAction) -> None:
@@ -179,7 +208,11 @@ def _fly_options(args: argparse.Namespace) -> FlyOptions:
         setpoint_rate_hz=args.setpoint_rate_hz, boot_heading=args.boot_heading,
         signing_key_file=args.signing_key_file, provision_signing=args.provision_signing,
         link_faults=args.link_faults, gcs_port=args.gcs_port, quiet=args.quiet,
-        no_plots=args.no_plots)
+        no_plots=args.no_plots, vehicle=args.vehicle, peers=args.peers,
+        fleet_clock=args.fleet_clock, distributed=args.distributed,
+        mission_duration_s=args.mission_duration_s, land_after_s=args.land_after_s,
+        kill_companion=args.kill_companion, peer_drop=args.peer_drop,
+        die_at_mission_s=args.die_at_mission_s)
 
 
 def _run(args: argparse.Namespace) -> int:

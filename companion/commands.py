@@ -125,11 +125,38 @@ def sim_command(opts: SimOptions) -> int:
 def fly_command(mission_path: Path, out_dir: Path | None, overrides: MissionOverrides,
                 opts: FlyOptions) -> int:
     """Fly the mission through MAVLink."""
+    from companion.distributed.vehicle_companion import check_vehicle_options
     from companion.fly import fly_mission
 
     mission = overrides.apply(load_mission(mission_path))
-    out = _out_dir(out_dir, mission, "fly")
-    return fly_mission(mission, opts, out)
+    check_vehicle_options(mission, opts.vehicle, opts.connect, opts.peers, sitl=opts.sitl,
+                          distributed=opts.distributed)
+    if opts.distributed:
+        from companion.distributed.launcher import check_distributed_options, fly_distributed
+
+        check_distributed_options(mission, opts)
+        return fly_distributed(mission, mission_path, overrides, opts,
+                               _out_dir(out_dir, mission, "fly-distributed"))
+    for flag, val in (("--kill-companion", opts.kill_companion),
+                      ("--peer-drop", opts.peer_drop)):
+        if val is not None:
+            from companion.errors import MissionError
+            raise MissionError(flag, "needs --sitl --distributed")
+    if opts.vehicle is not None:
+        from companion.distributed.vehicle_companion import VehicleOptions, fly_vehicle
+
+        assert opts.connect is not None and opts.peers is not None
+        vo = VehicleOptions(opts.vehicle, opts.connect[0], opts.peers,
+                            fleet_clock=opts.fleet_clock, speed=opts.speed,
+                            mission_duration_s=opts.mission_duration_s,
+                            land_after_s=opts.land_after_s,
+                            die_at_mission_s=opts.die_at_mission_s,
+                            setpoint_rate_hz=opts.setpoint_rate_hz, quiet=opts.quiet)
+        return fly_vehicle(mission, vo, _out_dir(out_dir, mission, f"fly-{opts.vehicle}"))
+    if opts.mission_duration_s is not None:
+        from companion.errors import MissionError
+        raise MissionError("--mission-duration-s", "only with --vehicle or --distributed")
+    return fly_mission(mission, opts, _out_dir(out_dir, mission, "fly"))
 
 
 def sitl_config_command(opts: SitlConfigOptions) -> int:

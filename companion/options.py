@@ -65,6 +65,16 @@ class FlyOptions:
     gcs_port: int | None = None
     quiet: bool = False
     no_plots: bool = False
+    # one companion per drone (companion.distributed, docs/deployment.md section 8)
+    vehicle: str | None = None          # --vehicle: fly only this drone
+    peers: str | None = None            # --peers: the link to the other companions
+    fleet_clock: str = "system"         # --fleet-clock: system | vehicle (exchange stamps)
+    distributed: bool = False           # --sitl --distributed: one companion process each
+    mission_duration_s: float | None = None   # land after this much mission time
+    land_after_s: float | None = None   # neighbour fault: land after [s] (default 5)
+    kill_companion: str | None = None   # --distributed: "VEHICLE@T" SIGKILL at mission T
+    peer_drop: str | None = None        # --distributed: "VEHICLE@T0-T1" relay drops to it
+    die_at_mission_s: float | None = None   # --vehicle: SIGKILL itself at mission time
 
 
 @dataclass(frozen=True, slots=True)

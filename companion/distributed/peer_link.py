@@ -1,9 +1,10 @@
 """A companion's link to the other companions (``--peers URL``): the neighbour exchange on a
 real MAVLink connection, from the vehicle's system id and component 191.
 
-The building block of the per-vehicle companion process (not built yet, docs/deployment.md
-section 8): it publishes this vehicle's neighbour message (and, on the leader, the plan
-progress), and collects what the other companions publish.  ``URL`` is any `MavLink`
+The link of the per-vehicle companion process (`companion fly --vehicle V --peers URL`,
+:mod:`companion.distributed.vehicle_companion`, docs/deployment.md section 8): it publishes
+this vehicle's neighbour message (and, on the leader, the plan progress) and its start
+protocol HEARTBEAT, and collects what the other companions publish.  ``URL`` is any `MavLink`
 connection string: usually ``udpout:ROUTER:PORT`` to a mavlink-router that forwards between
 all companions (a plain ``udpin`` link replies to every peer it has heard, but forwards
 nothing between them).
@@ -14,6 +15,7 @@ from __future__ import annotations
 from companion.formation.agent import NeighbourMessage
 from companion.mission.schema import Mission
 from companion.transport.link import MavLink
+from companion.transport.mavlink_codec import MavAutopilot, MavModeFlag, MavState, MavType
 from companion.transport.neighbour_exchange import (
     COMPANION_COMPONENT_ID,
     ExchangeDecodeError,
@@ -36,8 +38,11 @@ class PeerExchange:
         self.vehicle_id = vehicle_id
         self.link = MavLink(url, source_system=sysids[vehicle_id],
                             source_component=COMPANION_COMPONENT_ID, tlog_path=tlog_path)
-        self.receiver = ExchangeReceiver({s: v for v, s in sysids.items() if v != vehicle_id})
+        self._vehicle_of = {s: v for v, s in sysids.items() if v != vehicle_id}
+        self.receiver = ExchangeReceiver(self._vehicle_of)
         self.decode_errors: list[str] = []
+        #: per other vehicle: (MAV_STATE of its companion's HEARTBEAT, armed flag in base_mode)
+        self.status: dict[str, tuple[int, bool]] = {}
 
     def connect(self) -> "PeerExchange":
         self.link.connect()
@@ -59,6 +64,16 @@ class PeerExchange:
         for spec in encode_plan_progress(stamp_s, mission_t_s, phase):
             self.link.send(spec)
 
+    def send_heartbeat(self, ready: bool, armed: bool) -> None:
+        """The start protocol's HEARTBEAT: system_status STANDBY until this companion is ready
+        (pre-flight done, streaming), ACTIVE from then on; SAFETY_ARMED in base_mode while its
+        vehicle is armed in Offboard."""
+        self.link.send(("heartbeat", dict(
+            type=int(MavType.ONBOARD_CONTROLLER), autopilot=int(MavAutopilot.INVALID),
+            base_mode=int(MavModeFlag.SAFETY_ARMED) if armed else 0, custom_mode=0,
+            system_status=int(MavState.ACTIVE if ready else MavState.STANDBY),
+            mavlink_version=3)))
+
     def land_all(self) -> None:
         """Broadcast "land all"."""
         self.link.send(encode_land_all())
@@ -68,6 +83,13 @@ class PeerExchange:
         companion cannot use is dropped and its error kept in ``decode_errors``."""
         done = []
         for msg in self.link.poll():
+            if msg.get_type() == "HEARTBEAT" \
+                    and msg.get_srcComponent() == COMPANION_COMPONENT_ID:
+                vid = self._vehicle_of.get(msg.get_srcSystem())
+                if vid is not None:
+                    self.status[vid] = (int(msg.system_status),
+                                        bool(msg.base_mode & int(MavModeFlag.SAFETY_ARMED)))
+                continue
             try:
                 vid = self.receiver.feed(msg)
             except ExchangeDecodeError as exc:

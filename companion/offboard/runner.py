@@ -194,7 +194,9 @@ def fly(endpoints: Sequence[VehicleEndpoint], controller_step: ControllerStep,
         is_complete: Callable[[float, Mapping[str, VehicleStateEstimate]], bool] | None = None,
         on_tick: Callable[[TickInfo], None] | None = None,
         stop_event: threading.Event | None = None,
-        handle_signals: bool = True) -> FlightResult:
+        handle_signals: bool = True,
+        start_gate: Callable[[], bool] | None = None,
+        land_request: Callable[[], str | None] | None = None) -> FlightResult:
     """Fly the fleet; return how it ended (never raises for flight outcomes).
 
     Parameters
@@ -210,16 +212,21 @@ def fly(endpoints: Sequence[VehicleEndpoint], controller_step: ControllerStep,
     on_tick : optional callback with a :class:`TickInfo` per tick.
     stop_event : optional event with the same effect as Ctrl-C.
     handle_signals : install SIGINT/SIGTERM handlers (only possible in the main thread).
+    start_gate : optional ``() -> bool``; the Offboard request waits until it is True too (one
+        companion per drone: its neighbours' companions reported ready).
+    land_request : optional ``() -> reason | None``, asked every tick in flight; a reason lands
+        every vehicle of this runner (LINK_LOST: a neighbour fault or a peer's "land all").
     """
     return _Flight(endpoints, controller_step, estimators, config, clock, is_complete, on_tick,
-                   stop_event, handle_signals).run()
+                   stop_event, handle_signals, start_gate, land_request).run()
 
 
 class _Flight:
     def __init__(self, endpoints: Sequence[VehicleEndpoint], controller_step: ControllerStep,
                  estimators: Mapping[str, StateEstimator], config: RunnerConfig, clock: Clock,
                  is_complete: Any, on_tick: Any, stop_event: threading.Event | None,
-                 handle_signals: bool) -> None:
+                 handle_signals: bool, start_gate: Callable[[], bool] | None = None,
+                 land_request: Callable[[], str | None] | None = None) -> None:
         ids = [e.vehicle_id for e in endpoints]
         if len(set(ids)) != len(ids):
             raise ValueError(f"duplicate vehicle ids in {ids}")
@@ -238,6 +245,8 @@ class _Flight:
         self.on_tick = on_tick
         self.stop = _StopFlag(stop_event)
         self.handle_signals = handle_signals
+        self.start_gate = start_gate
+        self.land_request = land_request
         self.links: list[MavLink] = []
         for e in endpoints:
             if all(e.link is not lk for lk in self.links):
@@ -510,11 +519,15 @@ class _Flight:
         if self.mission_t0 is None and self.cause is None:
             if now - t_begin > self.config.preflight_timeout_s:
                 slow = [f"{v} ({lc.phase.value})" for v, lc in lcs.items() if not lc.ready]
+                if not slow:
+                    gate_why = getattr(self.start_gate, "waiting_for", None)
+                    slow = [gate_why() if callable(gate_why) else "the start gate"]
                 self._set_cause(ExitStatus.PREFLIGHT_FAILED,
                                 f"pre-flight not complete after {self.config.preflight_timeout_s:g}"
                                 f" s: {', '.join(slow)}")
                 self._land_all("pre-flight timeout")
-            elif all(lc.ready for lc in lcs.values()):
+            elif all(lc.ready for lc in lcs.values()) and (
+                    self.start_gate is None or self.start_gate()):
                 for vid, lc in lcs.items():
                     try:
                         self.estimators[vid].align()
@@ -526,6 +539,11 @@ class _Flight:
         if self.mission_t0 is None and self.cause is None and \
                 all(lc.phase is Phase.FLYING for lc in lcs.values()):
             self.mission_t0 = now
+        if self.land_request is not None and self.mission_t0 is not None:
+            why = self.land_request()
+            if why is not None and self.cause is None:
+                self._set_cause(ExitStatus.LINK_LOST, why)
+                self._land_all(why)
         # in flight: failsafes and silent links
         for vid, lc in lcs.items():
             if vid in self.lost or lc.terminal:

@@ -1,0 +1,244 @@
+"""The controller of one companion per drone: `VehiclePilot` fed by the peer link, plus the
+start protocol, behind the offboard runner's hooks (`controller_step`, `on_tick`,
+`start_gate`, `land_request`).
+
+Start protocol (docs/deployment.md section 8):
+
+* every companion sends HEARTBEAT (component 191) on the peer link 5 times a second:
+  ``system_status`` STANDBY until its own vehicle is ready (pre-flight done, streaming
+  setpoints), ACTIVE from then on; ``base_mode`` SAFETY_ARMED while its vehicle is armed in
+  Offboard;
+* `start_gate`: a follower asks for Offboard and arms only once every vehicle of its
+  ``receive_from`` row is ACTIVE; the leader once every other vehicle is ACTIVE;
+* mission time: the leader starts it (mission time 0) once it and every other vehicle are
+  armed in Offboard, and broadcasts T_MISSION / PHASE; a follower's mission time is the
+  leader's: ``T_MISSION + (fleet now - stamp)`` of the first plan progress it hears, then runs
+  on its own clock.  Until then a vehicle gets the runner's idle setpoint (zero thrust on the
+  ground), so all take off together.
+
+In flight: a ``land`` mode of the pilot (neighbour silent for ``land_after_s``) or a peer's
+"land all" lands this vehicle (`land_request`); a landing of its own that neither caused
+(Ctrl-C, a safety limit, a PX4 failsafe) broadcasts "land all".
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import time
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from companion.distributed.peer_link import PeerExchange
+from companion.distributed.vehicle_pilot import (
+    DEFAULT_LAND_AFTER_S,
+    DEFAULT_MAX_NEIGHBOUR_AGE_S,
+    LAND,
+    OK,
+    VehiclePilot,
+)
+from companion.formation.agent import AgentState
+from companion.mission.schema import Mission
+from companion.offboard.lifecycle import Phase
+from companion.pilot import PilotOutput
+from companion.plan import FlightPlan
+from companion.recording import TickRecorder
+from companion.transport.mavlink_codec import MavState
+
+_READY_PHASES = (Phase.STREAMING, Phase.OFFBOARD_REQUESTED, Phase.ARMING, Phase.FLYING)
+_ZERO_REF = ((0.0, 0.0, 0.0),) * 6 + (0.0,)
+
+
+def wall_fleet_time() -> Callable[[], float]:
+    """Fleet time on hardware: the system clock (GNSS/chrony disciplined), as seconds modulo
+    4e6 (the uint32 ms stamp; it wraps every 46 days -- do not fly across a wrap)."""
+    return lambda: time.time() % 4.0e6
+
+
+class PeerController:
+    """One vehicle's controller with its peer link (module docstring)."""
+
+    def __init__(self, mission: Mission, vehicle_id: str, plan: FlightPlan, peers: PeerExchange,
+                 recorder: TickRecorder, fleet_time: Callable[[], float], *,
+                 exchange_every: int = 2, heartbeat_period_s: float = 0.2,
+                 mission_duration_s: float | None = None,
+                 max_neighbour_age_s: float = DEFAULT_MAX_NEIGHBOUR_AGE_S,
+                 land_after_s: float = DEFAULT_LAND_AFTER_S,
+                 die_at_mission_s: float | None = None) -> None:
+        self.pilot = VehiclePilot(mission, vehicle_id, plan,
+                                  max_neighbour_age_s=max_neighbour_age_s,
+                                  land_after_s=land_after_s)
+        self.vehicle_id = vehicle_id
+        self.ids = tuple(v.id for v in mission.vehicles)
+        self.plan = plan
+        self.peers = peers
+        self.recorder = recorder
+        self.fleet_time = fleet_time
+        self.exchange_every = int(exchange_every)
+        self.heartbeat_period_s = float(heartbeat_period_s)
+        self.mission_duration_s = mission_duration_s
+        self.die_at_mission_s = die_at_mission_s
+        others = tuple(v for v in self.ids if v != vehicle_id)
+        self.need_ready = others if self.pilot.is_leader else self.pilot.sources
+        self.others = others
+        self.started = False
+        self.offset_s = 0.0               # runner mission time minus fleet mission time
+        self.mission_start_fleet_s = 0.0
+        self.mission_t_s: float | None = None
+        self.completed = False
+        self.events: list[dict[str, Any]] = []   # mode changes, start, land-all, by mission time
+        self._ticks = 0
+        self._next_hb = -math.inf
+        self._phase: Phase | None = None
+        self._last: PilotOutput | None = None
+        self._last_row = np.full(9, np.nan)
+        self._land_why: str | None = None
+        self._land_all_sent = False
+        self._mode = OK
+        self._done = False
+
+    # --- runner hooks ------------------------------------------------------------------------
+    def start_gate(self) -> bool:
+        """True once every vehicle this one waits for reports ready (ACTIVE)."""
+        return all(self.peers.status.get(v, (0, False))[0] == int(MavState.ACTIVE)
+                   for v in self.need_ready)
+
+    def waiting_for(self) -> str:
+        """Which peers the start gate still waits for (pre-flight timeout message)."""
+        slow = [v for v in self.need_ready
+                if self.peers.status.get(v, (0, False))[0] != int(MavState.ACTIVE)]
+        return f"{self.vehicle_id} waits for the companions of {slow} to report ready"
+
+    def land_request(self) -> str | None:
+        """A reason to land this vehicle now (neighbour fault, a peer's "land all")."""
+        if self._land_why is None and self.peers.receiver.land_all_from is not None:
+            self._land_why = f"{self.vehicle_id}: land all from {self.peers.receiver.land_all_from}"
+            self._event("land_all_received", by=self.peers.receiver.land_all_from)
+        return self._land_why
+
+    def is_complete(self, t_run: float, states) -> bool:
+        t = self.mission_t_s
+        if t is None:
+            return False
+        end = self.plan.end_s - 0.5          # NAV_LAND for the last half second, as `fly`
+        if self.mission_duration_s is not None:
+            end = min(end, self.mission_duration_s)
+        self.completed = self.completed or t >= end
+        return self.completed
+
+    def on_tick(self, info) -> None:
+        """Every runner tick: read the peers, send HEARTBEAT, the pre-start message, and log
+        the ticks after the controller handed over to PX4."""
+        now = self.fleet_time()
+        self.peers.poll()
+        phase = info.phases.get(self.vehicle_id)
+        self._phase = phase
+        if now >= self._next_hb:
+            self.peers.send_heartbeat(phase in _READY_PHASES, phase is Phase.FLYING)
+            self._next_hb = now + self.heartbeat_period_s
+        own = info.states.get(self.vehicle_id)
+        if not self.started and own is not None:
+            self._ticks += 1
+            if self._ticks % self.exchange_every == 0:
+                st = _agent_state(0.0, own)
+                self.peers.publish(now, self.pilot.agent.initial_message(0.0, st, _ZERO_REF))
+                if self.pilot.is_leader:
+                    self.peers.publish_progress(now, 0.0, "waiting")
+        if (self.started and phase in (Phase.LANDING, Phase.HOLDING, Phase.FAILSAFE)
+                and not self._land_all_sent and self._land_why is None and not self.completed):
+            self._land_all_sent = True          # Ctrl-C, safety limit, failsafe: tell all
+            for _ in range(3):
+                self.peers.land_all()
+            self._event("land_all_sent", phase=phase.value)
+        self._after_controller(info, phase)
+
+    def __call__(self, t_run: float, states: Mapping[str, Any]):
+        own = states.get(self.vehicle_id)
+        if own is None:
+            return {}
+        now = self.fleet_time()
+        if not self.started and not self._try_start(t_run, now, own):
+            return {}
+        t = t_run - self.offset_s
+        self.mission_t_s = t
+        if self.die_at_mission_s is not None and t >= self.die_at_mission_s:
+            os.kill(os.getpid(), signal.SIGKILL)        # fault injection: a crashed companion
+        heard = self.peers.heard(self.mission_start_fleet_s)
+        step = self.pilot.step(t, _agent_state(t, own), heard)
+        if step.mode != self._mode:
+            self._event("mode", mode=step.mode, stale=list(step.stale))
+            self._mode = step.mode
+        if step.mode == LAND and self._land_why is None:
+            self._land_why = (f"{self.vehicle_id}: neighbour(s) {list(step.stale)} silent for "
+                              f"{self.pilot.land_after_s:g} s: landing")
+        self._ticks += 1
+        if self._ticks % self.exchange_every == 0:
+            self.peers.publish(now, step.output.message)
+            if self.pilot.is_leader:
+                self.peers.publish_progress(now, t, self.plan.phase(t))
+        self._last = step.output
+        self._record(t, self.plan.phase(t), own)
+        c = step.output.command
+        return {self.vehicle_id: (float(c.thrust_n), np.asarray(c.euler_d_rad, dtype=float))}
+
+    # --- internals ---------------------------------------------------------------------------
+    def _try_start(self, t_run: float, now: float, own) -> bool:
+        if self.pilot.is_leader:
+            armed = all(self.peers.status.get(v, (0, False))[1] for v in self.others)
+            if not armed:
+                return False
+            t = 0.0
+        else:
+            pr = self.peers.receiver.progress
+            if pr is None or pr.phase == "waiting":
+                return False
+            t = pr.mission_t_s + (now - pr.stamp_s)
+        heard = self.peers.heard(now - t)
+        if any(v not in heard for v in self.others):
+            return False
+        self.offset_s = t_run - t
+        self.mission_start_fleet_s = now - t
+        self.pilot.reset(t, _agent_state(t, own), heard)
+        self.started = True
+        self._event("start", fleet_s=now)
+        return True
+
+    def _record(self, t: float, phase: str, own) -> None:
+        assert self._last is not None
+        rows = np.full((len(self.ids), 9), np.nan)
+        r = self._last_row
+        r[0:3] = own.pos_enu_m
+        r[3:6] = own.vel_enu_m_s
+        r[6:9] = own.euler_rad
+        rows[self.ids.index(self.vehicle_id)] = r
+        # only this vehicle's rows are kept (vehicle_companion.own_rows); the others are
+        # filled with this vehicle's output so that the fleet recorder can run
+        self.recorder.record(t, phase, np.zeros(len(self.ids), dtype=bool), rows,
+                             {v: self._last for v in self.ids})
+
+    def _after_controller(self, info, phase) -> None:
+        """After the handover to PX4 (Land): log on (``px4_land``) until landed."""
+        if not self.started or self._done or self._last is None:
+            return
+        if phase not in (Phase.LANDING, Phase.LANDED, Phase.ABORTED, Phase.HOLDING):
+            return
+        own = info.states.get(self.vehicle_id)
+        t = None if info.mission_t_s is None else info.mission_t_s - self.offset_s
+        if own is None or t is None or (self.mission_t_s is not None and t <= self.mission_t_s):
+            return
+        self.mission_t_s = t
+        if phase in (Phase.LANDED, Phase.ABORTED):
+            self._record(t, "landed", own)
+            self._done = True
+        else:
+            self._record(t, "px4_land", own)
+
+    def _event(self, kind: str, **kw: Any) -> None:
+        self.events.append({"event": kind, "mission_t_s": self.mission_t_s, **kw})
+
+
+def _agent_state(t: float, s) -> AgentState:
+    return AgentState(t, [float(x) for x in s.pos_enu_m], [float(x) for x in s.vel_enu_m_s],
+                      [float(x) for x in s.euler_rad])
