@@ -32,11 +32,13 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from companion.errors import MissionError
 from companion.exit_codes import EXIT_REQUIREMENTS_FAILED
 from companion.mission.schema import Mission
 from companion.options import FlyOptions
-from companion.report.log import COL, TickLog
+from companion.report.log import COL, GROUPS, PHASE_CODE, TickLog
 from companion.sitl import BridgeProcess
 
 #: How long [wall s] a companion gets to land its vehicle after SIGINT before it is killed.
@@ -125,21 +127,55 @@ def merge_logs(ids: list[str], dirs: dict[str, Path]) -> TickLog:
         rows = one.data.copy()
         rows[:, COL["vehicle"]] = i
         parts.append(rows)
+    _nearest_vehicle(parts)
+    _landed_to_the_end(parts)
     log = TickLog(ids, capacity_ticks=max(1, sum(p.shape[0] for p in parts)))
     for rows in parts:
         log.append_rows(rows)
     return log
 
 
+def _landed_to_the_end(parts: list[np.ndarray]) -> None:
+    """A vehicle whose companion logged it landed stays landed until the last companion's
+    last row (in one process the fleet's last tick has every vehicle landed): its last row
+    repeated at that time, so the metrics see the fleet landed together."""
+    t_col, p_col = COL["t_s"], COL["phase"]
+    landed = float(PHASE_CODE["landed"])
+    t_end = max((float(np.max(p[:, t_col])) for p in parts), default=0.0)
+    for k, rows in enumerate(parts):
+        last = rows[int(np.argmax(rows[:, t_col]))]
+        if last[p_col] == landed and last[t_col] < t_end:
+            tail = last.copy()
+            tail[t_col] = t_end
+            parts[k] = np.vstack([rows, tail])
+
+
+def _nearest_vehicle(parts: list[np.ndarray]) -> None:
+    """``nearest_vehicle_m`` of every row from the merged positions (a companion logs only its
+    own position): the others' positions interpolated to each row's time."""
+    pos = GROUPS["pos_enu_m"]
+    t_col, n_col = COL["t_s"], COL["nearest_vehicle_m"]
+    for k, rows in enumerate(parts):
+        best = np.full(rows.shape[0], np.inf)
+        for j, other in enumerate(parts):
+            if j == k:
+                continue
+            o = other[np.argsort(other[:, t_col], kind="stable")]
+            d2 = np.zeros(rows.shape[0])
+            for a in range(3):
+                c = pos.start + a
+                d2 += (rows[:, c] - np.interp(rows[:, t_col], o[:, t_col], o[:, c])) ** 2
+            best = np.minimum(best, np.sqrt(d2))
+        rows[:, n_col] = best
+
+
 def fly_distributed(mission: Mission, mission_path: Path, overrides, opts: FlyOptions,
                     out: Path) -> int:
     """Run `companion fly --sitl --distributed`; returns the process exit status."""
-    from companion.distributed.vehicle_pilot import DEFAULT_LAND_AFTER_S
     from companion.kernels import warm_up_flight_kernels
     from companion.plan import build_flight_plan
-    from companion.report.console import print_metrics_table
-    from companion.report.outputs import write_outputs
     from companion.sitl import free_port_blocks, sitl_bridge_config
+    from companion.transport.link import MavLink
     from sim_bridge.config import free_udp_port_block
 
     out.mkdir(parents=True, exist_ok=True)
@@ -151,94 +187,149 @@ def fly_distributed(mission: Mission, mission_path: Path, overrides, opts: FlyOp
     warm_up_flight_kernels(mission, plan)       # compiled once here; the children load them
     local, remote = free_port_blocks(len(ids))
     relay_port = free_udp_port_block(1, start=remote + len(ids) + 10)
+    # the plant's GCS stream, recorded as the vehicles' own account of the flight
+    # (companion.report.vehicle_end_states reads it: a killed companion's tlog ends early)
+    watch = None
+    gcs_port = opts.gcs_port
+    if gcs_port is None:
+        gcs_port = free_udp_port_block(1, start=relay_port + 10)
+        watch = MavLink(f"udpin:127.0.0.1:{gcs_port}", source_system=255, source_component=190,
+                        tlog_path=out / "mavlink-gcs.tlog")
     bcfg = sitl_bridge_config(mission, speed, local, remote,
                               boot_heading=opts.boot_heading or "north",
-                              gcs_port=opts.gcs_port, params={"COM_OBL_RC_ACT": 4})
+                              gcs_port=gcs_port, params={"COM_OBL_RC_ACT": 4})
     drop = None
     if opts.peer_drop is not None:
         vid, span = opts.peer_drop.split("@", 1)
         drop = f"{sysid[vid]}@{span}"
     bridge = BridgeProcess(bcfg, out / "sim_bridge.log")
     relay = _relay_process(relay_port, drop, leader.mavlink.system_id, out / "relay.log")
-    children: dict[str, subprocess.Popen] = {}
-    dirs = {vid: out / vid for vid in ids}
-    stop: dict[str, str | None] = {"signal": None}
-
-    def on_signal(signum, frame) -> None:
-        stop["signal"] = signal.Signals(signum).name
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    died: dict[str, str] = {}
-    stopped_at: float | None = None
-    grace_until: float | None = None
-    land_after = DEFAULT_LAND_AFTER_S if opts.land_after_s is None else opts.land_after_s
+    sup = _Supervisor(opts.land_after_s, speed, watch)
+    old = {s: signal.signal(s, sup.on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     wall0 = time.perf_counter()
     try:
+        if watch is not None:
+            watch.connect()
         bridge.start()
         relay.start()
         for i, vid in enumerate(ids):
-            dirs[vid].mkdir(parents=True, exist_ok=True)
-            with open(dirs[vid] / "companion.log", "wb") as child_log:
-                # own session: a terminal Ctrl-C reaches the launcher only, which forwards it
-                children[vid] = subprocess.Popen(
-                    companion_command(mission_path, vid, remote + i, relay_port, dirs[vid],
-                                      opts, overrides),
-                    stdin=subprocess.DEVNULL, stdout=child_log, stderr=subprocess.STDOUT,
-                    start_new_session=True)
+            sup.start(vid, companion_command(mission_path, vid, remote + i, relay_port,
+                                             out / vid, opts, overrides), out / vid)
         print(f"sim_bridge (process): {len(ids)} vehicles, speed {speed:g}x; relay on "
               f"127.0.0.1:{relay_port}; companions "
-              + ", ".join(f"{v} (pid {p.pid})" for v, p in children.items()), file=sys.stderr)
-        while any(p.poll() is None for p in children.values()):
-            now = time.monotonic()
-            for vid, p in children.items():
-                rc = p.returncode
-                if rc is not None and vid not in died and rc not in _FLIGHT_CODES:
-                    died[vid] = (f"killed by {signal.Signals(-rc).name}" if rc < 0
-                                 else f"exit status {rc}")
-                    print(f"companion of {vid} died ({died[vid]}): the others react to its "
-                          f"silence, then land", file=sys.stderr)
-                    if grace_until is None:
-                        grace_until = now + (land_after + 5.0) / speed
-            why = stop["signal"] or ("grace after a companion died"
-                                     if grace_until is not None and now >= grace_until else None)
-            if why is not None and stopped_at is None:
-                stopped_at = now
-                for p in children.values():
-                    if p.poll() is None:
-                        p.send_signal(signal.SIGINT)        # each lands its vehicle
-            if stopped_at is not None and now - stopped_at > STOP_TIMEOUT_S:
-                for p in children.values():
-                    if p.poll() is None:
-                        p.kill()
-            time.sleep(0.1)
+              + ", ".join(f"{v} (pid {p.pid})" for v, p in sup.children.items()),
+              file=sys.stderr, flush=True)
+        sup.run()
     finally:
-        for p in children.values():
-            if p.poll() is None:                 # an exception in the launcher: land them
-                p.send_signal(signal.SIGINT)
-        for p in children.values():
-            try:
-                p.wait(STOP_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(5.0)
+        sup.land_and_wait()         # also after an exception here: nobody left in Offboard
         relay.stop()
         bridge.stop()
+        if watch is not None:
+            watch.close()
         for s, h in old.items():
             signal.signal(s, h)
-    wall = time.perf_counter() - wall0
-    ends = {}
+    return _report(mission, plan, ids, out, opts, sup, speed,
+                   time.perf_counter() - wall0, relay.stats())
+
+
+class _Supervisor:
+    """The companion processes: started, watched, stopped (module docstring)."""
+
+    def __init__(self, land_after_s: float | None, speed: float, watch) -> None:
+        from companion.distributed.vehicle_pilot import DEFAULT_LAND_AFTER_S
+
+        self.children: dict[str, subprocess.Popen] = {}
+        self.died: dict[str, str] = {}
+        self.signal: str | None = None
+        self.stopped_at: float | None = None
+        self.grace_until: float | None = None
+        self.land_after_s = DEFAULT_LAND_AFTER_S if land_after_s is None else land_after_s
+        self.speed = speed
+        self.watch = watch
+
+    def on_signal(self, signum, frame) -> None:
+        self.signal = signal.Signals(signum).name
+
+    def start(self, vid: str, cmd: list[str], out: Path) -> None:
+        out.mkdir(parents=True, exist_ok=True)
+        with open(out / "companion.log", "wb") as child_log:
+            # own session: a terminal Ctrl-C reaches the launcher only, which forwards it
+            self.children[vid] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL,
+                                                  stdout=child_log, stderr=subprocess.STDOUT,
+                                                  start_new_session=True)
+
+    def _pump(self) -> None:
+        if self.watch is not None:
+            try:
+                self.watch.poll()
+            except OSError:
+                pass
+
+    def _alive(self) -> list[subprocess.Popen]:
+        return [p for p in self.children.values() if p.poll() is None]
+
+    def _stop_all(self) -> None:
+        if self.stopped_at is None:
+            self.stopped_at = time.monotonic()
+        for p in self._alive():
+            p.send_signal(signal.SIGINT)            # each lands its vehicle
+
+    def run(self) -> None:
+        while self._alive():
+            now = time.monotonic()
+            for vid, p in self.children.items():
+                rc = p.returncode
+                if rc is not None and vid not in self.died and rc not in _FLIGHT_CODES:
+                    self.died[vid] = (f"killed by {signal.Signals(-rc).name}" if rc < 0
+                                      else f"exit status {rc}")
+                    print(f"companion of {vid} died ({self.died[vid]}): the others react to "
+                          "its silence, then land", file=sys.stderr, flush=True)
+                    if self.grace_until is None:
+                        self.grace_until = now + (self.land_after_s + 5.0) / self.speed
+            if self.stopped_at is None and (
+                    self.signal is not None
+                    or (self.grace_until is not None and now >= self.grace_until)):
+                self._stop_all()
+            if self.stopped_at is not None and now - self.stopped_at > STOP_TIMEOUT_S:
+                for p in self._alive():
+                    p.kill()
+            self._pump()
+            time.sleep(0.05)
+
+    def land_and_wait(self) -> None:
+        if self._alive():
+            self._stop_all()
+        deadline = time.monotonic() + STOP_TIMEOUT_S
+        while self._alive() and time.monotonic() < deadline:
+            self._pump()
+            time.sleep(0.05)
+        for p in self._alive():
+            p.kill()
+            p.wait(5.0)
+
+
+def _report(mission: Mission, plan, ids: list[str], out: Path, opts: FlyOptions,
+            sup: _Supervisor, speed: float, wall: float, relay_stats) -> int:
+    """Per-companion lines, the merged log and the usual outputs; the exit status."""
+    from companion.report.console import print_metrics_table
+    from companion.report.outputs import write_outputs
+
+    ends: dict[str, dict] = {}
     for vid in ids:
         try:
-            ends[vid] = json.loads((dirs[vid] / "vehicle.json").read_text())
+            ends[vid] = json.loads((out / vid / "vehicle.json").read_text())
         except (OSError, ValueError):
-            ends[vid] = {"flight_status": None, "died": died.get(vid, "no vehicle.json")}
-        ends[vid]["returncode"] = children[vid].returncode if vid in children else None
-    status = _exit_status(ids, children, ends)
+            ends[vid] = {"flight_status": None}
+        if vid in sup.died:
+            ends[vid]["died"] = sup.died[vid]
+        p = sup.children.get(vid)
+        ends[vid]["returncode"] = None if p is None else p.returncode
+    status = _exit_status(ids, sup.children, sup.died)
     for vid in ids:
         e = ends[vid]
-        print(f"  {vid}: {e.get('flight_status') or e.get('died')}: "
+        print(f"  {vid}: {e.get('died') or e.get('flight_status')}: "
               f"{e.get('flight_message', '')}")
-    log = merge_logs(ids, dirs)
+    log = merge_logs(ids, {vid: out / vid for vid in ids})
     if len(log) == 0 or any(not (log.data[:, COL["vehicle"]] == i).any()
                             for i in range(len(ids))):
         print("a companion flew no control tick: no merged log, metrics or plots written")
@@ -246,7 +337,10 @@ def fly_distributed(mission: Mission, mission_path: Path, overrides, opts: FlyOp
     summary = {"command": "fly", "sitl": True, "distributed": True,
                "inner_loop": mission.autopilot.inner_loop, "speed": speed,
                "wall_time_s": wall, "exit_status": status,
-               "companions": ends, "relay": relay.stats(), "bridge": bridge.stats()}
+               "flight_status": "COMPLETED" if status == 0 else
+               ("DIED" if sup.died else next(ends[v]["flight_status"] for v in ids
+                                             if ends[v].get("returncode") != 0)),
+               "interrupted_by": sup.signal, "companions": ends, "relay": relay_stats}
     metrics, checks, plots = write_outputs(out, log, mission, plan, summary,
                                            plots=not opts.no_plots, completed=status == 0)
     ok = print_metrics_table(metrics, checks)
@@ -257,9 +351,12 @@ def fly_distributed(mission: Mission, mission_path: Path, overrides, opts: FlyOp
     return status
 
 
-def _exit_status(ids, children, ends) -> int:
-    """The first companion (mission order) whose flight did not complete; a companion that
-    died is INTERNAL_ERROR (17), as the single process's exit when its controller fails."""
+def _exit_status(ids, children, died) -> int:
+    """A companion that died: INTERNAL_ERROR (17), as the single process's exit when its
+    controller fails; else the first companion (mission order) whose flight did not
+    complete; else 0."""
+    if died:
+        return 17
     for vid in ids:
         rc = children[vid].returncode if vid in children else None
         if rc is None:
@@ -267,4 +364,3 @@ def _exit_status(ids, children, ends) -> int:
         if rc != 0:
             return rc if rc in _FLIGHT_CODES else 17
     return 0
-

@@ -23,6 +23,7 @@ In flight: a ``land`` mode of the pilot (neighbour silent for ``land_after_s``) 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import signal
@@ -45,8 +46,12 @@ from companion.offboard.lifecycle import Phase
 from companion.pilot import PilotOutput
 from companion.plan import FlightPlan
 from companion.recording import TickRecorder
+from companion.spray import SprayGate
 from companion.transport.mavlink_codec import MavState
 
+#: A neighbour stamp this far [s] ahead of the receiver's fleet clock is clock offset (age 0);
+#: further ahead it is a fault like a stale one (a companion with a wrong clock).
+MAX_CLOCK_LEAD_S = 0.5
 _READY_PHASES = (Phase.STREAMING, Phase.OFFBOARD_REQUESTED, Phase.ARMING, Phase.FLYING)
 _ZERO_REF = ((0.0, 0.0, 0.0),) * 6 + (0.0,)
 
@@ -80,11 +85,11 @@ class PeerController:
         self.heartbeat_period_s = float(heartbeat_period_s)
         self.mission_duration_s = mission_duration_s
         self.die_at_mission_s = die_at_mission_s
+        self.gate = SprayGate(mission, plan)
         others = tuple(v for v in self.ids if v != vehicle_id)
         self.need_ready = others if self.pilot.is_leader else self.pilot.sources
         self.others = others
         self.started = False
-        self.offset_s = 0.0               # runner mission time minus fleet mission time
         self.mission_start_fleet_s = 0.0
         self.mission_t_s: float | None = None
         self.completed = False
@@ -161,11 +166,11 @@ class PeerController:
         now = self.fleet_time()
         if not self.started and not self._try_start(t_run, now, own):
             return {}
-        t = t_run - self.offset_s
+        t = self._mission_time(now)
         self.mission_t_s = t
         if self.die_at_mission_s is not None and t >= self.die_at_mission_s:
             os.kill(os.getpid(), signal.SIGKILL)        # fault injection: a crashed companion
-        heard = self.peers.heard(self.mission_start_fleet_s)
+        heard = self._heard(t)
         step = self.pilot.step(t, _agent_state(t, own), heard)
         if step.mode != self._mode:
             self._event("mode", mode=step.mode, stale=list(step.stale))
@@ -179,11 +184,30 @@ class PeerController:
             if self.pilot.is_leader:
                 self.peers.publish_progress(now, t, self.plan.phase(t))
         self._last = step.output
-        self._record(t, self.plan.phase(t), own)
+        self._record(t, self.plan.phase(t), own, self._spray(t, own, step.output))
         c = step.output.command
         return {self.vehicle_id: (float(c.thrust_n), np.asarray(c.euler_d_rad, dtype=float))}
 
     # --- internals ---------------------------------------------------------------------------
+    def _mission_time(self, fleet_now: float) -> float:
+        """Mission time = fleet time since the leader's start (never backwards).  Not the
+        runner's mission time: that one is held while this companion is starved, and the plan
+        of every companion must follow the one fleet clock the stamps are in."""
+        t = fleet_now - self.mission_start_fleet_s
+        if self.mission_t_s is not None and t < self.mission_t_s:
+            t = self.mission_t_s
+        return t
+
+    def _heard(self, t: float):
+        """The peers' latest messages in mission time; a stamp up to ``MAX_CLOCK_LEAD_S``
+        ahead of this companion's clock (the companions' clocks differ by that much) counts
+        as age 0, not as a fault."""
+        heard = self.peers.heard(self.mission_start_fleet_s)
+        for vid, m in heard.items():
+            if t < m.t_s <= t + MAX_CLOCK_LEAD_S:
+                heard[vid] = dataclasses.replace(m, t_s=t)
+        return heard
+
     def _try_start(self, t_run: float, now: float, own) -> bool:
         if self.pilot.is_leader:
             armed = all(self.peers.status.get(v, (0, False))[1] for v in self.others)
@@ -198,15 +222,30 @@ class PeerController:
         heard = self.peers.heard(now - t)
         if any(v not in heard for v in self.others):
             return False
-        self.offset_s = t_run - t
         self.mission_start_fleet_s = now - t
         self.pilot.reset(t, _agent_state(t, own), heard)
         self.started = True
         self._event("start", fleet_s=now)
         return True
 
-    def _record(self, t: float, phase: str, own) -> None:
+    def _spray(self, t: float, own, out: PilotOutput) -> np.ndarray:
+        """This vehicle's boom flag as `companion fly` decides it (the others' rows NaN: their
+        flags are theirs to log)."""
+        i = self.ids.index(self.vehicle_id)
+        pos = np.full((len(self.ids), 2), np.nan)
+        vel = pos.copy()
+        ref = pos.copy()
+        pos[i] = own.pos_enu_m[0:2]
+        vel[i] = own.vel_enu_m_s[0:2]
+        ref[i] = out.reference.pos_enu_m[0:2]
+        flags = np.zeros(len(self.ids), dtype=bool)
+        flags[i] = bool(self.gate.decide(t, pos, vel, ref)[i])
+        return flags
+
+    def _record(self, t: float, phase: str, own, spray: np.ndarray | None = None) -> None:
         assert self._last is not None
+        if spray is None:
+            spray = np.zeros(len(self.ids), dtype=bool)
         rows = np.full((len(self.ids), 9), np.nan)
         r = self._last_row
         r[0:3] = own.pos_enu_m
@@ -215,8 +254,7 @@ class PeerController:
         rows[self.ids.index(self.vehicle_id)] = r
         # only this vehicle's rows are kept (vehicle_companion.own_rows); the others are
         # filled with this vehicle's output so that the fleet recorder can run
-        self.recorder.record(t, phase, np.zeros(len(self.ids), dtype=bool), rows,
-                             {v: self._last for v in self.ids})
+        self.recorder.record(t, phase, spray, rows, {v: self._last for v in self.ids})
 
     def _after_controller(self, info, phase) -> None:
         """After the handover to PX4 (Land): log on (``px4_land``) until landed."""
@@ -225,8 +263,8 @@ class PeerController:
         if phase not in (Phase.LANDING, Phase.LANDED, Phase.ABORTED, Phase.HOLDING):
             return
         own = info.states.get(self.vehicle_id)
-        t = None if info.mission_t_s is None else info.mission_t_s - self.offset_s
-        if own is None or t is None or (self.mission_t_s is not None and t <= self.mission_t_s):
+        t = self.fleet_time() - self.mission_start_fleet_s
+        if own is None or (self.mission_t_s is not None and t <= self.mission_t_s):
             return
         self.mission_t_s = t
         if phase in (Phase.LANDED, Phase.ABORTED):

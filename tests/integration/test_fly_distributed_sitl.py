@@ -1,0 +1,162 @@
+"""`companion fly MISSION --sitl --distributed`: one companion *process* per vehicle, as on
+real drones (docs/deployment.md section 8).
+
+The real CLI runs as a subprocess: it starts sim_bridge, the peer relay and three
+``companion fly --vehicle V`` processes, which exchange their state over MAVLink on loopback
+UDP; the merged log is judged with the single process's checks (companion.report), and every
+vehicle's end is read from the plant's own telemetry (``mavlink-gcs.tlog``,
+companion.report.vehicle_end_states).  The mission is field160 on half its length (an 8 m x
+10 m field, three lanes, one of its trees: ~65 s of mission) flown at 2x, so that a flight is
+a minute or two of wall time on a loaded machine.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from companion.report.vehicle_end_states import vehicle_end_states
+
+ROOT = Path(__file__).resolve().parents[2]
+FIELD160 = ROOT / "missions" / "field160.yaml"
+TIMEOUT_S = 900
+
+
+@pytest.fixture(scope="module")
+def short_field160(tmp_path_factory) -> Path:
+    doc = yaml.safe_load(FIELD160.read_text())
+    doc["name"] = "field160-half"
+    doc["field"]["boundary_enu_m"] = [[0.0, -5.0], [8.0, -5.0], [8.0, 5.0], [0.0, 5.0]]
+    doc["obstacles"] = [o for o in doc["obstacles"] if o["id"] == "tree3"]   # at x = 5 m
+    path = tmp_path_factory.mktemp("mission") / "field160_half.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def _command(mission: Path, out: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "companion.cli", "fly", str(mission), "--sitl",
+            "--distributed", "--speed", "2", "--no-plots", "--quiet", "--out", str(out), *extra]
+
+
+def _env() -> dict:
+    return dict(os.environ, PYTHONPATH=str(ROOT))
+
+
+def _fly(mission: Path, out: Path, *extra: str):
+    proc = subprocess.run(_command(mission, out, *extra), cwd=ROOT, env=_env(),
+                          capture_output=True, text=True, timeout=TIMEOUT_S)
+    text = proc.stdout[-4000:] + proc.stderr[-4000:]
+    assert (out / "summary.json").exists(), text
+    return proc, json.loads((out / "summary.json").read_text()), text
+
+
+def _events(summary: dict, vid: str, kind: str = "mode") -> list[dict]:
+    return [e for e in summary["companions"][vid]["events"] if e["event"] == kind]
+
+
+def _all_down(out: Path) -> None:
+    """Every vehicle disarmed on the ground at the end, none disarmed in the air, as the
+    plant's own telemetry says; and each companion's own tlog is there."""
+    ends = vehicle_end_states(out)          # mavlink-gcs.tlog: all three vehicles
+    assert ends.vehicles == 3 and ends.ever_armed, ends
+    assert ends.safe, ends.detail
+    for vid in ("uav1", "uav2", "uav3"):
+        assert (out / vid / "mavlink-0.tlog").stat().st_size > 0
+
+
+def test_three_companion_processes_fly_field160(short_field160, tmp_path):
+    out = tmp_path / "fly"
+    proc, summary, text = _fly(short_field160, out)
+    assert proc.returncode == 0, text
+    assert summary["distributed"] and summary["flight_status"] == "COMPLETED"
+    failed = [c for c in summary["checks"] if not c["passed"]]
+    assert not failed, failed
+    assert len(summary["checks"]) >= 18
+    for vid in ("uav1", "uav2", "uav3"):
+        c = summary["companions"][vid]
+        assert c["flight_status"] == "COMPLETED", c
+        assert c["exchange"]["decode_error_count"] == 0
+        assert _events(summary, vid, "start"), c
+    _all_down(out)
+
+
+def test_uav3_peer_link_dropped_2s_and_restored(short_field160, tmp_path):
+    out = tmp_path / "drop"
+    proc, summary, text = _fly(short_field160, out, "--peer-drop", "uav3@8-10")
+    assert summary["relay"]["dropped_fault"] > 0
+    modes = _events(summary, "uav3")
+    holds = [e for e in modes if e["mode"] == "hold" and 8.0 <= e["mission_t_s"] <= 10.0]
+    assert holds, modes                      # uav3 held its slot while cut off ...
+    back = [e for e in modes if e["mode"] == "ok" and e["mission_t_s"] >= 10.0]
+    assert back and back[0]["mission_t_s"] < 10.6, modes        # ... and came back
+    assert not [e for e in modes if e["mode"] == "land"], modes  # 2 s < land_after_s (5 s)
+    # separation kept, formation recovered: the whole flight meets every check
+    assert proc.returncode == 0, text
+    failed = [c for c in summary["checks"] if not c["passed"]]
+    assert not failed, failed
+    _all_down(out)
+
+
+def test_uav2_companion_killed_uav3_holds_then_lands(short_field160, tmp_path):
+    out = tmp_path / "kill"
+    proc, summary, text = _fly(short_field160, out, "--kill-companion", "uav2@8",
+                               "--land-after-s", "2")
+    assert proc.returncode == 17, text                    # a companion died: INTERNAL_ERROR
+    assert "companion of uav2 died (killed by SIGKILL)" in proc.stderr
+    assert summary["companions"]["uav2"]["died"] == "killed by SIGKILL"
+    modes = _events(summary, "uav3")
+    hold = next(e for e in modes if e["mode"] == "hold" and e["mission_t_s"] >= 8.0)
+    land = next(e for e in modes if e["mode"] == "land")
+    assert hold["stale"] == ["uav2"] and hold["mission_t_s"] < 8.6, modes
+    assert 1.9 <= land["mission_t_s"] - hold["mission_t_s"] <= 2.2, modes
+    assert summary["companions"]["uav3"]["flight_status"] == "LINK_LOST"
+    checks = {c["name"]: c for c in summary["checks"]}
+    assert checks["min_separation"]["passed"], checks["min_separation"]   # nobody collided
+    _all_down(out)                          # uav2 landed by its PX4 (offboard loss: Land)
+
+
+def test_ctrl_c_lands_every_vehicle(short_field160, tmp_path):
+    out = tmp_path / "sigint"
+    proc = subprocess.Popen(_command(short_field160, out), cwd=ROOT, env=_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + TIMEOUT_S
+        while not _airborne(out / "mavlink-gcs.tlog"):
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "the vehicles never took off"
+            time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 10, stdout[-3000:] + stderr[-3000:]     # INTERRUPTED
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted_by"] == "SIGINT"
+    for vid in ("uav1", "uav2", "uav3"):
+        assert summary["companions"][vid]["flight_status"] == "INTERRUPTED"
+    _all_down(out)
+
+
+def _airborne(tlog: Path, height_m: float = 1.0) -> bool:
+    """All three vehicles above ``height_m`` in the plant's telemetry so far."""
+    if not tlog.exists():
+        return False
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(str(tlog))
+    up: dict[int, float] = {}
+    try:
+        while (m := conn.recv_match(type="LOCAL_POSITION_NED")) is not None:
+            up[m.get_srcSystem()] = -float(m.z)
+    finally:
+        conn.close()
+    return len(up) == 3 and all(h > height_m for h in up.values())
