@@ -37,13 +37,16 @@ import numpy as np
 from companion.errors import MissionError
 from companion.exit_codes import EXIT_REQUIREMENTS_FAILED
 from companion.mission.schema import Mission
+from companion.offboard.runner import ExitStatus
 from companion.options import FlyOptions
 from companion.report.log import COL, GROUPS, PHASE_CODE, TickLog
 from companion.sitl import BridgeProcess
 
 #: How long [wall s] a companion gets to land its vehicle after SIGINT before it is killed.
 STOP_TIMEOUT_S = 120.0
-_FLIGHT_CODES = {0, 10, 11, 12, 13, 14, 15, 16}     # ExitStatus codes other than INTERNAL_ERROR
+# a companion's exit status that is a flight outcome (anything else: it died)
+_FLIGHT_CODES = {s.exit_code for s in ExitStatus if s is not ExitStatus.INTERNAL_ERROR}
+_DIED = ExitStatus.INTERNAL_ERROR.exit_code
 
 
 def check_distributed_options(mission: Mission, opts: FlyOptions) -> None:
@@ -329,11 +332,6 @@ def _report(mission: Mission, plan, ids: list[str], out: Path, opts: FlyOptions,
         e = ends[vid]
         print(f"  {vid}: {e.get('died') or e.get('flight_status')}: "
               f"{e.get('flight_message', '')}")
-    log = merge_logs(ids, {vid: out / vid for vid in ids})
-    if len(log) == 0 or any(not (log.data[:, COL["vehicle"]] == i).any()
-                            for i in range(len(ids))):
-        print("a companion flew no control tick: no merged log, metrics or plots written")
-        return status if status != 0 else EXIT_REQUIREMENTS_FAILED
     summary = {"command": "fly", "sitl": True, "distributed": True,
                "inner_loop": mission.autopilot.inner_loop, "speed": speed,
                "wall_time_s": wall, "exit_status": status,
@@ -341,6 +339,13 @@ def _report(mission: Mission, plan, ids: list[str], out: Path, opts: FlyOptions,
                ("DIED" if sup.died else next(ends[v]["flight_status"] for v in ids
                                              if ends[v].get("returncode") != 0)),
                "interrupted_by": sup.signal, "companions": ends, "relay": relay_stats}
+    log = merge_logs(ids, {vid: out / vid for vid in ids})
+    silent = [vid for i, vid in enumerate(ids) if not (log.data[:, COL["vehicle"]] == i).any()]
+    if silent:
+        print(f"no control tick logged by {silent}: no merged log, metrics or plots")
+        summary["metrics"] = None
+        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+        return status if status != 0 else EXIT_REQUIREMENTS_FAILED
     metrics, checks, plots = write_outputs(out, log, mission, plan, summary,
                                            plots=not opts.no_plots, completed=status == 0)
     ok = print_metrics_table(metrics, checks)
@@ -356,11 +361,11 @@ def _exit_status(ids, children, died) -> int:
     controller fails; else the first companion (mission order) whose flight did not
     complete; else 0."""
     if died:
-        return 17
+        return _DIED
     for vid in ids:
         rc = children[vid].returncode if vid in children else None
         if rc is None:
-            return 17
+            return _DIED
         if rc != 0:
-            return rc if rc in _FLIGHT_CODES else 17
-    return 0
+            return rc if rc in _FLIGHT_CODES else _DIED
+    return ExitStatus.COMPLETED.exit_code

@@ -252,7 +252,7 @@ class PeerController:
         r[3:6] = own.vel_enu_m_s
         r[6:9] = own.euler_rad
         rows[self.ids.index(self.vehicle_id)] = r
-        # only this vehicle's rows are kept (vehicle_companion.own_rows); the others are
+        # only this vehicle's rows are kept (vehicle_companion.OwnLogStream); the others are
         # filled with this vehicle's output so that the fleet recorder can run
         self.recorder.record(t, phase, spray, rows, {v: self._last for v in self.ids})
 

@@ -26,6 +26,7 @@ import socket
 import sys
 from pathlib import Path
 
+from companion.exit_codes import EXIT_USAGE
 from companion.transport.mavlink_codec import Codec
 from companion.transport.neighbour_exchange import COMPANION_COMPONENT_ID, T_MISSION_NAME
 
@@ -124,7 +125,7 @@ def main(argv=None) -> int:
         drop = parse_drop(a.drop) if a.drop else None
     except ValueError as exc:
         print(f"relay: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     relay = Relay(a.port, a.host, drop, a.leader_sysid)
 
     def _stop(signum, frame) -> None:

@@ -11,7 +11,8 @@ Fleet time (the exchange stamps): ``--fleet-clock vehicle`` is the vehicle's own
 --distributed`` uses), ``system`` (default) the companion computer's system clock, which must
 be GNSS/chrony disciplined on every drone.
 
-Writes to ``--out``: ``log.csv`` (this vehicle's rows, docs/log-format.md), ``vehicle.json``
+Writes to ``--out``: ``log.csv`` (this vehicle's rows, docs/log-format.md, appended every
+0.25 s so that a killed companion leaves it), ``vehicle.json``
 (how the flight ended, phase history, start and fault events, exchange counters),
 ``mavlink-0.tlog`` (the autopilot link) and ``peers.tlog`` (the peer link).
 """
@@ -73,14 +74,35 @@ def check_vehicle_options(mission: Mission, vehicle: str | None, connect, peers:
                                         f"(its autopilot; got {len(connect or [])})")
 
 
-def own_rows(log: TickLog, vehicle_index: int, vehicle_id: str) -> TickLog:
-    """The rows of one vehicle as a one-vehicle log."""
-    d = log.data
-    rows = d[d[:, COL["vehicle"]] == vehicle_index].copy()
-    rows[:, COL["vehicle"]] = 0
-    out = TickLog([vehicle_id], capacity_ticks=max(1, rows.shape[0]))
-    out.append_rows(rows)
-    return out
+class OwnLogStream:
+    """This vehicle's rows of the fleet recorder's log, appended to ``log.csv`` every
+    ``every`` ticks: a companion that is killed leaves its log up to a moment before."""
+
+    def __init__(self, log: TickLog, vehicle_index: int, vehicle_id: str, path: Path,
+                 every: int = 25) -> None:
+        self.fleet_log = log
+        self.index = vehicle_index
+        self.own = TickLog([vehicle_id])
+        self.path = path
+        self.every = every
+        self._taken = 0         # fleet-log rows looked at
+        self._written = 0       # own rows in the file
+        self._ticks = 0
+
+    def tick(self) -> None:
+        self._ticks += 1
+        if self._ticks % self.every == 0:
+            self.flush()
+
+    def flush(self) -> None:
+        d = self.fleet_log.data[self._taken:]
+        self._taken += d.shape[0]
+        rows = d[d[:, COL["vehicle"]] == self.index].copy()
+        rows[:, COL["vehicle"]] = 0
+        if rows.shape[0]:
+            self.own.append_rows(rows)
+        if rows.shape[0] or self._written == 0:
+            self._written = self.own.append_csv(self.path, self._written)
 
 
 def fly_vehicle(mission: Mission, vo: VehicleOptions, out: Path) -> int:
@@ -134,16 +156,22 @@ def fly_vehicle(mission: Mission, vo: VehicleOptions, out: Path) -> int:
     if not vo.quiet:
         print(f"{vo.vehicle}: autopilot {vo.connect}, peers {vo.peers}, waits for "
               f"{list(ctl.need_ready)}", file=sys.stderr, flush=True)
+    stream = OwnLogStream(recorder.log, ids.index(vo.vehicle), vo.vehicle, out / "log.csv")
+
+    def on_tick(info) -> None:
+        ctl.on_tick(info)
+        stream.tick()
+
     wall0 = time.perf_counter()
     try:
         result = fly(endpoints, ctl, estimators, config, clock, is_complete=ctl.is_complete,
-                     on_tick=ctl.on_tick, start_gate=ctl.start_gate,
+                     on_tick=on_tick, start_gate=ctl.start_gate,
                      land_request=ctl.land_request)
     finally:
         peers.close()
+        stream.flush()
     wall = time.perf_counter() - wall0
     o = result.vehicles.get(vo.vehicle)
-    own_rows(recorder.log, ids.index(vo.vehicle), vo.vehicle).to_csv(out / "log.csv")
     summary = {
         "vehicle": vo.vehicle, "flight_status": result.status.name,
         "exit_code": result.exit_code, "flight_message": result.message,

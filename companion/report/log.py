@@ -278,21 +278,36 @@ class TickLog:
     def to_csv(self, path: str | Path) -> Path:
         """Write the log as CSV (header = :data:`COLUMN_NAMES`, NaN written as ``nan``)."""
         path = Path(path)
-        fmt = ",".join("%s" if name in ("vehicle", "phase") else "%.10g" for name in COLUMN_NAMES)
-        ids = self.vehicle_ids
         with path.open("w", newline="") as fh:
             fh.write(",".join(COLUMN_NAMES) + "\n")
-            chunk = 20000
-            for start in range(0, self._n, chunk):
-                rows = self._buf[start : min(self._n, start + chunk)].tolist()
-                lines = []
-                for r in rows:
-                    r[_I_VEH] = ids[int(r[_I_VEH])]
-                    p = r[_I_PHASE]
-                    r[_I_PHASE] = PHASES[int(p)] if p == p else "unset"
-                    lines.append(fmt % tuple(r))
-                fh.write("\n".join(lines) + "\n")
+            self._write_rows(fh, 0)
         return path
+
+    def append_csv(self, path: str | Path, start_row: int) -> int:
+        """Append rows ``start_row:`` to the CSV at ``path`` (header first when ``start_row``
+        is 0: the file is created); returns the row count written so far.  For a log that must
+        survive its process (a companion that may be killed)."""
+        path = Path(path)
+        with path.open("w" if start_row == 0 else "a", newline="") as fh:
+            if start_row == 0:
+                fh.write(",".join(COLUMN_NAMES) + "\n")
+            self._write_rows(fh, start_row)
+        return self._n
+
+    def _write_rows(self, fh, begin: int) -> None:
+        fmt = ",".join("%s" if name in ("vehicle", "phase") else "%.10g" for name in COLUMN_NAMES)
+        ids = self.vehicle_ids
+        chunk = 20000
+        for start in range(begin, self._n, chunk):
+            rows = self._buf[start : min(self._n, start + chunk)].tolist()
+            lines = []
+            for r in rows:
+                r[_I_VEH] = ids[int(r[_I_VEH])]
+                p = r[_I_PHASE]
+                r[_I_PHASE] = PHASES[int(p)] if p == p else "unset"
+                lines.append(fmt % tuple(r))
+            if lines:
+                fh.write("\n".join(lines) + "\n")
 
     @classmethod
     def from_csv(cls, path: str | Path) -> "TickLog":

@@ -18,13 +18,18 @@ def test_that_every_fly_flag_reaches_the_fly_options():
         "fly", "m.yaml", "--sitl", "--connect", "udpin:0.0.0.0:1", "--connect", "udpin:0.0.0.0:2",
         "--speed", "3", "--lockstep", "--sitl-thread", "--setpoint-rate-hz", "50",
         "--boot-heading", "90", "--signing-key-file", "k.key", "--provision-signing",
-        "--link-faults", "loss=5", "--gcs-port", "14550", "--quiet", "--no-plots"])
+        "--link-faults", "loss=5", "--gcs-port", "14550", "--quiet", "--no-plots",
+        "--vehicle", "uav2", "--peers", "udpout:127.0.0.1:3", "--fleet-clock", "vehicle",
+        "--distributed", "--mission-duration-s", "20", "--land-after-s", "2",
+        "--kill-companion", "uav2@8", "--peer-drop", "uav3@8-10", "--die-at-mission-s", "9"])
     opts = cli._fly_options(args)
     assert opts == FlyOptions(
         sitl=True, connect=("udpin:0.0.0.0:1", "udpin:0.0.0.0:2"), speed=3.0, lockstep=True,
         sitl_thread=True, setpoint_rate_hz=50.0, boot_heading="90",
         signing_key_file=Path("k.key"), provision_signing=True, link_faults="loss=5",
-        gcs_port=14550, quiet=True, no_plots=True)
+        gcs_port=14550, quiet=True, no_plots=True, vehicle="uav2", peers="udpout:127.0.0.1:3",
+        fleet_clock="vehicle", distributed=True, mission_duration_s=20.0, land_after_s=2.0,
+        kill_companion="uav2@8", peer_drop="uav3@8-10", die_at_mission_s=9.0)
     # every field was set away from its default: a flag that is not carried over shows here
     defaults = FlyOptions()
     assert all(getattr(opts, f.name) != getattr(defaults, f.name)

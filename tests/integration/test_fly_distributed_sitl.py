@@ -118,8 +118,12 @@ def test_uav2_companion_killed_uav3_holds_then_lands(short_field160, tmp_path):
     assert hold["stale"] == ["uav2"] and hold["mission_t_s"] < 8.6, modes
     assert 1.9 <= land["mission_t_s"] - hold["mission_t_s"] <= 2.2, modes
     assert summary["companions"]["uav3"]["flight_status"] == "LINK_LOST"
+    # nobody collided: in the merged log (uav2's rows end when it died) and in the plant's
+    # own 5 Hz positions to the end (uav2 landing under PX4 included; 0.2 s between samples
+    # of different vehicles at up to ~1.5 m/s: 0.5 m, an F450 is 0.45 m across)
     checks = {c["name"]: c for c in summary["checks"]}
-    assert checks["min_separation"]["passed"], checks["min_separation"]   # nobody collided
+    assert checks["min_separation"]["passed"], checks["min_separation"]
+    assert _plant_min_separation(out / "mavlink-gcs.tlog", short_field160) >= 0.5
     _all_down(out)                          # uav2 landed by its PX4 (offboard loss: Land)
 
 
@@ -160,3 +164,30 @@ def _airborne(tlog: Path, height_m: float = 1.0) -> bool:
     finally:
         conn.close()
     return len(up) == 3 and all(h > height_m for h in up.values())
+
+
+def _plant_min_separation(tlog: Path, mission_path: Path) -> float:
+    """Closest approach of any two vehicles in the plant's GLOBAL_POSITION_INT stream (each
+    vehicle's latest sample), as 3-D distance in the mission's ENU frame."""
+    import numpy as np
+    import pymap3d
+    from pymavlink import mavutil
+
+    from companion.mission import load_mission
+
+    g = load_mission(mission_path).field.geodetic_origin
+    latest: dict[int, np.ndarray] = {}
+    best = float("inf")
+    conn = mavutil.mavlink_connection(str(tlog))
+    try:
+        while (m := conn.recv_match(type="GLOBAL_POSITION_INT")) is not None:
+            e, n, _ = pymap3d.geodetic2enu(m.lat * 1e-7, m.lon * 1e-7, g.alt_amsl_m,
+                                           g.lat_deg, g.lon_deg, g.alt_amsl_m)
+            latest[m.get_srcSystem()] = np.array([e, n, m.relative_alt * 1e-3])
+            if len(latest) == 3:
+                p = list(latest.values())
+                best = min(best, *(float(np.linalg.norm(p[i] - p[j]))
+                                   for i in range(3) for j in range(i + 1, 3)))
+    finally:
+        conn.close()
+    return best
