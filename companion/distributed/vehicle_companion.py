@@ -181,6 +181,8 @@ def fly_vehicle(mission: Mission, vo: VehicleOptions, out: Path) -> int:
         "setpoints_sent": None if o is None else o.setpoints_sent,
         "history": [] if o is None else [list(h) for h in o.history],
         "events": ctl.events, "waits_for": list(ctl.need_ready),
+        "runner_holds": [{"mission_t_s": h.mission_t_s, "held_s": h.held_s,
+                          "reason": h.reason} for h in result.holds[:50]],
         "exchange": {"decode_errors": peers.decode_errors[:20],
                      "decode_error_count": len(peers.decode_errors),
                      "dropped_reordered": peers.receiver.dropped},

@@ -5,9 +5,9 @@ The real CLI runs as a subprocess: it starts sim_bridge, the peer relay and thre
 ``companion fly --vehicle V`` processes, which exchange their state over MAVLink on loopback
 UDP; the merged log is judged with the single process's checks (companion.report), and every
 vehicle's end is read from the plant's own telemetry (``mavlink-gcs.tlog``,
-companion.report.vehicle_end_states).  The mission is field160 on half its length (an 8 m x
-10 m field, three lanes, one of its trees: ~65 s of mission) flown at 2x, so that a flight is
-a minute or two of wall time on a loaded machine.
+companion.report.vehicle_end_states).  The mission is missions/examples/field160_half.yaml,
+field160 on half its length (an 8 m x 10 m field, three lanes, one of its trees: ~65 s of
+mission), flown at 2x, so that a flight is a minute or two of wall time on a loaded machine.
 """
 
 from __future__ import annotations
@@ -21,37 +21,30 @@ import time
 from pathlib import Path
 
 import pytest
-import yaml
 
 from companion.report.vehicle_end_states import vehicle_end_states
 
 ROOT = Path(__file__).resolve().parents[2]
-FIELD160 = ROOT / "missions" / "field160.yaml"
 TIMEOUT_S = 900
 
 
 @pytest.fixture(scope="module")
-def short_field160(tmp_path_factory) -> Path:
-    doc = yaml.safe_load(FIELD160.read_text())
-    doc["name"] = "field160-half"
-    doc["field"]["boundary_enu_m"] = [[0.0, -5.0], [8.0, -5.0], [8.0, 5.0], [0.0, 5.0]]
-    doc["obstacles"] = [o for o in doc["obstacles"] if o["id"] == "tree3"]   # at x = 5 m
-    path = tmp_path_factory.mktemp("mission") / "field160_half.yaml"
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return path
+def short_field160() -> Path:
+    return ROOT / "missions" / "examples" / "field160_half.yaml"
 
 
-def _command(mission: Path, out: Path, *extra: str) -> list[str]:
+def _command(mission: Path, out: Path, *extra: str, speed: str = "2") -> list[str]:
     return [sys.executable, "-m", "companion.cli", "fly", str(mission), "--sitl",
-            "--distributed", "--speed", "2", "--no-plots", "--quiet", "--out", str(out), *extra]
+            "--distributed", "--speed", speed, "--no-plots", "--quiet", "--out", str(out),
+            *extra]
 
 
 def _env() -> dict:
     return dict(os.environ, PYTHONPATH=str(ROOT))
 
 
-def _fly(mission: Path, out: Path, *extra: str):
-    proc = subprocess.run(_command(mission, out, *extra), cwd=ROOT, env=_env(),
+def _fly(mission: Path, out: Path, *extra: str, speed: str = "2"):
+    proc = subprocess.run(_command(mission, out, *extra, speed=speed), cwd=ROOT, env=_env(),
                           capture_output=True, text=True, timeout=TIMEOUT_S)
     text = proc.stdout[-4000:] + proc.stderr[-4000:]
     assert (out / "summary.json").exists(), text
@@ -89,8 +82,12 @@ def test_three_companion_processes_fly_field160(short_field160, tmp_path):
 
 
 def test_uav3_peer_link_dropped_2s_and_restored(short_field160, tmp_path):
+    # real time and 30 s of mission: a companion starved for COM_OF_LOSS_T of plant time
+    # (0.5 s of wall time at 2x on a loaded machine) would be taken out of Offboard by PX4
     out = tmp_path / "drop"
-    proc, summary, text = _fly(short_field160, out, "--peer-drop", "uav3@8-10")
+    proc, summary, text = _fly(short_field160, out, "--peer-drop", "uav3@8-10",
+                               "--mission-duration-s", "30", speed="1")
+    assert proc.returncode in (0, 1), text          # completed (checks judged below)
     assert summary["relay"]["dropped_fault"] > 0
     modes = _events(summary, "uav3")
     holds = [e for e in modes if e["mode"] == "hold" and 8.0 <= e["mission_t_s"] <= 10.0]
@@ -98,17 +95,21 @@ def test_uav3_peer_link_dropped_2s_and_restored(short_field160, tmp_path):
     back = [e for e in modes if e["mode"] == "ok" and e["mission_t_s"] >= 10.0]
     assert back and back[0]["mission_t_s"] < 10.6, modes        # ... and came back
     assert not [e for e in modes if e["mode"] == "land"], modes  # 2 s < land_after_s (5 s)
-    # separation kept, formation recovered: the whole flight meets every check
-    assert proc.returncode == 0, text
-    failed = [c for c in summary["checks"] if not c["passed"]]
+    for vid in ("uav1", "uav2", "uav3"):
+        assert summary["companions"][vid]["flight_status"] == "COMPLETED"
+    # separation kept, formation recovered: every check but the two a 30 s flight cannot
+    # pass (the field is not covered, the mission not flown to its end)
+    failed = [c for c in summary["checks"] if not c["passed"]
+              and c["name"] not in ("coverage", "mission_completed")]
     assert not failed, failed
+    assert _slot_error_m(out, "uav3", 14.0, 28.0) < 0.15
     _all_down(out)
 
 
 def test_uav2_companion_killed_uav3_holds_then_lands(short_field160, tmp_path):
     out = tmp_path / "kill"
     proc, summary, text = _fly(short_field160, out, "--kill-companion", "uav2@8",
-                               "--land-after-s", "2")
+                               "--land-after-s", "2", speed="1")
     assert proc.returncode == 17, text                    # a companion died: INTERNAL_ERROR
     assert "companion of uav2 died (killed by SIGKILL)" in proc.stderr
     assert summary["companions"]["uav2"]["died"] == "killed by SIGKILL"
@@ -191,3 +192,18 @@ def _plant_min_separation(tlog: Path, mission_path: Path) -> float:
     finally:
         conn.close()
     return best
+
+
+def _slot_error_m(out: Path, vid: str, t0: float, t1: float) -> float:
+    """Largest |pos - pos_leader - offset| of ``vid`` in [t0, t1) of the merged log [m]."""
+    import numpy as np
+
+    from companion.report import TickLog
+    from companion.report.metrics import align_fleet
+
+    ids = ("uav1", "uav2", "uav3")
+    al = align_fleet(TickLog.from_csv(out / "log.csv").to_arrays(), ids)
+    off = {"uav2": (0.0, -1.0, 0.0), "uav3": (0.0, 1.0, 0.0)}[vid]
+    w = (al.t_s >= t0) & (al.t_s < t1)
+    e = al.pos_enu_m[w, ids.index(vid)] - al.pos_enu_m[w, 0] - np.asarray(off)
+    return float(np.max(np.linalg.norm(e, axis=1)))
