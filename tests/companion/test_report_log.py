@@ -93,3 +93,15 @@ def test_that_csv_round_trip_preserves_values_ids_and_phases(tmp_path):
             np.testing.assert_array_equal(a[name], b[name])
         else:
             np.testing.assert_allclose(b[name], a[name], rtol=1e-9, atol=1e-12, equal_nan=True)
+
+
+def test_that_appending_csv_in_parts_writes_the_file_to_csv_writes(tmp_path):
+    log = _filled_log(6)
+    whole = log.to_csv(tmp_path / "whole.csv").read_text()
+    part = _filled_log(0)
+    n = 0
+    for k in range(3):                    # two ticks at a time, as a companion flushes
+        part.append_rows(log.data[k * 2 * log.n_vehicles:(k + 1) * 2 * log.n_vehicles])
+        n = part.append_csv(tmp_path / "parts.csv", n)
+    assert n == len(log.data)
+    assert (tmp_path / "parts.csv").read_text() == whole
