@@ -16,6 +16,10 @@ exit status that is no flight outcome) leaves its vehicle to PX4's offboard-loss
 others react to its silence as section 8 says (hold, then land after ``land_after_s``), and
 after that grace they are stopped (SIGINT: land) so no vehicle flies on unattended.
 
+The plant's GCS stream (unless ``--gcs-port`` takes it for QGroundControl) is recorded as
+``OUT/mavlink-gcs.tlog``: the vehicles' own account of the flight, which
+companion.report.vehicle_end_states reads (a killed companion's own tlog ends when it dies).
+
 Outputs: ``log.csv`` / ``summary.json`` / plots of the merged rows (companion.report, the same
 checks as the single process), ``summary.json["companions"]`` with each process's end, and the
 exit status of the single process (the first companion's flight outcome that is not COMPLETED,
