@@ -1,5 +1,7 @@
-"""`companion fly MISSION --sitl --distributed`: the plant, a relay and one companion process
-per vehicle on this machine, their logs merged into the usual outputs.
+"""`companion fly MISSION --sitl --distributed`: plant, relay, a companion process each.
+
+The plant, a relay and one companion process per vehicle on this machine, their logs merged
+into the usual outputs.
 
 * the plant: `sim_bridge` as its own process, as ``--sitl`` starts it, with the offboard-loss
   action PX4 needs under one companion per drone (``COM_OBL_RC_ACT = 4``, Land;
@@ -100,7 +102,7 @@ def _relay_process(port: int, drop: str | None, leader_sysid: int,
 
 def companion_command(mission_path: Path, vid: str, port: int, relay_port: int,
                       out: Path, opts: FlyOptions, overrides) -> list[str]:
-    """The command line of one vehicle's companion process."""
+    """Return the command line of one vehicle's companion process."""
     speed = opts.speed if opts.speed is not None and opts.speed > 0 else 1.0
     cmd = [sys.executable, "-m", "companion.cli", "fly", str(mission_path), "--vehicle", vid,
            "--connect", f"udpin:127.0.0.1:{port}", "--peers",
@@ -143,9 +145,12 @@ def merge_logs(ids: list[str], dirs: dict[str, Path]) -> TickLog:
 
 
 def _landed_to_the_end(parts: list[np.ndarray]) -> None:
-    """A vehicle whose companion logged it landed stays landed until the last companion's
+    """Keep a landed vehicle landed to the fleet's last row.
+
+    A vehicle whose companion logged it landed stays landed until the last companion's
     last row (in one process the fleet's last tick has every vehicle landed): its last row
-    repeated at that time, so the metrics see the fleet landed together."""
+    repeated at that time, so the metrics see the fleet landed together.
+    """
     t_col, p_col = COL["t_s"], COL["phase"]
     landed = float(PHASE_CODE["landed"])
     t_end = max((float(np.max(p[:, t_col])) for p in parts), default=0.0)
@@ -158,8 +163,10 @@ def _landed_to_the_end(parts: list[np.ndarray]) -> None:
 
 
 def _nearest_vehicle(parts: list[np.ndarray]) -> None:
-    """``nearest_vehicle_m`` of every row from the merged positions (a companion logs only its
-    own position): the others' positions interpolated to each row's time."""
+    """Recompute ``nearest_vehicle_m`` of every row from the merged positions.
+
+    A companion logs only its own position: the others' positions interpolated to each row's time.
+    """
     pos = GROUPS["pos_enu_m"]
     t_col, n_col = COL["t_s"], COL["nearest_vehicle_m"]
     for k, rows in enumerate(parts):
@@ -361,9 +368,12 @@ def _report(mission: Mission, plan, ids: list[str], out: Path, opts: FlyOptions,
 
 
 def _exit_status(ids, children, died) -> int:
-    """A companion that died: INTERNAL_ERROR (17), as the single process's exit when its
+    """Return the launcher's exit status.
+
+    A companion that died: INTERNAL_ERROR (17), as the single process's exit when its
     controller fails; else the first companion (mission order) whose flight did not
-    complete; else 0."""
+    complete; else 0.
+    """
     if died:
         return _DIED
     for vid in ids:

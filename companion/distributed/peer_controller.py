@@ -1,6 +1,7 @@
-"""The controller of one companion per drone: `VehiclePilot` fed by the peer link, plus the
-start protocol, behind the offboard runner's hooks (`controller_step`, `on_tick`,
-`start_gate`, `land_request`).
+"""The controller of one companion per drone.
+
+`VehiclePilot` fed by the peer link, plus the start protocol, behind the offboard runner's
+hooks (`controller_step`, `on_tick`, `start_gate`, `land_request`).
 
 Start protocol (docs/deployment.md section 8):
 
@@ -57,8 +58,10 @@ _ZERO_REF = ((0.0, 0.0, 0.0),) * 6 + (0.0,)
 
 
 def wall_fleet_time() -> Callable[[], float]:
-    """Fleet time on hardware: the system clock (GNSS/chrony disciplined), as seconds modulo
-    4e6 (the uint32 ms stamp; it wraps every 46 days -- do not fly across a wrap)."""
+    """Return the fleet clock of hardware: the system clock (GNSS/chrony disciplined).
+
+    Seconds modulo 4e6 (the uint32 ms stamp; it wraps every 46 days -- do not fly across a wrap).
+    """
     return lambda: time.time() % 4.0e6
 
 
@@ -106,7 +109,7 @@ class PeerController:
 
     # --- runner hooks ------------------------------------------------------------------------
     def start_gate(self) -> bool:
-        """True once every vehicle this one waits for reports ready (ACTIVE)."""
+        """Return True once every vehicle this one waits for reports ready (ACTIVE)."""
         return all(self.peers.status.get(v, (0, False))[0] == int(MavState.ACTIVE)
                    for v in self.need_ready)
 
@@ -117,13 +120,14 @@ class PeerController:
         return f"{self.vehicle_id} waits for the companions of {slow} to report ready"
 
     def land_request(self) -> str | None:
-        """A reason to land this vehicle now (neighbour fault, a peer's "land all")."""
+        """Return a reason to land this vehicle now (neighbour fault, a peer's "land all")."""
         if self._land_why is None and self.peers.receiver.land_all_from is not None:
             self._land_why = f"{self.vehicle_id}: land all from {self.peers.receiver.land_all_from}"
             self._event("land_all_received", by=self.peers.receiver.land_all_from)
         return self._land_why
 
     def is_complete(self, t_run: float, states) -> bool:
+        """Return True at the end of the plan (or ``mission_duration_s``) in mission time."""
         t = self.mission_t_s
         if t is None:
             return False
@@ -134,8 +138,11 @@ class PeerController:
         return self.completed
 
     def on_tick(self, info) -> None:
-        """Every runner tick: read the peers, send HEARTBEAT, the pre-start message, and log
-        the ticks after the controller handed over to PX4."""
+        """Run once per runner tick: peers, HEARTBEAT, pre-start message, the PX4 Land log.
+
+        Reads the peers, sends HEARTBEAT and the pre-start message, and logs the ticks after
+        the controller handed over to PX4.
+        """
         now = self.fleet_time()
         self.peers.poll()
         phase = info.phases.get(self.vehicle_id)
@@ -160,6 +167,7 @@ class PeerController:
         self._after_controller(info, phase)
 
     def __call__(self, t_run: float, states: Mapping[str, Any]):
+        """Return this vehicle's setpoint (the runner's ``controller_step``)."""
         own = states.get(self.vehicle_id)
         if own is None:
             return {}
@@ -190,18 +198,22 @@ class PeerController:
 
     # --- internals ---------------------------------------------------------------------------
     def _mission_time(self, fleet_now: float) -> float:
-        """Mission time = fleet time since the leader's start (never backwards).  Not the
-        runner's mission time: that one is held while this companion is starved, and the plan
-        of every companion must follow the one fleet clock the stamps are in."""
+        """Return mission time: fleet time since the leader's start (never backwards).
+
+        Not the runner's mission time: that one is held while this companion is starved, and
+        the plan of every companion must follow the one fleet clock the stamps are in.
+        """
         t = fleet_now - self.mission_start_fleet_s
         if self.mission_t_s is not None and t < self.mission_t_s:
             t = self.mission_t_s
         return t
 
     def _heard(self, t: float):
-        """The peers' latest messages in mission time; a stamp up to ``MAX_CLOCK_LEAD_S``
-        ahead of this companion's clock (the companions' clocks differ by that much) counts
-        as age 0, not as a fault."""
+        """Return the peers' latest messages in mission time.
+
+        A stamp up to ``MAX_CLOCK_LEAD_S`` ahead of this companion's clock (the companions'
+        clocks differ by that much) counts as age 0, not as a fault.
+        """
         heard = self.peers.heard(self.mission_start_fleet_s)
         for vid, m in heard.items():
             if t < m.t_s <= t + MAX_CLOCK_LEAD_S:
@@ -229,8 +241,10 @@ class PeerController:
         return True
 
     def _spray(self, t: float, own, out: PilotOutput) -> np.ndarray:
-        """This vehicle's boom flag as `companion fly` decides it (the others' rows NaN: their
-        flags are theirs to log)."""
+        """Decide the boom flag of this vehicle as `companion fly` does.
+
+        The others' rows are NaN: their flags are theirs to log.
+        """
         i = self.ids.index(self.vehicle_id)
         pos = np.full((len(self.ids), 2), np.nan)
         vel = pos.copy()

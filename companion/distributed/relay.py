@@ -1,5 +1,6 @@
-"""A UDP fan-out relay between companions: what mavlink-router does on the drones' network,
-small enough for ``companion fly --sitl --distributed`` on one machine.
+"""A UDP fan-out relay between companions, for ``companion fly --sitl --distributed``.
+
+What mavlink-router does on the drones' network, small enough for one machine.
 
 It binds one UDP port; every datagram that arrives is sent on to every *other* address that
 has sent something (each companion's ``--peers udpout:127.0.0.1:PORT``).  Why a relay and not
@@ -66,6 +67,7 @@ class Relay:
         return d is not None and sysid == d[0] and t is not None and d[1] <= t < d[2]
 
     def handle(self, data: bytes, addr) -> None:
+        """Forward one datagram to every other peer (unless a drop holds for it)."""
         self.stats["received"] += 1
         for msg in self.codec.parse(data):
             if msg.get_srcComponent() != COMPANION_COMPONENT_ID:
@@ -90,6 +92,7 @@ class Relay:
                 pass                    # a peer gone: it is still listed, harmless
 
     def run(self, parent_pid: int | None = None) -> None:
+        """Relay until :attr:`stop` is set or the parent process is gone."""
         while not self.stop:
             r, _, _ = select.select([self.sock], [], [], 0.5)
             if r:
@@ -112,6 +115,7 @@ def _text(raw) -> str:
 
 
 def main(argv=None) -> int:
+    """Run the relay process (``python -m companion.distributed.relay``)."""
     ap = argparse.ArgumentParser(prog="python -m companion.distributed.relay")
     ap.add_argument("--port", type=int, default=0)
     ap.add_argument("--host", default="127.0.0.1")

@@ -75,8 +75,10 @@ def check_vehicle_options(mission: Mission, vehicle: str | None, connect, peers:
 
 
 class OwnLogStream:
-    """This vehicle's rows of the fleet recorder's log, appended to ``log.csv`` every
-    ``every`` ticks: a companion that is killed leaves its log up to a moment before."""
+    """Stream a vehicle's rows of the fleet recorder's log to ``log.csv``.
+
+    Appended every ``every`` ticks: a companion that is killed leaves its log up to a moment before.
+    """
 
     def __init__(self, log: TickLog, vehicle_index: int, vehicle_id: str, path: Path,
                  every: int = 25) -> None:
@@ -90,11 +92,13 @@ class OwnLogStream:
         self._ticks = 0
 
     def tick(self) -> None:
+        """Count a tick; flush every ``every`` ticks."""
         self._ticks += 1
         if self._ticks % self.every == 0:
             self.flush()
 
     def flush(self) -> None:
+        """Append the rows recorded since the last flush."""
         d = self.fleet_log.data[self._taken:]
         self._taken += d.shape[0]
         rows = d[d[:, COL["vehicle"]] == self.index].copy()
