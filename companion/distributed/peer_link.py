@@ -69,9 +69,11 @@ class PeerExchange:
             self.link.send(spec)
 
     def send_heartbeat(self, ready: bool, armed: bool) -> None:
-        """The start protocol's HEARTBEAT: system_status STANDBY until this companion is ready
-        (pre-flight done, streaming), ACTIVE from then on; SAFETY_ARMED in base_mode while its
-        vehicle is armed in Offboard."""
+        """Send the start protocol's HEARTBEAT (onboard controller, from this companion's ids).
+
+        system_status STANDBY until this companion is ready (pre-flight done, streaming),
+        ACTIVE from then on; SAFETY_ARMED in base_mode while its vehicle is armed in Offboard.
+        """
         self.link.send(("heartbeat", dict(
             type=int(MavType.ONBOARD_CONTROLLER), autopilot=int(MavAutopilot.INVALID),
             base_mode=int(MavModeFlag.SAFETY_ARMED) if armed else 0, custom_mode=0,

@@ -286,9 +286,11 @@ class TickLog:
         return path
 
     def append_csv(self, path: str | Path, start_row: int) -> int:
-        """Append rows ``start_row:`` to the CSV at ``path`` (header first when ``start_row``
-        is 0: the file is created); returns the row count written so far.  For a log that must
-        survive its process (a companion that may be killed)."""
+        """Append rows ``start_row:`` to the CSV at ``path``; return the rows written so far.
+
+        With ``start_row`` 0 the file is created, header first.  For a log that must survive
+        its process (a companion that may be killed).
+        """
         path = Path(path)
         with path.open("w" if start_row == 0 else "a", newline="") as fh:
             if start_row == 0:
