@@ -9,7 +9,7 @@ import numpy as np
 from numba import njit
 
 from companion import pilot as _pl
-from companion.guidance.apf import cylinder_distance
+from companion.obstacle import nearest_distance
 from companion.pilot import PilotOutput
 from companion.report.log import COL, PHASE_CODE, TickLog
 
@@ -78,14 +78,10 @@ def _record_kernel(blk, phase_code, spraying, states, state_cols, prow, row_src,
         y = states[i, 1]
         z = states[i, 2]
         # NaN (not measured) rather than inf when there is nothing to be near; the distance
-        # to the solid cylinder's surface (side, rim or top), the one the APF and the
-        # metrics use: a vehicle above a low obstacle is that far from it, not inside it
-        best = np.inf
-        for k in range(obs.shape[0]):
-            d = cylinder_distance(x, y, z, obs[k, 0], obs[k, 1], obs[k, 2], obs[k, 3])[0]
-            if d < best:
-                best = d
-        blk[i, _I_NEAREST_OBS] = best if obs.shape[0] > 0 else np.nan
+        # to the solid cylinder's surface (side, rim or top; companion.obstacle, the one the
+        # APF, the safety check and the metrics use): a vehicle above a low obstacle is that
+        # far from it, not inside it
+        blk[i, _I_NEAREST_OBS] = nearest_distance(x, y, z, obs) if obs.shape[0] > 0 else np.nan
         best = np.inf if n > 1 else np.nan
         for j in range(n):
             if j != i:

@@ -37,7 +37,7 @@ from typing import Iterable
 import numpy as np
 from numba import njit
 
-from companion.obstacle import Obstacle
+from companion.obstacle import Obstacle, cylinder_distance
 
 OBS_CX, OBS_CY, OBS_R, OBS_H, OBS_RHO0, OBS_RHO_CAP = range(6)
 OBS_COLS = 6
@@ -132,36 +132,6 @@ def pack_obstacles(obstacles: Iterable[Obstacle], params: ApfParams,
 
 
 # --------------------------------------------------------------------------- kernels
-
-
-@njit(cache=True)
-def cylinder_distance(px: float, py: float, pz: float, cx: float, cy: float, r: float,
-                      h: float) -> tuple[float, float, float, float]:
-    """Signed distance to a solid vertical cylinder [0, h] x disc(r) and its unit gradient.
-
-    Outside: the Euclidean distance to the surface (side below the top, rim or top disc
-    above it), C1 there.  Inside: ``max(radial, vertical)`` (negative).  On the axis the
-    radial direction is taken as +x.
-    """
-    dx = px - cx
-    dy = py - cy
-    rxy = math.sqrt(dx * dx + dy * dy)
-    if rxy > 1e-12:
-        ux = dx / rxy
-        uy = dy / rxy
-    else:
-        ux = 1.0
-        uy = 0.0
-    radial = rxy - r
-    vertical = pz - h
-    if vertical <= 0.0:
-        if radial >= 0.0 or radial >= vertical:
-            return radial, ux, uy, 0.0
-        return vertical, 0.0, 0.0, 1.0
-    if radial <= 0.0:
-        return vertical, 0.0, 0.0, 1.0
-    d = math.sqrt(radial * radial + vertical * vertical)
-    return d, ux * radial / d, uy * radial / d, vertical / d
 
 
 @njit(cache=True)

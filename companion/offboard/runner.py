@@ -29,13 +29,13 @@ from typing import Any, Callable, Mapping, Sequence
 
 from companion.errors import CompanionError, LinkTimeoutError, OffboardRejectedError
 from companion.offboard.lifecycle import LifecycleConfig, Phase, VehicleLifecycle
-from companion.offboard.safety import Cylinder, SafetyLimits, check_safety
+from companion.offboard.safety import SafetyLimits, check_safety
 from companion.offboard.state_estimate import StateEstimator, VehicleStateEstimate
 from companion.transport.clock import Clock
 from companion.transport.link import LinkOpenError, MavLink, wait_any_readable
 
 # the safety limits live in companion.offboard.safety; re-exported as part of the driver's API
-__all__ = ["Cylinder", "ExitStatus", "FlightResult", "LinkLossAction", "RunnerConfig",
+__all__ = ["ExitStatus", "FlightResult", "LinkLossAction", "RunnerConfig",
            "SafetyLimits", "VehicleEndpoint", "check_safety", "fly"]
 
 ControllerStep = Callable[[float, Mapping[str, VehicleStateEstimate]],

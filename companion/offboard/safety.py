@@ -8,16 +8,8 @@ import math
 from dataclasses import dataclass
 from typing import Sequence
 
+from companion.obstacle import Obstacle
 from companion.offboard.state_estimate import VehicleStateEstimate
-
-
-@dataclass(frozen=True, slots=True)
-class Cylinder:
-    """Vertical cylinder obstacle [m; mission ENU], standing on z = 0."""
-
-    center_enu_m: tuple[float, float]
-    radius_m: float
-    height_m: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -29,7 +21,7 @@ class SafetyLimits:
     max_altitude_m: float = math.inf
     max_tilt_rad: float = math.radians(60.0)
     min_separation_m: float = 0.0
-    obstacles: tuple[Cylinder, ...] = ()
+    obstacles: tuple[Obstacle, ...] = ()
     min_obstacle_clearance_m: float = 0.0
     persist_s: float = 0.2          # a violation must last this long (filters telemetry spikes)
 
@@ -89,10 +81,7 @@ def check_safety(limits: SafetyLimits, vehicle_id: str, state: VehicleStateEstim
             return (f"{vehicle_id} below the minimum separation: {d:.2f} m from "
                     f"{other.vehicle_id} < {limits.min_separation_m:g} m")
     for obs in limits.obstacles:
-        dxy = math.hypot(px - obs.center_enu_m[0], py - obs.center_enu_m[1]) - obs.radius_m
-        dz = pz - obs.height_m
-        clearance = math.hypot(max(dxy, 0.0), max(dz, 0.0)) if (dxy > 0 or dz > 0) else \
-            -min(-dxy, -dz)
+        clearance = obs.surface_distance_m((px, py, pz))
         if clearance < limits.min_obstacle_clearance_m:
             return (f"{vehicle_id} below the minimum obstacle clearance: {clearance:.2f} m from "
                     f"obstacle at ({obs.center_enu_m[0]:g}, {obs.center_enu_m[1]:g}) < "

@@ -13,7 +13,7 @@ from typing import Any, Sequence
 from companion.errors import MissionError
 from companion.offboard.lifecycle import LifecycleConfig
 from companion.offboard.runner import LinkLossAction, RunnerConfig, VehicleEndpoint
-from companion.offboard.safety import Cylinder, SafetyLimits
+from companion.offboard.safety import SafetyLimits
 from companion.offboard.state_estimate import FrameMode, GeodeticOrigin, StateEstimator
 from companion.transport.link import MavLink
 
@@ -75,8 +75,7 @@ def runner_config_from_mission(mission: Any, setpoint_rate_hz: float | None = No
         geofence_enu_m=tuple(tuple(p) for p in mission.field.boundary_enu_m),
         geofence_margin_m=sf.geofence_margin_m, max_altitude_m=sf.max_altitude_m,
         max_tilt_rad=math.radians(sf.max_tilt_deg), min_separation_m=sf.min_separation_m,
-        obstacles=tuple(Cylinder(tuple(o.center_enu_m), o.radius_m, o.height_m)
-                        for o in mission.obstacles),
+        obstacles=tuple(mission.obstacles),
         min_obstacle_clearance_m=sf.min_obstacle_clearance_m)
     return RunnerConfig(lifecycle=lc, safety=safety,
                         link_loss_action=LinkLossAction(sf.link_loss_action),

@@ -16,6 +16,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from companion.obstacle import nearest_surface_distance_m
 from companion.report.info import MissionInfo
 from companion.report.log import COLUMN_NAMES, PHASES, REQUIRED_COLUMNS, LogArrays
 
@@ -237,18 +238,10 @@ def _on_times(t: np.ndarray, ts: np.ndarray, v: np.ndarray) -> np.ndarray:
 def obstacle_clearance_m(pos_enu_m: np.ndarray, info: MissionInfo) -> np.ndarray:
     """Distance of each point ``(M,3)`` to the nearest obstacle cylinder surface [m].
 
-    Negative inside a cylinder; ``inf`` without obstacles.
+    Negative inside a cylinder; ``inf`` without obstacles (`companion.obstacle`, the function
+    the APF, the runner's safety check and the log's ``nearest_obstacle_m`` use).
     """
-    out = np.full(pos_enu_m.shape[0], math.inf)
-    for ob in info.obstacles:
-        dxy = np.hypot(pos_enu_m[:, 0] - ob.center_enu_m[0],
-                       pos_enu_m[:, 1] - ob.center_enu_m[1]) - ob.radius_m
-        dz = pos_enu_m[:, 2] - ob.height_m  # > 0 above the top
-        outside = np.where(dz > 0, np.where(dxy > 0, np.hypot(dxy, dz), dz), dxy)
-        inside = np.maximum(dxy, dz)  # both negative
-        d = np.where((dxy <= 0) & (dz <= 0), inside, outside)
-        out = np.minimum(out, d)
-    return out
+    return nearest_surface_distance_m(pos_enu_m, info.obstacles)
 
 
 # ---------------------------------------------------------------------------------------

@@ -10,7 +10,6 @@ from companion.guidance.apf import (
     ApfShaper,
     attractive_force,
     attractive_potential,
-    cylinder_distance,
     pack_obstacles,
     repulsive_force,
     repulsive_potential,
@@ -18,7 +17,7 @@ from companion.guidance.apf import (
     vortex_force,
     vortex_sign,
 )
-from companion.obstacle import Obstacle
+from companion.obstacle import Obstacle, cylinder_distance
 
 PARAMS = ApfParams()
 TREES = [Obstacle((0.0, 0.0), 0.3, 2.5, 1.5), Obstacle((1.5, 1.0), 0.2, 4.0, 1.0)]
