@@ -7,6 +7,6 @@ converts and bounds the conversion error, ``companion.fields.import_field`` vali
 result and names the file and feature in every error.
 """
 
-from companion.fields.import_field import FieldImport, ImportedObstacle, import_field
+from companion.fields.import_field import FieldImport, import_field
 
-__all__ = ["FieldImport", "ImportedObstacle", "import_field"]
+__all__ = ["FieldImport", "import_field"]

@@ -20,8 +20,9 @@ import shapely
 from companion.fields import geodesy
 from companion.fields.readers import FieldFileError, GeoPolygon, read_field_file
 from companion.mission.geometry import polygon_problem, signed_area
+from companion.obstacle import Obstacle
 
-__all__ = ["FieldImportError", "FieldImport", "ImportedObstacle", "import_field",
+__all__ = ["FieldImportError", "FieldImport", "import_field",
            "MAX_DISTANCE_FROM_ORIGIN_M", "ring_problem", "holes_problem"]
 
 #: Vertices further than this from ``field.geodetic_origin`` are refused: the mission frame is
@@ -36,18 +37,6 @@ class FieldImportError(ValueError):
 
 
 @dataclass(frozen=True, slots=True)
-class ImportedObstacle:
-    """A point obstacle of the file in mission ENU [m]."""
-
-    id: str
-    where: str
-    center_enu_m: tuple[float, float]
-    radius_m: float
-    height_m: float | None
-    influence_distance_m: float | None
-
-
-@dataclass(frozen=True, slots=True)
 class FieldImport:
     """The field of a file in mission ENU, and where it came from."""
 
@@ -58,7 +47,7 @@ class FieldImport:
     holes_enu_m: tuple[Ring, ...]    # clockwise, open
     boundary_lat_lon_deg: Ring
     holes_lat_lon_deg: tuple[Ring, ...]
-    obstacles: tuple[ImportedObstacle, ...]
+    obstacles: tuple[Obstacle, ...]  # the file's points, with the defaults where they had none
     error: geodesy.ConversionError
 
 
@@ -135,12 +124,17 @@ def _ccw(ring: np.ndarray, ccw: bool) -> np.ndarray:
     return ring if is_ccw == ccw else ring[::-1].copy()
 
 
-def import_field(path: str | Path, origin, *, feature=None, display_path: str | None = None
+def import_field(path: str | Path, origin, *, feature=None, display_path: str | None = None,
+                 obstacle_height_m: float = math.inf,
+                 obstacle_influence_distance_m: float = 0.0
                  ) -> FieldImport:
     """Read ``path`` and convert the selected field polygon to mission ENU.
 
     ``origin``: GeodeticOrigin of the mission; ``feature``: name (str) or index (int) of the
-    field polygon when the file has several; ``display_path``: how errors name the file."""
+    field polygon when the file has several; ``display_path``: how errors name the file;
+    ``obstacle_height_m`` / ``obstacle_influence_distance_m``: given to the file's point
+    obstacles that carry no height / influence distance of their own (the mission's
+    ``field.boundary`` defaults; unset: unknown height, no APF influence)."""
     shown = display_path or str(path)
     try:
         ff = read_field_file(path)
@@ -177,8 +171,12 @@ def import_field(path: str | Path, origin, *, feature=None, display_path: str | 
             raise FieldImportError(f"{pwhere}: obstacle id {oid!r} is used by another point of "
                                    "the file; give the points distinct names")
         seen.add(oid)
-        obstacles.append(ImportedObstacle(oid, pwhere, (float(xy[0]), float(xy[1])),
-                                          pt.radius_m, pt.height_m, pt.influence_distance_m))
+        obstacles.append(Obstacle(
+            center_enu_m=(float(xy[0]), float(xy[1])), radius_m=pt.radius_m,
+            height_m=pt.height_m if pt.height_m is not None else obstacle_height_m,
+            influence_distance_m=(pt.influence_distance_m if pt.influence_distance_m
+                                  is not None else obstacle_influence_distance_m),
+            id=oid))
     return FieldImport(
         file=shown, format=ff.format, feature=poly.where,
         boundary_enu_m=tuple((float(x), float(y)) for x, y in outer_enu),

@@ -58,7 +58,8 @@ def _feature_selector(value: Any, path: str):
 
 def _import_boundary(value: Any, path: str, origin: GeodeticOrigin, base_dir: Path):
     """``field.boundary``: a file name, or {file, feature, obstacle_height_m,
-    obstacle_influence_distance_m}; returns (FieldImport, height default, influence default)."""
+    obstacle_influence_distance_m}: the imported field, its point obstacles given those
+    defaults where the file has no height / influence distance of their own."""
     from companion.fields.import_field import FieldImportError, import_field
 
     spec = {"file": value} if isinstance(value, str) else value
@@ -70,10 +71,10 @@ def _import_boundary(value: Any, path: str, origin: GeodeticOrigin, base_dir: Pa
     b.close()
     file_path = Path(fname) if Path(fname).is_absolute() else base_dir / fname
     try:
-        imp = import_field(file_path, origin, feature=feature, display_path=fname)
+        return import_field(file_path, origin, feature=feature, display_path=fname,
+                            obstacle_height_m=height, obstacle_influence_distance_m=infl)
     except FieldImportError as exc:
         raise MissionError(path, str(exc)) from None
-    return imp, height, infl
 
 
 def read_field(value: Any, path: str, base_dir: Path) -> tuple[Field, tuple[Obstacle, ...]]:
@@ -92,7 +93,7 @@ def read_field(value: Any, path: str, base_dir: Path) -> tuple[Field, tuple[Obst
     source = None
     file_obstacles: tuple[Obstacle, ...] = ()
     if has_file:
-        imp, height, infl = _import_boundary(s.data["boundary"], bpath, origin, base_dir)
+        imp = _import_boundary(s.data["boundary"], bpath, origin, base_dir)
         pts, holes = imp.boundary_enu_m, list(imp.holes_enu_m)
         err = imp.error
         source = FieldSource(file=imp.file, format=imp.format, feature=imp.feature,
@@ -100,11 +101,7 @@ def read_field(value: Any, path: str, base_dir: Path) -> tuple[Field, tuple[Obst
                              holes_lat_lon_deg=imp.holes_lat_lon_deg,
                              conversion_error_m=err.horizontal_m, ground_drop_m=err.vertical_m,
                              flight_frame_difference_m=err.flight_frame_m)
-        file_obstacles = tuple(Obstacle(
-            id=o.id, center_enu_m=o.center_enu_m, radius_m=o.radius_m,
-            height_m=o.height_m if o.height_m is not None else height,
-            influence_distance_m=(o.influence_distance_m if o.influence_distance_m is not None
-                                  else infl)) for o in imp.obstacles)
+        file_obstacles = imp.obstacles
     else:
         pts = _ring(s.data["boundary_enu_m"], bpath)
         holes = []

@@ -106,6 +106,30 @@ def test_that_point_properties_and_obstacle_defaults_are_used(tmp_path):
     assert pole.id == "pole" and pole.height_m == 3.0
 
 
+def test_that_the_importer_gives_the_missions_one_obstacle_type(tmp_path):
+    """The file's points come out as companion.obstacle.Obstacle (no importer-only record),
+    with the caller's defaults where a point has no height / influence of its own, and the
+    mission keeps exactly those objects."""
+    from companion.fields import import_field
+    from companion.mission.schema import GeodeticOrigin
+    from companion.obstacle import Obstacle
+
+    path = write_geojson(tmp_path / "f.geojson", geojson_polygon(OUTER),
+                         geojson_point(5.0, 5.0, "oak", radius_m=1.0, height_m=12.0),
+                         geojson_point(25.0, 15.0, "pole", radius_m=0.2))
+    origin = GeodeticOrigin(*HOME)
+    oak, pole = import_field(path, origin).obstacles
+    assert type(oak) is Obstacle and type(pole) is Obstacle
+    assert (oak.height_m, oak.influence_distance_m) == (12.0, 0.0)
+    assert pole.height_m == math.inf                         # unknown unless the caller says
+    _oak, pole = import_field(path, origin, obstacle_height_m=3.0,
+                              obstacle_influence_distance_m=2.0).obstacles
+    assert pole == Obstacle(pole.center_enu_m, 0.2, 3.0, 2.0, "pole")
+    m = _load(tmp_path, {"file": "f.geojson", "obstacle_height_m": 3.0,
+                         "obstacle_influence_distance_m": 2.0})
+    assert m.obstacles[1] == pole
+
+
 def test_that_a_feature_is_chosen_by_name_or_index(tmp_path):
     small = [(0.0, 0.0), (12.0, 0.0), (12.0, 9.0), (0.0, 9.0)]
     write_geojson(tmp_path / "f.geojson", geojson_polygon(OUTER, name="north"),
