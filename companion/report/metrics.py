@@ -199,8 +199,8 @@ def reference_errors(arrays: LogArrays, info: MissionInfo,
     shift; the leader's offset is 0), so eq. (11) with offsets, ``e_i = sum_j w_ij ((pos_i -
     o_i) - (pos_j - o_j))``, is ``sum_j w_ij (slot_i - slot_j)`` with the graph weights of
     ``info.receive_weights``.  A neighbour's slot error is interpolated onto vehicle *i*'s
-    ticks when they differ (logs whose vehicles have ticks of their own).  Leader: NaN
-    formation error."""
+    ticks when they differ (logs whose vehicles have ticks of their own).  Leader, and a
+    vehicle with a neighbour missing from ``rows``: NaN formation error."""
     rows = _vehicle_rows(arrays, info.vehicle_ids) if rows is None else rows
     t_all = np.asarray(arrays["t_s"], dtype=float)
 
@@ -215,7 +215,7 @@ def reference_errors(arrays: LogArrays, info: MissionInfo,
         ti = t_all[r]
         e = np.full((r.size, 3), np.nan)
         row = info.receive_weights.get(vid, {})
-        if vid != info.leader_id and row:
+        if vid != info.leader_id and row and all(src in rows for src in row):
             e = sum(row.values()) * slot[vid]
             for src, w in row.items():
                 e = e - w * _on_times(ti, t_all[rows[src]], slot[src])

@@ -15,7 +15,7 @@ from matplotlib.figure import Figure
 
 from companion.report.info import MissionInfo
 from companion.report.log import LogArrays
-from companion.report.metrics import coverage_raster
+from companion.report.metrics import coverage_raster, reference_errors
 
 FIGURE_NAMES = (
     "fig04_3d_flight.png", "fig05_position.png", "fig06_velocity.png",
@@ -24,6 +24,8 @@ FIGURE_NAMES = (
 )
 AXES = ("x", "y", "z")
 _NUMERIC_SKIP = ("vehicle", "phase")
+# derived (not logged) columns of _Data: errors recomputed from pos_enu_* and ref_enu_*
+_TRACK_ERR, _FORM_ERR = "recomputed_slot_err_", "recomputed_form_err_"
 
 
 class _Data:
@@ -35,12 +37,21 @@ class _Data:
         t = np.asarray(arrays["t_s"], dtype=float)
         self.ids = tuple(v for v in info.vehicle_ids if np.any(veh == v))
         self.v: dict[str, dict[str, np.ndarray]] = {}
+        rows = {}
         for vid in self.ids:
             idx = np.flatnonzero(veh == vid)
-            idx = idx[np.argsort(t[idx], kind="stable")]
-            stride = max(1, math.ceil(idx.size / max_points))
-            idx = idx[::stride]
+            rows[vid] = idx[np.argsort(t[idx], kind="stable")]
+        # Fig. 7 draws the errors the metrics recompute from the logged states and references,
+        # never the law's own form_err / slot_err columns (docs/metrics.md: nothing the
+        # controller says about itself is trusted)
+        slot_err, form_err = reference_errors(arrays, info, rows)
+        for vid, idx_sorted in rows.items():
+            stride = max(1, math.ceil(idx_sorted.size / max_points))
+            idx = idx_sorted[::stride]
             self.v[vid] = {k: np.asarray(a)[idx] for k, a in arrays.items()}
+            for k, a in enumerate(AXES):
+                self.v[vid][f"{_TRACK_ERR}{a}_m"] = slot_err[vid][::stride, k]
+                self.v[vid][f"{_FORM_ERR}{a}_m"] = form_err[vid][::stride, k]
         self.color = {vid: f"C{i % 10}" for i, vid in enumerate(self.ids)}
         self.leader = info.leader_id
         self.followers = tuple(v for v in self.ids if v != self.leader)
@@ -281,17 +292,18 @@ def write_all_plots(arrays: LogArrays, mission_info: MissionInfo, out_dir: str |
 
 
 def _formation(d: _Data, path: Path, dpi: int) -> Path:
-    """Fig. 7: eq. (11) formation errors of the followers; leader: its tracking error."""
+    """Fig. 7: eq. (11) formation errors of the followers; leader: its tracking error; both
+    recomputed from the logged positions and references (`metrics.reference_errors`)."""
     fig = Figure(figsize=(9, 7.8), layout="constrained")
     axs = fig.subplots(3, 1, sharex=True)
     for ax, a, p in zip(axs, AXES, "abc"):
         for vid in d.ids:
             dv = d.v[vid]
-            if d.has(vid, f"form_err_{a}_m"):
-                ax.plot(dv["t_s"], dv[f"form_err_{a}_m"], color=d.color[vid], lw=1.1,
+            if d.has(vid, f"{_FORM_ERR}{a}_m"):
+                ax.plot(dv["t_s"], dv[f"{_FORM_ERR}{a}_m"], color=d.color[vid], lw=1.1,
                         label=f"{vid} e (eq. 11)")
-            elif vid == d.leader and d.has(vid, f"slot_err_{a}_m"):
-                ax.plot(dv["t_s"], dv[f"slot_err_{a}_m"], color=d.color[vid], lw=1.1,
+            elif vid == d.leader and d.has(vid, f"{_TRACK_ERR}{a}_m"):
+                ax.plot(dv["t_s"], dv[f"{_TRACK_ERR}{a}_m"], color=d.color[vid], lw=1.1,
                         label=f"{vid} tracking error")
         ax.axhspan(-0.05, 0.05, color="green", alpha=0.08, lw=0)
         ax.set_title(f"{p}) in {a.upper()}  (band: +-0.05 m)", loc="left", fontsize=10)

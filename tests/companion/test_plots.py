@@ -117,7 +117,7 @@ def test_that_the_formation_figure_draws_the_known_errors(drawn):
     arrays, _, figs = drawn
     ax_x = figs["fig07_formation_error.png"].axes[0]
     uav2 = _line(ax_x, "uav2 e (eq. 11)")
-    assert np.all(np.asarray(uav2.get_ydata()) == 0.1)                 # never settles
+    np.testing.assert_allclose(uav2.get_ydata(), 0.1, rtol=0, atol=1e-12)   # never settles
     _assert_draws(_line(ax_x, "uav3 e (eq. 11)"), _column(arrays, "uav3", "form_err_x_m"))
     leader = _line(ax_x, "uav1 tracking error")                        # leader: slot error
     assert np.allclose(leader.get_ydata(), 0.03)
@@ -173,3 +173,37 @@ def test_that_the_coverage_map_marks_the_sprayed_strip_and_the_missed_edges(draw
     assert 0.3 < sprayed < 0.9
     assert f"{100 * sprayed:.2f} %" in ax.get_title()
     assert T_END > 30.0
+
+
+def test_that_the_formation_figure_draws_the_errors_recomputed_from_the_states(tmp_path):
+    """Fig. 7 trusts nothing the controller says about itself: with the law's own form_err /
+    slot_err columns replaced by garbage, it draws the same lines (the eq. 11 and tracking
+    errors recomputed from pos - ref, as the metrics do); the old figure drew the garbage."""
+    arrays = _synthetic()
+    garbage = dict(arrays)
+    rng = np.random.default_rng(7)
+    for a in "xyz":
+        for pre in ("form_err", "slot_err"):
+            garbage[f"{pre}_{a}_m"] = rng.normal(5.0, 3.0, arrays["t_s"].size)
+    drawn_lines = []
+    for k, logged in enumerate((arrays, garbage)):
+        figs: dict[str, Figure] = {}
+        original = Figure.savefig
+
+        def spy(self, fname, *args, _figs=figs, _orig=original, **kwargs):
+            _figs[Path(fname).name] = self
+            return _orig(self, fname, *args, **kwargs)
+
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(Figure, "savefig", spy)
+            write_all_plots(logged, _info(takeoff_end_s=5.0), tmp_path / str(k), dpi=DPI,
+                            max_points=300)
+        drawn_lines.append({(i, ln.get_label()): np.asarray(ln.get_ydata(), float)
+                            for i, ax in enumerate(figs["fig07_formation_error.png"].axes)
+                            for ln in ax.get_lines() if not ln.get_label().startswith("_")})
+    clean, from_garbage = drawn_lines
+    assert sorted(clean) == sorted(from_garbage) and len(clean) == 9   # 3 vehicles x 3 axes
+    for key, y in clean.items():
+        np.testing.assert_array_equal(from_garbage[key], y, err_msg=str(key))
+    np.testing.assert_allclose(clean[(1, "uav1 tracking error")], 0.04, rtol=0, atol=1e-12)
+    assert np.all(np.abs(from_garbage[(0, "uav2 e (eq. 11)")] - 0.1) < 1e-12)
