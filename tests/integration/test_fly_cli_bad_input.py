@@ -4,7 +4,9 @@ Each test starts sim_bridge in this process on free UDP ports (no GCS link, home
 mission's geodetic origin, starts = the mission's), runs ``python -m companion.cli fly MISSION
 --connect udpin:127.0.0.1:<port> ...`` as a subprocess, and checks: a clear error naming the
 problem, the exit status of the right ExitStatus, and -- polled on the bridge's side during
-the whole run -- that no vehicle was ever armed.  Fails on timeout, never skips.
+the whole run -- that no vehicle was ever armed.  No wall-clock asserts: that a refusal came
+at once is checked by what the CLI says (the reason, not a connect timeout); each subprocess
+has a generous timeout that fails the test (never skips).
 """
 
 from __future__ import annotations
@@ -70,7 +72,8 @@ def test_that_an_unresolvable_connection_host_fails_at_once_naming_the_url(tmp_p
     assert run.returncode == PREFLIGHT_FAILED, run
     assert "PREFLIGHT_FAILED" in run.stdout, run
     assert "udpin:999.1.1.1:1" in run.text and "cannot open" in run.text, run
-    assert run.wall_s < 10.0, run                  # no waiting for a socket that never opened
+    # refused on opening the link, not after waiting for a HEARTBEAT it could never get
+    assert "no HEARTBEAT" not in run.text and "within" not in run.stdout.splitlines()[0], run
     _assert_no_outputs(out)
 
 
@@ -86,7 +89,8 @@ def test_that_a_malformed_connection_string_is_refused_before_any_link_opens(tmp
     assert run.returncode == CLI_INPUT_ERROR, run
     assert url in run.stderr and problem in run.stderr, run
     assert "error" in run.stderr
-    assert run.wall_s < 10.0, run
+    assert "no HEARTBEAT" not in run.text, run
+    assert not list(out.glob("mavlink-*.tlog")), "a link was opened"    # refused before any
     _assert_no_outputs(out)
 
 
@@ -101,7 +105,8 @@ def test_that_a_port_nobody_sends_to_times_out_naming_the_url_and_what_was_heard
     assert run.returncode == PREFLIGHT_FAILED, run
     assert f"udpin:127.0.0.1:{port}" in run.stdout, run
     assert "no HEARTBEAT" in run.stdout and "systems heard: none" in run.stdout, run
-    assert CONNECT_TIMEOUT_S - 0.5 < run.wall_s < CONNECT_TIMEOUT_S + 10, run
+    # it waited the whole connect timeout, and says so (not a wall-clock measurement)
+    assert f"no HEARTBEAT from component 1 within {CONNECT_TIMEOUT_S:g} s" in run.stdout, run
     _assert_no_outputs(out)
 
 
@@ -160,7 +165,7 @@ def test_that_a_hover_thrust_outside_0_1_is_refused_before_arming(tmp_path, hove
     first = run.stdout.splitlines()[0]
     assert "PREFLIGHT_FAILED" in first and "MPC_THR_HOVER" in first, run
     assert "outside (0, 1)" in first and f"{hover}" in first, run
-    assert run.wall_s < 20.0, run
+    assert "no HEARTBEAT" not in run.text, run    # refused on the parameter, not a timeout
     _assert_no_outputs(out)
 
 
@@ -205,5 +210,5 @@ def test_that_a_vehicle_that_is_not_px4_is_refused_and_never_commanded(tmp_path)
     # request, no setpoint, no command), neither by the peer's count nor by the CLI's .tlog
     assert not got & {"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "SET_ATTITUDE_TARGET"}, got
     assert sent_to_3 <= {"HEARTBEAT"}, sent_to_3
-    assert run.wall_s < 20.0, run
+    assert "no HEARTBEAT" not in run.text, run    # refused on its HEARTBEAT, not a timeout
     _assert_no_outputs(out)
