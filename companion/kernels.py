@@ -71,6 +71,9 @@ def warm_up_flight_kernels(mission, plan, *, file=None) -> float:
     ids = tuple(v.id for v in mission.vehicles)
     TickRecorder(ids, pilot.leader_id, [], 1.0, capacity_ticks=4).record_rows(
         0.02, plan.phase(0.02), False, rows, cmd)
+    from companion.obstacle import nearest_surface_distance_m
+
+    nearest_surface_distance_m(rows[:, :3], mission.obstacles)   # the report's clearance
     from companion.spray import _gate_kernel
 
     z = np.zeros((len(ids), 2))
