@@ -38,6 +38,7 @@ from sim_bridge.autopilot.inner_loop import InnerLoopConfig
 from sim_bridge.autopilot.telemetry import GCS_RATES_HZ, ONBOARD_RATES_HZ, GeodeticOrigin
 from sim_bridge.autopilot.types import PlantMode
 from sim_bridge.autopilot.vehicle import EmulatedVehicle, VehicleLink
+from sim_bridge.background import BackgroundLoop
 from sim_bridge.config import BridgeConfig
 from sim_bridge.dynamics import QuadrotorParams, wind_from_config
 from sim_bridge.dynamics.quadrotor import ATTITUDE, DISARMED, RATES, Fleet
@@ -61,7 +62,7 @@ def _inner_loop(cfg: BridgeConfig) -> InnerLoopConfig:
         raise ConfigError("inner_loop_gains", str(exc)) from None
 
 
-class SimBridge:
+class SimBridge(BackgroundLoop):
     """Library entry point (``--sitl`` uses it).  ``start()`` opens sockets and runs a thread.
 
     Usage::
@@ -69,6 +70,8 @@ class SimBridge:
         with SimBridge(BridgeConfig(n_vehicles=3, speed=5.0)) as bridge:
             ...  # clients connect to udpin:0.0.0.0:14540+i
     """
+
+    thread_name = "sim_bridge"
 
     def __init__(self, config: BridgeConfig, vehicle_params: QuadrotorParams | None = None) -> None:
         self.config = config
@@ -115,12 +118,10 @@ class SimBridge:
         self._param_version = [-1] * cfg.n_vehicles
         self._sync_px4_params()
         self._plant_cmd: list = [None] * cfg.n_vehicles
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
+        self._init_background()
         self._opened = False
         self._warm = False
         self._selector: selectors.BaseSelector | None = None
-        self.error: BaseException | None = None
         # lockstep bookkeeping
         self._ticks_per_period = max(1, int(round(cfg.lockstep_period_s / cfg.tick_s)))
         self._tick_count = 0
@@ -188,34 +189,8 @@ class SimBridge:
             self._selector = None
         self._opened = False
 
-    def start(self) -> SimBridge:
-        """Open the sockets and run the loop in a background thread."""
-        self.open()
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._thread_main, name="sim_bridge", daemon=True)
-        self._thread.start()
-        return self
-
-    def stop(self, timeout_s: float = 5.0) -> None:
-        """Stop the loop thread and close the sockets."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout_s)
-            self._thread = None
-        self.close()
-
-    def __enter__(self) -> SimBridge:
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    def _thread_main(self) -> None:
-        try:
-            self.run(stop_event=self._stop)
-        except BaseException as err:                    # noqa: BLE001 - surfaced via .error
-            self.error = err
-            log.exception("sim_bridge loop died")
+    def _run_loop(self, stop: threading.Event) -> None:
+        self.run(stop_event=stop)
 
     # --- main loop --------------------------------------------------------------------------
 

@@ -52,6 +52,8 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+from sim_bridge.background import BackgroundLoop
+
 DIRECTIONS = ("up", "down")
 
 
@@ -303,7 +305,7 @@ class _Pair:
         self.upstream.close()
 
 
-class FaultProxy:
+class FaultProxy(BackgroundLoop):
     """The proxy for ``n`` vehicle links; :meth:`start` runs it in a thread, :meth:`stop` ends it.
 
     ``listen_base`` + i is where vehicle i sends, ``target_base`` + i where the client listens.
@@ -311,6 +313,8 @@ class FaultProxy:
     ``SimBridge.reboot_vehicle`` or its control port).  ``speed``: vehicle seconds per wall
     second (fault times are vehicle time).  ``clock`` is injectable (monotonic wall s).
     """
+
+    thread_name = "faultproxy"
 
     def __init__(self, n: int, listen_base: int, target_base: int, spec: FaultSpec, *,
                  listen_host: str = "127.0.0.1", target_host: str = "127.0.0.1",
@@ -336,12 +340,10 @@ class FaultProxy:
         self._heap: list = []
         self._seq = itertools.count()           # heap tie-breaker
         self._arrivals = itertools.count()      # datagrams in arrival order
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._init_background()
         self._t0 = 0.0
         self._reboots_todo = list(spec.reboots)
         self.reboots_done: list[tuple[float, int]] = []
-        self.error: BaseException | None = None
 
     # lifecycle
     def open(self) -> None:
@@ -355,36 +357,13 @@ class FaultProxy:
             self.close()
             raise
 
-    def start(self) -> "FaultProxy":
-        self.open()
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._main, name="faultproxy", daemon=True)
-        self._thread.start()
-        return self
-
-    def stop(self, timeout_s: float = 5.0) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout_s)
-            self._thread = None
-        self.close()
-
     def close(self) -> None:
         """Close the sockets (the counters stay readable; a closed proxy does not reopen)."""
         for p in self._pairs:
             p.close()
 
-    def __enter__(self) -> "FaultProxy":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    def _main(self) -> None:
-        try:
-            self.run(self._stop)
-        except BaseException as exc:            # noqa: BLE001 - surfaced via .error
-            self.error = exc
+    def _run_loop(self, stop: threading.Event) -> None:
+        self.run(stop)
 
     # the loop
     def run(self, stop: threading.Event) -> None:

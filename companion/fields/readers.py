@@ -135,15 +135,24 @@ def _read_json(p: Path) -> Any:
                                  f"column {exc.colno}") from exc
 
 
-def _geojson_ring(coords: Any, where: str, what: str) -> tuple[LatLon, ...]:
+def _json_ring(coords: Any, where: str, what: str, *, lat_first: bool, item: str
+               ) -> tuple[LatLon, ...]:
+    """A ring of a JSON field file: GeoJSON positions are [lon, lat], QGroundControl plan
+    points [lat, lon] (``lat_first``); ``item`` is what errors call one ("position")."""
+    pair = "[lat, lon]" if lat_first else "[lon, lat]"
     if not isinstance(coords, list):
-        raise FieldFileError(where, f"{what} must be a list of [lon, lat] positions")
+        raise FieldFileError(where, f"{what} must be a list of {pair} {item}s")
     pts = []
     for k, c in enumerate(coords):
         if not isinstance(c, list) or len(c) < 2:
-            raise FieldFileError(where, f"{what} position {k} must be [lon, lat] (got {c!r})")
-        pts.append(_lat_lon(c[1], c[0], where, f"{what} position {k}"))
+            raise FieldFileError(where, f"{what} {item} {k} must be {pair} (got {c!r})")
+        lat, lon = (c[0], c[1]) if lat_first else (c[1], c[0])
+        pts.append(_lat_lon(lat, lon, where, f"{what} {item} {k}"))
     return _open_ring(pts, where, what)
+
+
+def _geojson_ring(coords: Any, where: str, what: str) -> tuple[LatLon, ...]:
+    return _json_ring(coords, where, what, lat_first=False, item="position")
 
 
 def _geojson_polygon(coords: Any, where: str) -> tuple[tuple[LatLon, ...], tuple]:
@@ -336,14 +345,7 @@ def _read_kml(p: Path) -> FieldFile:
 
 # ------------------------------------------------------------------------------- QGC .plan
 def _qgc_ring(poly: Any, where: str, what: str) -> tuple[LatLon, ...]:
-    if not isinstance(poly, list):
-        raise FieldFileError(where, f"{what} must be a list of [lat, lon] points")
-    pts = []
-    for k, c in enumerate(poly):
-        if not isinstance(c, list) or len(c) < 2:
-            raise FieldFileError(where, f"{what} point {k} must be [lat, lon] (got {c!r})")
-        pts.append(_lat_lon(c[0], c[1], where, f"{what} point {k}"))
-    return _open_ring(pts, where, what)
+    return _json_ring(poly, where, what, lat_first=True, item="point")
 
 
 def _read_qgc_plan(p: Path) -> FieldFile:

@@ -23,6 +23,7 @@ from companion.mission.convert import (
     optional,
     per_axis,
     read_fields,
+    read_flat_section,
     text,
     vector,
 )
@@ -178,16 +179,13 @@ def read_control(value: Any, path: str) -> ControlConfig:
 
 
 def read_autopilot(value: Any, path: str) -> AutopilotConfig:
-    s = Section({} if value is None else value, path)
-    a = AutopilotConfig(**read_fields(s, AutopilotConfig, {
+    return read_flat_section(value, path, AutopilotConfig, {
         "inner_loop": choice(INNER_LOOPS),
         "physics_rate_hz": num(ge=100.0, le=20000.0),
         "hover_thrust": optional(num(gt=0.0, lt=1.0)),
         "command_filter_omega_rad_s": num(gt=0.0, le=1000.0),
         "estimator": choice(("auto", "ekf", "ideal")),
-    }))
-    s.close()
-    return a
+    })
 
 
 def read_wind(value: Any, path: str) -> WindConfig:
@@ -223,23 +221,16 @@ def read_wind(value: Any, path: str) -> WindConfig:
 
 
 def read_timing(value: Any, path: str) -> TimingConfig:
-    s = Section({} if value is None else value, path)
-    if s.has("hover_before_landing_s"):          # removed key: never held the vehicles
-        raise MissionError(s.sub("hover_before_landing_s"),
-                           "this key was removed: it never held the vehicles (the descent "
-                           "starts at the end of the last lane); delete it from the file")
-    t = TimingConfig(**read_fields(s, TimingConfig, {
+    return read_flat_section(value, path, TimingConfig, {
         "hover_after_takeoff_s": num(ge=0.0, le=600.0),
         "transient_s": num(ge=0.0, le=600.0),
         "land_timeout_s": num(gt=0.0, le=3600.0),
-    }))
-    s.close()
-    return t
+    }, removed={"hover_before_landing_s": "this key was removed: it never held the vehicles "
+                "(the descent starts at the end of the last lane); delete it from the file"})
 
 
 def read_safety(value: Any, path: str) -> SafetyConfig:
-    s = Section({} if value is None else value, path)
-    c = SafetyConfig(**read_fields(s, SafetyConfig, {
+    return read_flat_section(value, path, SafetyConfig, {
         "min_separation_m": num(gt=0.0, le=100.0),
         "min_obstacle_clearance_m": num(ge=0.0, le=100.0),
         "max_tilt_deg": num(gt=0.0, lt=90.0),
@@ -247,19 +238,14 @@ def read_safety(value: Any, path: str) -> SafetyConfig:
         "max_altitude_m": num(gt=0.0, le=500.0),
         "link_loss_action": choice(LINK_LOSS_ACTIONS),
         "link_timeout_s": num(gt=0.0, le=60.0),
-    }))
-    s.close()
-    return c
+    })
 
 
 def read_sim(value: Any, path: str) -> SimConfig:
-    s = Section({} if value is None else value, path)
-    c = SimConfig(**read_fields(s, SimConfig, {
+    return read_flat_section(value, path, SimConfig, {
         "duration_limit_s": num(gt=0.0, le=86400.0),
         "seed": integer(ge=0),
-    }))
-    s.close()
-    return c
+    })
 
 
 def _signing_key_path(base_dir: Path | None) -> Conv:
@@ -314,14 +300,11 @@ def read_spray(value: Any, path: str) -> SprayConfig | None:
 
 
 def read_transport(value: Any, path: str, base_dir: Path | None = None) -> TransportConfig:
-    s = Section({} if value is None else value, path)
-    c = TransportConfig(**read_fields(s, TransportConfig, {
+    return read_flat_section(value, path, TransportConfig, {
         "setpoint_rate_hz": num(ge=5.0, le=250.0),
         "heartbeat_rate_hz": num(ge=0.2, le=10.0),
         "command_ack_timeout_s": num(gt=0.0, le=30.0),
         "command_retries": integer(ge=0, le=20),
         "configure_streams": boolean,
         "signing_key_file": _signing_key_path(base_dir),
-    }))
-    s.close()
-    return c
+    })

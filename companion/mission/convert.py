@@ -9,7 +9,7 @@ import difflib
 import math
 import re
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Any, TypeVar
 
 from companion.errors import MissionError
 
@@ -250,3 +250,20 @@ def read_fields(s: Section, cls: type, convs: Mapping[str, Conv]) -> dict[str, A
     takes the field default of ``cls``.  Returns the keyword arguments of ``cls``."""
     defaults = field_defaults(cls)
     return {key: s.get(key, conv, defaults[key]) for key, conv in convs.items()}
+
+
+_T = TypeVar("_T")
+
+
+def read_flat_section(value: Any, path: str, cls: type[_T], convs: Mapping[str, Conv], *,
+                      removed: Mapping[str, str] | None = None) -> _T:
+    """A section (absent: all defaults) whose keys are exactly the fields ``convs`` reads
+    (:func:`read_fields`) into ``cls``; unknown keys are rejected.  ``removed``: keys of older
+    files -> why they are gone (a clear error instead of the unknown-key one)."""
+    s = Section({} if value is None else value, path)
+    for key, why in (removed or {}).items():
+        if s.has(key):
+            raise MissionError(s.sub(key), why)
+    out = cls(**read_fields(s, cls, convs))
+    s.close()
+    return out
