@@ -28,7 +28,14 @@ from companion.formation.agent import AgentState
 from companion.mission.schema import Mission
 from companion.offboard.runner import FlightResult, TickInfo
 from companion.options import FlyOptions
-from companion.pilot import ROW_EULER_D, ROW_REF_POS, ROW_THRUST, FormationPilot
+from companion.pilot import (
+    ROW_EULER_D,
+    ROW_REF_ACC,
+    ROW_REF_POS,
+    ROW_REF_VEL,
+    ROW_THRUST,
+    FormationPilot,
+)
 from companion.plan import FlightPlan, build_flight_plan
 from companion.recording import TickRecorder
 from companion.sitl import (  # noqa: F401 - re-exported
@@ -41,6 +48,7 @@ from companion.sitl import (  # noqa: F401 - re-exported
     sitl_bridge_config,
 )
 from companion.spray import SprayGate
+from companion.transport.mavlink_codec import PositionTarget
 from flightcore.signing import SigningKey
 
 if TYPE_CHECKING:                       # the plant side is imported only when --sitl flies
@@ -48,8 +56,11 @@ if TYPE_CHECKING:                       # the plant side is imported only when -
 
 @dataclass(frozen=True, slots=True)
 class FlyRun:
-    """What :func:`fly_run` flew: the runner's result, the recorded ticks, the plan and the
-    ``summary.json`` extras, and the plant's counters (``--sitl``)."""
+    """What :func:`fly_run` flew.
+
+    The runner's result, the recorded ticks, the plan and the ``summary.json`` extras, and the
+    plant's counters (``--sitl``).
+    """
 
     result: FlightResult
     recorder: TickRecorder
@@ -73,7 +84,8 @@ class _FlyController:
     Uses the pilot's compiled path (``step_rows`` + ``TickRecorder.record_rows``: one numba
     call each per tick, the same floats as ``step`` / ``record``, see
     tests/companion/test_pilot_fast_path.py); the object path cost ~0.3 ms per vehicle and
-    tick, a third of the tick budget at --speed 10."""
+    tick, a third of the tick budget at --speed 10.
+    """
 
     def __init__(self, mission: Mission, plan, recorder: TickRecorder) -> None:
         self.pilot = FormationPilot(mission, plan)
@@ -88,6 +100,17 @@ class _FlyController:
         self._started = False
         self._done = False
         self.last_t_s = 0.0
+        # control.law px4_position: each vehicle's formation reference goes to PX4 as
+        # SET_POSITION_TARGET_LOCAL_NED; the log's command columns get the companion's replica
+        # of PX4's position controller on its own estimate (PX4 flies its own copy on its own
+        # estimate), as companion sim logs what its in-process PX4 controller flew
+        self._px4_position = None
+        self._started_px4 = False
+        self._period_s = 1.0 / mission.control.rate_hz
+        if mission.control.law == "px4_position":
+            from companion.sim.setpoint_paths import Px4PositionSetpoints
+
+            self._px4_position = Px4PositionSetpoints(mission, len(self.ids))
 
     def _tick(self, t_s: float, states, phase: str | None):
         rows = self._rows
@@ -106,6 +129,10 @@ class _FlyController:
                                    for vid, i in self._index.items()})
             self._started = True
         out = self.pilot.step_rows(t_s, rows)
+        if self._px4_position is not None:
+            dt = t_s - self.last_t_s if self._started_px4 else self._period_s
+            self._started_px4 = True
+            self._px4_position.apply(dt, rows, out)
         self.last_t_s = t_s
         if phase is None:
             ref = out[:, ROW_REF_POS.start:ROW_REF_POS.start + 2]
@@ -119,6 +146,16 @@ class _FlyController:
         out = self._tick(t_s, states, None)
         if out is None:
             return {}
+        if self._px4_position is not None:
+            targets = {vid: PositionTarget(
+                tuple(float(x) for x in out[i, ROW_REF_POS]),       # type: ignore[arg-type]
+                tuple(float(x) for x in out[i, ROW_REF_VEL]),       # type: ignore[arg-type]
+                tuple(float(x) for x in out[i, ROW_REF_ACC]),       # type: ignore[arg-type]
+                float(out[i, ROW_EULER_D][2])) for vid, i in self._index.items()}
+            if self.gate.gated:
+                return {vid: (targets[vid], bool(self.spray_on[i]))
+                        for vid, i in self._index.items()}
+            return {vid: (targets[vid],) for vid in self.ids}
         if self.gate.gated:      # the lifecycle sends the spray command on each change
             return {vid: (float(out[i, ROW_THRUST]), out[i, ROW_EULER_D].copy(),
                           bool(self.spray_on[i])) for vid, i in self._index.items()}
@@ -126,9 +163,11 @@ class _FlyController:
                 for vid, i in self._index.items()}
 
     def after_controller(self, info) -> None:
-        """Ticks after the controller handed over to PX4 (Land): keep the log going (phase
-        ``px4_land``: no setpoints are sent, the metrics leave these rows out), with the plan's
-        landing reference, until every vehicle is landed."""
+        """Keep the log going after the controller handed over to PX4 (Land or Hold).
+
+        The ticks are logged as phase ``px4_land`` / ``px4_hold`` (no setpoints are sent, the
+        metrics leave these rows out), with the plan's reference, until every vehicle is landed.
+        """
         from companion.offboard.lifecycle import Phase
 
         t = info.mission_t_s
@@ -140,6 +179,10 @@ class _FlyController:
             self._done = True
         elif phases & {Phase.LANDING, Phase.LANDED}:
             self._tick(t, info.states, "px4_land")
+        elif Phase.HOLDING in phases:
+            # the fleet waits in PX4's Hold before it lands: keep the log going (a gap of
+            # hold_before_land_s would hide where the held vehicles went)
+            self._tick(t, info.states, "px4_hold")
 
 
 def holds_summary(holds) -> dict:
@@ -209,10 +252,13 @@ def fly_mission(mission: Mission, opts: FlyOptions, out: Path) -> int:
 def fly_run(mission: Mission, opts: FlyOptions, out: Path, *,
             record_setpoint_arrivals: bool = False, mission_duration_s: float | None = None,
             tick_hook: Callable[[TickInfo], None] | None = None) -> FlyRun:
-    """Fly (no output files).  Used by :func:`fly_mission` and the benchmark
-    (``record_setpoint_arrivals``: the plant keeps each setpoint's arrival time;
-    ``mission_duration_s``: land after that much mission time; ``tick_hook(info)``: called
-    with the runner's TickInfo every tick, for tests that disturb a flight)."""
+    """Fly the mission through MAVLink and return what was flown (no output files).
+
+    Used by :func:`fly_mission` and the benchmark (``record_setpoint_arrivals``: the plant keeps
+    each setpoint's arrival time; ``mission_duration_s``: land after that much mission time;
+    ``tick_hook(info)``: called with the runner's TickInfo every tick, for tests that disturb a
+    flight).
+    """
     from companion.offboard.lifecycle import lockstep_stream_rates
     from companion.offboard.runner import fly
     from companion.offboard.wiring import (
@@ -223,12 +269,6 @@ def fly_run(mission: Mission, opts: FlyOptions, out: Path, *,
     from companion.report.console import SimProgress
     from companion.transport.clock import LockstepClock, VehicleClock, WallClock
 
-    if mission.control.law == "px4_position":
-        # would otherwise fly the AIFTSMC silently (docs/campaign.md, "Not done")
-        from companion.errors import MissionError
-        raise MissionError("control.law", "px4_position flies in-process only (companion sim, "
-                                          "companion campaign): sending "
-                                          "SET_POSITION_TARGET_LOCAL_NED is not built yet")
     sitl = opts.sitl
     in_thread = opts.sitl_thread
     lockstep = opts.lockstep
@@ -450,8 +490,11 @@ def link_faults_from_options(opts: FlyOptions, n_vehicles: int) -> FaultSpec | N
 
 def signing_from_options(mission: Mission,
                          opts: FlyOptions) -> tuple[Path | None, SigningKey | None, bool]:
-    """(key file, SigningKey or None, provision?) from ``--signing-key-file`` (else the
-    mission's ``transport.signing_key_file``) and ``--provision-signing``."""
+    """Return (key file, SigningKey or None, provision?) of the run.
+
+    From ``--signing-key-file`` (else the mission's ``transport.signing_key_file``) and
+    ``--provision-signing``.
+    """
     from companion.errors import MissionError
     from companion.transport.signing import load_signing_key
 

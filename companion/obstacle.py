@@ -57,8 +57,10 @@ def cylinder_distance(px: float, py: float, pz: float, cx: float, cy: float, r: 
 
 @njit(cache=True)
 def nearest_distance(px: float, py: float, pz: float, xyrh: np.ndarray) -> float:
-    """Smallest :func:`cylinder_distance` from a point to the ``(K, 4)`` rows
-    ``(x, y, radius, height)`` [m; ENU]; ``inf`` when K = 0."""
+    """Return the smallest :func:`cylinder_distance` from a point to ``xyrh``.
+
+    ``xyrh``: ``(K, 4)`` rows ``(x, y, radius, height)`` [m; ENU]; ``inf`` when K = 0.
+    """
     best = np.inf
     for k in range(xyrh.shape[0]):
         d = cylinder_distance(px, py, pz, xyrh[k, 0], xyrh[k, 1], xyrh[k, 2], xyrh[k, 3])[0]
@@ -90,8 +92,10 @@ class Obstacle:
     id: str = ""
 
     def surface_distance_m(self, pos_enu_m: Sequence[float]) -> float:
-        """Signed distance of the point ``pos_enu_m`` (x, y, z) [m; ENU] to this cylinder's
-        surface (:func:`cylinder_distance`; negative inside)."""
+        """Return the signed distance of ``pos_enu_m`` (x, y, z) [m; ENU] to the surface.
+
+        :func:`cylinder_distance` (its ``py_func``); negative inside.
+        """
         return _cylinder_distance_py(float(pos_enu_m[0]), float(pos_enu_m[1]),
                                      float(pos_enu_m[2]), float(self.center_enu_m[0]),
                                      float(self.center_enu_m[1]), float(self.radius_m),
@@ -102,15 +106,18 @@ _cylinder_distance_py = cylinder_distance.py_func
 
 
 def xyrh_array(obstacles: Iterable[Obstacle]) -> np.ndarray:
-    """The ``(K, 4)`` float64 rows ``(x, y, radius, height)`` the kernels take."""
+    """Pack obstacles into the ``(K, 4)`` float64 rows ``(x, y, radius, height)`` of the kernels."""
     rows = [(o.center_enu_m[0], o.center_enu_m[1], o.radius_m, o.height_m) for o in obstacles]
     return np.array(rows, dtype=np.float64).reshape(-1, 4)
 
 
 def nearest_surface_distance_m(pos_enu_m: np.ndarray, obstacles: Iterable[Obstacle]
                                ) -> np.ndarray:
-    """Distance of each point ``(M, 3)`` [m; ENU] to the nearest obstacle surface [m]:
-    negative inside a cylinder, ``inf`` without obstacles (compiled :func:`nearest_distance`)."""
+    """Return the distance of each point ``(M, 3)`` [m; ENU] to the nearest obstacle surface.
+
+    [m]; negative inside a cylinder, ``inf`` without obstacles (compiled
+    :func:`nearest_distance`).
+    """
     pts = np.ascontiguousarray(pos_enu_m, dtype=np.float64).reshape(-1, 3)
     out = np.empty(pts.shape[0])
     _nearest_distances(pts, xyrh_array(obstacles), out)

@@ -23,15 +23,19 @@ class MissionOverrides:
 
     inner_loop: str | None = None       # --inner-loop: autopilot.inner_loop
     estimator: str | None = None        # --estimator: autopilot.estimator
+    law: str | None = None              # --law: control.law
 
     def apply(self, mission: Mission) -> Mission:
-        """The mission with these overrides applied."""
+        """Return the mission with these overrides applied."""
         if self.inner_loop and self.inner_loop != mission.autopilot.inner_loop:
             mission = dataclasses.replace(mission, autopilot=dataclasses.replace(
                 mission.autopilot, inner_loop=self.inner_loop))
         if self.estimator and self.estimator != mission.autopilot.estimator:
             mission = dataclasses.replace(mission, autopilot=dataclasses.replace(
                 mission.autopilot, estimator=self.estimator))
+        if self.law and self.law != mission.control.law:
+            mission = dataclasses.replace(mission, control=dataclasses.replace(
+                mission.control, law=self.law))
         return mission
 
 

@@ -28,9 +28,11 @@ class BackgroundLoop:
         self.error: BaseException | None = None    # what ended the loop thread, if it died
 
     def open(self) -> None:
+        """Bind the sockets (the subclass's)."""
         raise NotImplementedError
 
     def close(self) -> None:
+        """Close the sockets (the subclass's)."""
         raise NotImplementedError
 
     def _run_loop(self, stop: threading.Event) -> None:

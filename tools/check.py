@@ -1,7 +1,7 @@
 """``python -m tools.check``: what CI runs, for a contributor's machine, fast tier first.
 
 1. the lint gate ``ruff check companion sim_bridge flightcore tests``,
-2. the type gate ``mypy flightcore sim_bridge``,
+2. the type gate ``mypy flightcore sim_bridge companion``,
 3. the fast test tier ``python -m pytest -q -m "not slow"``,
 4. with ``--all``: the slow tier ``python -m pytest -q -m slow`` (the whole-mission flights,
    MAVLink SITL runs, fuzz profiles).
@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 GATES = (
     ("ruff", [sys.executable, "-m", "ruff", "check", "companion", "sim_bridge", "flightcore",
               "tests"]),
-    ("mypy", [sys.executable, "-m", "mypy", "flightcore", "sim_bridge"]),
+    ("mypy", [sys.executable, "-m", "mypy", "flightcore", "sim_bridge", "companion"]),
 )
 
 
@@ -38,6 +38,7 @@ def _run(name: str, cmd: list[str]) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the gates, the fast tier and with ``--all`` the slow tier; return the first failure."""
     p = argparse.ArgumentParser(prog="python -m tools.check", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--all", action="store_true", help="also run the slow tier afterwards")

@@ -134,7 +134,8 @@ def import_field(path: str | Path, origin, *, feature=None, display_path: str | 
     field polygon when the file has several; ``display_path``: how errors name the file;
     ``obstacle_height_m`` / ``obstacle_influence_distance_m``: given to the file's point
     obstacles that carry no height / influence distance of their own (the mission's
-    ``field.boundary`` defaults; unset: unknown height, no APF influence)."""
+    ``field.boundary`` defaults; unset: unknown height, no APF influence).
+    """
     shown = display_path or str(path)
     try:
         ff = read_field_file(path)

@@ -1,5 +1,8 @@
-"""Mission sections of the flight settings: ``guidance``, ``control`` (with the AIFTSMC
-gains), ``autopilot``, ``wind``, ``timing``, ``safety``, ``sim``, ``spray`` and ``transport``."""
+"""Mission sections of the flight settings.
+
+They are ``guidance``, ``control`` (with the AIFTSMC gains), ``autopilot``, ``wind``,
+``timing``, ``safety``, ``sim``, ``spray`` and ``transport``.
+"""
 
 from __future__ import annotations
 
@@ -68,6 +71,7 @@ _ATTITUDE_DEFAULTS: dict[str, Any] = {
 
 
 def read_guidance(value: Any, path: str) -> GuidanceConfig:
+    """Read the ``guidance`` section at ``path`` (absent: the defaults)."""
     s = Section({} if value is None else value, path)
     g = GuidanceConfig(**read_fields(s, GuidanceConfig, {
         "k_attraction": POS,
@@ -98,6 +102,10 @@ def read_guidance(value: Any, path: str) -> GuidanceConfig:
 
 
 def read_gains(value: Any, path: str, defaults: Mapping[str, Any]) -> SlidingModeGains:
+    """Read one AIFTSMC gain block (``control.position`` or ``control.attitude``) at ``path``.
+
+    Absent keys take ``defaults``; lambda must be < 1 unless ``allow_paper_lambda`` is set.
+    """
     s = Section({} if value is None else value, path)
     d = defaults
     pos3 = per_axis(POS)
@@ -150,6 +158,7 @@ def _yaw_or_boot(value: Any, path: str) -> float | None:
 
 
 def read_control(value: Any, path: str) -> ControlConfig:
+    """Read the ``control`` section at ``path``: rate, both gain blocks, tilt and yaw settings."""
     s = Section({} if value is None else value, path)
     rate_hz = s.get("rate_hz", num(ge=10.0, le=1000.0), field_defaults(ControlConfig)["rate_hz"])
     position = read_gains(s.raw("position", None), s.sub("position"), _POSITION_DEFAULTS)
@@ -179,6 +188,7 @@ def read_control(value: Any, path: str) -> ControlConfig:
 
 
 def read_autopilot(value: Any, path: str) -> AutopilotConfig:
+    """Read the ``autopilot`` section at ``path``: inner loop, physics rate, hover thrust."""
     return read_flat_section(value, path, AutopilotConfig, {
         "inner_loop": choice(INNER_LOOPS),
         "physics_rate_hz": num(ge=100.0, le=20000.0),
@@ -189,6 +199,7 @@ def read_autopilot(value: Any, path: str) -> AutopilotConfig:
 
 
 def read_wind(value: Any, path: str) -> WindConfig:
+    """Read the ``wind`` section at ``path``; only the selected model's keys are allowed."""
     s = Section({"model": "none"} if value is None else value, path)
     model = s.get("model", choice(WIND_MODELS))
     allowed = WIND_MODEL_KEYS[model]
@@ -221,6 +232,7 @@ def read_wind(value: Any, path: str) -> WindConfig:
 
 
 def read_timing(value: Any, path: str) -> TimingConfig:
+    """Read the ``timing`` section at ``path`` (the removed ``hover_before_landing_s`` fails)."""
     return read_flat_section(value, path, TimingConfig, {
         "hover_after_takeoff_s": num(ge=0.0, le=600.0),
         "transient_s": num(ge=0.0, le=600.0),
@@ -230,6 +242,7 @@ def read_timing(value: Any, path: str) -> TimingConfig:
 
 
 def read_safety(value: Any, path: str) -> SafetyConfig:
+    """Read the ``safety`` section at ``path``: separations, tilt, geofence, link loss."""
     return read_flat_section(value, path, SafetyConfig, {
         "min_separation_m": num(gt=0.0, le=100.0),
         "min_obstacle_clearance_m": num(ge=0.0, le=100.0),
@@ -242,6 +255,7 @@ def read_safety(value: Any, path: str) -> SafetyConfig:
 
 
 def read_sim(value: Any, path: str) -> SimConfig:
+    """Read the ``sim`` section at ``path``: duration limit [s] and seed."""
     return read_flat_section(value, path, SimConfig, {
         "duration_limit_s": num(gt=0.0, le=86400.0),
         "seed": integer(ge=0),
@@ -249,8 +263,11 @@ def read_sim(value: Any, path: str) -> SimConfig:
 
 
 def _signing_key_path(base_dir: Path | None) -> Conv:
-    """A key file path (relative to the mission file), checked like ``companion fly`` reads it:
-    present, owner-only, 32 bytes.  The key is not kept."""
+    """Return a converter of a signing key file path (relative to the mission file).
+
+    The file is checked like ``companion fly`` reads it: present, owner-only, 32 bytes.  The key
+    is not kept.
+    """
     def conv(value: Any, path: str) -> str:
         from companion.transport.signing import SigningKeyError, load_signing_key
 
@@ -271,6 +288,7 @@ def _signing_key_path(base_dir: Path | None) -> Conv:
 
 
 def read_spray(value: Any, path: str) -> SprayConfig | None:
+    """Read the ``spray`` section at ``path`` (None if absent: no spray commands are sent)."""
     if value is None:
         return None
     s = Section(value, path)
@@ -300,6 +318,7 @@ def read_spray(value: Any, path: str) -> SprayConfig | None:
 
 
 def read_transport(value: Any, path: str, base_dir: Path | None = None) -> TransportConfig:
+    """Read the ``transport`` section at ``path``; the key file resolves against ``base_dir``."""
     return read_flat_section(value, path, TransportConfig, {
         "setpoint_rate_hz": num(ge=5.0, le=250.0),
         "heartbeat_rate_hz": num(ge=0.2, le=10.0),

@@ -52,8 +52,10 @@ class FieldSource:
 
 @dataclass(frozen=True, slots=True)
 class Field:
-    """The crop field: a simple polygon in mission ENU (with holes: no-fly, no-spray zones)
-    plus spraying geometry."""
+    """The crop field: a simple polygon in mission ENU [m] plus spraying geometry.
+
+    Holes are no-fly, no-spray zones.
+    """
 
     boundary_enu_m: tuple[Vec2, ...]   # (K, 2) vertices, implicitly closed, either orientation
     working_height_m: float            # flight/spray height above ground [m; ENU z]
@@ -97,8 +99,11 @@ class Field:
 
 @dataclass(frozen=True, slots=True)
 class VehicleModel:
-    """Rigid-body and rotor parameters of the airframe (same field names as
-    ``sim_bridge.dynamics.params.QuadrotorParams``; see ``Mission.vehicle_params()``)."""
+    """Rigid-body and rotor parameters of the airframe.
+
+    Same field names as ``sim_bridge.dynamics.params.QuadrotorParams``; see
+    ``Mission.vehicle_params()``.
+    """
 
     mass_kg: float
     inertia_kg_m2: Vec3                # diag(Jx, Jy, Jz) [kg m^2; body FLU]
@@ -140,6 +145,7 @@ class VehicleSpec:
 
     @property
     def is_leader(self) -> bool:
+        """Whether this vehicle is the formation leader."""
         return self.role == "leader"
 
 
@@ -166,10 +172,13 @@ class GraphEdge:
 
 @dataclass(frozen=True, slots=True)
 class Formation:
+    """The formation: every vehicle's offset from the leader and the communication graph."""
+
     offsets: tuple[FormationOffset, ...]   # one per vehicle, in vehicles order
     edges: tuple[GraphEdge, ...]
 
     def offset_enu_m(self, vehicle_id: str) -> Vec3:
+        """Return the offset of ``vehicle_id`` from the leader [m; ENU]; KeyError if unknown."""
         for o in self.offsets:
             if o.vehicle_id == vehicle_id:
                 return o.offset_enu_m
@@ -180,15 +189,17 @@ class Formation:
         return tuple(e for e in self.edges if e.follower_id == follower_id)
 
     def receive_map(self) -> dict[str, dict[str, float]]:
-        """A fresh ``{follower_id: {source_id: weight}}`` dict, the input of
-        ``companion.formation.graph.FormationGraph.from_receive_map``."""
+        """Return a fresh ``{follower_id: {source_id: weight}}`` dict.
+
+        It is the input of ``companion.formation.graph.FormationGraph.from_receive_map``.
+        """
         out: dict[str, dict[str, float]] = {}
         for e in self.edges:
             out.setdefault(e.follower_id, {})[e.source_id] = e.weight
         return out
 
     def offsets_dict(self) -> dict[str, Vec3]:
-        """A fresh ``{vehicle_id: offset_enu_m}`` dict."""
+        """Return a fresh ``{vehicle_id: offset_enu_m}`` dict."""
         return {o.vehicle_id: o.offset_enu_m for o in self.offsets}
 
 
@@ -197,7 +208,8 @@ class GuidanceConfig:
     """APF shaping and coverage-path parameters (owned by ``companion.guidance``).
 
     ``apf_kwargs()`` / ``coverage_kwargs()`` map them onto ``guidance.apf.ApfParams`` and
-    ``guidance.coverage.plan_coverage``."""
+    ``guidance.coverage.plan_coverage``.
+    """
 
     k_attraction: float = 3.0          # k_a, Table I
     k_repulsion: float = 0.5           # k_r, Table I
@@ -236,8 +248,10 @@ class GuidanceConfig:
         }
 
     def coverage_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of ``companion.guidance.coverage.plan_coverage`` taken from here
-        (``lane_direction`` in radians or ``"longest_edge"``)."""
+        """Return the keyword arguments of ``companion.guidance.coverage.plan_coverage``.
+
+        ``lane_direction`` is in radians or ``"longest_edge"``.
+        """
         heading = ("longest_edge" if self.lane_heading_deg is None
                    else math.radians(self.lane_heading_deg))
         return {"lane_direction": heading, "edge_overlap_m": self.edge_overlap_m,
@@ -271,6 +285,8 @@ class SlidingModeGains:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ControlConfig:
+    """The ``control`` section: control rate, AIFTSMC gains, tilt limit and yaw schedule."""
+
     rate_hz: float = 100.0             # companion control rate
     position: SlidingModeGains
     attitude: SlidingModeGains
@@ -289,6 +305,8 @@ class ControlConfig:
 
 @dataclass(frozen=True, slots=True)
 class AutopilotConfig:
+    """The ``autopilot`` section: the simulated PX4's inner loop, physics rate and estimator."""
+
     inner_loop: str = "px4"            # "aiftsmc" | "px4" | "px4_pid"
     physics_rate_hz: float = 1000.0
     hover_thrust: float | None = None  # MPC_THR_HOVER in (0, 1); None: read it / derive it
@@ -298,8 +316,10 @@ class AutopilotConfig:
                                        # EKF drift) | "ekf" | "auto" (ekf for px4)
 
     def estimator_kind(self) -> str:
-        """The simulated autopilot's estimate: "ekf" (PX4-EKF-like errors,
-        sim_bridge.autopilot.estimator) or "ideal" (the truth)."""
+        """Return the simulated autopilot's estimate: "ekf" or "ideal".
+
+        "ekf" gives PX4-EKF-like errors (sim_bridge.autopilot.estimator), "ideal" the truth.
+        """
         if self.estimator == "auto":
             return "ekf" if self.inner_loop == "px4" else "ideal"
         return self.estimator
@@ -307,10 +327,13 @@ class AutopilotConfig:
 
 @dataclass(frozen=True, slots=True)
 class WindConfig:
-    """Disturbance model.  Key names are the keyword arguments of the builders in
-    ``sim_bridge.dynamics.wind`` (``paper_wind``, ``constant_wind``, ``gust_wind``,
-    ``dryden_like_wind``); only the keys of the selected model may appear in the file, the
-    others keep the builders' defaults here.  ``as_config()`` feeds ``wind_from_config``."""
+    """Disturbance model of the ``wind`` section.
+
+    Key names are the keyword arguments of the builders in ``sim_bridge.dynamics.wind``
+    (``paper_wind``, ``constant_wind``, ``gust_wind``, ``dryden_like_wind``); only the keys of the
+    selected model may appear in the file, the others keep the builders' defaults here.
+    ``as_config()`` feeds ``wind_from_config``.
+    """
 
     model: str                         # see WIND_MODELS
     force_scale: Vec3 = (1.0, 1.0, 1.0)   # paper: per-axis factors on the paper's force
@@ -332,8 +355,10 @@ class WindConfig:
     seed: int = 0                      # gusts, dryden_like
 
     def as_config(self) -> dict[str, Any]:
-        """``{"model": ..., <the selected model's keys>}`` for ``wind_from_config``
-        (vectors as lists)."""
+        """Return ``{"model": ..., <the selected model's keys>}`` for ``wind_from_config``.
+
+        Vectors are lists.
+        """
         out: dict[str, Any] = {"model": self.model}
         for key in WIND_MODEL_KEYS[self.model]:
             val = getattr(self, key)
@@ -355,6 +380,8 @@ WIND_MODEL_KEYS: dict[str, tuple[str, ...]] = {
 
 @dataclass(frozen=True, slots=True)
 class TimingConfig:
+    """The ``timing`` section: hover after take-off, metrics transient, landing timeout [s]."""
+
     hover_after_takeoff_s: float = 3.0 # hold at working height before coverage
     transient_s: float = 10.0          # metrics ignore the first transient_s of flight
     land_timeout_s: float = 60.0       # give up waiting for touchdown/disarm after this
@@ -362,6 +389,8 @@ class TimingConfig:
 
 @dataclass(frozen=True, slots=True)
 class SafetyConfig:
+    """The ``safety`` section: separation, clearance, tilt and altitude limits, link loss."""
+
     min_separation_m: float = 0.7
     min_obstacle_clearance_m: float = 0.3
     max_tilt_deg: float = 35.0         # land if exceeded
@@ -373,12 +402,16 @@ class SafetyConfig:
 
 @dataclass(frozen=True, slots=True)
 class SimConfig:
+    """The ``sim`` section: the flight's duration limit [s] and the random seed."""
+
     duration_limit_s: float = 900.0
     seed: int = 0
 
 
 @dataclass(frozen=True, slots=True)
 class TransportConfig:
+    """The ``transport`` section: setpoint and heartbeat rates, command retries, signing."""
+
     setpoint_rate_hz: float = 100.0
     heartbeat_rate_hz: float = 1.0     # the companion's HEARTBEAT on each link
     command_ack_timeout_s: float = 1.0
@@ -398,7 +431,8 @@ class SprayConfig:
     by less than ``detour_off_m`` (obstacle detours); switched with MAVLink as PX4 sprayers
     are: ``do_set_actuator`` (MAV_CMD_DO_SET_ACTUATOR 187: param ``actuator`` = the value, the
     output that has "Peripheral via Actuator Set <actuator>" as its function) or
-    ``do_set_servo`` (MAV_CMD_DO_SET_SERVO 183: servo ``servo_instance``, PWM)."""
+    ``do_set_servo`` (MAV_CMD_DO_SET_SERVO 183: servo ``servo_instance``, PWM).
+    """
 
     command: str = "do_set_actuator"   # see SPRAY_COMMANDS
     actuator: int = 1                  # do_set_actuator: 1..6 (param1..param6)
@@ -444,13 +478,16 @@ class Mission:
 
     @property
     def leader(self) -> VehicleSpec:
+        """The leader's vehicle entry."""
         return next(v for v in self.vehicles if v.is_leader)
 
     @property
     def vehicle_ids(self) -> tuple[str, ...]:
+        """The vehicle ids in mission order."""
         return tuple(v.id for v in self.vehicles)
 
     def vehicle(self, vehicle_id: str) -> VehicleSpec:
+        """Return the vehicle entry of ``vehicle_id``; KeyError if unknown."""
         for v in self.vehicles:
             if v.id == vehicle_id:
                 return v
@@ -460,7 +497,8 @@ class Mission:
         """Keyword arguments of ``companion.formation.position.PositionSmcParams``.
 
         That law uses one value per gain for x, y and z; per-axis values that differ raise
-        :class:`MissionError` (the loader calls this, so a mission never gets that far)."""
+        :class:`MissionError` (the loader calls this, so a mission never gets that far).
+        """
         from companion.errors import MissionError
 
         g, vm, c = self.control.position, self.vehicle_model, self.control
@@ -487,8 +525,10 @@ class Mission:
         return out
 
     def inner_loop_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of ``sim_bridge.autopilot.inner_loop.InnerLoopConfig`` (the
-        attitude gains and the autopilot block)."""
+        """Return the keyword arguments of ``sim_bridge.autopilot.inner_loop.InnerLoopConfig``.
+
+        They come from the attitude gains and the autopilot block.
+        """
         g, a = self.control.attitude, self.autopilot
         return {
             "kind": a.inner_loop, "c1": g.c1, "c2": g.c2, "c3": g.c3, "alpha": g.alpha,
@@ -501,7 +541,7 @@ class Mission:
         }
 
     def vehicle_params(self):
-        """The airframe as ``sim_bridge.dynamics.params.QuadrotorParams``."""
+        """Return the airframe as ``sim_bridge.dynamics.params.QuadrotorParams``."""
         # lazy import: the companion core does not need the plant to load a mission
         from flightcore.vehicle import QuadrotorParams
 

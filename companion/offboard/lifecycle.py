@@ -80,8 +80,7 @@ assert set(PHASE_HANDLERS) == set(Phase), "a phase without a handler"
 
 
 class VehicleLifecycle(LifecycleCore):
-    """State machine of one vehicle (see module docstring; constructor: :class:`LifecycleCore`).
-    """
+    """State machine of one vehicle (see module docstring; constructor: :class:`LifecycleCore`)."""
 
     @property
     def terminal(self) -> bool:
@@ -143,7 +142,7 @@ class VehicleLifecycle(LifecycleCore):
                         lambda: self._hb_after_ack() and self.status.mode == MODE_HOLD, now)
 
     def set_spray(self, on: bool) -> None:
-        """The gate's boom state for this tick (acted on only while FLYING)."""
+        """Set the gate's boom state for this tick (acted on only while FLYING)."""
         if self.spray is not None and self.phase is Phase.FLYING:
             self.spray.want(on, self._clock.now_s())
 
@@ -217,6 +216,30 @@ class VehicleLifecycle(LifecycleCore):
         t_boot_ms = stamp(now) if stamp is not None else int(now * 1000.0)
         spec = codec.encode_attitude_target(t_boot_ms, self.sysid, self.compid,
                                             thrust_norm, euler_enu_flu_rad=euler)
+        self._sender.send(spec)
+        if self._t_stream_start is None:
+            self._t_stream_start = now
+            self._stream_count_at_start = self.setpoints_sent
+        self.setpoints_sent += 1
+        return spec
+
+    def stream_position(self, target: codec.PositionTarget | None,
+                        local_origin_enu_m: Any) -> MessageSpec | None:
+        """Stream a position target in FLYING (``control.law: px4_position``), else a safe setpoint.
+
+        In FLYING ``target`` goes out as SET_POSITION_TARGET_LOCAL_NED (PX4's own position
+        controller flies it); otherwise, or while the vehicle's local->mission offset is
+        unknown, :meth:`stream`'s own safe attitude setpoint (PX4 switches its offboard
+        control mode with the message type).
+        """
+        if (self.phase is not Phase.FLYING or target is None or local_origin_enu_m is None
+                or not self.wants_setpoints):
+            return self.stream()
+        now = self._clock.now_s()
+        stamp = getattr(self._clock, "stamp_ms", None)
+        t_boot_ms = stamp(now) if stamp is not None else int(now * 1000.0)
+        spec = codec.encode_position_target(t_boot_ms, self.sysid, self.compid, target,
+                                            local_origin_enu_m)
         self._sender.send(spec)
         if self._t_stream_start is None:
             self._t_stream_start = now

@@ -199,9 +199,10 @@ class StateEstimator:
         return offset.copy()
 
     def estimate(self) -> VehicleStateEstimate:
-        """The current state; aligns on first use if needed; raises ValueError without data.
+        """Return the current state; align on first use if needed; ValueError without data.
 
-        Between two telemetry updates the same (frozen) object is returned."""
+        Between two telemetry updates the same (frozen) object is returned.
+        """
         if not self.has_data:
             raise ValueError(f"{self.vehicle_id}: no LOCAL_POSITION_NED / ATTITUDE_QUATERNION yet")
         if self._offset_enu_m is None:

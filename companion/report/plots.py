@@ -292,8 +292,10 @@ def write_all_plots(arrays: LogArrays, mission_info: MissionInfo, out_dir: str |
 
 
 def _formation(d: _Data, path: Path, dpi: int) -> Path:
-    """Fig. 7: eq. (11) formation errors of the followers; leader: its tracking error; both
-    recomputed from the logged positions and references (`metrics.reference_errors`)."""
+    """Fig. 7: eq. (11) formation errors of the followers; leader: its tracking error.
+
+    Both recomputed from the logged positions and references (`metrics.reference_errors`).
+    """
     fig = Figure(figsize=(9, 7.8), layout="constrained")
     axs = fig.subplots(3, 1, sharex=True)
     for ax, a, p in zip(axs, AXES, "abc"):

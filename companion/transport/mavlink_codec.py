@@ -55,6 +55,27 @@ class AttitudeTargetMask(IntFlag):
     ATTITUDE_AND_THRUST = BODY_ROLL_RATE_IGNORE | BODY_PITCH_RATE_IGNORE | BODY_YAW_RATE_IGNORE
 
 
+#: SET_POSITION_TARGET_LOCAL_NED type_mask: position + velocity + acceleration + yaw used,
+#: only the yaw rate ignored (POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+POSITION_TARGET_PVA_YAW = 2048
+MAV_FRAME_LOCAL_NED = 1
+
+
+@dataclass(frozen=True, slots=True)
+class PositionTarget:
+    """A position setpoint for PX4's own position controller, in the mission's frames.
+
+    pos_enu_m [m; mission ENU], vel_enu_m_s [m/s] and acc_enu_m_s2 [m/s^2] (feed-forwards),
+    yaw_enu_rad [rad; from East, counter-clockwise].  Sent as SET_POSITION_TARGET_LOCAL_NED
+    by :func:`encode_position_target`.
+    """
+
+    pos_enu_m: tuple[float, float, float]
+    vel_enu_m_s: tuple[float, float, float]
+    acc_enu_m_s2: tuple[float, float, float]
+    yaw_enu_rad: float
+
+
 class MavCmd(IntEnum):
     """MAV_CMD values used by the companion."""
 
@@ -186,7 +207,7 @@ def check_hover_thrust(hover_thrust: float, source: str = "MPC_THR_HOVER") -> fl
 
 def normalize_thrust(thrust_n: float, hover_thrust: float, mass_kg: float,
                      gravity_m_s2: float) -> float:
-    """Collective thrust [N] -> PX4 normalized thrust, ``F * hover / (m g)`` clamped to [0, 1].
+    """Map collective thrust [N] to PX4 normalized thrust, ``F * hover / (m g)`` in [0, 1].
 
     PX4's own position controller uses this linear model (normalized thrust proportional to
     specific force, ``hover`` <-> 1 g; PositionControl.cpp ``_accelerationControl``).
@@ -238,8 +259,36 @@ def encode_attitude_target(t_boot_ms: int, target_system: int, target_component:
         thrust=thrust))
 
 
+def encode_position_target(t_boot_ms: int, target_system: int, target_component: int,
+                           target: PositionTarget, local_origin_enu_m: Iterable[float]
+                           ) -> MessageSpec:
+    """Encode a position target as SET_POSITION_TARGET_LOCAL_NED in the vehicle's local NED.
+
+    MAV_FRAME_LOCAL_NED, type_mask 2048: position, velocity and acceleration feed-forward and
+    yaw; PX4 runs its mc_pos_control on them.
+
+    ``local_origin_enu_m``: where the vehicle's local NED origin lies in mission ENU (the
+    state estimator's offset): local NED = ENU->NED of (mission ENU - origin).
+    """
+    origin = np.asarray(list(local_origin_enu_m), dtype=float)
+    vals = [*target.pos_enu_m, *target.vel_enu_m_s, *target.acc_enu_m_s2, target.yaw_enu_rad]
+    if not all(math.isfinite(float(v)) for v in vals) or not np.all(np.isfinite(origin)):
+        raise ValueError(f"non-finite position target {target} (origin {origin.tolist()})")
+    p = frames.enu_to_ned(np.asarray(target.pos_enu_m, dtype=float) - origin)
+    v = frames.enu_to_ned(target.vel_enu_m_s)
+    a = frames.enu_to_ned(target.acc_enu_m_s2)
+    yaw_ned = frames.euler_enu_to_ned(0.0, 0.0, float(target.yaw_enu_rad))[2]
+    return ("set_position_target_local_ned", dict(
+        time_boot_ms=int(t_boot_ms) & 0xFFFFFFFF,
+        target_system=int(target_system), target_component=int(target_component),
+        coordinate_frame=MAV_FRAME_LOCAL_NED, type_mask=POSITION_TARGET_PVA_YAW,
+        x=float(p[0]), y=float(p[1]), z=float(p[2]),
+        vx=float(v[0]), vy=float(v[1]), vz=float(v[2]),
+        afx=float(a[0]), afy=float(a[1]), afz=float(a[2]), yaw=float(yaw_ned), yaw_rate=0.0))
+
+
 def encode_heartbeat_companion() -> MessageSpec:
-    """The companion's own HEARTBEAT: onboard controller, no autopilot, active."""
+    """Encode the companion's own HEARTBEAT: onboard controller, no autopilot, active."""
     return ("heartbeat", dict(
         type=int(MavType.ONBOARD_CONTROLLER), autopilot=int(MavAutopilot.INVALID),
         base_mode=0, custom_mode=0, system_status=int(MavState.ACTIVE), mavlink_version=3))
@@ -283,9 +332,11 @@ def encode_land(target_system: int, target_component: int, confirmation: int = 0
 def encode_set_actuator(target_system: int, target_component: int, actuator: int,
                         value: float, actuator_set: int = 0,
                         confirmation: int = 0) -> MessageSpec:
-    """DO_SET_ACTUATOR (187): param ``actuator`` (1..6) = ``value`` in [-1, 1], the other five
-    NaN (PX4: leave those outputs unchanged), param7 the index of the set of six (PX4 maps
-    param N to the output whose function is "Peripheral via Actuator Set N")."""
+    """Encode DO_SET_ACTUATOR (187): param ``actuator`` (1..6) = ``value`` in [-1, 1].
+
+    The other five are NaN (PX4: leave those outputs unchanged), param7 the index of the set of
+    six (PX4 maps param N to the output whose function is "Peripheral via Actuator Set N").
+    """
     if not 1 <= actuator <= 6:
         raise ValueError(f"actuator must be 1..6, got {actuator}")
     p = [math.nan] * 6
@@ -313,7 +364,8 @@ def encode_setup_signing(target_system: int, target_component: int, secret_key: 
     """SETUP_SIGNING (256): the 32-byte key and the timestamp [10 us since 2015] to start at.
 
     The key crosses the link in clear: send it only over a link nobody else can hear (PX4
-    accepts it on USB only); the link never writes it to the .tlog."""
+    accepts it on USB only); the link never writes it to the .tlog.
+    """
     key = bytes(secret_key)
     if len(key) != 32:
         raise ValueError("SETUP_SIGNING needs a 32-byte key")
@@ -329,8 +381,11 @@ STREAM_DEFAULT = None
 
 
 def message_interval_us(rate_hz: float | None) -> float:
-    """SET_MESSAGE_INTERVAL param2: -1 stops (``rate_hz`` 0), 0 is the default rate (None),
-    otherwise the period [us] of ``rate_hz``."""
+    """Return SET_MESSAGE_INTERVAL's param2 for ``rate_hz``.
+
+    -1 stops (``rate_hz`` 0), 0 is the default rate (None), otherwise the period [us] of
+    ``rate_hz``.
+    """
     if rate_hz is None:
         return 0.0
     r = float(rate_hz)
@@ -341,9 +396,11 @@ def message_interval_us(rate_hz: float | None) -> float:
 
 def encode_set_message_interval(target_system: int, target_component: int, message_id: int,
                                 rate_hz: float | None, confirmation: int = 0) -> MessageSpec:
-    """SET_MESSAGE_INTERVAL (511): p1 message id, p2 interval [us] (see
-    :func:`message_interval_us`); p3-p7 zero (PX4 answers FAILED to a non-zero p3/p4/p7, and NaN
-    is not zero there)."""
+    """Encode SET_MESSAGE_INTERVAL (511): p1 message id, p2 interval [us].
+
+    p2 comes from :func:`message_interval_us`; p3-p7 are zero (PX4 answers FAILED to a non-zero
+    p3/p4/p7, and NaN is not zero there).
+    """
     return encode_command_long(target_system, target_component, MavCmd.SET_MESSAGE_INTERVAL,
                                (float(message_id), message_interval_us(rate_hz), 0, 0, 0, 0, 0),
                                confirmation)

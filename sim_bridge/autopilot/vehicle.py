@@ -15,6 +15,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.autopilot import commands
 from sim_bridge.autopilot.commander import Commander
+from sim_bridge.autopilot.modes import NavState
 from sim_bridge.autopilot.params import (
     HASH_CHECK_NAME,
     ParamStore,
@@ -24,6 +25,7 @@ from sim_bridge.autopilot.params import (
     param_value_fields,
 )
 from sim_bridge.autopilot.payload import PayloadOutputs
+from sim_bridge.autopilot.position_target import PositionTargetDropped, decode_position_target
 from sim_bridge.autopilot.setpoints import SetpointRejected, decode_set_attitude_target, target_ok
 from sim_bridge.autopilot.signing_gate import SigningGate
 from sim_bridge.autopilot.telemetry import (
@@ -33,7 +35,7 @@ from sim_bridge.autopilot.telemetry import (
     StreamSchedule,
     statustext_chunks,
 )
-from sim_bridge.autopilot.types import VehicleKinematics
+from sim_bridge.autopilot.types import Severity, VehicleKinematics
 
 COMPID_AUTOPILOT = 1
 _PARAMS_PER_S = 1000.0       # PARAM_REQUEST_LIST pacing (PX4 SITL: 889 values in 0.87 s)
@@ -71,9 +73,6 @@ class EmulatedVehicle:
         overrides = {"MAV_SYS_ID": sysid}
         overrides.update(param_overrides or {})
         self.params = ParamStore(overrides)
-        # collective thrust [N] at normalised thrust 1 when the plant's thrust is linear in
-        # the motor command (the ``px4`` inner loop); None: PX4's hover model
-        self.thrust_full_n: float | None = None
         self.stats: Counter = Counter()
         self._text_id = 0
         self.signing = SigningGate(sysid, self.stats, self.text, key=signing_key,
@@ -90,6 +89,18 @@ class EmulatedVehicle:
         self.factory = MessageFactory(self)
         self.payload = PayloadOutputs()
 
+    @property
+    def thrust_full_n(self) -> float | None:
+        """Collective thrust [N] at normalised thrust 1, or None for PX4's hover model.
+
+        Set when the plant's thrust is linear in the motor command (the ``px4`` inner loop).
+        """
+        return self.commander.thrust_full_n
+
+    @thrust_full_n.setter
+    def thrust_full_n(self, value: float | None) -> None:
+        self.commander.thrust_full_n = value
+
     # --- state in ---------------------------------------------------------------------------
 
     def set_state(self, t_s: float, row: np.ndarray, acc_fn) -> None:
@@ -105,6 +116,7 @@ class EmulatedVehicle:
         self._snapshot = None
 
     def snapshot(self) -> Snapshot:
+        """Return this tick's telemetry snapshot (built once per plant update, then shared)."""
         if self._snapshot is None:
             k = self.kin
             self._snapshot = Snapshot(self.t_s, k.pos_enu_m, k.vel_enu_m_s, k.euler_rad,
@@ -153,6 +165,8 @@ class EmulatedVehicle:
             return
         if mid == mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
             self._on_set_attitude_target(msg, t_s)
+        elif mid == mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+            self._on_set_position_target(msg, t_s)
         elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             if msg.type == mavlink.MAV_TYPE_GCS or msg.get_srcSystem() == self.sysid:
                 self.commander.on_gcs_heartbeat(t_s)
@@ -203,6 +217,20 @@ class EmulatedVehicle:
         self.stats["setpoints_accepted"] += 1
         self.commander.on_offboard_setpoint(sp)
 
+    def _on_set_position_target(self, msg, t_s: float) -> None:
+        if not self._for_us(msg):
+            return
+        try:
+            sp = decode_position_target(msg, t_s, self.start_enu, self.kin.euler_rad,
+                                        self.commander.nav is NavState.OFFBOARD)
+        except PositionTargetDropped as err:
+            self.stats["position_target_dropped_" + err.reason] += 1
+            self.text(Severity.CRITICAL, err.text)      # PX4's mavlink_log_critical
+            return
+        self.stats["setpoints_accepted"] += 1
+        self.stats["position_targets_accepted"] += 1
+        self.commander.on_offboard_setpoint(sp)
+
     def _on_command(self, msg, link: VehicleLink, t_s: float) -> None:
         if not self._for_us(msg):
             return
@@ -217,8 +245,10 @@ class EmulatedVehicle:
         self._reply(link, msg, int(msg.command), reply, marks)
 
     def _reply(self, link: VehicleLink, msg, command: int, reply, marks=None) -> None:
-        """Requested messages, then the ACK(s), then STATUSTEXTs the command produced (PX4's
-        order on the wire: the ACK precedes "Armed by external command")."""
+        """Send the requested messages, then the ACK(s), then the STATUSTEXTs of the command.
+
+        That is PX4's order on the wire: the ACK precedes "Armed by external command".
+        """
         ack = mavlink.MAVLink_command_ack_message(
             command=command, result=int(reply.result), progress=0, result_param2=0,
             target_system=msg.get_srcSystem(), target_component=msg.get_srcComponent())
