@@ -12,7 +12,7 @@ import difflib
 import math
 import re
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Any, TypeVar
 
 from companion.errors import MissionError
 
@@ -269,3 +269,22 @@ def read_fields(s: Section, cls: type, convs: Mapping[str, Conv]) -> dict[str, A
     """
     defaults = field_defaults(cls)
     return {key: s.get(key, conv, defaults[key]) for key, conv in convs.items()}
+
+
+_T = TypeVar("_T")
+
+
+def read_flat_section(value: Any, path: str, cls: type[_T], convs: Mapping[str, Conv], *,
+                      removed: Mapping[str, str] | None = None) -> _T:
+    """Read a section whose keys are exactly the fields ``convs`` reads into ``cls``.
+
+    Absent: all defaults (:func:`read_fields`); unknown keys are rejected.  ``removed``: keys
+    of older files -> why they are gone (a clear error instead of the unknown-key one).
+    """
+    s = Section({} if value is None else value, path)
+    for key, why in (removed or {}).items():
+        if s.has(key):
+            raise MissionError(s.sub(key), why)
+    out = cls(**read_fields(s, cls, convs))
+    s.close()
+    return out

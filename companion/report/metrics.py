@@ -16,6 +16,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from companion.obstacle import nearest_surface_distance_m
 from companion.report.info import MissionInfo
 from companion.report.log import COLUMN_NAMES, PHASES, REQUIRED_COLUMNS, LogArrays
 
@@ -200,8 +201,8 @@ def reference_errors(arrays: LogArrays, info: MissionInfo,
     shift; the leader's offset is 0), so eq. (11) with offsets, ``e_i = sum_j w_ij ((pos_i -
     o_i) - (pos_j - o_j))``, is ``sum_j w_ij (slot_i - slot_j)`` with the graph weights of
     ``info.receive_weights``.  A neighbour's slot error is interpolated onto vehicle *i*'s
-    ticks when they differ (logs whose vehicles have ticks of their own).  Leader: NaN
-    formation error.
+    ticks when they differ (logs whose vehicles have ticks of their own).  Leader, and a
+    vehicle with a neighbour missing from ``rows``: NaN formation error.
     """
     rows = _vehicle_rows(arrays, info.vehicle_ids) if rows is None else rows
     t_all = np.asarray(arrays["t_s"], dtype=float)
@@ -217,7 +218,7 @@ def reference_errors(arrays: LogArrays, info: MissionInfo,
         ti = t_all[r]
         e = np.full((r.size, 3), np.nan)
         row = info.receive_weights.get(vid, {})
-        if vid != info.leader_id and row:
+        if vid != info.leader_id and row and all(src in rows for src in row):
             e = sum(row.values()) * slot[vid]
             for src, w in row.items():
                 e = e - w * _on_times(ti, t_all[rows[src]], slot[src])
@@ -240,18 +241,10 @@ def _on_times(t: np.ndarray, ts: np.ndarray, v: np.ndarray) -> np.ndarray:
 def obstacle_clearance_m(pos_enu_m: np.ndarray, info: MissionInfo) -> np.ndarray:
     """Distance of each point ``(M,3)`` to the nearest obstacle cylinder surface [m].
 
-    Negative inside a cylinder; ``inf`` without obstacles.
+    Negative inside a cylinder; ``inf`` without obstacles (`companion.obstacle`, the function
+    the APF, the runner's safety check and the log's ``nearest_obstacle_m`` use).
     """
-    out = np.full(pos_enu_m.shape[0], math.inf)
-    for ob in info.obstacles:
-        dxy = np.hypot(pos_enu_m[:, 0] - ob.center_enu_m[0],
-                       pos_enu_m[:, 1] - ob.center_enu_m[1]) - ob.radius_m
-        dz = pos_enu_m[:, 2] - ob.height_m  # > 0 above the top
-        outside = np.where(dz > 0, np.where(dxy > 0, np.hypot(dxy, dz), dz), dxy)
-        inside = np.maximum(dxy, dz)  # both negative
-        d = np.where((dxy <= 0) & (dz <= 0), inside, outside)
-        out = np.minimum(out, d)
-    return out
+    return nearest_surface_distance_m(pos_enu_m, info.obstacles)
 
 
 # ---------------------------------------------------------------------------------------
