@@ -76,6 +76,13 @@ def warm_up_flight_kernels(mission, plan, *, file=None) -> float:
     from companion.obstacle import nearest_surface_distance_m
 
     nearest_surface_distance_m(rows[:, :3], mission.obstacles)   # the report's clearance
+    from companion.guidance.apf import OBS_COLS, repulsive_potential
+
+    # the APF's object API (plots, tests): compiled here too, or cache_is_warm never holds
+    repulsive_potential(rows[0, :3], np.zeros((0, OBS_COLS)), 1.0)
+    from companion.guidance.coverage import _mark_capsules
+
+    _mark_capsules(np.zeros((1, 2)), 1.0, 0.0, 0.0, 1.0, np.zeros((1, 1), dtype=np.bool_))
     from companion.spray import _gate_kernel
 
     z = np.zeros((len(ids), 2))
