@@ -232,6 +232,12 @@ def _minjerk(tau: float) -> tuple[float, float, float]:
             tau * (60.0 - 180.0 * tau + 120.0 * t2))
 
 
+def _same_floats(a: tuple[float, ...], b: tuple[float, ...] | None) -> bool:
+    """Equal bit for bit (0.0 and -0.0 differ, NaN never repeats)."""
+    return b is not None and all(x == y and math.copysign(1.0, x) == math.copysign(1.0, y)
+                                 for x, y in zip(a, b))
+
+
 @dataclass(frozen=True, slots=True)
 class PilotOutput:
     """One vehicle's result of a tick: the setpoint and what produced it."""
@@ -275,6 +281,7 @@ class FormationPilot:
         self._join_from = np.zeros((n, 3))
         self._t0 = 0.0
         self._yaw_turn_s = 0.0
+        self._forget_schedule()
         self.join_started_s: float | None = None     # when the followers left their starts
         self.join_heading_error_rad: float | None = None  # worst |yaw - yaw_d| then
         self.agents: dict[str, FormationAgent] = {
@@ -336,6 +343,7 @@ class FormationPilot:
                 self._join_from[i] = (float(st.pos_enu_m[0]) - float(lead[0]) - o[0],
                                       float(st.pos_enu_m[1]) - float(lead[1]) - o[1], 0.0)
         self._yaw_turn_s = turn
+        self._forget_schedule()
         self.join_started_s = None
         self.join_heading_error_rad = None
         self._schedule(t_s, None)
@@ -346,6 +354,10 @@ class FormationPilot:
         for vid in self.order:
             ref = self._zero_ref(self.plan.nominal(t_s), vid)
             self._messages[vid] = self.agents[vid].initial_message(t_s, states[vid], ref)
+
+    def _forget_schedule(self) -> None:
+        self._sched_q_y: tuple[float, ...] | None = None    # None: recompute
+        self._sched_join: tuple[float, ...] | None = None
 
     def _schedule(self, t_s: float, yaws) -> None:
         """This tick's yaw setpoints and join offsets (in place; plain float arithmetic, the
@@ -361,12 +373,16 @@ class FormationPilot:
         tau_y = 1.0 if self._yaw_turn_s <= 0.0 else min(1.0, max(0.0, (t_s - self._t0)
                                                                  / self._yaw_turn_s))
         q_y = _minjerk(tau_y)[0]
-        for i in range(len(self.vehicle_ids)):
-            if self.yaw_target_rad is None:
-                self.yaw_d_rad[i] = self._boot_yaw[i]
-            else:
-                d = _wrap(self.yaw_target_rad - self._boot_yaw[i])
-                self.yaw_d_rad[i] = self._boot_yaw[i] + d * q_y
+        # the loops below are a pure function of (q_y) and of (q, qd, qdd) and the reset
+        # state: skipped while those repeat (most ticks), `reset` forgets them
+        if not _same_floats((q_y,), self._sched_q_y):
+            self._sched_q_y = (q_y,)
+            for i in range(len(self.vehicle_ids)):
+                if self.yaw_target_rad is None:
+                    self.yaw_d_rad[i] = self._boot_yaw[i]
+                else:
+                    d = _wrap(self.yaw_target_rad - self._boot_yaw[i])
+                    self.yaw_d_rad[i] = self._boot_yaw[i] + d * q_y
         if self.join_started_s is None and yaws is not None and t_s >= max(
                 self.join_clear_t_s, self._t0 + self._yaw_turn_s):
             err = max(abs(_wrap(float(yaws[i]) - self.yaw_d_rad[i]))
@@ -381,6 +397,9 @@ class FormationPilot:
             q, qd, qdd = _minjerk(tau)
             qd = qd / self.join_duration_s
             qdd = qdd / (self.join_duration_s * self.join_duration_s)
+        if _same_floats((q, qd, qdd), self._sched_join):
+            return
+        self._sched_join = (q, qd, qdd)
         jn = self.join
         for i in range(len(self.vehicle_ids)):
             for k in range(3):
@@ -569,11 +588,8 @@ class FormationPilot:
             self._load_fast()
         f = self._arrays()
         self._schedule(t_s, rows[:, 8])
-        p, v, a = self.plan.nominal(t_s)
         nominal = f["nom_in"]
-        nominal[0:3] = p
-        nominal[3:6] = v
-        nominal[6:9] = a
+        nominal[:] = self.plan.path.sample_tuple(t_s)    # `plan.nominal`'s (p, v, a) in one
         code = _pilot_tick_kernel(float(t_s), rows, nominal, *f["args"])
         if code:
             self._raise_fast(code, t_s)

@@ -91,12 +91,14 @@ class SprayGate:
         self.detour2 = spray.detour_off_m ** 2 if spray is not None else math.inf
         self._n = len(mission.vehicles)
         self._out = np.zeros(self._n, dtype=np.bool_)
+        self._all_on = np.ones(self._n, dtype=np.bool_)
+        self._all_off = np.zeros(self._n, dtype=np.bool_)
 
     def decide(self, t_s: float, pos_xy, vel_xy, ref_xy) -> np.ndarray:
         """(N,) bool: boom on.  ``pos_xy``, ``vel_xy``: estimated position / velocity,
         ``ref_xy``: the shaped references (pilot rows) [m, m/s; ENU], (N, 2) each."""
         if not self.gated:
-            return np.full(self._n, self.plan.spraying(t_s))
+            return (self._all_on if self.plan.spraying(t_s) else self._all_off).copy()
         if not self.plan.on_lane(t_s):
             return np.zeros(self._n, dtype=bool)
         nominal = self.plan.nominal(t_s)[0]

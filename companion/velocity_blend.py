@@ -72,6 +72,7 @@ class VelocityBlend:
         self._b = np.zeros((n, 3))
         self._out = np.zeros((n, 3))
         self._t = np.full(n, np.nan)
+        self._t_now = np.empty(n)
 
     @property
     def bias(self) -> np.ndarray:
@@ -90,3 +91,17 @@ class VelocityBlend:
         _blend_kernel(t, pos, vel, self._p, self._b, self._out, self._t,
                       2.0 * self.damping * self.omega, self.omega * self.omega)
         return self._out.copy()
+
+    def update_rows(self, t_s: float, rows: np.ndarray, out: np.ndarray) -> None:
+        """`update` for state rows: ``out[:] = rows`` with the blended velocity in
+        ``out[:, 3:6]`` (``rows``: (n, >= 6) pos in 0:3, vel in 3:6; ``out`` the same shape).
+        The same kernel and floats as `update`, without its copies (`companion sim` calls
+        it every tick)."""
+        out[:] = rows
+        if self.omega == 0.0:
+            return
+        t = self._t_now
+        t[:] = t_s
+        _blend_kernel(t, out[:, 0:3], out[:, 3:6], self._p, self._b, self._out, self._t,
+                      2.0 * self.damping * self.omega, self.omega * self.omega)
+        out[:, 3:6] = self._out

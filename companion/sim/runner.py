@@ -6,6 +6,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from companion.formation.agent import AgentState
 from companion.mission.schema import Mission
@@ -77,7 +78,9 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
                             capacity_ticks=int((plan.end_s + _SETTLE_S) / dt) + 16)
     t_limit = min(plan.end_s + _SETTLE_S, mission.sim.duration_limit_s)
     disarmed = [False] * n
+    active = np.ones(n, dtype=np.bool_)      # not disarmed: gets this tick's setpoint
     plant = np.full((n, 16), np.nan)
+    internals = _PlantInternals(fleet)
     rows = fleet.estimates
     pilot.reset(0.0, _states_of(rows, 0.0, ids))
     gate = SprayGate(mission, plan)
@@ -94,35 +97,37 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
     k = 0
     t = 0.0
     n_disarmed = 0
+    blended = np.empty(rows.shape)
     while t <= t_limit + 1e-9 and n_disarmed < n:
         t = k * dt
         c0 = clock()
         rows = fleet.estimates          # what the autopilot's estimator reports
         if blend.omega > 0.0:
-            rows = rows.copy()
-            rows[:, 3:6] = blend.update(t, rows[:, 0:3], rows[:, 3:6])
+            blend.update_rows(t, rows, blended)
+            rows = blended
         out = pilot.step_rows(t, rows)
         if px4_pos is not None:         # PX4's position control flies the references
             px4_pos.apply(dt, rows, out)
         c1 = clock()
         w_control += c1 - c0
         phase = plan.phase(t)
-        for i in range(n):
-            if disarmed[i]:
-                continue
-            if phase == "landed" and fleet.landed(i):
-                fleet.disarm(i)
-                disarmed[i] = True
-                n_disarmed += 1
-                continue
-            if delay.ticks:
-                thrust_i, euler_i = delay.push(i, out[i, thrust_col], out[i, euler_cols])
-                fleet.set_setpoint(i, thrust_i, euler_i)
-            else:
-                fleet.set_setpoint(i, out[i, thrust_col], out[i, euler_cols])
+        if phase == "landed":
+            for i in range(n):
+                if not disarmed[i] and fleet.landed(i):
+                    fleet.disarm(i)
+                    disarmed[i] = True
+                    active[i] = False
+                    n_disarmed += 1
+        if delay.ticks:
+            for i in range(n):
+                if not disarmed[i]:
+                    thrust_i, euler_i = delay.push(i, out[i, thrust_col], out[i, euler_cols])
+                    fleet.set_setpoint(i, thrust_i, euler_i)
+        else:
+            fleet.set_attitude_setpoints(out[:, thrust_col], out[:, euler_cols], active)
         c2 = clock()
         if record:
-            _plant_internals(fleet, t, plant)
+            internals.fill(t, plant)
             spraying = gate.decide(t, rows[:, 0:2], rows[:, 3:5], out[:, ref_cols])
             recorder.record_rows(t, "landed" if n_disarmed == n else phase, spraying,
                                  rows[:, 0:9], out, plant)
@@ -140,12 +145,28 @@ def run_sim(mission: Mission, *, control_rate_hz: float | None = None, progress=
                   w_control, w_physics, w_logging)
 
 
-def _plant_internals(fleet, t_s: float, out: np.ndarray) -> None:
-    """Torque demand, motor thrusts, attitude sliding surfaces and wind, per vehicle."""
-    f, tau = fleet.wind_force_torque(t_s)
-    torque, surface = fleet.attitude_internals()
-    out[:, 0:3] = torque
-    out[:, 3:7] = fleet.states[:, 12:16]
-    out[:, 7:10] = surface
-    out[:, 10:13] = f
-    out[:, 13:16] = tau
+@njit(cache=True)
+def _fill_internals(out, torque, motors, surface, force, moment):
+    for i in range(out.shape[0]):
+        for k in range(3):
+            out[i, k] = torque[i, k]
+            out[i, 7 + k] = surface[i, k]
+        for k in range(4):
+            out[i, 3 + k] = motors[i, k]
+        for k in range(3):
+            out[i, 10 + k] = force[k]
+            out[i, 13 + k] = moment[k]
+
+
+class _PlantInternals:
+    """Torque demand, motor thrusts, attitude sliding surfaces and wind, per vehicle, for the
+    log: live views of the plant's arrays, taken once, copied by one compiled call a tick."""
+
+    def __init__(self, fleet) -> None:
+        self._fleet = fleet
+        self._torque, self._surface = fleet.attitude_internals()
+        self._motors = fleet.states[:, 12:16]
+
+    def fill(self, t_s: float, out: np.ndarray) -> None:
+        f, tau = self._fleet.wind_force_torque(t_s)
+        _fill_internals(out, self._torque, self._motors, self._surface, f, tau)

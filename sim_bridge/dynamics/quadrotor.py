@@ -349,6 +349,34 @@ def _fleet_kernel_px4(states, mem, setpoints, landed, accel, motor_cmd, motor_ef
                 landed[i] = 0.0
 
 
+@njit(cache=True)
+def _set_setpoints_kernel(setpoints, thrust, euler, active, thrust_max):
+    """`Fleet.set_setpoint` (ATTITUDE) for every ``active`` vehicle in one call, with its
+    checks and its clamp written as Python's ``min(max(thrust, 0), thrust_max)`` evaluates
+    them; returns -1, or the first vehicle whose setpoint is not finite (nothing written
+    from it on)."""
+    for i in range(setpoints.shape[0]):
+        if not active[i]:
+            continue
+        t = thrust[i]
+        e0 = euler[i, 0]
+        e1 = euler[i, 1]
+        e2 = euler[i, 2]
+        if not (math.isfinite(t) and math.isfinite(e0) and math.isfinite(e1)
+                and math.isfinite(e2)):
+            return i
+        c = 0.0 if 0.0 > t else t
+        if thrust_max < c:
+            c = thrust_max
+        row = setpoints[i]
+        row[0] = MODE_ATTITUDE
+        row[1] = c
+        row[2] = e0
+        row[3] = e1
+        row[4] = e2
+    return -1
+
+
 AIRBORNE_RAMP_S = 2.0   # estimate errors fade in over this long after lift-off [s]
 
 
@@ -448,6 +476,8 @@ class Fleet:
         self._est_rows = self._states.copy()
         self._est_ro = self._est_rows.view()
         self._est_ro.flags.writeable = False
+        self._kernel_args: tuple | None = None     # bound on the first step
+        self._kernel = _fleet_kernel
 
     # --- time and state -------------------------------------------------------------------
     @property
@@ -542,6 +572,17 @@ class Fleet:
         row[3] = e1
         row[4] = e2
 
+    def set_attitude_setpoints(self, thrust_n: np.ndarray, euler_d_rad: np.ndarray,
+                               active: np.ndarray) -> None:
+        """`set_setpoint` in ATTITUDE mode for every vehicle with ``active[i]`` (bool (N,)),
+        ``thrust_n`` (N,) [N] and ``euler_d_rad`` (N, 3) [rad], in one compiled call (the
+        in-process sim's per-tick path; same checks, same clamp, same rows)."""
+        bad = _set_setpoints_kernel(self._setpoints, thrust_n, euler_d_rad, active,
+                                    self._thrust_max_n)
+        if bad >= 0:
+            raise ValueError(f"setpoint: thrust and euler_d_rad must be finite (vehicle {bad}: "
+                             f"got {thrust_n[bad]!r}, {euler_d_rad[bad]!r})")
+
     def disarm(self, i: int) -> None:
         """Shorthand for a DISARMED setpoint."""
         self.set_setpoint(i, 0.0, np.zeros(3), DISARMED)
@@ -554,19 +595,26 @@ class Fleet:
             raise ValueError(f"n_steps: must be >= 0 (got {n_steps})")
         if n == 0:
             return
-        if self._px4:
-            _fleet_kernel_px4(self._states, self._mem, self._setpoints, self._landed,
-                              self._accel, self._motor_cmd, self._motor_eff, self._par,
-                              self._pxp, self._pxm,
-                              self._wind_kind, self._wind_par, self._wind_table, self._k,
-                              self.dt_s, n)
-        else:
-            _fleet_kernel(self._states, self._mem, self._setpoints, self._landed, self._accel,
-                          self._motor_cmd, self._motor_eff, self._par, self._cfg,
-                          self._wind_kind,
-                          self._wind_par, self._wind_table, self._k, self.dt_s, n)
+        args = self._kernel_args
+        if args is None:
+            args = self._kernel_args = self._bind_kernel_args()
+        self._kernel(*args, self._k, self.dt_s, n)
         self._k += n
-        self._update_estimates(n * self.dt_s)
+        if self._est is not None:
+            self._update_estimates(n * self.dt_s)
+
+    def _bind_kernel_args(self) -> tuple:
+        """The plant kernel's arrays, bound once (they are only ever changed in place; the
+        per-call argument lookups were a tenth of `companion sim`'s tick)."""
+        if self._px4:
+            self._kernel = _fleet_kernel_px4
+            return (self._states, self._mem, self._setpoints, self._landed, self._accel,
+                    self._motor_cmd, self._motor_eff, self._par, self._pxp, self._pxm,
+                    self._wind_kind, self._wind_par, self._wind_table)
+        self._kernel = _fleet_kernel
+        return (self._states, self._mem, self._setpoints, self._landed, self._accel,
+                self._motor_cmd, self._motor_eff, self._par, self._cfg, self._wind_kind,
+                self._wind_par, self._wind_table)
 
     # --- telemetry --------------------------------------------------------------------------
     def accel_enu_m_s2(self, i: int) -> np.ndarray:
