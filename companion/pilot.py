@@ -232,12 +232,6 @@ def _minjerk(tau: float) -> tuple[float, float, float]:
             tau * (60.0 - 180.0 * tau + 120.0 * t2))
 
 
-def _same_floats(a: tuple[float, ...], b: tuple[float, ...] | None) -> bool:
-    """Equal bit for bit (0.0 and -0.0 differ, NaN never repeats)."""
-    return b is not None and all(x == y and math.copysign(1.0, x) == math.copysign(1.0, y)
-                                 for x, y in zip(a, b))
-
-
 @dataclass(frozen=True, slots=True)
 class PilotOutput:
     """One vehicle's result of a tick: the setpoint and what produced it."""
@@ -356,8 +350,8 @@ class FormationPilot:
             self._messages[vid] = self.agents[vid].initial_message(t_s, states[vid], ref)
 
     def _forget_schedule(self) -> None:
-        self._sched_q_y: tuple[float, ...] | None = None    # None: recompute
-        self._sched_join: tuple[float, ...] | None = None
+        self._sched_tau_y = math.nan                 # NaN: never equal, recompute
+        self._sched_join = (math.nan, math.nan)
 
     def _schedule(self, t_s: float, yaws) -> None:
         """This tick's yaw setpoints and join offsets (in place; plain float arithmetic, the
@@ -373,10 +367,11 @@ class FormationPilot:
         tau_y = 1.0 if self._yaw_turn_s <= 0.0 else min(1.0, max(0.0, (t_s - self._t0)
                                                                  / self._yaw_turn_s))
         q_y = _minjerk(tau_y)[0]
-        # the loops below are a pure function of (q_y) and of (q, qd, qdd) and the reset
-        # state: skipped while those repeat (most ticks), `reset` forgets them
-        if not _same_floats((q_y,), self._sched_q_y):
-            self._sched_q_y = (q_y,)
+        # the loops below are pure functions of tau_y and of (join start, tau) and the reset
+        # state: skipped while those repeat (most ticks; neither tau is ever -0.0, so == is
+        # bit equality), `reset` forgets them
+        if tau_y != self._sched_tau_y:
+            self._sched_tau_y = tau_y
             for i in range(len(self.vehicle_ids)):
                 if self.yaw_target_rad is None:
                     self.yaw_d_rad[i] = self._boot_yaw[i]
@@ -391,15 +386,19 @@ class FormationPilot:
                 self.join_started_s = float(t_s)
                 self.join_heading_error_rad = err
         if self.join_started_s is None:
+            key = (-1.0, -1.0)
             q, qd, qdd = 0.0, 0.0, 0.0
         else:
             tau = min(1.0, (t_s - self.join_started_s) / self.join_duration_s)
+            key = (self.join_started_s, tau)
+            if key == self._sched_join:
+                return
             q, qd, qdd = _minjerk(tau)
             qd = qd / self.join_duration_s
             qdd = qdd / (self.join_duration_s * self.join_duration_s)
-        if _same_floats((q, qd, qdd), self._sched_join):
+        if key == self._sched_join:
             return
-        self._sched_join = (q, qd, qdd)
+        self._sched_join = key
         jn = self.join
         for i in range(len(self.vehicle_ids)):
             for k in range(3):

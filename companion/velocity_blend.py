@@ -56,6 +56,21 @@ def _blend_kernel(t, pos, vel, p, b, out, t_last, gain_e, omega2):
             t_last[i] = t[i]
 
 
+@njit(cache=True)
+def _blend_rows_kernel(t_s, rows, out, t_now, p, b, blended, t_last, gain_e, omega2):
+    """`VelocityBlend.update_rows`: copy ``rows`` to ``out``, run `_blend_kernel` on its
+    position and velocity columns, put the blended velocity in (one call instead of five
+    numpy slice operations a tick)."""
+    for i in range(rows.shape[0]):
+        t_now[i] = t_s
+        for k in range(rows.shape[1]):
+            out[i, k] = rows[i, k]
+    _blend_kernel(t_now, out[:, 0:3], out[:, 3:6], p, b, blended, t_last, gain_e, omega2)
+    for i in range(rows.shape[0]):
+        for k in range(3):
+            out[i, 3 + k] = blended[i, k]
+
+
 class VelocityBlend:
     """Per-row complementary filter for ``n`` vehicles (rows of ``(n, 3)`` arrays, any frame).
 
@@ -97,11 +112,8 @@ class VelocityBlend:
         ``out[:, 3:6]`` (``rows``: (n, >= 6) pos in 0:3, vel in 3:6; ``out`` the same shape).
         The same kernel and floats as `update`, without its copies (`companion sim` calls
         it every tick)."""
-        out[:] = rows
         if self.omega == 0.0:
+            out[:] = rows
             return
-        t = self._t_now
-        t[:] = t_s
-        _blend_kernel(t, out[:, 0:3], out[:, 3:6], self._p, self._b, self._out, self._t,
-                      2.0 * self.damping * self.omega, self.omega * self.omega)
-        out[:, 3:6] = self._out
+        _blend_rows_kernel(float(t_s), rows, out, self._t_now, self._p, self._b, self._out,
+                           self._t, 2.0 * self.damping * self.omega, self.omega * self.omega)
