@@ -32,6 +32,7 @@ SLOW = SITL + (
     "companion/test_campaign.py",
     "companion/test_distributed_loopback.py",
     "companion/test_field160_sim.py",
+    "companion/test_sim_digest.py",
     "companion/test_field_flights.py",
     "companion/test_formation_join.py",
     "companion/test_pilot_fast_path.py",

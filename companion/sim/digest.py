@@ -1,11 +1,11 @@
 """Digests of in-process `companion sim` runs: the guard that a speed change changed nothing.
 
-``python -m tools.sim_digest [mission.yaml]`` prints one sha256 per variant of the run (the
+``python -m companion.sim.digest [mission.yaml]`` prints one sha256 per variant of the run (the
 mission as it is, the paper's AIFTSMC inner loop, the loop without the log, PX4's position
 controller with a setpoint delay).  Each digest covers every cell of the per-tick log (all
 columns, codes included) and the run's own summary (simulated time, physics steps, landed),
 plus the plant's final state rows, as raw float64 bytes: equal digests mean bit-identical
-runs.  ``tests/companion/test_sim_digest.py`` pins them for field160.
+runs.  ``tests/companion/test_sim_digest.py`` pins the aiftsmc one (see there why).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from companion.mission import load_mission
 from companion.mission.schema import Mission
 from companion.plant import fleet_for
 
-FIELD160 = Path(__file__).resolve().parents[1] / "missions" / "field160.yaml"
+FIELD160 = Path(__file__).resolve().parents[2] / "missions" / "field160.yaml"
 
 
 def variants(mission: Mission) -> dict[str, tuple[Mission, dict]]:
