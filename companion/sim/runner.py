@@ -170,3 +170,8 @@ class _PlantInternals:
     def fill(self, t_s: float, out: np.ndarray) -> None:
         f, tau = self._fleet.wind_force_torque(t_s)
         _fill_internals(out, self._torque, self._motors, self._surface, f, tau)
+
+
+def _plant_internals(fleet, t_s: float, out: np.ndarray) -> None:
+    """One `_PlantInternals.fill` (tests record the plant internals the way `run_sim` does)."""
+    _PlantInternals(fleet).fill(t_s, out)

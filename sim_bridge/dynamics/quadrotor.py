@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import time
 from enum import IntEnum
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -477,7 +478,7 @@ class Fleet:
         self._est_ro = self._est_rows.view()
         self._est_ro.flags.writeable = False
         self._kernel_args: tuple | None = None     # bound on the first step
-        self._kernel = _fleet_kernel
+        self._kernel: Any = _fleet_kernel     # the kind's kernel (two numba signatures)
 
     # --- time and state -------------------------------------------------------------------
     @property
