@@ -55,9 +55,17 @@ def run_digest(mission: Mission, **kwargs) -> str:
 
 
 def main(argv: list[str]) -> int:
+    """``[mission.yaml] [--variant NAME]``."""
+    only = None
+    if "--variant" in argv:
+        k = argv.index("--variant")
+        only = argv[k + 1]
+        argv = argv[:k] + argv[k + 2:]
     path = Path(argv[0]) if argv else FIELD160
     mission = load_mission(path)
     for name, (m, kw) in variants(mission).items():
+        if only is not None and name != only:
+            continue
         t0 = time.perf_counter()
         d = run_digest(m, **kw)
         print(f"{name:22s} {d}  ({time.perf_counter() - t0:.1f} s)")

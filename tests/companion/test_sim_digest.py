@@ -5,25 +5,41 @@ summary and the plant's final rows.  It was recorded before the per-tick Python 
 `run_sim` was removed (commit c01218c, field160 with the paper's AIFTSMC inner loop, the
 per-tick log and the velocity blend on) and is unchanged after it.
 
-Only the ``aiftsmc`` variant is pinned: the ``px4`` inner-loop plant (fastmath kernels)
-compiles to different machine code depending on whether its callee kernels were compiled in
-the same process or loaded from numba's cache, and its floats differ with that (measured:
-two digests for one source, one per compile history), so a pinned ``px4`` digest would
-depend on test order.  `python -m companion.sim.digest` prints all four variants for
-checking by hand in a fresh and in a cached process.
+The plant's kernels are compiled with fastmath (contract, reassoc): their machine code, and
+so their floats, depend on the compile history -- whether a callee kernel was compiled in the
+same process, standalone or inside its caller, or loaded from numba's cache (measured: the
+same source gives one digest compiled fresh, another loaded from a cache that process wrote,
+a third from a cache the test suite wrote).  So the run is digested in a child process with
+an empty private numba cache, where the history is always the same: every kernel compiled
+fresh, in the digest module's order.  `python -m companion.sim.digest` prints all four
+variants for checking by hand.
 """
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 from companion.mission import load_mission
 from companion.sim.digest import FIELD160, run_digest, variants
 
-RECORDED_AIFTSMC = "81b8d2fd2daafc956bc583cef0114e079e4f1907b48e3e247b2c1953f82473c8"
+ROOT = Path(__file__).resolve().parents[2]
+# recorded at 8c174d1 (before the speed work), fresh numba cache
+RECORDED = {
+    "mission": "29facbe6738d95e28deba2f42e17d7368b2833c7b626dd9c3de4a4e736ea3269",
+    "inner_loop_aiftsmc": "81b8d2fd2daafc956bc583cef0114e079e4f1907b48e3e247b2c1953f82473c8",
+}
+RECORDED_AIFTSMC = RECORDED["inner_loop_aiftsmc"]
 
 
-def test_that_the_field160_aiftsmc_sim_is_bit_identical_to_the_recorded_run():
-    mission, kwargs = variants(load_mission(FIELD160))["inner_loop_aiftsmc"]
-    assert run_digest(mission, **kwargs) == RECORDED_AIFTSMC
+def test_that_the_field160_sims_are_bit_identical_to_the_recorded_runs(tmp_path):
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    out = subprocess.run([sys.executable, "-m", "companion.sim.digest"], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=280, check=True).stdout
+    got = {line.split()[0]: line.split()[1] for line in out.splitlines()}
+    assert {k: got[k] for k in RECORDED} == RECORDED
 
 
 def test_that_the_digest_sees_a_one_ulp_change(monkeypatch):
