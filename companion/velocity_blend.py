@@ -57,6 +57,21 @@ def _blend_kernel(t, pos, vel, p, b, out, t_last, gain_e, omega2):
             t_last[i] = t[i]
 
 
+@njit(cache=True)
+def _blend_rows_kernel(t_s, rows, out, t_now, p, b, blended, t_last, gain_e, omega2):
+    """`VelocityBlend.update_rows`: copy ``rows`` to ``out``, run `_blend_kernel` on its
+    position and velocity columns, put the blended velocity in (one call instead of five
+    numpy slice operations a tick)."""
+    for i in range(rows.shape[0]):
+        t_now[i] = t_s
+        for k in range(rows.shape[1]):
+            out[i, k] = rows[i, k]
+    _blend_kernel(t_now, out[:, 0:3], out[:, 3:6], p, b, blended, t_last, gain_e, omega2)
+    for i in range(rows.shape[0]):
+        for k in range(3):
+            out[i, 3 + k] = blended[i, k]
+
+
 class VelocityBlend:
     """Per-row complementary filter for ``n`` vehicles (rows of ``(n, 3)`` arrays, any frame).
 
@@ -73,6 +88,7 @@ class VelocityBlend:
         self._b = np.zeros((n, 3))
         self._out = np.zeros((n, 3))
         self._t = np.full(n, np.nan)
+        self._t_now = np.empty(n)
 
     @property
     def bias(self) -> np.ndarray:
@@ -91,3 +107,14 @@ class VelocityBlend:
         _blend_kernel(t, pos, vel, self._p, self._b, self._out, self._t,
                       2.0 * self.damping * self.omega, self.omega * self.omega)
         return self._out.copy()
+
+    def update_rows(self, t_s: float, rows: np.ndarray, out: np.ndarray) -> None:
+        """`update` for state rows: ``out[:] = rows`` with the blended velocity in
+        ``out[:, 3:6]`` (``rows``: (n, >= 6) pos in 0:3, vel in 3:6; ``out`` the same shape).
+        The same kernel and floats as `update`, without its copies (`companion sim` calls
+        it every tick)."""
+        if self.omega == 0.0:
+            out[:] = rows
+            return
+        _blend_rows_kernel(float(t_s), rows, out, self._t_now, self._p, self._b, self._out,
+                           self._t, 2.0 * self.damping * self.omega, self.omega * self.omega)
