@@ -59,9 +59,11 @@ def _blend_kernel(t, pos, vel, p, b, out, t_last, gain_e, omega2):
 
 @njit(cache=True)
 def _blend_rows_kernel(t_s, rows, out, t_now, p, b, blended, t_last, gain_e, omega2):
-    """`VelocityBlend.update_rows`: copy ``rows`` to ``out``, run `_blend_kernel` on its
-    position and velocity columns, put the blended velocity in (one call instead of five
-    numpy slice operations a tick)."""
+    """Run `VelocityBlend.update_rows` in one compiled call.
+
+    Copy ``rows`` to ``out``, run `_blend_kernel` on its position and velocity columns, put
+    the blended velocity in (one call instead of five numpy slice operations a tick).
+    """
     for i in range(rows.shape[0]):
         t_now[i] = t_s
         for k in range(rows.shape[1]):
@@ -109,10 +111,11 @@ class VelocityBlend:
         return self._out.copy()
 
     def update_rows(self, t_s: float, rows: np.ndarray, out: np.ndarray) -> None:
-        """`update` for state rows: ``out[:] = rows`` with the blended velocity in
-        ``out[:, 3:6]`` (``rows``: (n, >= 6) pos in 0:3, vel in 3:6; ``out`` the same shape).
-        The same kernel and floats as `update`, without its copies (`companion sim` calls
-        it every tick)."""
+        """Blend state rows: ``out[:] = rows`` with the blended velocity in ``out[:, 3:6]``.
+
+        ``rows``: (n, >= 6) pos in 0:3, vel in 3:6; ``out`` the same shape.  The same kernel
+        and floats as `update`, without its copies (`companion sim` calls it every tick).
+        """
         if self.omega == 0.0:
             out[:] = rows
             return

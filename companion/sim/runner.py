@@ -159,8 +159,11 @@ def _fill_internals(out, torque, motors, surface, force, moment):
 
 
 class _PlantInternals:
-    """Torque demand, motor thrusts, attitude sliding surfaces and wind, per vehicle, for the
-    log: live views of the plant's arrays, taken once, copied by one compiled call a tick."""
+    """Copy the plant internals the log keeps: torque demand, motor thrusts, surfaces, wind.
+
+    Per vehicle, from live views of the plant's arrays taken once, copied by one compiled
+    call a tick.
+    """
 
     def __init__(self, fleet) -> None:
         self._fleet = fleet

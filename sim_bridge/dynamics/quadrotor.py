@@ -358,10 +358,12 @@ def _fleet_kernel_px4(states, mem, setpoints, landed, accel, motor_cmd, motor_ef
 
 @njit(cache=True)
 def _set_setpoints_kernel(setpoints, thrust, euler, active, thrust_max):
-    """`Fleet.set_setpoint` (ATTITUDE) for every ``active`` vehicle in one call, with its
-    checks and its clamp written as Python's ``min(max(thrust, 0), thrust_max)`` evaluates
-    them; returns -1, or the first vehicle whose setpoint is not finite (nothing written
-    from it on)."""
+    """Run `Fleet.set_setpoint` (ATTITUDE) for every ``active`` vehicle in one call.
+
+    Its checks and its clamp are written as Python's ``min(max(thrust, 0), thrust_max)``
+    evaluates them; returns -1, or the first vehicle whose setpoint is not finite (nothing
+    written from it on).
+    """
     for i in range(setpoints.shape[0]):
         if not active[i]:
             continue
@@ -587,9 +589,11 @@ class Fleet:
 
     def set_attitude_setpoints(self, thrust_n: np.ndarray, euler_d_rad: np.ndarray,
                                active: np.ndarray) -> None:
-        """`set_setpoint` in ATTITUDE mode for every vehicle with ``active[i]`` (bool (N,)),
-        ``thrust_n`` (N,) [N] and ``euler_d_rad`` (N, 3) [rad], in one compiled call (the
-        in-process sim's per-tick path; same checks, same clamp, same rows)."""
+        """Set ATTITUDE setpoints for every vehicle with ``active[i]`` in one compiled call.
+
+        ``active`` bool (N,), ``thrust_n`` (N,) [N], ``euler_d_rad`` (N, 3) [rad]: the
+        in-process sim's per-tick path; same checks, same clamp, same rows as `set_setpoint`.
+        """
         bad = _set_setpoints_kernel(self._setpoints, thrust_n, euler_d_rad, active,
                                     self._thrust_max_n)
         if bad >= 0:
@@ -617,8 +621,11 @@ class Fleet:
             self._update_estimates(n * self.dt_s)
 
     def _bind_kernel_args(self) -> tuple:
-        """The plant kernel's arrays, bound once (they are only ever changed in place; the
-        per-call argument lookups were a tenth of `companion sim`'s tick)."""
+        """Bind the plant kernel's arrays once.
+
+        They are only ever changed in place; the per-call argument lookups were a tenth of
+        `companion sim`'s tick.
+        """
         if self._px4:
             self._kernel = _fleet_kernel_px4
             return (self._states, self._mem, self._setpoints, self._landed, self._accel,

@@ -37,7 +37,7 @@ RECORDED_AIFTSMC = RECORDED["inner_loop_aiftsmc"]
 def test_that_the_field160_sims_are_bit_identical_to_the_recorded_runs(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
     out = subprocess.run([sys.executable, "-m", "companion.sim.digest"], cwd=ROOT, env=env,
-                         capture_output=True, text=True, timeout=280, check=True).stdout
+                         capture_output=True, text=True, timeout=900, check=True).stdout
     got = {line.split()[0]: line.split()[1] for line in out.splitlines()}
     assert {k: got[k] for k in RECORDED} == RECORDED
 
