@@ -20,6 +20,7 @@ deterministic client the run is then reproducible for a seed.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -27,7 +28,7 @@ import selectors
 import socket
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 
 import numpy as np
 
@@ -35,12 +36,14 @@ from flightcore import frames
 from flightcore.errors import ConfigError
 from sim_bridge.autopilot.estimator import EstimatorConfig
 from sim_bridge.autopilot.inner_loop import InnerLoopConfig
+from sim_bridge.autopilot.modes import NavState
 from sim_bridge.autopilot.telemetry import GCS_RATES_HZ, ONBOARD_RATES_HZ, GeodeticOrigin
 from sim_bridge.autopilot.types import PlantMode
 from sim_bridge.autopilot.vehicle import EmulatedVehicle, VehicleLink
-from sim_bridge.config import BridgeConfig
+from sim_bridge.config import BridgeConfig, wind_table_of
 from sim_bridge.dynamics import QuadrotorParams, wind_from_config
 from sim_bridge.dynamics.quadrotor import ATTITUDE, DISARMED, RATES, Fleet
+from sim_bridge.dynamics.wind import WIND_TABLE, KernelWind
 from sim_bridge.endpoint import UdpEndpoint
 
 log = logging.getLogger("sim_bridge")
@@ -61,6 +64,30 @@ def _inner_loop(cfg: BridgeConfig) -> InnerLoopConfig:
         raise ConfigError("inner_loop_gains", str(exc)) from None
 
 
+def _wind(cfg: BridgeConfig):
+    """Build the plant's disturbance: ``wind_table_file`` if set, else the ``wind`` mapping."""
+    if cfg.wind_table_file is not None:
+        table = wind_table_of(cfg.wind_table_file)
+        return KernelWind("table", WIND_TABLE, np.array([cfg.wind_table_dt_s]), table)
+    wind_cfg = dict(cfg.wind) if cfg.wind else None
+    if wind_cfg and wind_cfg.get("model") in ("gusts", "dryden_like"):
+        wind_cfg.setdefault("seed", cfg.seed)
+    return wind_from_config(wind_cfg)
+
+
+def _estimator(cfg: BridgeConfig) -> EstimatorConfig:
+    seed = cfg.seed if cfg.estimator_seed is None else cfg.estimator_seed
+    est = EstimatorConfig(kind=cfg.estimator_kind(), seed=seed)
+    return est.scaled(cfg.estimator_scale) if cfg.estimator_scale != 1.0 else est
+
+
+def _plant_params(params: QuadrotorParams, mass_factor: float) -> QuadrotorParams:
+    """Return the physics' airframe: ``params``, mass scaled (the autopilot keeps the nominal)."""
+    if mass_factor == 1.0:
+        return params
+    return dataclasses.replace(params, mass_kg=params.mass_kg * mass_factor)
+
+
 class SimBridge:
     """Library entry point (``--sitl`` uses it).  ``start()`` opens sockets and runs a thread.
 
@@ -74,15 +101,16 @@ class SimBridge:
         self.config = config
         self.vehicle_params = vehicle_params or config.vehicle_params or QuadrotorParams()
         cfg = config
-        wind_cfg = dict(cfg.wind) if cfg.wind else None
-        if wind_cfg and wind_cfg.get("model") in ("gusts", "dryden_like"):
-            wind_cfg.setdefault("seed", cfg.seed)
         starts = np.array(cfg.start_positions(), dtype=float)
         yaws = np.array(cfg.start_yaws(), dtype=float)
         origins = np.array(cfg.local_origins(), dtype=float)
-        self.fleet = Fleet(self.vehicle_params, wind_from_config(wind_cfg), starts, yaws,
-                           _inner_loop(cfg), cfg.physics_rate_hz,
-                           estimator=EstimatorConfig(kind=cfg.estimator_kind(), seed=cfg.seed))
+        self.fleet = Fleet(_plant_params(self.vehicle_params, cfg.mass_factor), _wind(cfg),
+                           starts, yaws, _inner_loop(cfg), cfg.physics_rate_hz,
+                           estimator=_estimator(cfg), motor_efficiency=(
+                               None if cfg.motor_efficiency is None
+                               else np.array(cfg.motor_efficiency, dtype=float)))
+        # setpoint_delay_ticks: FIFO of the offboard plant commands per vehicle
+        self._delayed: list[deque] = [deque() for _ in range(cfg.n_vehicles)]
         self.origin = GeodeticOrigin(cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_amsl_m)
         self._steps_per_tick = int(round(cfg.tick_s * cfg.physics_rate_hz))
         self.vehicles: list[EmulatedVehicle] = []
@@ -422,6 +450,9 @@ class SimBridge:
             self._flush(eps)
 
     def _apply(self, i: int, v: EmulatedVehicle, cmd) -> None:
+        k = self.config.setpoint_delay_ticks
+        if k:
+            cmd = self._delay(i, v, cmd, k)
         fleet = self.fleet
         if cmd.mode is PlantMode.RATES:
             if self._px4:        # the px4 rate loop tracks body rates (FLU) directly
@@ -436,6 +467,21 @@ class SimBridge:
             else:
                 fleet.set_setpoint(i, cmd.thrust_n, np.asarray(cmd.vec), ATTITUDE)
         self._plant_cmd[i] = cmd
+
+    def _delay(self, i: int, v: EmulatedVehicle, cmd, k: int):
+        """``cmd`` of ``k`` ticks ago while in offboard (the first one held until then).
+
+        Only offboard setpoints travel the link; PX4's own modes (take-off, land, hold) and
+        disarming act at once, and restart the queue.
+        """
+        q = self._delayed[i]
+        if v.commander.nav is not NavState.OFFBOARD or cmd.mode is PlantMode.DISARMED:
+            q.clear()
+            return cmd
+        q.append(cmd)
+        if len(q) > k + 1:
+            q.popleft()
+        return q[0]
 
     def _update_states(self) -> None:
         states = self.fleet.estimates      # telemetry reports the estimate, as PX4 does

@@ -84,10 +84,24 @@ class BridgeConfig:
     # fault injection: a UDP port on 127.0.0.1 that takes {"reboot": i, "silent_s": s}
     # (SimBridge.reboot_vehicle); 0: any free port; None: no control port
     control_port: int | None = None
+    # --- a Monte Carlo flight's plant (`companion campaign --sitl`): conditions the autopilot
+    # does not know about.  Defaults leave the plant as above.
+    mass_factor: float = 1.0           # physics mass = vehicle_params.mass_kg x this; the
+                                       # autopilot (hover thrust, land detector) keeps the nominal
+    estimator_scale: float = 1.0       # x every error std of the ekf estimate (0: none)
+    estimator_seed: int | None = None  # seed of the estimate errors; None: ``seed``
+    motor_efficiency: tuple[tuple[float, ...], ...] | None = None  # (n_vehicles, 4) in (0, 1]
+    wind_table_file: str | None = None     # .npy (n, 6): force [N] and torque [N m] per row,
+                                           # row j at plant time j * wind_table_dt_s; replaces
+                                           # ``wind``
+    wind_table_dt_s: float = 0.01
+    setpoint_delay_ticks: int = 0      # offboard setpoints reach the plant this many ticks
+                                       # (tick_s) late (a transport latency)
 
     def __post_init__(self) -> None:
         def bad(key: str, problem: str) -> ConfigError:
             return ConfigError(key, problem)
+        self._check_campaign_fields(bad)
         if self.estimator not in ("auto", "ekf", "ideal"):
             raise bad("estimator", f"must be auto, ekf or ideal (got {self.estimator!r})")
         if self.n_vehicles < 1:
@@ -120,6 +134,37 @@ class BridgeConfig:
                 raise bad("sysids", f"must be integers in 1..254 (got {list(self.sysids)})")
             if len(set(self.sysids)) != len(self.sysids):
                 raise bad("sysids", f"must be distinct (got {list(self.sysids)})")
+
+    def _check_campaign_fields(self, bad) -> None:
+        if not (isinstance(self.mass_factor, (int, float)) and math.isfinite(self.mass_factor)
+                and self.mass_factor > 0):
+            raise bad("mass_factor", f"must be a number > 0 (got {self.mass_factor!r})")
+        if not (isinstance(self.estimator_scale, (int, float))
+                and math.isfinite(self.estimator_scale) and self.estimator_scale >= 0):
+            raise bad("estimator_scale", f"must be a number >= 0 (got {self.estimator_scale!r})")
+        if self.estimator_seed is not None and (isinstance(self.estimator_seed, bool)
+                                                or not isinstance(self.estimator_seed, int)):
+            raise bad("estimator_seed", f"must be an integer or null (got {self.estimator_seed!r})")
+        if self.motor_efficiency is not None:
+            eff = self.motor_efficiency
+            if len(eff) != self.n_vehicles or any(len(row) != 4 for row in eff):
+                raise bad("motor_efficiency", f"needs {self.n_vehicles} rows of 4 motors")
+            for i, row in enumerate(eff):
+                for j, e in enumerate(row):
+                    if isinstance(e, bool) or not isinstance(e, (int, float)) \
+                            or not 0.0 < e <= 1.0:
+                        raise bad(f"motor_efficiency[{i}][{j}]", f"must be in (0, 1] (got {e!r})")
+        if not (isinstance(self.wind_table_dt_s, (int, float))
+                and math.isfinite(self.wind_table_dt_s) and self.wind_table_dt_s > 0):
+            raise bad("wind_table_dt_s", f"must be > 0 (got {self.wind_table_dt_s!r})")
+        if self.wind_table_file is not None:
+            if self.wind:
+                raise bad("wind_table_file", "set either wind or wind_table_file, not both")
+            wind_table_of(self.wind_table_file)          # readable, shape (n, 6), finite
+        if isinstance(self.setpoint_delay_ticks, bool) or \
+                not isinstance(self.setpoint_delay_ticks, int) or self.setpoint_delay_ticks < 0:
+            raise bad("setpoint_delay_ticks",
+                      f"must be an integer >= 0 (got {self.setpoint_delay_ticks!r})")
 
     def sysid(self, i: int) -> int:
         """MAVLink system id of vehicle ``i``."""
@@ -211,6 +256,26 @@ class BridgeConfig:
 
 #: fields that never go into (or come from) a configuration file
 _NOT_IN_FILES = frozenset({"signing_key"})
+
+
+def wind_table_of(path: str | Path):
+    """Read a ``wind_table_file``: a float (n, 6) array, n >= 2, every value finite.
+
+    Raises :class:`ConfigError` naming ``wind_table_file`` and the problem.
+    """
+    import numpy as np
+
+    key = "wind_table_file"
+    try:
+        table = np.load(str(path), allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(key, f"cannot read {path} as a .npy array: {exc}") from None
+    if table.ndim != 2 or table.shape[1] != 6 or table.shape[0] < 2:
+        raise ConfigError(key, f"{path}: needs shape (n >= 2, 6): force xyz [N], torque xyz "
+                               f"[N m] per row (got {table.shape})")
+    if not np.issubdtype(table.dtype, np.floating) or not np.isfinite(table).all():
+        raise ConfigError(key, f"{path}: every value must be a finite float")
+    return table.astype(np.float64)
 
 
 def load_config_file(path: str | Path) -> BridgeConfig:

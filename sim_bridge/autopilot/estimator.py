@@ -27,8 +27,10 @@ with `advance(dt)` (one call per fleet step), so a lockstep run is bit-identical
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -67,6 +69,12 @@ class EstimatorConfig:
     def enabled(self) -> bool:
         """Whether errors are added (kind "ekf")."""
         return self.kind == "ekf"
+
+    def scaled(self, scale: float) -> EstimatorConfig:
+        """Return this estimator with every error std (``*_std``) times ``scale`` (taus kept)."""
+        kw: dict[str, Any] = {f.name: tuple(scale * v for v in getattr(self, f.name))
+              for f in dataclasses.fields(self) if f.name.endswith("_std")}
+        return dataclasses.replace(self, **kw)
 
 
 class EstimateErrors:
