@@ -153,6 +153,9 @@ def _add_campaign(sub: argparse._SubParsersAction) -> None:
                    help="run on an existing Dask cluster (e.g. tcp://10.0.0.5:8786) instead")
     p.add_argument("--max-flights", type=int, default=None,
                    help="fly at most this many new flights, then summarise")
+    p.add_argument("--sitl", action="store_true",
+                   help="fly every work item as `companion fly --sitl --lockstep` (the "
+                        "sim_bridge plant in its own process, MAVLink) instead of in-process")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 

@@ -251,13 +251,15 @@ def fly_mission(mission: Mission, opts: FlyOptions, out: Path) -> int:
 
 def fly_run(mission: Mission, opts: FlyOptions, out: Path, *,
             record_setpoint_arrivals: bool = False, mission_duration_s: float | None = None,
-            tick_hook: Callable[[TickInfo], None] | None = None) -> FlyRun:
+            tick_hook: Callable[[TickInfo], None] | None = None,
+            plant_fields: dict[str, Any] | None = None) -> FlyRun:
     """Fly the mission through MAVLink and return what was flown (no output files).
 
     Used by :func:`fly_mission` and the benchmark (``record_setpoint_arrivals``: the plant keeps
     each setpoint's arrival time; ``mission_duration_s``: land after that much mission time;
     ``tick_hook(info)``: called with the runner's TickInfo every tick, for tests that disturb a
-    flight).
+    flight; ``plant_fields``: more BridgeConfig fields of the ``--sitl`` plant, e.g. the drawn
+    conditions of a campaign flight).
     """
     from companion.offboard.lifecycle import lockstep_stream_rates
     from companion.offboard.runner import fly
@@ -276,6 +278,8 @@ def fly_run(mission: Mission, opts: FlyOptions, out: Path, *,
     key_path, signing_key, provision = signing_from_options(mission, opts)
     faults = link_faults_from_options(opts, len(mission.vehicles))
     gcs_port = opts.gcs_port
+    if plant_fields and not sitl:
+        raise SitlBridgeError("plant fields need --sitl (they configure its plant)")
     if gcs_port is not None and not sitl:
         raise SitlBridgeError("--gcs-port needs --sitl (it is the plant's GCS link)")
     speed = opts.speed
@@ -331,7 +335,7 @@ def fly_run(mission: Mission, opts: FlyOptions, out: Path, *,
                 mission, speed, local, plant_remote, boot_heading=boot_heading,
                 gcs_port=gcs_port, record_setpoint_arrivals=record_setpoint_arrivals,
                 signing_accept_setup=provision, control_port=0 if faults else None,
-                **(lock_fields or {}))
+                **(lock_fields or {}), **(plant_fields or {}))
             if in_thread:
                 from sim_bridge.bridge import SimBridge
 
@@ -399,7 +403,8 @@ def fly_run(mission: Mission, opts: FlyOptions, out: Path, *,
                         "lockstep_timeouts": bridge_thread.lockstep_timeouts,
                         "ticks_behind": bridge_thread.ticks_behind,
                         "stats": bridge_thread.stats(),
-                        "payload_records": bridge_thread.payload_records()}
+                        "payload_records": bridge_thread.payload_records(),
+                        "plant": bridge_thread.plant_report()}
         if bridge_thread.setpoint_arrivals is not None:
             bridge_stats["setpoint_arrivals_s"] = bridge_thread.setpoint_arrivals
     signing = signing_summary(signing_key, provision, endpoints, bridge_stats)

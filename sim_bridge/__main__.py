@@ -276,7 +276,8 @@ def main(argv: list[str] | None = None) -> int:
                     "reboots": bridge.reboots,
                     "lockstep_timeouts": bridge.lockstep_timeouts,
                     "ticks_behind": bridge.ticks_behind, "stats": bridge.stats(),
-                    "payload_records": bridge.payload_records()}
+                    "payload_records": bridge.payload_records(),
+                    "plant": bridge.plant_report()}
             if bridge.setpoint_arrivals is not None:
                 data["setpoint_arrivals_s"] = bridge.setpoint_arrivals
             _write_json_atomic(args.stats_file, data)

@@ -503,6 +503,24 @@ class SimBridge:
             out[f"sysid{v.sysid}"] = dict(c)
         return out
 
+    def plant_report(self) -> dict:
+        """Report what the plant flies beyond the wire: physics mass, motors, wind, estimate, delay.
+
+        For a caller that set these (``companion campaign --sitl``) to check they arrived.
+        """
+        f, cfg = self.fleet, self.config
+        est = _estimator(cfg)
+        table = f._wind_table              # (0, 6) for an analytic model
+        return {"mass_kg": f.params.mass_kg, "autopilot_mass_kg": self.vehicle_params.mass_kg,
+                "motor_efficiency": np.asarray(f._motor_eff).tolist(),
+                "wind": getattr(f.wind, "name", type(f.wind).__name__),
+                "wind_table_rows": int(table.shape[0]),
+                "wind_force_rms_n": float(np.sqrt(np.mean(table[:, 0:3] ** 2)))
+                if table.shape[0] else 0.0,
+                "estimator": est.kind, "estimator_seed": est.seed,
+                "estimator_pos_slow_std_m": list(est.pos_slow_std),
+                "setpoint_delay_ticks": cfg.setpoint_delay_ticks, "tick_s": cfg.tick_s}
+
     def control_port(self) -> int | None:
         """Bound control port (``config.control_port`` 0: a free one), after ``open``."""
         return self._control.getsockname()[1] if self._control is not None else None

@@ -2,8 +2,9 @@
 
 Runs in a Dask worker (or in-process): imports only what a flight needs, deterministic from
 the item.  The controllers' mission is the campaign's mission with ``control.law`` set; the
-plant is built here from the drawn conditions (`run_sim(..., fleet=...)`): the controllers
-keep the mission's vehicle model, so a heavier or lighter plant is a model mismatch.
+plant is built here from the drawn conditions (`run_sim(..., fleet=...)`; with ``sitl`` the
+same conditions go to a `companion fly --sitl --lockstep` plant: `sitl_flight`): the
+controllers keep the mission's vehicle model, so a heavier or lighter plant is a model mismatch.
 """
 
 from __future__ import annotations
@@ -24,15 +25,12 @@ SAFETY_CHECKS = ("mission_completed", "min_separation", "obstacle_clearance", "n
 def _scaled_estimator(kind: str, scale: float, seed: int):
     from sim_bridge.autopilot.estimator import EstimatorConfig
 
-    base = EstimatorConfig(kind="ekf" if kind == "ekf" else "ideal", seed=seed)
     if kind != "ekf":
-        return base
-    kw: dict[str, Any] = {f.name: tuple(scale * v for v in getattr(base, f.name))
-          for f in dataclasses.fields(base) if f.name.endswith("_std")}
-    return dataclasses.replace(base, **kw)
+        return EstimatorConfig(kind="ideal", seed=seed)
+    return EstimatorConfig(kind="ekf", seed=seed).scaled(scale)
 
 
-def _wind_table(mission, item: dict[str, Any], horizon_s: float):
+def wind_table(mission, item: dict[str, Any], horizon_s: float):
     """Tabulate the mission's paper wind x wind_scale + Dryden-like turbulence + gusts."""
     from sim_bridge.dynamics import wind as w
 
@@ -59,6 +57,22 @@ def _wind_table(mission, item: dict[str, Any], horizon_s: float):
     return w.KernelWind("campaign", w.WIND_TABLE, np.array([dt]), table)
 
 
+def start_yaws_rad(mission, item: dict[str, Any]) -> np.ndarray:
+    """Start yaw of each vehicle [rad; ENU]: the mission's, offset by the item's draw."""
+    offs = item["heading_offsets_deg"]
+    return np.radians([v.start_yaw_deg + offs[i % len(offs)]
+                       for i, v in enumerate(mission.vehicles)])
+
+
+def motor_efficiency(mission, item: dict[str, Any]) -> np.ndarray:
+    """(N, 4) thrust per unit command: 1, but the item's weakened rotor (if any)."""
+    eff = np.ones((len(mission.vehicles), 4))
+    if float(item.get("rotor_loss", 0.0)) > 0.0:
+        eff[int(item["rotor_loss_vehicle"]) % len(mission.vehicles),
+            int(item["rotor_loss_motor"])] = 1.0 - float(item["rotor_loss"])
+    return eff
+
+
 def build_fleet(mission, item: dict[str, Any], horizon_s: float):
     """Build the plant of one campaign flight: the mission's fleet under the item's conditions.
 
@@ -71,18 +85,12 @@ def build_fleet(mission, item: dict[str, Any], horizon_s: float):
     params = mission.vehicle_params()
     params = dataclasses.replace(params, mass_kg=params.mass_kg * float(item["mass_factor"]))
     start = np.array([v.start_enu_m for v in mission.vehicles], dtype=float)
-    offs = item["heading_offsets_deg"]
-    yaw = np.radians([v.start_yaw_deg + offs[i % len(offs)]
-                      for i, v in enumerate(mission.vehicles)])
     est = _scaled_estimator(item["estimator"], float(item["estimator_scale"]),
                             int(item["flight_seed"]))
-    eff = np.ones((len(mission.vehicles), 4))
-    if float(item.get("rotor_loss", 0.0)) > 0.0:
-        eff[int(item["rotor_loss_vehicle"]) % len(mission.vehicles),
-            int(item["rotor_loss_motor"])] = 1.0 - float(item["rotor_loss"])
-    return Fleet(params, _wind_table(mission, item, horizon_s), start, yaw,
-                 inner_loop_for(mission), mission.autopilot.physics_rate_hz, estimator=est,
-                 motor_efficiency=eff)
+    return Fleet(params, wind_table(mission, item, horizon_s), start,
+                 start_yaws_rad(mission, item), inner_loop_for(mission),
+                 mission.autopilot.physics_rate_hz, estimator=est,
+                 motor_efficiency=motor_efficiency(mission, item))
 
 
 def run_flight(item: dict[str, Any]) -> dict[str, Any]:
@@ -109,16 +117,25 @@ def run_flight(item: dict[str, Any]) -> dict[str, Any]:
     # 1..4 in the plant's motor order; 0: no rotor lost thrust
     row["rotor_loss_motor"] = int(item["rotor_loss_motor"]) + 1 if lossy else 0
     try:
-        plan = build_flight_plan(mission)
-        horizon = min(plan.end_s + 10.0, sim.duration_limit_s + 10.0)
-        run = run_sim(mission, fleet=build_fleet(mission, item, horizon),
-                      setpoint_delay_s=float(item["setpoint_delay_s"]))
-        info = mission_info_from_mission(mission, takeoff_end_s=run.plan.takeoff_end_s,
-                                         landing_start_s=run.plan.landing_start_s)
-        metrics = compute_metrics(run.log.to_arrays(), info)
+        if item.get("sitl"):
+            from companion.campaign.sitl_flight import fly_sitl
+
+            arrays, plan, completed, extra = fly_sitl(mission, item)
+        else:
+            plan = build_flight_plan(mission)
+            horizon = min(plan.end_s + 10.0, sim.duration_limit_s + 10.0)
+            run = run_sim(mission, fleet=build_fleet(mission, item, horizon),
+                          setpoint_delay_s=float(item["setpoint_delay_s"]))
+            arrays, completed, extra = run.log.to_arrays(), None, {"sim_time_s": run.sim_time_s}
+        info = mission_info_from_mission(mission, takeoff_end_s=plan.takeoff_end_s,
+                                         landing_start_s=plan.landing_start_s)
+        metrics = compute_metrics(arrays, info)
+        if completed is not None:       # a MAVLink flight that did not end as planned
+            metrics = dataclasses.replace(
+                metrics, mission_completed=metrics.mission_completed and completed)
         checks = check_requirements(metrics)
         row.update(_metric_columns(metrics, checks))
-        row["sim_time_s"] = run.sim_time_s
+        row.update(extra)
         row["error"] = ""
     except Exception as exc:            # a flight that cannot go on is a failed flight
         row.update(all_passed=False, safety_failed=True, checks_passed=0, n_checks=0,

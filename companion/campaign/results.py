@@ -27,6 +27,10 @@ COLUMNS = (
     "leader_max_m", "min_separation_m", "min_clearance_m", "coverage_pct", "max_tilt_deg",
     "tilt_clamp_time_s", "max_motor_thrust_n", "thrust_saturation_time_s", "sim_time_s",
     "wall_s", "error")
+#: more columns of a `--sitl` campaign: what the plant process reported it flew
+SITL_COLUMNS = ("sitl", "mission_start_plant_s", "plant_mass_kg", "plant_motor_efficiency_min",
+                "plant_wind_rows", "plant_setpoint_delay_ticks", "plant_estimator",
+                "plant_lockstep_timeouts")
 _DIGEST_PREFIX = "# campaign "
 
 
@@ -42,9 +46,10 @@ class ResultsFile:
     The first line carries the campaign digest; ``done_ids`` holds the flights already in it.
     """
 
-    def __init__(self, path: Path, digest: str) -> None:
+    def __init__(self, path: Path, digest: str, columns: tuple[str, ...] = COLUMNS) -> None:
         self.path = Path(path)
         self.digest = digest
+        self.columns = columns
         self.done_ids: set[str] = set()
         if self.path.exists() and self.path.stat().st_size > 0:
             self._reopen()
@@ -52,7 +57,7 @@ class ResultsFile:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             with self.path.open("w", newline="") as f:
                 f.write(f"{_DIGEST_PREFIX}{digest}\n")
-                f.write(_line(dict(zip(COLUMNS, COLUMNS))))
+                f.write(_line(dict(zip(columns, columns)), columns))
 
     def _reopen(self) -> None:
         data = self.path.read_bytes()
@@ -63,20 +68,24 @@ class ResultsFile:
         if not data.endswith(b"\n"):             # torn last row of an interrupted run
             data = data[:data.rfind(b"\n") + 1]
             self.path.write_bytes(data)
+        # rows go on in the file's own columns (a file of an older version of this table)
+        lines = [ln for ln in data.decode().splitlines() if not ln.startswith("#")]
+        if lines:
+            self.columns = tuple(next(csv.reader(lines[:1])))
         for row in read_rows(self.path):
             self.done_ids.add(row["flight_id"])
 
     def append(self, row: dict[str, Any]) -> None:
         """Append one flight's row and flush it, so an interrupted campaign keeps it."""
         with self.path.open("a", newline="") as f:
-            f.write(_line(row))
+            f.write(_line(row, self.columns))
             f.flush()
         self.done_ids.add(str(row["flight_id"]))
 
 
-def _line(row: dict[str, Any]) -> str:
+def _line(row: dict[str, Any], columns: tuple[str, ...]) -> str:
     buf = io.StringIO()
-    csv.writer(buf).writerow([_fmt(row.get(c, "")) for c in COLUMNS])
+    csv.writer(buf).writerow([_fmt(row.get(c, "")) for c in columns])
     return buf.getvalue().replace("\r\n", "\n")
 
 
@@ -99,7 +108,7 @@ def read_rows(path: Path) -> list[dict[str, Any]]:
                 try:
                     row[k] = float(v) if k not in ("flight_id", "controller", "estimator",
                                                    "failed_checks", "error",
-                                                   "rotor_loss_vehicle") else v
+                                                   "rotor_loss_vehicle", "plant_estimator") else v
                 except ValueError:
                     row[k] = v
         out.append(row)

@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from companion.campaign.flight import run_flight
-from companion.campaign.results import ResultsFile
+from companion.campaign.results import COLUMNS, SITL_COLUMNS, ResultsFile
 from companion.campaign.spec import CampaignSpec
 
 
@@ -57,7 +57,8 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, *, scheduler: str | None = N
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    results = ResultsFile(out_dir / "flights.csv", spec.digest())
+    results = ResultsFile(out_dir / "flights.csv", spec.digest(),
+                          COLUMNS + SITL_COLUMNS if spec.sitl else COLUMNS)
     (out_dir / "campaign.json").write_text(json.dumps(
         {"digest": spec.digest(), **asdict(spec)}, indent=2))
     todo = [f for f in spec.flights() if f["flight_id"] not in results.done_ids]

@@ -51,10 +51,16 @@ class CampaignSpec:
     seed: int
     flight_duration_limit_s: float | None     # truncate every flight (smoke campaigns)
     ranges: Ranges
+    # fly each work item as `companion fly --sitl --lockstep` (the sim_bridge plant in its own
+    # process, the companion through MAVLink) instead of in-process: `--sitl` on the command
+    # line, part of the digest so a resumed campaign cannot mix the two
+    sitl: bool = False
 
     def digest(self) -> str:
         """Identity of the campaign: results written for another digest are not reused."""
         d = asdict(self)
+        if not self.sitl:       # in-process campaigns keep the digest they had before --sitl
+            del d["sitl"]
         d["mission_sha256"] = hashlib.sha256(Path(self.mission_path).read_bytes()).hexdigest()
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -70,6 +76,7 @@ class CampaignSpec:
                 out.append(dict(flight_id=f"{law}-{k:05d}", controller=law, index=k,
                                 mission_path=self.mission_path,
                                 duration_limit_s=self.flight_duration_limit_s,
+                                sitl=self.sitl,
                                 **draw_conditions(self.seed, k, self.ranges)))
         return out
 
