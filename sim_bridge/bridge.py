@@ -515,7 +515,7 @@ class SimBridge:
                 "motor_efficiency": np.asarray(f._motor_eff).tolist(),
                 "wind": getattr(f.wind, "name", type(f.wind).__name__),
                 "wind_table_rows": int(table.shape[0]),
-                "wind_force_rms_n": float(np.sqrt(np.mean(table[:, 0:3] ** 2)))
+                "wind_force_rms_n": float(np.sqrt(np.mean(np.sum(table[:, 0:3] ** 2, axis=1))))
                 if table.shape[0] else 0.0,
                 "estimator": est.kind, "estimator_seed": est.seed,
                 "estimator_pos_slow_std_m": list(est.pos_slow_std),

@@ -29,8 +29,8 @@ COLUMNS = (
     "wall_s", "error")
 #: more columns of a `--sitl` campaign: what the plant process reported it flew
 SITL_COLUMNS = ("sitl", "mission_start_plant_s", "plant_mass_kg", "plant_motor_efficiency_min",
-                "plant_wind_rows", "plant_setpoint_delay_ticks", "plant_estimator",
-                "plant_lockstep_timeouts")
+                "plant_wind_rows", "plant_wind_force_rms_n", "plant_setpoint_delay_ticks",
+                "plant_estimator", "plant_lockstep_timeouts")
 _DIGEST_PREFIX = "# campaign "
 
 

@@ -101,6 +101,7 @@ def fly_sitl(mission, item: dict[str, Any]):
         "plant_mass_kg": plant.get("mass_kg", math.nan),
         "plant_motor_efficiency_min": float(np.min(eff)) if eff else math.nan,
         "plant_wind_rows": plant.get("wind_table_rows", 0),
+        "plant_wind_force_rms_n": plant.get("wind_force_rms_n", math.nan),
         "plant_setpoint_delay_ticks": plant.get("setpoint_delay_ticks", -1),
         "plant_estimator": plant.get("estimator", ""),
         "plant_lockstep_timeouts": stats.get("lockstep_timeouts", -1)}
