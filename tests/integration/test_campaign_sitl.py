@@ -78,8 +78,10 @@ def test_a_sitl_campaign_flies_the_drawn_conditions_in_the_plant(tmp_path, capsy
                  "--no-plots"]) != 0
 
 
-_CLOSE = {"min_separation_m": 0.15, "max_tilt_deg": 2.5, "formation_rms_worst_m": 0.15,
-          "leader_rms_m": 0.1, "min_clearance_m": 0.15}
+# measured 2026-12-16 (in-process / sitl): separation 0.903 / 0.901 m, tilt 14.25 / 14.32 deg,
+# formation RMS 0.0907 / 0.0904 m, leader RMS 0.122 / 0.117 m, clearance 4.173 / 4.166 m
+_CLOSE = {"min_separation_m": 0.05, "max_tilt_deg": 1.0, "formation_rms_worst_m": 0.03,
+          "leader_rms_m": 0.03, "min_clearance_m": 0.05}
 
 
 def test_the_same_item_in_process_and_through_sitl_flies_close(tmp_path):
