@@ -81,7 +81,8 @@ def test_that_no_module_imports_the_other_side(importer, imported):
 #: the campaign's perturbed plants, `--sitl`, the benchmarks); no other companion module may
 #: import sim_bridge.
 PLANT_DRIVERS = {"companion.plant", "companion.sitl", "companion.fly", "companion.cli",
-                 "companion.bench", "companion.sim.setpoint_paths", "companion.campaign.flight"}
+                 "companion.bench", "companion.sim.setpoint_paths", "companion.campaign.flight",
+                 "companion.campaign.conditions"}
 
 
 def test_that_only_the_plant_drivers_of_the_companion_import_sim_bridge():

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.campaign.flight import motor_efficiency, start_yaws_rad, wind_table
+from companion.campaign.conditions import motor_efficiency, start_yaws_rad, wind_table
 
 #: Plant time [s] of mission time 0 under `companion fly --sitl --lockstep`: boot (PX4's
 #: ~3 s to STANDBY), arming and the switch to offboard; measured on field160 (the row's

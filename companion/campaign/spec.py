@@ -76,8 +76,9 @@ class CampaignSpec:
                 out.append(dict(flight_id=f"{law}-{k:05d}", controller=law, index=k,
                                 mission_path=self.mission_path,
                                 duration_limit_s=self.flight_duration_limit_s,
-                                sitl=self.sitl,
-                                **draw_conditions(self.seed, k, self.ranges)))
+                                **draw_conditions(self.seed, k, self.ranges),
+                                # only when set: in-process items stay as they were
+                                **({"sitl": True} if self.sitl else {})))
         return out
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.campaign.flight import motor_efficiency, start_yaws_rad
+from companion.campaign.conditions import motor_efficiency, start_yaws_rad
 from companion.campaign.results import COLUMNS, SITL_COLUMNS, ResultsFile, read_rows
 from companion.campaign.sitl_flight import MISSION_START_PLANT_S, plant_fields
 from companion.campaign.spec import load_campaign
@@ -33,7 +33,8 @@ def test_sitl_is_in_the_digest_and_the_items_and_in_process_keeps_its_digest():
     assert spec.digest() == old
     sitl = dataclasses.replace(spec, sitl=True)
     assert sitl.digest() != spec.digest()
-    assert all(f["sitl"] for f in sitl.flights()) and not any(f["sitl"] for f in spec.flights())
+    assert all(f["sitl"] for f in sitl.flights())
+    assert not any("sitl" in f for f in spec.flights())    # in-process items as before
 
 
 def test_a_resumed_results_file_keeps_its_own_columns(tmp_path):

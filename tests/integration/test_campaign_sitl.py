@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.campaign.flight import run_flight, wind_table
+from companion.campaign.conditions import wind_table
+from companion.campaign.flight import run_flight
 from companion.campaign.results import read_rows
 from companion.campaign.sitl_flight import MISSION_START_PLANT_S, plant_fields
 from companion.campaign.spec import load_campaign
