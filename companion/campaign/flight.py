@@ -2,8 +2,9 @@
 
 Runs in a Dask worker (or in-process): imports only what a flight needs, deterministic from
 the item.  The controllers' mission is the campaign's mission with ``control.law`` set; the
-plant is built here from the drawn conditions (`run_sim(..., fleet=...)`): the controllers
-keep the mission's vehicle model, so a heavier or lighter plant is a model mismatch.
+plant is built here from the drawn conditions (`run_sim(..., fleet=...)`; with ``sitl`` the
+same conditions go to a `companion fly --sitl --lockstep` plant: `sitl_flight`): the
+controllers keep the mission's vehicle model, so a heavier or lighter plant is a model mismatch.
 """
 
 from __future__ import annotations
@@ -15,48 +16,17 @@ from typing import Any
 
 import numpy as np
 
+from companion.campaign.conditions import (
+    motor_efficiency,
+    scaled_estimator,
+    start_yaws_rad,
+    wind_table,
+)
+
 # Every check of `check_requirements` whose failure means an unsafe or unfinished flight,
 # not only a missed accuracy goal.
 SAFETY_CHECKS = ("mission_completed", "min_separation", "obstacle_clearance", "nan_columns",
                  "max_tilt", "max_motor_thrust")
-
-
-def _scaled_estimator(kind: str, scale: float, seed: int):
-    from sim_bridge.autopilot.estimator import EstimatorConfig
-
-    base = EstimatorConfig(kind="ekf" if kind == "ekf" else "ideal", seed=seed)
-    if kind != "ekf":
-        return base
-    kw: dict[str, Any] = {f.name: tuple(scale * v for v in getattr(base, f.name))
-          for f in dataclasses.fields(base) if f.name.endswith("_std")}
-    return dataclasses.replace(base, **kw)
-
-
-def _wind_table(mission, item: dict[str, Any], horizon_s: float):
-    """Tabulate the mission's paper wind x wind_scale + Dryden-like turbulence + gusts."""
-    from sim_bridge.dynamics import wind as w
-
-    dt = 0.01
-    n = int(math.ceil(horizon_s / dt)) + 2
-    cfg = mission.wind.as_config()
-    seed = int(item["flight_seed"])
-    table = np.zeros((n, 6))
-    if cfg["model"] != "none":
-        base = w.wind_from_config(cfg)
-        for j in range(n):
-            f, tau = base.force_torque(j * dt)
-            table[j, 0:3] = f
-            table[j, 3:6] = tau
-        table *= float(item["wind_scale"])
-    ts = float(item["turbulence_scale"])
-    if ts > 0.0:
-        d = w.dryden_like_wind(seed=seed + 1, horizon_s=horizon_s + 1.0, table_dt_s=dt)
-        table += ts * d.table[:n]
-    gs = float(item["gust_scale"])
-    if gs > 0.0:
-        g = w.gust_wind(seed=seed + 2, horizon_s=horizon_s + 1.0, table_dt_s=dt)
-        table += gs * g.table[:n]
-    return w.KernelWind("campaign", w.WIND_TABLE, np.array([dt]), table)
 
 
 def build_fleet(mission, item: dict[str, Any], horizon_s: float):
@@ -71,18 +41,12 @@ def build_fleet(mission, item: dict[str, Any], horizon_s: float):
     params = mission.vehicle_params()
     params = dataclasses.replace(params, mass_kg=params.mass_kg * float(item["mass_factor"]))
     start = np.array([v.start_enu_m for v in mission.vehicles], dtype=float)
-    offs = item["heading_offsets_deg"]
-    yaw = np.radians([v.start_yaw_deg + offs[i % len(offs)]
-                      for i, v in enumerate(mission.vehicles)])
-    est = _scaled_estimator(item["estimator"], float(item["estimator_scale"]),
+    est = scaled_estimator(item["estimator"], float(item["estimator_scale"]),
                             int(item["flight_seed"]))
-    eff = np.ones((len(mission.vehicles), 4))
-    if float(item.get("rotor_loss", 0.0)) > 0.0:
-        eff[int(item["rotor_loss_vehicle"]) % len(mission.vehicles),
-            int(item["rotor_loss_motor"])] = 1.0 - float(item["rotor_loss"])
-    return Fleet(params, _wind_table(mission, item, horizon_s), start, yaw,
-                 inner_loop_for(mission), mission.autopilot.physics_rate_hz, estimator=est,
-                 motor_efficiency=eff)
+    return Fleet(params, wind_table(mission, item, horizon_s), start,
+                 start_yaws_rad(mission, item), inner_loop_for(mission),
+                 mission.autopilot.physics_rate_hz, estimator=est,
+                 motor_efficiency=motor_efficiency(mission, item))
 
 
 def run_flight(item: dict[str, Any]) -> dict[str, Any]:
@@ -109,16 +73,25 @@ def run_flight(item: dict[str, Any]) -> dict[str, Any]:
     # 1..4 in the plant's motor order; 0: no rotor lost thrust
     row["rotor_loss_motor"] = int(item["rotor_loss_motor"]) + 1 if lossy else 0
     try:
-        plan = build_flight_plan(mission)
-        horizon = min(plan.end_s + 10.0, sim.duration_limit_s + 10.0)
-        run = run_sim(mission, fleet=build_fleet(mission, item, horizon),
-                      setpoint_delay_s=float(item["setpoint_delay_s"]))
-        info = mission_info_from_mission(mission, takeoff_end_s=run.plan.takeoff_end_s,
-                                         landing_start_s=run.plan.landing_start_s)
-        metrics = compute_metrics(run.log.to_arrays(), info)
+        if item.get("sitl"):
+            from companion.campaign.sitl_flight import fly_sitl
+
+            arrays, plan, completed, extra = fly_sitl(mission, item)
+        else:
+            plan = build_flight_plan(mission)
+            horizon = min(plan.end_s + 10.0, sim.duration_limit_s + 10.0)
+            run = run_sim(mission, fleet=build_fleet(mission, item, horizon),
+                          setpoint_delay_s=float(item["setpoint_delay_s"]))
+            arrays, completed, extra = run.log.to_arrays(), None, {"sim_time_s": run.sim_time_s}
+        info = mission_info_from_mission(mission, takeoff_end_s=plan.takeoff_end_s,
+                                         landing_start_s=plan.landing_start_s)
+        metrics = compute_metrics(arrays, info)
+        if completed is not None:       # a MAVLink flight that did not end as planned
+            metrics = dataclasses.replace(
+                metrics, mission_completed=metrics.mission_completed and completed)
         checks = check_requirements(metrics)
         row.update(_metric_columns(metrics, checks))
-        row["sim_time_s"] = run.sim_time_s
+        row.update(extra)
         row["error"] = ""
     except Exception as exc:            # a flight that cannot go on is a failed flight
         row.update(all_passed=False, safety_failed=True, checks_passed=0, n_checks=0,

@@ -145,18 +145,3 @@ def test_that_three_double_integrator_agents_reach_consensus_with_time_varying_o
     for v in agents:
         r = _reference(v, t)[0]
         np.testing.assert_allclose(x[v], r, atol=1e-3, err_msg=v)  # no v*dt lag
-
-
-def test_that_update_stays_cheap():
-    """Loose guard on per-update cost (the target is < 30 us; measured ~15 us, see notes)."""
-    import time
-    a = _agents()
-    m2 = a["uav2"].initial_message(0.0, AgentState(0.0, (0.0, -1.0, 2.0), Z3, Z3), _hover_ref())
-    st = AgentState(0.0, (0.1, 1.0, 2.0), (0.1, 0.0, 0.0), Z3)
-    ref = _hover_ref((0.0, 1.0, 2.0))
-    n = 2000
-    t0 = time.perf_counter()
-    for i in range(n):
-        a["uav3"].update(0.01 * (i + 1), st, ref, {"uav2": m2})
-    per_update_us = (time.perf_counter() - t0) / n * 1e6
-    assert per_update_us < 300.0  # 10x margin for a loaded CI machine

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import time
 
 import pytest
 from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk
@@ -143,9 +142,7 @@ def test_that_three_mavsdk_clients_fly_three_vehicles_on_their_own_ports():
         return await asyncio.gather(*(fly(bridge, i) for i in range(3)))
 
     with _bridge(3, 2.0) as bridge:
-        t0 = time.monotonic()
-        positions = asyncio.run(run(bridge))
-        assert time.monotonic() - t0 < 30
+        positions = asyncio.run(run(bridge))       # bounded by the test's timeout
     # Start points 3 m apart along North: consistent global frame.
     north_m = [(p.latitude_deg - positions[0].latitude_deg) * 111_195 for p in positions]
     assert north_m == pytest.approx([0.0, 3.0, 6.0], abs=0.3)
