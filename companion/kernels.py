@@ -8,35 +8,29 @@ before it starts a plant or talks to a vehicle, and says so when it has to compi
 
 from __future__ import annotations
 
-import os
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
-from numba.core.registry import CPUDispatcher
 
 #: One-time compile on an idle 2-core machine (measured 13-14 s; 2-3x that while another
 #: CPU-heavy job runs).
 FIRST_COMPILE_ESTIMATE_S = 15
 
 
-def cache_is_warm(prefix: str = "companion") -> bool:
-    """Tell whether every cached kernel of the imported ``prefix`` modules has an on-disk index."""
-    import companion.pilot  # noqa: F401 - imports every flight kernel
-    import companion.recording  # noqa: F401
-    import companion.spray  # noqa: F401
-    import companion.velocity_blend  # noqa: F401
+#: Written into the cache directory of this source version after a complete warm-up.
+WARM_MARKER = "flight-kernels-warm"
 
-    for name, mod in list(sys.modules.items()):
-        if name != prefix and not name.startswith(prefix + "."):
-            continue
-        for f in vars(mod).values():
-            if isinstance(f, CPUDispatcher):
-                index = getattr(getattr(getattr(f, "_cache", None), "_cache_file", None),
-                                "_index_path", None)
-                if index is not None and not os.path.exists(index):
-                    return False
-    return True
+
+def cache_is_warm() -> bool:
+    """Tell whether the flight kernels of this source version were compiled and cached.
+
+    True once a warm-up completed with this cache directory (it is keyed by the sources, so
+    an edit starts cold).  A scan of numba's index files cannot say it: a process may import
+    modules whose other kernels the flight never compiles.
+    """
+    return (Path(cache_dir()) / WARM_MARKER).exists()
 
 
 def cache_dir() -> str:
@@ -78,7 +72,7 @@ def warm_up_flight_kernels(mission, plan, *, file=None) -> float:
     nearest_surface_distance_m(rows[:, :3], mission.obstacles)   # the report's clearance
     from companion.guidance.apf import OBS_COLS, repulsive_potential
 
-    # the APF's object API (plots, tests): compiled here too, or cache_is_warm never holds
+    # the APF object API and the coverage metric: compiled here, not in the first report
     repulsive_potential(rows[0, :3], np.zeros((0, OBS_COLS)), 1.0)
     from companion.guidance.coverage import _mark_capsules
 
@@ -94,6 +88,9 @@ def warm_up_flight_kernels(mission, plan, *, file=None) -> float:
     blend.update(0.0, rows[:, 0:3], rows[:, 3:6])
     blend.update(np.full(len(ids), 0.01), rows[:, 0:3], rows[:, 3:6])
     took = time.perf_counter() - t0
+    marker = Path(cache_dir()) / WARM_MARKER
+    marker.parent.mkdir(parents=True, exist_ok=True)
+    marker.touch()
     if cold:
         print(f"flight kernels compiled in {took:.0f} s", file=out, flush=True)
     return took
