@@ -342,23 +342,24 @@ MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 
 
-def tlog_sent(out: Path) -> list[Any]:
-    """Every message the companion (sysid 250) sent, from all ``mavlink-*.tlog`` in ``out``."""
+def tlog_messages(out: Path, types: str | list[str] | None = None) -> list[Any]:
+    """Every message (of ``types``, if given) in all ``mavlink-*.tlog`` in ``out``, both ways."""
     from pymavlink import mavutil
 
-    sent = []
+    found = []
     for path in sorted(out.glob("mavlink-*.tlog")):
         conn = mavutil.mavlink_connection(str(path))
         try:
-            while True:
-                msg = conn.recv_match()
-                if msg is None:
-                    break
-                if msg.get_srcSystem() == COMPANION_SYSID:
-                    sent.append(msg)
+            while (msg := conn.recv_match(type=types)) is not None:
+                found.append(msg)
         finally:
             conn.close()
-    return sent
+    return found
+
+
+def tlog_sent(out: Path) -> list[Any]:
+    """Every message the companion (sysid 250) sent, from all ``mavlink-*.tlog`` in ``out``."""
+    return [m for m in tlog_messages(out) if m.get_srcSystem() == COMPANION_SYSID]
 
 
 def arm_or_mode_commands(out: Path) -> list[str]:

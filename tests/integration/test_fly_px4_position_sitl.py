@@ -13,9 +13,8 @@ import sys
 from collections import Counter
 
 import pytest
-from pymavlink import mavutil
 
-from _fly_cli import mission_variant, run_cli
+from _fly_cli import mission_variant, run_cli, tlog_sent
 
 
 def _short(doc: dict) -> None:
@@ -29,20 +28,6 @@ def _short(doc: dict) -> None:
     doc["vehicles"][2]["start_enu_m"] = [-1.0, 1.5, 0.01]
 
 
-def _sent_by_companion(out) -> Counter:
-    """Message types in the tlogs that the companion sent (source = not the vehicle)."""
-    n: Counter = Counter()
-    for path in sorted(out.glob("mavlink-*.tlog")):
-        conn = mavutil.mavlink_connection(str(path))
-        try:
-            while (msg := conn.recv_match(type=["SET_POSITION_TARGET_LOCAL_NED",
-                                                "SET_ATTITUDE_TARGET"])) is not None:
-                n[msg.get_type()] += 1
-        finally:
-            conn.close()
-    return n
-
-
 @pytest.mark.timeout(300)
 def test_that_px4_position_control_flies_the_mission_through_mavlink_and_tracks(tmp_path):
     mission = mission_variant(tmp_path, _short)
@@ -54,7 +39,7 @@ def test_that_px4_position_control_flies_the_mission_through_mavlink_and_tracks(
     assert run.stdout.startswith("flight: COMPLETED"), run
     for vid in ("uav1", "uav2", "uav3"):
         assert f"  {vid}: landed" in run.stdout, run
-    sent = _sent_by_companion(out)
+    sent = Counter(m.get_type() for m in tlog_sent(out))
     # 100 Hz per vehicle for the whole flight (tens of seconds); attitude setpoints only on
     # the ground before FLYING and after the hand-over to Land
     assert sent["SET_POSITION_TARGET_LOCAL_NED"] > 3 * 100 * 10, sent

@@ -13,7 +13,7 @@ import sys
 import pytest
 from pymavlink import mavutil
 
-from _fly_cli import mission_variant, run_cli
+from _fly_cli import mission_variant, run_cli, tlog_messages
 
 SYSIDS = (1, 5, 3)
 
@@ -32,16 +32,8 @@ def _short_with_sysids(doc: dict) -> None:
 
 
 def _heartbeat_sources(out) -> set[int]:
-    seen = set()
-    for path in sorted(out.glob("mavlink-*.tlog")):
-        conn = mavutil.mavlink_connection(str(path))
-        try:
-            while (msg := conn.recv_match(type="HEARTBEAT")) is not None:
-                if msg.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4:
-                    seen.add(msg.get_srcSystem())
-        finally:
-            conn.close()
-    return seen
+    return {m.get_srcSystem() for m in tlog_messages(out, "HEARTBEAT")
+            if m.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4}
 
 
 @pytest.mark.timeout(300)
