@@ -70,12 +70,9 @@ def warm_up_flight_kernels(mission, plan, *, file=None) -> float:
     from companion.obstacle import nearest_surface_distance_m
 
     nearest_surface_distance_m(rows[:, :3], mission.obstacles)   # the report's clearance
-    from companion.guidance.apf import OBS_COLS, repulsive_potential
-
-    # the APF object API and the coverage metric: compiled here, not in the first report
-    repulsive_potential(rows[0, :3], np.zeros((0, OBS_COLS)), 1.0)
     from companion.guidance.coverage import _mark_capsules
 
+    # the report's coverage metric: compiled here, not after the flight
     _mark_capsules(np.zeros((1, 2)), 1.0, 0.0, 0.0, 1.0, np.zeros((1, 1), dtype=np.bool_))
     from companion.spray import _gate_kernel
 
