@@ -43,7 +43,11 @@ def _still_alive(c, bridge) -> None:
 
 def test_that_garbage_bad_crc_truncated_and_unknown_ids_are_counted_not_fatal():
     with running_bridge(speed=2.0) as (bridge, (c,)):
-        sock, addr = c.conn.port, ("127.0.0.1", bridge.endpoints[0][0][0].local_port)
+        endpoint = bridge.endpoints[0][0][0]
+        # A small per-poll budget, so that the flood outruns it whatever the machine's load:
+        # with the default 256 an idle plant drained ~20 datagrams a poll and never dropped.
+        endpoint.max_datagrams_per_poll = 16
+        sock, addr = c.conn.port, ("127.0.0.1", endpoint.local_port)
         rng = random.Random(1)
         good = _heartbeat_bytes()
         bad_crc = good[:-2] + bytes([good[-2] ^ 0xFF, good[-1]])
@@ -93,7 +97,11 @@ def test_that_out_of_range_fields_are_rejected_with_px4_results():
 
 def test_that_a_flood_is_dropped_and_counted_while_the_plant_keeps_running():
     with running_bridge(speed=2.0) as (bridge, (c,)):
-        sock, addr = c.conn.port, ("127.0.0.1", bridge.endpoints[0][0][0].local_port)
+        endpoint = bridge.endpoints[0][0][0]
+        # A small per-poll budget, so that the flood outruns it whatever the machine's load:
+        # with the default 256 an idle plant drained ~20 datagrams a poll and never dropped.
+        endpoint.max_datagrams_per_poll = 16
+        sock, addr = c.conn.port, ("127.0.0.1", endpoint.local_port)
         junk = _unknown_id_packet()
         t_end = time.monotonic() + 1.0
         sent = 0
