@@ -20,6 +20,19 @@ Start protocol (docs/deployment.md section 8):
 In flight: a ``land`` mode of the pilot (neighbour silent for ``land_after_s``) or a peer's
 "land all" lands this vehicle (`land_request`); a landing of its own that neither caused
 (Ctrl-C, a safety limit, a PX4 failsafe) broadcasts "land all".
+
+Plan hold (a silent vehicle, docs/deployment.md section 8): the plan of the whole fleet stops
+(`PlanClock`: braked over a second, then the nominal path stands still) while
+
+* on the leader: any other vehicle is silent (its message older than the age limit) in the
+  take-off or coverage phase; the leader's plan progress then says PHASE ``hold``;
+* on a follower: the leader's progress says ``hold``, or the leader is silent while some
+  other vehicle is still heard (a silent leader, not this follower's own link down).
+
+Everyone then flies its slot of the stopped plan (hover in formation; a vehicle that lost its
+neighbours in hold-slot).  When every vehicle is heard again the leader releases the plan and a
+follower follows its release (resynced to the leader's plan time); a hold that lasts
+``land_after_s`` lands the vehicle, and the leader then sends "land all".
 """
 
 from __future__ import annotations
@@ -34,6 +47,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from companion.distributed.peer_link import PeerExchange
+from companion.distributed.plan_clock import PlanClock
 from companion.distributed.vehicle_pilot import (
     DEFAULT_LAND_AFTER_S,
     DEFAULT_MAX_NEIGHBOUR_AGE_S,
@@ -54,6 +68,9 @@ from companion.transport.mavlink_codec import MavState
 #: further ahead it is a fault like a stale one (a companion with a wrong clock).
 MAX_CLOCK_LEAD_S = 0.5
 _READY_PHASES = (Phase.STREAMING, Phase.OFFBOARD_REQUESTED, Phase.ARMING, Phase.FLYING)
+#: Plan phases in which a silent vehicle holds the plan (not in the final descent: a vehicle
+#: whose companion finished first goes silent there, and the fleet is landing anyway).
+_HOLD_PHASES = ("takeoff", "coverage")
 _ZERO_REF = ((0.0, 0.0, 0.0),) * 6 + (0.0,)
 
 
@@ -95,6 +112,9 @@ class PeerController:
         self.started = False
         self.mission_start_fleet_s = 0.0
         self.mission_t_s: float | None = None
+        self.plan_t_s: float | None = None
+        self.plan_clock = PlanClock()
+        self._resync = False
         self.completed = False
         self.events: list[dict[str, Any]] = []   # mode changes, start, land-all, by mission time
         self._ticks = 0
@@ -127,14 +147,14 @@ class PeerController:
         return self._land_why
 
     def is_complete(self, t_run: float, states) -> bool:
-        """Return True at the end of the plan (or ``mission_duration_s``) in mission time."""
-        t = self.mission_t_s
-        if t is None:
+        """Return True at the end of the plan (plan time) or of ``mission_duration_s``."""
+        t, tau = self.mission_t_s, self.plan_t_s
+        if t is None or tau is None:
             return False
-        end = self.plan.end_s - 0.5          # NAV_LAND for the last half second, as `fly`
+        done = tau >= self.plan.end_s - 0.5  # NAV_LAND for the last half second, as `fly`
         if self.mission_duration_s is not None:
-            end = min(end, self.mission_duration_s)
-        self.completed = self.completed or t >= end
+            done = done or t >= self.mission_duration_s
+        self.completed = self.completed or done
         return self.completed
 
     def on_tick(self, info) -> None:
@@ -179,24 +199,78 @@ class PeerController:
         if self.die_at_mission_s is not None and t >= self.die_at_mission_s:
             os.kill(os.getpid(), signal.SIGKILL)        # fault injection: a crashed companion
         heard = self._heard(t)
-        step = self.pilot.step(t, _agent_state(t, own), heard)
+        self._plan_hold(t, now, heard)
+        tau, rate, rate_dot = self.plan_clock.advance(t)
+        if self._resync and self.plan_clock.running:
+            self._resync = False
+            pr = self.peers.receiver.progress
+            if pr is not None:
+                self.plan_clock.sync(t, pr.mission_t_s + (now - pr.stamp_s))
+                tau = t - self.plan_clock.offset_s
+        self.plan_t_s = tau
+        step = self.pilot.step(t, _agent_state(t, own), heard, plan=(tau, rate, rate_dot))
         if step.mode != self._mode:
             self._event("mode", mode=step.mode, stale=list(step.stale))
             self._mode = step.mode
         if step.mode == LAND and self._land_why is None:
             self._land_why = (f"{self.vehicle_id}: neighbour(s) {list(step.stale)} silent for "
                               f"{self.pilot.land_after_s:g} s: landing")
+        phase = self.plan.phase(tau)
         self._ticks += 1
         if self._ticks % self.exchange_every == 0:
             self.peers.publish(now, step.output.message)
             if self.pilot.is_leader:
-                self.peers.publish_progress(now, t, self.plan.phase(t))
+                self.peers.publish_progress(
+                    now, tau, "hold" if self.plan_clock.holding else phase)
         self._last = step.output
-        self._record(t, self.plan.phase(t), own, self._spray(t, own, step.output))
+        self._record(t, phase, own, self._spray(tau, own, step.output))
         c = step.output.command
         return {self.vehicle_id: (float(c.thrust_n), np.asarray(c.euler_d_rad, dtype=float))}
 
     # --- internals ---------------------------------------------------------------------------
+    def _silent(self, t: float, heard, vids) -> list[str]:
+        age = self.pilot.max_neighbour_age_s
+        return [v for v in vids if v not in heard or not 0.0 <= t - heard[v].t_s <= age]
+
+    def _plan_hold(self, t: float, now: float, heard) -> None:
+        """Hold or release the fleet's plan, land after a long hold (module docstring)."""
+        clock = self.plan_clock
+        tau = self.plan_t_s if self.plan_t_s is not None else t
+        in_flight = self.plan.phase(tau) in _HOLD_PHASES
+        why = None
+        if self.pilot.is_leader:
+            silent = self._silent(t, heard, self.others)
+            if silent and in_flight:
+                why = f"vehicle(s) {silent} silent"
+        else:
+            leader = self.pilot.leader_id
+            pr = self.peers.receiver.progress
+            if not self._silent(t, heard, (leader,)):
+                if pr is not None and pr.phase == "hold":
+                    why = f"the leader {leader} holds the plan"
+            elif in_flight and len(self._silent(t, heard, self.others)) < len(self.others):
+                why = f"the leader {leader} is silent"
+            elif clock.holding:
+                return            # nobody heard (own link down?): keep the hold as it is
+        if why is not None:
+            if not clock.holding:
+                clock.hold(t)
+                self._event("plan_hold", why=why)
+            assert clock.held_since_s is not None
+            if t - clock.held_since_s >= self.pilot.land_after_s and self._land_why is None:
+                self._land_why = (f"{self.vehicle_id}: plan held {self.pilot.land_after_s:g} s "
+                                  f"({why}): landing")
+                self._event("plan_hold_land", why=why)
+                if self.pilot.is_leader and not self._land_all_sent:
+                    self._land_all_sent = True
+                    for _ in range(3):
+                        self.peers.land_all()
+                    self._event("land_all_sent", phase="plan_hold")
+        elif clock.holding:
+            clock.release()
+            self._resync = not self.pilot.is_leader
+            self._event("plan_release")
+
     def _mission_time(self, fleet_now: float) -> float:
         """Return mission time: fleet time since the leader's start (never backwards).
 

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from companion.distributed.plan_clock import time_scaled
 from companion.formation.agent import (
     AgentReference,
     AgentState,
@@ -42,6 +43,11 @@ from companion.plan import FlightPlan
 DEFAULT_MAX_NEIGHBOUR_AGE_S = 0.25
 #: Default time in hold-slot before the vehicle is landed [s].
 DEFAULT_LAND_AFTER_S = 5.0
+#: How far [s] the separation layer predicts a *silent* vehicle (message older than the age
+#: limit) along its last velocity; then it stays there.  A companion that died leaves its PX4
+#: on the last setpoint for COM_OF_LOSS_T (0.5 s here) and then in Land, which brakes and
+#: descends in place: extrapolating on would move the obstacle away from where it is.
+SILENT_PREDICTION_S = 1.0
 
 OK, HOLD, LAND = "ok", "hold", "land"
 
@@ -122,25 +128,38 @@ class VehiclePilot:
         ys[self.index] = own_yaw
         return ys
 
-    def _separation_rows(self, heard: Mapping[str, NeighbourMessage]) -> np.ndarray:
+    def _separation_rows(self, t_s: float,
+                         heard: Mapping[str, NeighbourMessage]) -> np.ndarray:
         rows = np.zeros((len(self._fp.vehicle_ids), _MSG_COLS))
         rows[:, 1:3] = 1e9       # unheard vehicles: far away (no repulsion from a guess)
         for j, vid in enumerate(self._fp.vehicle_ids):
             m = heard.get(vid)
             if m is not None and vid != self.vehicle_id:
-                rows[j] = (m.t_s, *m.pos_enu_m, *m.vel_enu_m_s, *m.acc_enu_m_s2,
+                stamp = m.t_s
+                if t_s - stamp > self.max_neighbour_age_s:      # silent: predicted, then kept
+                    stamp = t_s - min(t_s - stamp, SILENT_PREDICTION_S)
+                rows[j] = (stamp, *m.pos_enu_m, *m.vel_enu_m_s, *m.acc_enu_m_s2,
                            *m.offset_enu_m, *m.offset_vel, *m.offset_acc)
         return rows
 
     def step(self, t_s: float, own: AgentState,
-             heard: Mapping[str, NeighbourMessage]) -> VehicleStep:
-        """One control tick of this vehicle (module docstring)."""
+             heard: Mapping[str, NeighbourMessage], *,
+             plan: tuple[float, float, float] | None = None) -> VehicleStep:
+        """One control tick of this vehicle (module docstring).
+
+        ``plan`` is ``(tau, s, ds/dt)`` of a :class:`~companion.distributed.plan_clock.
+        PlanClock`: the leader's nominal path is sampled at plan time ``tau`` and flown at rate
+        ``s``; None flies it at mission time ``t_s``.
+        """
         if self._own_st is None or self._lead_st is None:
             raise RuntimeError(f"{self.vehicle_id}: VehiclePilot.step before reset()")
         fp = self._fp
         i = self.index
         fp._schedule(t_s, self._yaws(float(own.euler_rad[2])))
-        p0, v0, a0 = self.plan.nominal(t_s)
+        if plan is None:
+            p0, v0, a0 = self.plan.nominal(t_s)
+        else:
+            p0, v0, a0 = time_scaled(self.plan.nominal(plan[0]), plan[1], plan[2])
         self._lead_st, r0 = self._lead_shaper.step(self._lead_st, t_s, p0, v0, a0)
         yaw_d = float(fp.yaw_d_rad[i])
         zero = (0.0, 0.0, 0.0)
@@ -159,7 +178,8 @@ class VehiclePilot:
                                                       r0.acc_enu_m_s2 + j[6:9])
             row = np.array([*own.pos_enu_m, *own.vel_enu_m_s], dtype=np.float64)
             sep = fp._sep
-            separation_shift(i, float(t_s), row, self._separation_rows(heard), fp.sep_prm, sep)
+            separation_shift(i, float(t_s), row, self._separation_rows(t_s, heard), fp.sep_prm,
+                             sep)
             ref = ShapedReference(
                 ref.t_s, ref.pos_enu_m + sep[0:3], ref.vel_enu_m_s + sep[3:6],
                 ref.acc_enu_m_s2, (ref.delta_pos_enu_m + j[0:3]) + sep[0:3],

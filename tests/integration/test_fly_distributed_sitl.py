@@ -109,28 +109,42 @@ def test_uav3_peer_link_dropped_2s_and_restored(short_field160, tmp_path):
     _all_down(out)
 
 
-def test_uav2_companion_killed_uav3_holds_then_lands(short_field160, tmp_path):
+@pytest.mark.parametrize("kill_s", [8.0, 15.0])
+def test_uav2_companion_killed_the_fleet_holds_the_plan_then_lands(short_field160, tmp_path,
+                                                                    kill_s):
+    # 8 s: the leader flies to the first lane's start across uav2's slot (before the plan
+    # hold it flew on and passed the landing uav2 at 0.57 m); 15 s: on the first lane
     out = tmp_path / "kill"
-    # killed on the first lane: at 8 s (the leader flying to the lane start through uav2's
-    # slot) the leader, which listens to nobody, passed the landing uav2 at 0.57 m
-    # (docs/deployment.md section 8)
-    proc, summary, text = _fly(short_field160, out, "--kill-companion", "uav2@15",
+    proc, summary, text = _fly(short_field160, out, "--kill-companion", f"uav2@{kill_s:g}",
                                "--land-after-s", "2", speed="1")
     assert proc.returncode == 17, text                    # a companion died: INTERNAL_ERROR
     assert "companion of uav2 died (killed by SIGKILL)" in proc.stderr
     assert summary["companions"]["uav2"]["died"] == "killed by SIGKILL"
+    # uav3 listens to uav2: hold slot on its silence, land 2 s later
     modes = _events(summary, "uav3")
-    hold = next(e for e in modes if e["mode"] == "hold" and e["mission_t_s"] >= 15.0)
+    hold = next(e for e in modes if e["mode"] == "hold" and e["mission_t_s"] >= kill_s)
     land = next(e for e in modes if e["mode"] == "land")
-    assert hold["stale"] == ["uav2"] and hold["mission_t_s"] < 15.6, modes
+    assert hold["stale"] == ["uav2"] and hold["mission_t_s"] < kill_s + 0.6, modes
     assert 1.9 <= land["mission_t_s"] - hold["mission_t_s"] <= 2.2, modes
     assert summary["companions"]["uav3"]["flight_status"] == "LINK_LOST"
-    # nobody collided: in the merged log (uav2's rows end when it died) and in the plant's
-    # own 5 Hz positions to the end (uav2 landing under PX4 included; 0.2 s between samples
-    # of different vehicles at up to ~1.5 m/s: 0.5 m, an F450 is 0.45 m across)
+    # the leader hears uav2 fall silent and holds the fleet's plan; uav3 follows its hold;
+    # the hold lasts land_after_s, so the leader lands and sends "land all"
+    lead = _events(summary, "uav1", "plan_hold")
+    assert lead and kill_s <= lead[0]["mission_t_s"] < kill_s + 0.6, lead
+    assert lead[0]["why"] == "vehicle(s) ['uav2'] silent"
+    lead_land = _events(summary, "uav1", "plan_hold_land")
+    assert lead_land and 1.9 <= lead_land[0]["mission_t_s"] - lead[0]["mission_t_s"] <= 2.2
+    assert _events(summary, "uav1", "land_all_sent")
+    assert summary["companions"]["uav1"]["flight_status"] == "LINK_LOST"
+    follow = _events(summary, "uav3", "plan_hold")
+    assert follow and follow[0]["mission_t_s"] - lead[0]["mission_t_s"] < 0.3, follow
+    # nobody came closer than the mission's separation limit: in the merged log (uav2's rows
+    # end when it died) and in the plant's own 5 Hz positions to the end (uav2 landing under
+    # PX4 included; the fleet hovers or descends in place, so the 0.2 s between samples of
+    # different vehicles costs little)
     checks = {c["name"]: c for c in summary["checks"]}
     assert checks["min_separation"]["passed"], checks["min_separation"]
-    assert _plant_min_separation(out / "mavlink-gcs.tlog", short_field160) >= 0.5
+    assert _plant_min_separation(out / "mavlink-gcs.tlog", short_field160) >= 0.7
     _all_down(out)                          # uav2 landed by its PX4 (offboard loss: Land)
 
 
