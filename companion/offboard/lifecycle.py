@@ -51,10 +51,12 @@ from companion.offboard.lifecycle_config import (
     lockstep_stream_rates,
 )
 from companion.offboard.lifecycle_core import LifecycleCore
+from companion.offboard.takeover import brake_setpoint
 from companion.offboard.vehicle_status import VehicleStatus
 from companion.transport import mavlink_codec as codec
 from companion.transport.mavlink_codec import MODE_HOLD, MODE_OFFBOARD, MavCmd, MessageSpec
 from companion.transport.signing import Verdict
+from flightcore import frames
 
 __all__ = ["DEFAULT_STREAM_RATES_HZ", "PARAMS_READ", "PHASE_HANDLERS", "PREFLIGHT_PHASES",
            "TERMINAL_PHASES", "LifecycleConfig", "Phase", "VehicleLifecycle", "VehicleStatus",
@@ -198,8 +200,9 @@ class VehicleLifecycle(LifecycleCore):
 
         In FLYING the caller's command (collective thrust [N], desired (roll, pitch, yaw)
         [rad; body FLU in ENU]) is sent.  Otherwise (before take-off, or while PX4 is taking over)
-        the lifecycle streams its own safe setpoint: level attitude at the current yaw with
-        hover thrust if airborne, zero thrust on the ground.
+        the lifecycle streams its own safe setpoint: zero thrust on the ground; airborne, the
+        braking setpoint of :mod:`companion.offboard.takeover` (level at hover thrust when the
+        velocity is stale).
         """
         if not self.wants_setpoints:
             return None
@@ -209,8 +212,14 @@ class VehicleLifecycle(LifecycleCore):
             thrust_norm = codec.normalize_thrust(thrust_n, hover, self.config.mass_kg,
                                                  self.config.gravity_m_s2)
             euler = tuple(float(a) for a in euler_d_rad)
+        elif self.airborne:
+            st = self.status
+            v = st.local_vel_ned_m_s
+            thrust_norm, euler = brake_setpoint(
+                None if v is None else tuple(frames.ned_to_enu(v)), now - st.last_local_s,
+                st.yaw_enu_rad, hover, self.config.gravity_m_s2)
         else:
-            thrust_norm = hover if self.airborne else 0.0
+            thrust_norm = 0.0
             euler = (0.0, 0.0, self.status.yaw_enu_rad)
         stamp = getattr(self._clock, "stamp_ms", None)
         t_boot_ms = stamp(now) if stamp is not None else int(now * 1000.0)

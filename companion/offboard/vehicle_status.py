@@ -31,6 +31,7 @@ class VehicleStatus:
     landed_state: int = int(MavLandedState.UNDEFINED)
     sensors_health: int | None = None
     local_ned_m: tuple[float, float, float] | None = None
+    local_vel_ned_m_s: tuple[float, float, float] | None = None
     last_local_s: float = -math.inf
     global_seen: bool = False
     last_global_s: float = -math.inf
@@ -79,6 +80,8 @@ class VehicleStatus:
             if math.isfinite(x + y + z):
                 self.local_ned_m = (x, y, z)
                 self.last_local_s = now
+                vx, vy, vz = msg.vx, msg.vy, msg.vz
+                self.local_vel_ned_m_s = (vx, vy, vz) if math.isfinite(vx + vy + vz) else None
         elif mtype == "GLOBAL_POSITION_INT":
             if msg.lat != 0 or msg.lon != 0:
                 self.global_seen = True

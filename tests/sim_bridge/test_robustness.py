@@ -43,11 +43,9 @@ def _still_alive(c, bridge) -> None:
 
 def test_that_garbage_bad_crc_truncated_and_unknown_ids_are_counted_not_fatal():
     with running_bridge(speed=2.0) as (bridge, (c,)):
-        endpoint = bridge.endpoints[0][0][0]
-        # A small per-poll budget, so that the flood outruns it whatever the machine's load:
-        # with the default 256 an idle plant drained ~20 datagrams a poll and never dropped.
-        endpoint.max_datagrams_per_poll = 16
-        sock, addr = c.conn.port, ("127.0.0.1", endpoint.local_port)
+        # the default per-poll budget (256): these 21 datagrams are no flood and must all be
+        # read, however many of them a loaded plant finds queued at one poll
+        sock, addr = c.conn.port, ("127.0.0.1", bridge.endpoints[0][0][0].local_port)
         rng = random.Random(1)
         good = _heartbeat_bytes()
         bad_crc = good[:-2] + bytes([good[-2] ^ 0xFF, good[-1]])
