@@ -114,6 +114,13 @@ class RunnerConfig:
     # ... and the vehicles' time stands still when no newer vehicle time arrived for this many
     # periods (telemetry comes at 50 Hz, a busy plant adds tens of ms of jitter).
     max_stale_periods: int = 10
+    # A vehicle whose LOCAL_POSITION_NED is older than this [s] is flying blind: the controller
+    # computes from a state that is no longer true (and its integrators wind up on that error:
+    # in the fault table a vehicle whose telemetry went silent for 2 s climbed 2.6 m and flew
+    # 2.6 m sideways on such setpoints), so its attitude setpoints are replaced by the
+    # lifecycle's safe one (level at hover thrust: its velocity is stale too) until telemetry
+    # returns.  7.5 periods of the 50 Hz stream; raise it for a slower stream.
+    blind_after_s: float = 0.15
 
     @property
     def setpoint_rate_hz(self) -> float:
@@ -267,6 +274,8 @@ class _Flight:
         self.mission_t = 0.0
         self._prev_now: float | None = None
         self._last_commands: Mapping[str, tuple[Any, ...]] = {}
+        self._blind_since: dict[str, float] = {}
+        self._blind_episodes: dict[str, list[float]] = {}
         self.holds: list[MissionHold] = []
         self._holding = False
         self._hold_stale = False
@@ -413,6 +422,9 @@ class _Flight:
                     self._land_all("mission complete")
             for vid, lc in self.lcs.items():
                 cmd = commands.get(vid)
+                if cmd is not None and not isinstance(cmd[0], PositionTarget) \
+                        and self._blind(vid, lc, now):
+                    cmd = None
                 if cmd is None:
                     lc.stream()
                 elif isinstance(cmd[0], PositionTarget):
@@ -583,10 +595,35 @@ class _Flight:
             if now - t0 >= limits.persist_s:
                 self._lose(vid, ExitStatus.SAFETY_LANDED, f"safety landing: {msg}", now)
 
+    def _blind(self, vid: str, lc: VehicleLifecycle, now: float) -> bool:
+        """Tell whether ``vid`` flies blind now (``RunnerConfig.blind_after_s``); count it."""
+        blind = (lc.phase is Phase.FLYING
+                 and now - lc.status.last_local_s > self.config.blind_after_s)
+        since = self._blind_since.get(vid)
+        if blind and since is None:
+            self._blind_since[vid] = now
+        elif not blind and since is not None:
+            self._blind_episodes.setdefault(vid, []).append(now - since)
+            del self._blind_since[vid]
+        return blind
+
+    def _blind_warning(self, vid: str) -> str | None:
+        eps = list(self._blind_episodes.get(vid, []))
+        if vid in self._blind_since:
+            eps.append(self.clock.now_s() - self._blind_since[vid])
+        if not eps:
+            return None
+        return (f"flew blind {len(eps)}x ({sum(eps):.2f} s in all, longest {max(eps):.2f} s): "
+                f"no LOCAL_POSITION_NED for > {self.config.blind_after_s:g} s, level hover "
+                "streamed instead of the controller's setpoints")
+
     # ------------------------------------------------------------------------------------------
     def _result(self) -> FlightResult:
         outcomes = {}
         for vid, lc in self.lcs.items():
+            blind = self._blind_warning(vid)
+            if blind is not None:
+                lc.warnings.append(blind)
             outcomes[vid] = VehicleOutcome(
                 vid, lc.sysid, lc.phase, None if lc.failure is None else str(lc.failure),
                 lc.end_reason, lc.setpoints_sent, tuple(lc.warnings),

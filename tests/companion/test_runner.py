@@ -280,3 +280,34 @@ def test_that_the_safety_limits_hold_while_mission_time_is_held_on_a_stale_clock
     assert res.holds and "no new vehicle time" in res.holds[0].reason, res.holds
     assert clock.hold_from_s is not None
     assert 2.0 < peak[0] < 2.5, peak[0]            # landed on passing 2 m, inside the hold
+
+
+def _roll_of(q) -> float:
+    w, x, y, z = q
+    return math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+
+
+def test_that_a_vehicle_whose_telemetry_stops_gets_level_hover_not_setpoints_from_a_stale_state():
+    """uav2 goes silent (it still hears us): once its LOCAL_POSITION_NED is older than
+    ``blind_after_s`` it must get the level hover setpoint, not the controller's command computed
+    from its last (stale) state (before: the command went on; a controller winding up on the
+    frozen error flew a silent vehicle 2.6 m off in the fault table), and the flight reports it."""
+    scripts = {2: Px4Script(east_offset_m=5.0, silent_after_s=9.0)}
+    clock, px4s, link, eps, ests, config = make_fleet(
+        scripts, mission_duration_s=None, hold_before_land_s=3.0,
+        link_loss_action=LinkLossAction.HOLD, land_timeout_s=20.0)
+    hover = hover_controller()
+
+    def tilted(t_s, states):                # a distinctive 0.1 rad roll on every command
+        return {v: (c[0], np.array([0.1, 0.0, c[1][2]])) for v, c in hover(t_s, states).items()}
+    res = fly(eps, tilted, ests, config, clock, handle_signals=False)
+    assert res.status is ExitStatus.LINK_LOST, res.message
+    to2 = [(t, f) for t, (n, f) in link.sent
+           if n == "set_attitude_target" and f["target_system"] == 2]
+    before = [abs(_roll_of(f["q"])) for t, f in to2 if 8.0 <= t < 9.0]
+    blind = [f for t, f in to2 if 9.0 + config.blind_after_s + 0.02 <= t < 9.9]
+    assert before and all(r == pytest.approx(0.1, abs=1e-6) for r in before)
+    assert blind and all(abs(_roll_of(f["q"])) < 1e-9 for f in blind)
+    warn = [w for w in res.vehicles["uav2"].warnings if "flew blind" in w]
+    assert len(warn) == 1 and "level hover" in warn[0], res.vehicles["uav2"].warnings
+    assert not any("flew blind" in w for w in res.vehicles["uav1"].warnings)
