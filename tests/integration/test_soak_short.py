@@ -62,7 +62,9 @@ def test_that_a_five_vehicle_minute_soak_loses_nothing_leaves_nothing_armed_and_
                                      [(f["spec"], f["status"], f["message"]) for f in flights])
     assert s["rows_expected"] > 0 and s["rows_written"] == s["rows_expected"]
     first, end = s["usage"]["after_first_flight"], s["usage"]["end"]
-    assert end["open_fds"] == first["open_fds"], s["usage"]
-    assert end["threads"] == first["threads"], s["usage"]
+    # no growth: the test process also holds other tests' fds and threads, which the garbage
+    # collector may close during the soak (CI: 19 fds after the first flight, 17 at the end)
+    assert end["open_fds"] <= first["open_fds"], s["usage"]
+    assert end["threads"] <= first["threads"], s["usage"]
     assert end["rss_mb"] - first["rss_mb"] <= RSS_GROWTH_LIMIT_MB, [
         f["usage_after"]["rss_mb"] for f in flights]
