@@ -20,10 +20,13 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 
 #: Resident-memory growth allowed from the end of the first flight (kernels loaded, caches warm)
-#: to the end of the last [MB].  The allocator keeps some freed memory; a leak of a flight's
-#: log or links (tens of MB each) in every flight would pass this only for a few flights, which
-#: is why the hour-long soak's per-flight numbers are in docs/reliability.md too.
-RSS_GROWTH_LIMIT_MB = 60.0
+#: to the end of the last [MB].  The allocator keeps freed flight buffers for a while: over 17
+#: flights in one process RSS moved between 253 and 331 MB with no trend (docs/reliability.md
+#: section 4), and this test's four flights alone grew 297.5 -> 360.5 MB in one run (+63 MB)
+#: while the same test in the CI process shrank (689.6 -> 646.7 MB).  So five minutes only
+#: catch a gross leak, of ~30 MB or more per flight (a flight's log or links every flight);
+#: slow leaks are for the hour-long soak's per-flight numbers.
+RSS_GROWTH_LIMIT_MB = 120.0
 
 _ENDED = {"COMPLETED", "PREFLIGHT_FAILED", "REJECTED", "LINK_LOST", "PX4_FAILSAFE",
           "SAFETY_LANDED"}
