@@ -228,10 +228,6 @@ class PeerController:
         return {self.vehicle_id: (float(c.thrust_n), np.asarray(c.euler_d_rad, dtype=float))}
 
     # --- internals ---------------------------------------------------------------------------
-    def _silent(self, t: float, heard, vids) -> list[str]:
-        age = self.pilot.max_neighbour_age_s
-        return [v for v in vids if v not in heard or not 0.0 <= t - heard[v].t_s <= age]
-
     def _plan_hold(self, t: float, now: float, heard) -> None:
         """Hold or release the fleet's plan, land after a long hold (module docstring)."""
         clock = self.plan_clock
@@ -239,16 +235,16 @@ class PeerController:
         in_flight = self.plan.phase(tau) in _HOLD_PHASES
         why = None
         if self.pilot.is_leader:
-            silent = self._silent(t, heard, self.others)
+            silent = self.pilot.stale(t, heard, self.others)
             if silent and in_flight:
-                why = f"vehicle(s) {silent} silent"
+                why = f"vehicle(s) {list(silent)} silent"
         else:
             leader = self.pilot.leader_id
             pr = self.peers.receiver.progress
-            if not self._silent(t, heard, (leader,)):
+            if not self.pilot.stale(t, heard, (leader,)):
                 if pr is not None and pr.phase == "hold":
                     why = f"the leader {leader} holds the plan"
-            elif in_flight and len(self._silent(t, heard, self.others)) < len(self.others):
+            elif in_flight and len(self.pilot.stale(t, heard, self.others)) < len(self.others):
                 why = f"the leader {leader} is silent"
             elif clock.holding:
                 return            # nobody heard (own link down?): keep the hold as it is

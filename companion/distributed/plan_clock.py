@@ -33,7 +33,6 @@ class PlanClock:
         self.held_since_s: float | None = None   # mission time of the last hold request
         self._t: float | None = None
         self._tau = 0.0
-        self._rate_dot = 0.0
 
     @property
     def holding(self) -> bool:
@@ -71,7 +70,6 @@ class PlanClock:
         if self._t is None or self.running:
             self._t = t
             self._tau = t - self.offset_s
-            self._rate_dot = 0.0
             return self._tau, 1.0, 0.0
         dt = max(0.0, t - self._t)
         self._t = t
@@ -82,11 +80,10 @@ class PlanClock:
         t_ramp = abs(r1 - r0) * self.ramp_s
         self._tau += 0.5 * (r0 + r1) * t_ramp + r1 * (dt - t_ramp)
         self.rate = r1
-        moving = r1 != self.target
-        self._rate_dot = 0.0 if not moving else (-1.0 if self.target == 0.0 else 1.0) / self.ramp_s
+        rate_dot = 0.0 if r1 == self.target else (-1.0 if self.target == 0.0 else 1.0) / self.ramp_s
         if self.running:
             self.offset_s = t - self._tau
-        return self._tau, self.rate, self._rate_dot
+        return self._tau, self.rate, rate_dot
 
 
 def time_scaled(nominal: tuple, rate: float, rate_dot: float) -> tuple:

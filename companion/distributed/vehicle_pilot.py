@@ -188,9 +188,7 @@ class VehiclePilot:
             agent_ref = AgentReference(ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2,
                                        ref.delta_pos_enu_m, ref.delta_vel_enu_m_s,
                                        ref.delta_acc_enu_m_s2, yaw_d)
-        stale = tuple(src for src in self.sources
-                      if src not in heard
-                      or not 0.0 <= t_s - heard[src].t_s <= self.max_neighbour_age_s)
+        stale = self.stale(t_s, heard, self.sources)
         if stale:
             cmd, msg = self._hold(t_s, own, agent_ref)
         else:
@@ -202,6 +200,12 @@ class VehiclePilot:
                                          {src: heard[src] for src in self.sources})
         self._last_msg = msg
         return VehicleStep(PilotOutput(cmd, ref, msg), self.mode, stale)
+
+    def stale(self, t_s: float, heard: Mapping[str, NeighbourMessage],
+              vids) -> tuple[str, ...]:
+        """Return the vehicles of ``vids`` without a message at most the age limit old."""
+        age = self.max_neighbour_age_s
+        return tuple(v for v in vids if v not in heard or not 0.0 <= t_s - heard[v].t_s <= age)
 
     def _hold(self, t_s: float, own: AgentState, agent_ref: AgentReference):
         if self.mode == OK or self.fault_since_s is None:
