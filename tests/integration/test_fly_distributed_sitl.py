@@ -120,10 +120,14 @@ def test_uav2_companion_killed_the_fleet_holds_the_plan_then_lands(short_field16
     assert proc.returncode == 17, text                    # a companion died: INTERNAL_ERROR
     assert "companion of uav2 died (killed by SIGKILL)" in proc.stderr
     assert summary["companions"]["uav2"]["died"] == "killed by SIGKILL"
-    # uav3 listens to uav2: hold slot on its silence, land 2 s later
+    # uav3 listens to uav2: hold slot on its silence, land 2 s later -- by its own neighbour
+    # fault or by the leader's "land all", whichever comes first (both fire land_after_s after
+    # the silence began, within a tick or two of each other)
     modes = _events(summary, "uav3")
     hold = next(e for e in modes if e["mode"] == "hold" and e["mission_t_s"] >= kill_s)
-    land = next(e for e in modes if e["mode"] == "land")
+    land = next(e for e in summary["companions"]["uav3"]["events"]
+                if (e["event"] == "mode" and e["mode"] == "land")
+                or e["event"] == "land_all_received")
     assert hold["stale"] == ["uav2"] and hold["mission_t_s"] < kill_s + 0.6, modes
     assert 1.9 <= land["mission_t_s"] - hold["mission_t_s"] <= 2.2, modes
     assert summary["companions"]["uav3"]["flight_status"] == "LINK_LOST"
