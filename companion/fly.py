@@ -97,6 +97,8 @@ class _FlyController:
         self._index = {vid: i for i, vid in enumerate(self.ids)}
         self._rows = np.full((len(self.ids), 9), np.nan)    # last state per vehicle (pos, vel,
         self._seen = [False] * len(self.ids)                 # euler; ENU/FLU)
+        self._stamp = np.zeros(len(self.ids))                # its t_s [companion clock s]
+        self._lag = np.zeros(len(self.ids))
         self._started = False
         self._done = False
         self.last_t_s = 0.0
@@ -120,9 +122,11 @@ class _FlyController:
             r[0:3] = s.pos_enu_m
             r[3:6] = s.vel_enu_m_s
             r[6:9] = s.euler_rad
+            self._stamp[i] = s.t_s
             self._seen[i] = True
         if not all(self._seen):
             return None
+        np.subtract(self._stamp.max(), self._stamp, out=self._lag)
         if not self._started:
             self.pilot.reset(t_s, {vid: AgentState(t_s, rows[i, 0:3].tolist(),
                                                    rows[i, 3:6].tolist(), rows[i, 6:9].tolist())
@@ -139,7 +143,8 @@ class _FlyController:
             self.spray_on = self.gate.decide(t_s, rows[:, 0:2], rows[:, 3:5], ref)
         else:
             self.spray_on = np.zeros(len(self.ids), dtype=bool)
-        self.recorder.record_rows(t_s, phase or self.plan.phase(t_s), self.spray_on, rows, out)
+        self.recorder.record_rows(t_s, phase or self.plan.phase(t_s), self.spray_on, rows, out,
+                                  state_lag_s=self._lag)
         return out
 
     def __call__(self, t_s: float, states):

@@ -54,14 +54,16 @@ _I_THRUST_NORM = COL["thrust_cmd_norm"]
 _I_NEAREST_OBS = COL["nearest_obstacle_m"]
 _I_NEAREST_VEH = COL["nearest_vehicle_m"]
 _I_SPRAY = COL["spraying"]
+_I_LAG = COL["state_lag_s"]
 
 
 @njit(cache=True)
 def _record_kernel(blk, phase_code, spraying, states, state_cols, prow, row_src, row_dst,
-                   form_src, form_dst, leader, thrust_full, obs, plant, plant_cols, has_plant):
+                   form_src, form_dst, leader, thrust_full, obs, plant, plant_cols, has_plant,
+                   state_lag):
     """Fill one tick's log block (N, n_columns) from (N, 9) states and pilot rows.
 
-    ``spraying``: (N,) boom state per vehicle (1.0 on).
+    ``spraying``: (N,) boom state per vehicle (1.0 on); ``state_lag``: (N,) [s].
     """
     n = blk.shape[0]
     for i in range(n):
@@ -95,6 +97,7 @@ def _record_kernel(blk, phase_code, spraying, states, state_cols, prow, row_src,
                     best = d
         blk[i, _I_NEAREST_VEH] = best
         blk[i, _I_SPRAY] = spraying[i]
+        blk[i, _I_LAG] = state_lag[i]
 
 
 class TickRecorder:
@@ -117,6 +120,7 @@ class TickRecorder:
         self._no_plant = np.zeros((len(self.vehicle_ids), len(_PLANT_COLS)))
         self._prow = np.full((len(self.vehicle_ids), _pl.ROW_COLS), np.nan)
         self._spray = np.zeros(len(self.vehicle_ids))
+        self._no_lag = np.zeros(len(self.vehicle_ids))
 
     def record(self, t_s: float, phase: str, spraying, states: np.ndarray,
                outputs: Mapping[str, PilotOutput], plant: np.ndarray | None = None) -> None:
@@ -145,8 +149,13 @@ class TickRecorder:
         self.record_rows(t_s, phase, spraying, states, prow, plant)
 
     def record_rows(self, t_s: float, phase: str, spraying, states: np.ndarray,
-                    pilot_rows: np.ndarray, plant: np.ndarray | None = None) -> None:
-        """:meth:`record` for `FormationPilot.step_rows` output (one compiled call)."""
+                    pilot_rows: np.ndarray, plant: np.ndarray | None = None,
+                    state_lag_s: np.ndarray | None = None) -> None:
+        """:meth:`record` for `FormationPilot.step_rows` output (one compiled call).
+
+        ``state_lag_s``: (N,) how much older each vehicle's state is than the tick's freshest
+        [s] (None: all of the same instant, as in `companion sim`).
+        """
         blk = self.log.new_tick(t_s)
         spray = self._spray
         spray[:] = spraying
@@ -155,4 +164,4 @@ class TickRecorder:
                        _ROW_SRC, _ROW_DST, _FORM_SRC, _FORM_DST, self._leader_index,
                        self._thrust_full, self._obs_arr,
                        self._no_plant if plant is None else plant, _PLANT_COLS,
-                       plant is not None)
+                       plant is not None, self._no_lag if state_lag_s is None else state_lag_s)

@@ -55,6 +55,27 @@ def _distance_to_polygon_edges(p, poly) -> float:
     return best
 
 
+#: Longest gap between two estimates' times over which the older is predicted along its
+#: velocity before they are compared (the metrics do the same, report.metrics; the
+#: distributed separation layer predicts a silent peer as long: SILENT_PREDICTION_S).
+MAX_LAG_PREDICTION_S = 1.0
+
+
+def _separation_at_one_instant_m(a: VehicleStateEstimate, b: VehicleStateEstimate) -> float:
+    """3-D distance of two vehicles, the older estimate predicted to the newer one's time.
+
+    After a telemetry gap estimates come back one vehicle at a time: a fresh position and one
+    from before the gap are not where the two vehicles are at one instant.
+    """
+    lag = min(abs(a.t_s - b.t_s), MAX_LAG_PREDICTION_S)
+    (ax, ay, az), (bx, by, bz) = a.pos_enu_m, b.pos_enu_m
+    if a.t_s < b.t_s:
+        ax, ay, az = (float(p + v * lag) for p, v in zip(a.pos_enu_m, a.vel_enu_m_s))
+    elif b.t_s < a.t_s:
+        bx, by, bz = (float(p + v * lag) for p, v in zip(b.pos_enu_m, b.vel_enu_m_s))
+    return math.sqrt((ax - bx) ** 2 + (ay - by) ** 2 + (az - bz) ** 2)
+
+
 def check_safety(limits: SafetyLimits, vehicle_id: str, state: VehicleStateEstimate,
                  others: Sequence[VehicleStateEstimate]) -> str | None:
     """Return the first violated limit of one airborne vehicle as a message, or None.
@@ -79,8 +100,7 @@ def check_safety(limits: SafetyLimits, vehicle_id: str, state: VehicleStateEstim
         return (f"{vehicle_id} over the maximum tilt: {math.degrees(tilt):.1f} deg > "
                 f"{math.degrees(limits.max_tilt_rad):g} deg")
     for other in others:
-        ox, oy, oz = other.pos_enu_m
-        d = math.sqrt((px - ox) ** 2 + (py - oy) ** 2 + (pz - oz) ** 2)
+        d = _separation_at_one_instant_m(state, other)
         if d < limits.min_separation_m:
             return (f"{vehicle_id} below the minimum separation: {d:.2f} m from "
                     f"{other.vehicle_id} < {limits.min_separation_m:g} m")

@@ -130,6 +130,12 @@ COLUMNS: tuple[ColumnSpec, ...] = tuple(
     ]
     + _xyz("wind_f_enu", "_n", "N", "ENU world", "disturbance force d_ext acting on the vehicle")
     + _xyz("wind_tau", "_n_m", "N m", "FLU body", "disturbance torque acting on the vehicle")
+    + [
+        _C("state_lag_s", "s", "-", "how much older this row's state estimate is than the "
+           "freshest one of the same tick (companion clock; 0 in companion sim, where every "
+           "estimate is of the tick's instant); the separation metric and rule compare "
+           "positions predicted to the same instant with it"),
+    ]
 )
 
 COLUMN_NAMES: tuple[str, ...] = tuple(c.name for c in COLUMNS)

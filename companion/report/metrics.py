@@ -17,6 +17,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from companion.obstacle import nearest_surface_distance_m
+from companion.offboard.safety import MAX_LAG_PREDICTION_S
 from companion.report.info import MissionInfo
 from companion.report.log import COLUMN_NAMES, PHASES, REQUIRED_COLUMNS, LogArrays
 
@@ -132,12 +133,18 @@ def _vehicle_rows(arrays: LogArrays, ids: tuple[str, ...]) -> dict[str, np.ndarr
 
 @dataclass(frozen=True)
 class Aligned:
-    """Per-tick aligned view of the fleet: ``t_s (T,)``, ``pos (T,N,3)``, ``phase (T,N)``."""
+    """Per-tick aligned view of the fleet.
+
+    ``t_s (T,)``, ``pos (T,N,3)``, ``phase (T,N)``, ``vel (T,N,3)`` and ``state_lag_s (T,N)``
+    (0 where the log has none).
+    """
 
     t_s: np.ndarray
     pos_enu_m: np.ndarray
     phase: np.ndarray
     ids: tuple[str, ...]
+    vel_enu_m_s: np.ndarray
+    state_lag_s: np.ndarray
 
 
 def align_fleet(arrays: LogArrays, ids: tuple[str, ...]) -> Aligned:
@@ -146,21 +153,45 @@ def align_fleet(arrays: LogArrays, ids: tuple[str, ...]) -> Aligned:
     t_all = np.asarray(arrays["t_s"])
     phase_all = np.asarray(arrays["phase"])
     pos_all = np.stack([np.asarray(arrays[f"pos_enu_{a}_m"]) for a in AXES], axis=1)
+    vel_all = np.stack([np.asarray(arrays.get(f"vel_enu_{a}_m_s", np.zeros(t_all.size)))
+                        for a in AXES], axis=1)
+    lag_all = np.nan_to_num(np.asarray(arrays.get("state_lag_s", np.zeros(t_all.size)),
+                                       dtype=float), nan=0.0)
     t = t_all[rows[ids[0]]]
     pos = np.empty((t.size, len(ids), 3))
+    vel = np.empty((t.size, len(ids), 3))
+    lag = np.empty((t.size, len(ids)))
     phase = np.empty((t.size, len(ids)), dtype=phase_all.dtype)
     for k, vid in enumerate(ids):
         r = rows[vid]
         tv = t_all[r]
         if tv.size == t.size and np.array_equal(tv, t):
             pos[:, k] = pos_all[r]
+            vel[:, k] = vel_all[r]
+            lag[:, k] = lag_all[r]
             phase[:, k] = phase_all[r]
         else:
             for a in range(3):
                 pos[:, k, a] = np.interp(t, tv, pos_all[r, a])
+                vel[:, k, a] = np.interp(t, tv, vel_all[r, a])
             j = np.clip(np.searchsorted(tv, t, side="right") - 1, 0, tv.size - 1)
             phase[:, k] = phase_all[r][j]
-    return Aligned(t, pos, phase, ids)
+            lag[:, k] = lag_all[r][j]
+    return Aligned(t, pos, phase, ids, vel, lag)
+
+
+def positions_at_tick_instant(al: Aligned) -> np.ndarray:
+    """Return (T,N,3) positions of one instant per tick: each predicted over its state lag.
+
+    After a telemetry gap the estimates come back one vehicle at a time, so for a tick or two
+    one row holds a new position and another the one from before the gap; compared as they
+    are, two vehicles 1.0 m apart measured 0.42 m (docs/reliability.md).  A row is moved along
+    its logged velocity by its lag behind the tick's freshest row, at most
+    ``MAX_LAG_PREDICTION_S``.
+    """
+    dt = np.nan_to_num(np.clip(al.state_lag_s, 0.0, MAX_LAG_PREDICTION_S), nan=0.0)
+    vel = np.nan_to_num(al.vel_enu_m_s, nan=0.0)
+    return al.pos_enu_m + vel * dt[:, :, None]
 
 
 def airborne_time_s(al: Aligned) -> float:
@@ -459,7 +490,7 @@ def compute_metrics(log_arrays: LogArrays, mission_info: MissionInfo) -> Metrics
     sep, pair, sep_t = math.inf, ("", ""), math.nan
     air_ticks = al.t_s >= t_air
     if len(ids) > 1 and air_ticks.any():
-        P = al.pos_enu_m[air_ticks]
+        P = positions_at_tick_instant(al)[air_ticks]
         for i in range(len(ids)):
             for j in range(i + 1, len(ids)):
                 d = np.linalg.norm(P[:, i] - P[:, j], axis=1)

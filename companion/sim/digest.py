@@ -21,8 +21,14 @@ import numpy as np
 from companion.mission import load_mission
 from companion.mission.schema import Mission
 from companion.plant import fleet_for
+from companion.report.log import COLUMN_NAMES
 
 FIELD160 = Path(__file__).resolve().parents[2] / "missions" / "field160.yaml"
+
+# Log columns added after the pinned digests were recorded: constant in companion sim (tested
+# where they are written), so left out to keep the pins comparable.
+_NEWER_COLUMNS = ("state_lag_s",)
+_DIGESTED = np.array([i for i, name in enumerate(COLUMN_NAMES) if name not in _NEWER_COLUMNS])
 
 
 def variants(mission: Mission) -> dict[str, tuple[Mission, dict]]:
@@ -46,7 +52,7 @@ def run_digest(mission: Mission, **kwargs) -> str:
     fleet = fleet_for(mission)
     run = run_sim(mission, fleet=fleet, **kwargs)
     h = hashlib.sha256()
-    h.update(np.ascontiguousarray(run.log.data, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(run.log.data[:, _DIGESTED], dtype=np.float64).tobytes())
     h.update(np.array([run.sim_time_s, run.physics_steps, float(run.all_landed),
                        run.control_rate_hz, run.physics_rate_hz], dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(fleet.states, dtype=np.float64).tobytes())
