@@ -2,6 +2,11 @@
 
 The confirmation is the state the vehicle reports (HEARTBEAT mode / armed flag); a refusal
 becomes :class:`OffboardRejectedError` with PX4's STATUSTEXT reason when one follows in time.
+An accepted command whose state does not show is given up only on evidence: after
+``confirm_timeout_s``, once ``CONFIRM_HEARTBEATS`` HEARTBEATs since the ACK said otherwise, or
+after ``CONFIRM_LIMIT_FACTOR`` times that window whatever was heard -- PX4 sends HEARTBEAT at
+1 Hz, so a lossy downlink (30 % lost: 3 in a row 2.7 % of the time) must not fail an arm the
+vehicle did.
 """
 
 from __future__ import annotations
@@ -13,6 +18,12 @@ from companion.errors import OffboardRejectedError
 from companion.offboard.lifecycle_config import LifecycleConfig
 from companion.transport.link import Sender
 from companion.transport.mavlink_codec import MavCmd, MavResult, MessageSpec
+
+#: HEARTBEATs after the ACK that must deny the state before an accepted command is given up
+#: (the first may have been sent before the state changed: PX4 echoed a mode after 0.6 s).
+CONFIRM_HEARTBEATS = 2
+#: Give up after this many confirm windows even with fewer HEARTBEATs heard.
+CONFIRM_LIMIT_FACTOR = 3.0
 
 
 class PendingCommand:
@@ -28,6 +39,7 @@ class PendingCommand:
         self.sent_s = -math.inf
         self.attempts = 0
         self.acked_s: float | None = None
+        self.heartbeats_at_ack: int | None = None
         self.rejected: tuple[int, float] | None = None    # (result, t)
         self.wait_reason = True                 # wait reason_grace_s for a STATUSTEXT on refusal
         self.done = False
@@ -52,11 +64,11 @@ class PendingCommand:
 
     def service(self, now: float, cfg: LifecycleConfig, sysid: int, sender: Sender,
                 last_reason: Callable[[float], str | None],
-                vehicle_state: Callable[[], str]) -> None:
+                vehicle_state: Callable[[], str], heartbeats: int = 0) -> None:
         """Send, retry, time out or confirm.
 
         ``last_reason(since)``: PX4's last warning text since then; ``vehicle_state()``: its mode
-        and armed flag, for the error message.
+        and armed flag, for the error message; ``heartbeats``: HEARTBEATs received so far.
         """
         if self.rejected is not None:
             result, t_rej = self.rejected
@@ -84,13 +96,18 @@ class PendingCommand:
                 self.sent_s = now
                 self.attempts += 1
             return
+        if self.heartbeats_at_ack is None:
+            self.heartbeats_at_ack = heartbeats
         if self.confirm():
             self.done = True
-        elif now - self.acked_s > cfg.confirm_timeout_s:
+            return
+        waited = now - self.acked_s
+        heard = heartbeats - self.heartbeats_at_ack
+        if (waited > cfg.confirm_timeout_s and heard >= CONFIRM_HEARTBEATS) or \
+                waited > CONFIRM_LIMIT_FACTOR * cfg.confirm_timeout_s:
             reason = last_reason(self.sent_s - 0.5)
             self.error = OffboardRejectedError(
                 "STATE_NOT_REACHED", f"{self.origin} (system {sysid})",
-                f"accepted, but the HEARTBEAT did not confirm it within "
-                f"{cfg.confirm_timeout_s:g} s ({vehicle_state()})"
-                + (f"; {reason}" if reason else ""))
+                f"accepted, but {heard} HEARTBEAT(s) in the {waited:.1f} s after the ACK did "
+                f"not confirm it ({vehicle_state()})" + (f"; {reason}" if reason else ""))
             self.done = True

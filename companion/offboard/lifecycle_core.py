@@ -178,4 +178,5 @@ class LifecycleCore:
         cmd = self._cmd
         assert cmd is not None
         cmd.service(now, self.config, self.sysid, self._sender, self._last_reason,
-                    lambda: f"mode {self.status.mode}, armed {self.status.armed}")
+                    lambda: f"mode {self.status.mode}, armed {self.status.armed}",
+                    self.status.heartbeat_count)

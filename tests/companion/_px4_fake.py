@@ -66,6 +66,8 @@ class Px4Script:
     message_interval_result: int | None = None
     answer_message_interval: bool = True  # False: SET_MESSAGE_INTERVAL gets no COMMAND_ACK
     answer_spray: bool = True           # False: DO_SET_ACTUATOR gets no COMMAND_ACK
+    arm_acked_unarmed: bool = False     # ACK an arm request ACCEPTED but stay disarmed
+    heartbeats_lost_s: tuple[float, float] | None = None   # no HEARTBEAT reaches us in [t0, t1)
 
 
 class FakePx4:
@@ -192,6 +194,9 @@ class FakePx4:
                               if self.s.arm_result == MavResult.ACCEPTED else self.s.arm_result,
                               src)
                     return
+                if self.s.arm_acked_unarmed:
+                    self._ack(cmd, MavResult.ACCEPTED, src)
+                    return
                 self.armed = True
                 self.took_off = False
                 self.statustext(6, "Armed by external command")
@@ -292,6 +297,9 @@ class FakePx4:
             approach_z=0.0, time_usec=0)))
 
     def _heartbeat(self) -> None:
+        lost = self.s.heartbeats_lost_s
+        if lost is not None and lost[0] <= self.t_s < lost[1]:
+            return
         base = 1 | (128 if self.armed else 0)
         if self.armed:
             status = 4

@@ -120,6 +120,38 @@ def test_that_denied_arming_raises_with_px4_reason_and_leaves_nothing_armed():
     assert not lc.wants_setpoints
 
 
+def _arm_ack_s(rig: Rig) -> float:
+    """When the fake got (and at once ACKed) the first arm request."""
+    return next(t for t, m in rig.px4.received
+                if m.get_type() == "COMMAND_LONG" and m.command == 400 and m.param1 == 1.0)
+
+
+def test_that_an_accepted_arm_the_heartbeats_deny_fails_after_the_confirm_window():
+    """PX4 ACKs the arm but stays disarmed: given up once two HEARTBEATs after the ACK said so
+    and the 3 s window has passed, with nothing left armed."""
+    rig = Rig(Px4Script(arm_acked_unarmed=True))
+    rig.run_until(_terminal)
+    err = rig.lc.failure
+    assert isinstance(err, OffboardRejectedError) and err.result == "STATE_NOT_REACHED"
+    assert "3 HEARTBEAT(s)" in str(err) or "2 HEARTBEAT(s)" in str(err)
+    t_fail = next(t for t, p in rig.lc.history if p is Phase.ABORTED or p is Phase.SAFING)
+    assert 3.0 < t_fail - _arm_ack_s(rig) < 4.1
+    assert not rig.px4.armed
+
+
+def test_that_heartbeats_lost_after_an_accepted_arm_do_not_fail_it():
+    """The downlink loses every HEARTBEAT for 5 s around the arm (a lossy radio): the old rule
+    gave up 3 s after the ACK though the vehicle had armed; now the first HEARTBEAT heard
+    confirms it and the flight goes on."""
+    healthy = Rig()
+    healthy.run_until(lambda lc: lc.phase is Phase.FLYING)
+    t_arm = _arm_ack_s(healthy)
+    rig = Rig(Px4Script(heartbeats_lost_s=(t_arm - 0.5, t_arm + 5.0)))
+    rig.run_until(lambda lc: lc.phase is Phase.FLYING or lc.terminal)
+    assert rig.lc.phase is Phase.FLYING, rig.lc.failure
+    assert rig.clock.now_s() > t_arm + 5.0
+
+
 def test_that_a_denied_mode_change_aborts_before_arming():
     rig = Rig(Px4Script(mode_result=MavResult.TEMPORARILY_REJECTED))
     rig.run_until(_terminal)
