@@ -30,7 +30,7 @@ def _controller():
 
 
 def _states(mission, t_s: float):
-    return {v.id: SimpleNamespace(pos_enu_m=np.array(v.start_enu_m) + [0.0, 0.0, 2.0],
+    return {v.id: SimpleNamespace(t_s=t_s, pos_enu_m=np.array(v.start_enu_m) + [0.0, 0.0, 2.0],
                                   vel_enu_m_s=np.zeros(3), euler_rad=np.zeros(3))
             for v in mission.vehicles}
 
