@@ -57,8 +57,12 @@ class WallClock:
 class VehicleClock:
     """Time that follows the vehicles' own time (``time_boot_ms``), at whatever rate they run.
 
-    ``observe_boot_ms`` is fed with the ``time_boot_ms`` of incoming telemetry (the first system
-    id seen is the reference, so boot-time offsets between vehicles do not mix).  The clock reads
+    ``observe_boot_ms`` is fed with the ``time_boot_ms`` of incoming telemetry of every vehicle.
+    The first system id seen is the reference (``boot_offset_s`` is its offset); another system
+    that reports on the same time base (within ``same_base_s`` of the axis: one sim_bridge
+    process) uses that offset, one on its own boot time gets its own, anchored at the axis time
+    of its first sample.  News from any vehicle moves the clock: a link that goes quiet (a loss
+    burst, a reboot) does not stop the fleet's time while the others report.  The clock reads
     the newest vehicle time received, run on by the wall time since it arrived at the vehicles'
     rate -- but never more than ``lead_s`` past it.  So it cannot run away from the vehicles,
     whatever the delivery does:
@@ -96,6 +100,9 @@ class VehicleClock:
         self._w0 = wall()
         self._rate = min(1.0, self.max_rate)     # until measured
         self._ref_sysid: int | None = None
+        self._offsets: dict[int, float] = {}    # sysid -> its boot time minus the axis [s]
+        self._newest_by_sysid: dict[int, float] = {}
+        self.same_base_s = 1.0
         self._newest: list[float] | None = None  # [wall s, vehicle s on the axis]
         self._history: collections.deque[tuple[float, float]] = collections.deque()
         self._next_fit_w = -math.inf
@@ -138,7 +145,8 @@ class VehicleClock:
         """Feed one vehicle boot time [s] (e.g. TIMESYNC ts1 * 1e-9)."""
         if self._ref_sysid is None:
             self._ref_sysid = sysid
-        elif sysid != self._ref_sysid:
+        if sysid != self._ref_sysid:
+            self._observe_other(sysid, t_boot_s)
             return
         w = self._wall() - self._w0
         newest = self._newest
@@ -146,13 +154,37 @@ class VehicleClock:
             # Start the axis at the current companion time so now_s() stays continuous.
             self.boot_offset_s = t_boot_s - self.now_s()
         v = t_boot_s - self.boot_offset_s
-        if newest is not None and v < newest[1] - 1.0:
+        if newest is not None and v < self._newest_by_sysid.get(sysid, v) - 1.0:
             # Rebooted: follow the new boot time from here.
             self.resyncs += 1
             self.boot_offset_s = t_boot_s - self.now_s()
             v = self._last_now
             self._history.clear()
             newest = None
+        self._newest_by_sysid[sysid] = v
+        self._advance(w, v)
+
+    def _observe_other(self, sysid: int, t_boot_s: float) -> None:
+        """Map a non-reference vehicle's time onto the axis, then advance as for the reference."""
+        if self._newest is None:
+            return                                  # the reference anchors the axis first
+        off = self._offsets.get(sysid)
+        if off is None:
+            off = self.boot_offset_s
+            if abs(t_boot_s - off - self.now_s()) > self.same_base_s:
+                off = t_boot_s - self.now_s()       # its own boot time: anchored here
+            self._offsets[sysid] = off
+        v = t_boot_s - off
+        if v < self._newest_by_sysid.get(sysid, v) - 1.0:
+            # rebooted: anchored afresh, the axis is not moved
+            self._offsets[sysid] = t_boot_s - self.now_s()
+            self._newest_by_sysid[sysid] = self.now_s()
+            return
+        self._newest_by_sysid[sysid] = v
+        self._advance(self._wall() - self._w0, v)
+
+    def _advance(self, w: float, v: float) -> None:
+        newest = self._newest
         if self._stalled and not self._resumed:
             self._resumed, self._resume_w = True, w     # decided once the links settled
         if newest is None:

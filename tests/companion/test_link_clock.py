@@ -90,13 +90,51 @@ def test_that_vehicle_clock_follows_a_fast_vehicle():
     for k in range(200):                      # vehicle runs 5x: 50 ms of boot time per 10 ms
         wall[0] += 0.01
         clock.observe_boot_ms(1, 20_000 + k * 50)
-        clock.observe_boot_ms(2, 999_999)     # another vehicle's boot time is ignored
+        clock.observe_boot_ms(2, 999_999)     # another vehicle, on its own boot time, stopped
     assert clock.rate == pytest.approx(5.0, rel=1e-6)
     t0 = clock.now_s()
     wall[0] += 0.01                           # between samples: runs on at the rate ...
     assert clock.now_s() - t0 == pytest.approx(0.05, rel=1e-6)
     wall[0] += 0.1                            # ... up to lead_s past the newest sample
     assert clock.now_s() - t0 == pytest.approx(clock.lead_s, rel=1e-6)
+
+
+def test_that_a_quiet_reference_link_does_not_stop_the_clock_while_others_report():
+    """A 0.5 s loss burst on the first vehicle's downlink (the reference) while two others on
+    the same time base report on: the clock follows them, nothing is stale.  The old clock
+    read the reference only, stood still at lead_s and reported 0.4 s stale, so the runner
+    held the mission while the fleet flew on (docs/reliability.md, the 0.5 s-burst row)."""
+    wall = [0.0]
+    clock = VehicleClock(wall=lambda: wall[0], max_rate=1.0)
+    worst = 0.0
+    for k in range(300):
+        wall[0] += 0.01
+        tb = 5000 + k * 10
+        if not 150 <= k < 200:
+            clock.observe_boot_ms(1, tb)
+        clock.observe_boot_ms(2, tb)
+        clock.observe_boot_ms(3, tb - 2)      # 2 ms later on the same base
+        worst = max(worst, clock.staleness_s())
+        assert clock.now_s() == pytest.approx(k * 0.01, abs=0.011)
+    assert worst < 0.02
+
+
+def test_that_a_vehicle_on_its_own_boot_time_counts_from_where_it_joined():
+    """Real PX4s boot at different times: a second vehicle 900 s ahead is anchored at the axis
+    time of its first sample and then moves the clock like the first."""
+    wall = [0.0]
+    clock = VehicleClock(wall=lambda: wall[0], max_rate=1.0)
+    for k in range(100):
+        wall[0] += 0.01
+        clock.observe_boot_ms(1, 5000 + k * 10)
+        clock.observe_boot_ms(2, 905_000 + k * 10)
+    t = clock.now_s()
+    for k in range(100, 150):                 # the first vehicle goes quiet
+        wall[0] += 0.01
+        clock.observe_boot_ms(2, 905_000 + k * 10)
+    assert clock.now_s() - t == pytest.approx(0.5, abs=0.02)
+    assert clock.staleness_s() < 0.02
+    assert clock.resyncs == 0
 
 
 def test_that_vehicle_clock_never_goes_backwards():
