@@ -64,7 +64,7 @@ class PendingCommand:
 
     def service(self, now: float, cfg: LifecycleConfig, sysid: int, sender: Sender,
                 last_reason: Callable[[float], str | None],
-                vehicle_state: Callable[[], str], heartbeats: int = 0) -> None:
+                vehicle_state: Callable[[], str], heartbeats: int) -> None:
         """Send, retry, time out or confirm.
 
         ``last_reason(since)``: PX4's last warning text since then; ``vehicle_state()``: its mode

@@ -160,7 +160,7 @@ class VehicleClock:
             self.boot_offset_s = t_boot_s - self.now_s()
             v = self._last_now
             self._history.clear()
-            newest = None
+            self._newest = None                 # _advance starts the newest sample afresh
         self._newest_by_sysid[sysid] = v
         self._advance(w, v)
 
