@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 _DEG = math.pi / 180.0
 
@@ -77,6 +78,22 @@ class EstimatorConfig:
         return dataclasses.replace(self, **kw)
 
 
+@njit(cache=True)
+def advance_errors(z, x1, slow, fast_x, phi, q, q_f, phi_sf, rows):
+    """One step of every process from the deviates ``z`` (N, 18); ``rows[:, 0:9]`` the errors.
+
+    The operations and their order are those of the numpy expressions it replaced.
+    """
+    phi_s = phi_sf[0]
+    phi_f = phi_sf[1]
+    for i in range(x1.shape[0]):
+        for k in range(9):
+            x1[i, k] = x1[i, k] * phi[k] + z[i, k] * q[k]
+            slow[i, k] = slow[i, k] * phi_s + x1[i, k] * (1.0 - phi_s)
+            fast_x[i, k] = fast_x[i, k] * phi_f + z[i, 9 + k] * q_f[k]
+            rows[i, k] = slow[i, k] + fast_x[i, k]
+
+
 class EstimateErrors:
     """Per-vehicle estimate errors: ``rows`` (N, 16) offsets to add to the plant rows.
 
@@ -102,29 +119,42 @@ class EstimateErrors:
         self._fast_x = z[2] * self._fast
         self.rows = np.zeros((self.n, 16))
         self._dt = -1.0
+        # per-step factors of the last dt (arrays, changed in place: compiled callers bind them)
         self._phi = np.ones(9)
         self._q = np.zeros(9)
-        self._phi_s = 1.0
-        self._phi_f = 1.0
         self._q_f = np.zeros(9)
+        self._phi_sf = np.ones(2)      # smooth lag, fast process
         self._compose()
 
     def _compose(self) -> None:
         self.rows[:, 0:9] = self._slow + self._fast_x
 
+    def prepare(self, dt_s: float) -> None:
+        """Set the per-step factors for steps of ``dt_s`` (> 0; a no-op when unchanged)."""
+        if dt_s != self._dt:
+            self._dt = dt_s
+            self._phi[:] = np.exp(-dt_s / self._tau)
+            self._q[:] = self._std1 * np.sqrt(1.0 - self._phi ** 2)
+            phi_f = math.exp(-dt_s / self.config.fast_tau_s)
+            self._phi_sf[:] = (math.exp(-dt_s / self.config.smooth_tau_s), phi_f)
+            self._q_f[:] = self._fast * math.sqrt(1.0 - phi_f ** 2)
+
+    def draw(self, n_steps: int) -> np.ndarray:
+        """Draw the normal deviates of the next ``n_steps`` steps: (n_steps, N, 18).
+
+        One draw of K steps is the stream K single draws would take, so a caller that steps in
+        batches gets the same errors.
+        """
+        return self._rng.standard_normal((int(n_steps), self.n, 18))
+
+    def kernel_arrays(self) -> tuple:
+        """The arrays `advance_errors` works on in place (bound once by compiled callers)."""
+        return (self._x1, self._slow, self._fast_x, self._phi, self._q, self._q_f,
+                self._phi_sf, self.rows)
+
     def advance(self, dt_s: float) -> None:
         """Advance every process by ``dt_s`` (exact OU discretisation)."""
         if dt_s <= 0.0:
             return
-        if dt_s != self._dt:
-            self._dt = dt_s
-            self._phi = np.exp(-dt_s / self._tau)
-            self._q = self._std1 * np.sqrt(1.0 - self._phi ** 2)
-            self._phi_s = math.exp(-dt_s / self.config.smooth_tau_s)
-            self._phi_f = math.exp(-dt_s / self.config.fast_tau_s)
-            self._q_f = self._fast * math.sqrt(1.0 - self._phi_f ** 2)
-        z = self._rng.standard_normal((self.n, 18))
-        self._x1 = self._x1 * self._phi + z[:, 0:9] * self._q
-        self._slow = self._slow * self._phi_s + self._x1 * (1.0 - self._phi_s)
-        self._fast_x = self._fast_x * self._phi_f + z[:, 9:18] * self._q_f
-        self._compose()
+        self.prepare(dt_s)
+        advance_errors(self.draw(1)[0], *self.kernel_arrays())

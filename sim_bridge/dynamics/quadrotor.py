@@ -45,7 +45,7 @@ from flightcore.vehicle import (
     P_TMAX,
     QuadrotorParams,
 )
-from sim_bridge.autopilot.estimator import EstimateErrors, EstimatorConfig
+from sim_bridge.autopilot.estimator import EstimateErrors, EstimatorConfig, advance_errors
 from sim_bridge.autopilot.inner_loop import (
     KIND_PX4,
     MEM_WIDTH,
@@ -387,6 +387,51 @@ def _set_setpoints_kernel(setpoints, thrust, euler, active, thrust_max):
 
 
 AIRBORNE_RAMP_S = 2.0   # estimate errors fade in over this long after lift-off [s]
+_NO_ESTIMATOR = (np.zeros((0, 9)), np.zeros((0, 9)), np.zeros((0, 9)), np.ones(9), np.zeros(9),
+                 np.zeros(9), np.ones(2), np.zeros((0, 16)))
+_NO_DEVIATES = np.zeros((0, 18))
+
+
+@njit(cache=True)
+def _update_estimates(states, landed, pxm, px4, z, ramp, x1, slow, fast_x, phi, q, q_f,
+                      phi_sf, err, gain, est_rows):
+    """Advance the estimate errors one step and write the estimated rows.
+
+    The errors are scaled by each vehicle's airborne gain (ramped by ``ramp``); the ``px4``
+    attitude controller gets the attitude part.
+    """
+    for i in range(states.shape[0]):
+        if landed[i] > 0.5:
+            gain[i] = max(0.0, gain[i] - ramp)
+        else:
+            gain[i] = min(1.0, gain[i] + ramp)
+    advance_errors(z, x1, slow, fast_x, phi, q, q_f, phi_sf, err)
+    for i in range(states.shape[0]):
+        for k in range(states.shape[1]):
+            est_rows[i, k] = states[i, k]
+        for k in range(9):
+            e = err[i, k] * gain[i]
+            est_rows[i, k] += e
+            if px4 and k >= 6:
+                pxm[i, Y_EERR + k - 6] = e
+        est_rows[i, 8] = wrap_pi(est_rows[i, 8])
+
+
+@njit(cache=True)
+def fleet_step(px4, args_px4, args_paper, est, k0, dt, n_steps, z):
+    """Advance the fleet ``n_steps`` physics steps, then its estimate (`Fleet.step`).
+
+    ``args_*``: the kind's kernel arrays, ``est``: the estimator's (`Fleet.step_args`);
+    ``z``: the estimator's deviates for this call (N, 18), unused when it is ideal.
+    """
+    if px4:
+        _fleet_kernel_px4(*args_px4, k0, dt, n_steps)
+    else:
+        _fleet_kernel(*args_paper, k0, dt, n_steps)
+    if est[0]:
+        states = args_px4[0]
+        _update_estimates(states, args_px4[3], args_px4[9], px4, z,
+                          n_steps * dt / AIRBORNE_RAMP_S, *est[1:])
 
 
 def _motor_efficiency(value, n: int) -> np.ndarray:
@@ -486,7 +531,6 @@ class Fleet:
         self._est_ro = self._est_rows.view()
         self._est_ro.flags.writeable = False
         self._kernel_args: tuple | None = None     # bound on the first step
-        self._kernel: Any = _fleet_kernel     # the kind's kernel (two numba signatures)
 
     # --- time and state -------------------------------------------------------------------
     @property
@@ -510,25 +554,10 @@ class Fleet:
             return self._states_ro
         return self._est_ro
 
-    def _update_estimates(self, dt_s: float) -> None:
+    def _estimator_arrays(self) -> tuple:
         est = self._est
-        if est is None:
-            return
-        ramp = dt_s / AIRBORNE_RAMP_S
-        g = self._est_gain
-        for i in range(self.n_vehicles):
-            if self._landed[i] > 0.5:
-                g[i] = max(0.0, g[i] - ramp)
-            else:
-                g[i] = min(1.0, g[i] + ramp)
-        est.advance(dt_s)
-        err = est.rows[:, 0:9] * g[:, None]
-        self._est_rows[:] = self._states
-        self._est_rows[:, 0:9] += err
-        for i in range(self.n_vehicles):
-            self._est_rows[i, 8] = wrap_pi(float(self._est_rows[i, 8]))
-        if self._px4:
-            self._pxm[:, Y_EERR:Y_EERR + 3] = err[:, 6:9]
+        arrays = est.kernel_arrays() if est is not None else _NO_ESTIMATOR
+        return (est is not None, *arrays, self._est_gain, self._est_rows)
 
     def state(self, i: int) -> VehicleState:
         """Snapshot of vehicle ``i``."""
@@ -612,29 +641,47 @@ class Fleet:
             raise ValueError(f"n_steps: must be >= 0 (got {n_steps})")
         if n == 0:
             return
+        args = self.step_args()
+        z = _NO_DEVIATES
+        if self._est is not None:
+            self._est.prepare(n * self.dt_s)
+            z = self._est.draw(1)[0]
+        fleet_step(*args, self._k, self.dt_s, n, z)
+        self._k += n
+
+    def step_args(self) -> tuple:
+        """Return the arrays `fleet_step` works on, bound once (changed only in place).
+
+        A compiled caller (`companion sim`'s loop) passes them to `fleet_step` itself, with
+        the step count and the estimator's deviates (`draw_deviates`), then reports the steps
+        with `count_steps`.  The per-call argument lookups were a tenth of its tick.
+        """
         args = self._kernel_args
         if args is None:
-            args = self._kernel_args = self._bind_kernel_args()
-        self._kernel(*args, self._k, self.dt_s, n)
-        self._k += n
-        if self._est is not None:
-            self._update_estimates(n * self.dt_s)
+            args = self._kernel_args = (
+                self._px4,
+                (self._states, self._mem, self._setpoints, self._landed, self._accel,
+                 self._motor_cmd, self._motor_eff, self._par, self._pxp, self._pxm,
+                 self._wind_kind, self._wind_par, self._wind_table),
+                (self._states, self._mem, self._setpoints, self._landed, self._accel,
+                 self._motor_cmd, self._motor_eff, self._par, self._cfg, self._wind_kind,
+                 self._wind_par, self._wind_table),
+                self._estimator_arrays())
+        return args
 
-    def _bind_kernel_args(self) -> tuple:
-        """Bind the plant kernel's arrays once.
+    def draw_deviates(self, n_calls: int, n_steps: int) -> np.ndarray:
+        """The estimator's deviates for ``n_calls`` `fleet_step` calls of ``n_steps`` each.
 
-        They are only ever changed in place; the per-call argument lookups were a tenth of
-        `companion sim`'s tick.
+        (n_calls, N, 18); an empty (n_calls, 0, 18) when the estimate is ideal.
         """
-        if self._px4:
-            self._kernel = _fleet_kernel_px4
-            return (self._states, self._mem, self._setpoints, self._landed, self._accel,
-                    self._motor_cmd, self._motor_eff, self._par, self._pxp, self._pxm,
-                    self._wind_kind, self._wind_par, self._wind_table)
-        self._kernel = _fleet_kernel
-        return (self._states, self._mem, self._setpoints, self._landed, self._accel,
-                self._motor_cmd, self._motor_eff, self._par, self._cfg, self._wind_kind,
-                self._wind_par, self._wind_table)
+        if self._est is None:
+            return np.zeros((int(n_calls), 0, 18))
+        self._est.prepare(int(n_steps) * self.dt_s)
+        return self._est.draw(int(n_calls))
+
+    def count_steps(self, n_steps: int) -> None:
+        """Advance the step count after a compiled caller ran `fleet_step` ``n_steps`` times."""
+        self._k += int(n_steps)
 
     # --- telemetry --------------------------------------------------------------------------
     def accel_enu_m_s2(self, i: int) -> np.ndarray:
