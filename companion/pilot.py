@@ -217,11 +217,13 @@ def _pilot_tick_kernel(t_s, rows, nominal, order, leader, offsets, yaw_d, join, 
     return 0
 
 
+@njit(cache=True)
 def _wrap(a: float) -> float:
     """Angle to [-pi, pi)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
+@njit(cache=True)
 def _minjerk(tau: float) -> tuple[float, float, float]:
     """Return the minimum-jerk blend q(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 and 2 derivatives.
 
@@ -234,6 +236,56 @@ def _minjerk(tau: float) -> tuple[float, float, float]:
     t2 = tau * tau
     return (t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2), t2 * (30.0 - 60.0 * tau + 30.0 * t2),
             tau * (60.0 - 180.0 * tau + 120.0 * t2))
+
+
+# `schedule_kernel`'s parameter vector and state
+S_YAW_TARGET, S_TURN, S_T0, S_CLEAR, S_MAX_ERR, S_JOIN_DUR = range(6)
+S_STARTED, S_START_ERR = 0, 1       # NaN: the join has not started
+
+
+@njit(cache=True)
+def schedule_kernel(t_s, yaws, have_yaws, prm, boot_yaw, join_from, yaw_d, join, st):
+    """Set the tick's yaw setpoints ``yaw_d`` and join offsets ``join`` in place.
+
+    Yaw: the boot heading, or (``prm[S_YAW_TARGET]`` not NaN) a minimum-jerk turn from it to
+    that heading over ``prm[S_TURN]`` s from ``prm[S_T0]``.  Join: each follower holds its start
+    offset (relative to the leader) until the formation climbed clear (``prm[S_CLEAR]``), the
+    turn ended and every actual heading ``yaws`` (when ``have_yaws``) is within
+    ``prm[S_MAX_ERR]`` of its setpoint; then it moves to its slot on a minimum-jerk path of
+    ``prm[S_JOIN_DUR]`` s.  ``st``: [join start time, worst heading error then] (NaN before).
+    """
+    turn = prm[S_TURN]
+    tau_y = 1.0 if turn <= 0.0 else min(1.0, max(0.0, (t_s - prm[S_T0]) / turn))
+    q_y = _minjerk(tau_y)[0]
+    target = prm[S_YAW_TARGET]
+    for i in range(yaw_d.shape[0]):
+        if math.isnan(target):
+            yaw_d[i] = boot_yaw[i]
+        else:
+            yaw_d[i] = boot_yaw[i] + _wrap(target - boot_yaw[i]) * q_y
+    if math.isnan(st[S_STARTED]) and have_yaws and t_s >= max(prm[S_CLEAR], prm[S_T0] + turn):
+        err = 0.0
+        for i in range(yaw_d.shape[0]):
+            e = abs(_wrap(yaws[i] - yaw_d[i]))
+            if i == 0 or e > err:
+                err = e
+        if err <= prm[S_MAX_ERR]:
+            st[S_STARTED] = t_s
+            st[S_START_ERR] = err
+    q = 0.0
+    qd = 0.0
+    qdd = 0.0
+    if not math.isnan(st[S_STARTED]):
+        dur = prm[S_JOIN_DUR]
+        q, qd, qdd = _minjerk(min(1.0, (t_s - st[S_STARTED]) / dur))
+        qd = qd / dur
+        qdd = qdd / (dur * dur)
+    for i in range(join.shape[0]):
+        for k in range(3):
+            d0 = join_from[i, k]
+            join[i, k] = d0 * (1.0 - q)
+            join[i, 3 + k] = -d0 * qd
+            join[i, 6 + k] = -d0 * qdd
 
 
 @dataclass(frozen=True, slots=True)
@@ -277,11 +329,12 @@ class FormationPilot:
         self._sep = np.zeros(6)
         self._boot_yaw = np.zeros(n)
         self._join_from = np.zeros((n, 3))
-        self._t0 = 0.0
-        self._yaw_turn_s = 0.0
-        self._forget_schedule()
-        self.join_started_s: float | None = None     # when the followers left their starts
-        self.join_heading_error_rad: float | None = None  # worst |yaw - yaw_d| then
+        # schedule_kernel's parameters (S_*) and state [join start, heading error then]
+        self.schedule_prm = np.array([math.nan if self.yaw_target_rad is None
+                                      else self.yaw_target_rad, 0.0, 0.0, self.join_clear_t_s,
+                                      self.max_heading_error_rad, self.join_duration_s])
+        self.schedule_state = np.full(2, math.nan)
+        self._no_yaws = np.zeros(n)
         self.agents: dict[str, FormationAgent] = {
             vid: FormationAgent.from_graph(self.graph, vid, nominal_offset_enu_m=offsets[vid],
                                            params=pos_params)
@@ -295,6 +348,18 @@ class FormationPilot:
         self._listeners = {vid: tuple(self.graph.neighbours(vid)) for vid in self.vehicle_ids}
         self._fast: dict[str, Any] | None = None   # arrays of the compiled path (_arrays)
         self._fast_live = False    # True while the arrays, not the objects, hold the state
+
+    @property
+    def join_started_s(self) -> float | None:
+        """When the followers left their starts for their slots [s] (None: not yet)."""
+        v = float(self.schedule_state[S_STARTED])
+        return None if math.isnan(v) else v
+
+    @property
+    def join_heading_error_rad(self) -> float | None:
+        """The worst ``|yaw - yaw_d|`` when the join started [rad] (None: not yet)."""
+        v = float(self.schedule_state[S_START_ERR])
+        return None if math.isnan(v) else v
 
     def _graph_order(self) -> tuple[str, ...]:
         """Order the vehicles: leader first, then followers once all their sources are placed.
@@ -331,7 +396,7 @@ class FormationPilot:
         starts there, and every follower starts its slot offset at where it stands.
         """
         self._fast_live = False
-        self._t0 = float(t_s)
+        self.schedule_prm[S_T0] = float(t_s)
         lead = states[self.leader_id].pos_enu_m
         turn = 0.0
         for i, vid in enumerate(self.vehicle_ids):
@@ -346,10 +411,8 @@ class FormationPilot:
             else:
                 self._join_from[i] = (float(st.pos_enu_m[0]) - float(lead[0]) - o[0],
                                       float(st.pos_enu_m[1]) - float(lead[1]) - o[1], 0.0)
-        self._yaw_turn_s = turn
-        self._forget_schedule()
-        self.join_started_s = None
-        self.join_heading_error_rad = None
+        self.schedule_prm[S_TURN] = turn
+        self.schedule_state[:] = math.nan
         self._schedule(t_s, None)
         for vid in self.vehicle_ids:
             self.agents[vid].reset()
@@ -359,64 +422,21 @@ class FormationPilot:
             ref = self._zero_ref(self.plan.nominal(t_s), vid)
             self._messages[vid] = self.agents[vid].initial_message(t_s, states[vid], ref)
 
-    def _forget_schedule(self) -> None:
-        self._sched_tau_y = math.nan                 # NaN: never equal, recompute
-        self._sched_join = (math.nan, math.nan)
-
     def _schedule(self, t_s: float, yaws) -> None:
-        """Update the tick's yaw setpoints and join offsets in place.
+        """Update the tick's yaw setpoints and join offsets in place (`schedule_kernel`).
 
-        Plain float arithmetic: the same numbers for `step` and `step_rows`.  ``yaws``: every
-        vehicle's actual yaw [rad], in ``vehicle_ids`` order (None at reset).
-
-        Yaw: the boot heading, or a minimum-jerk turn from it to ``control.yaw_deg`` at the
-        mean rate ``yaw_slew_rate_deg_s`` starting at reset.  Join: each follower holds its
-        start offset (relative to the leader) until the formation climbed ``join_height_m``,
-        the yaw turn ended and every vehicle's heading is within ``max_heading_error_deg`` of
-        its setpoint; then it moves to its slot on a minimum-jerk path of ``join_duration_s``.
+        ``yaws``: every vehicle's actual yaw [rad], in ``vehicle_ids`` order (None at reset).
+        The yaw setpoint is the boot heading, or a minimum-jerk turn from it to
+        ``control.yaw_deg`` at the mean rate ``yaw_slew_rate_deg_s`` starting at reset.  Each
+        follower holds its start offset (relative to the leader) until the formation climbed
+        ``join_height_m``, the yaw turn ended and every vehicle's heading is within
+        ``max_heading_error_deg`` of its setpoint; then it moves to its slot on a minimum-jerk
+        path of ``join_duration_s``.
         """
-        tau_y = 1.0 if self._yaw_turn_s <= 0.0 else min(1.0, max(0.0, (t_s - self._t0)
-                                                                 / self._yaw_turn_s))
-        q_y = _minjerk(tau_y)[0]
-        # the loops below are pure functions of tau_y and of (join start, tau) and the reset
-        # state: skipped while those repeat (most ticks; neither tau is ever -0.0, so == is
-        # bit equality), `reset` forgets them
-        if tau_y != self._sched_tau_y:
-            self._sched_tau_y = tau_y
-            for i in range(len(self.vehicle_ids)):
-                if self.yaw_target_rad is None:
-                    self.yaw_d_rad[i] = self._boot_yaw[i]
-                else:
-                    d = _wrap(self.yaw_target_rad - self._boot_yaw[i])
-                    self.yaw_d_rad[i] = self._boot_yaw[i] + d * q_y
-        if self.join_started_s is None and yaws is not None and t_s >= max(
-                self.join_clear_t_s, self._t0 + self._yaw_turn_s):
-            err = max(abs(_wrap(float(yaws[i]) - self.yaw_d_rad[i]))
-                      for i in range(len(self.vehicle_ids)))
-            if err <= self.max_heading_error_rad:
-                self.join_started_s = float(t_s)
-                self.join_heading_error_rad = err
-        if self.join_started_s is None:
-            key = (-1.0, -1.0)
-            q, qd, qdd = 0.0, 0.0, 0.0
-        else:
-            tau = min(1.0, (t_s - self.join_started_s) / self.join_duration_s)
-            key = (self.join_started_s, tau)
-            if key == self._sched_join:
-                return
-            q, qd, qdd = _minjerk(tau)
-            qd = qd / self.join_duration_s
-            qdd = qdd / (self.join_duration_s * self.join_duration_s)
-        if key == self._sched_join:
-            return
-        self._sched_join = key
-        jn = self.join
-        for i in range(len(self.vehicle_ids)):
-            for k in range(3):
-                d0 = self._join_from[i, k]
-                jn[i, k] = d0 * (1.0 - q)
-                jn[i, 3 + k] = -d0 * qd
-                jn[i, 6 + k] = -d0 * qdd
+        have = yaws is not None
+        y = np.ascontiguousarray(yaws, dtype=np.float64) if have else self._no_yaws
+        schedule_kernel(float(t_s), y, have, self.schedule_prm, self._boot_yaw,
+                        self._join_from, self.yaw_d_rad, self.join, self.schedule_state)
 
     def _zero_ref(self, nominal, vid):
         p, v, a = nominal

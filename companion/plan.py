@@ -60,7 +60,7 @@ class FlightPlan:
 
     def on_lane(self, t_s: float) -> bool:
         """Tell whether the leader's nominal point is on a lane (not turn, transit, take-off...)."""
-        return self.path.tag_at(t_s) == "lane"
+        return self.path.on_lane(t_s)
 
 
 def apf_obstacles_for(mission: Mission) -> tuple[Obstacle, ...]:

@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from companion.guidance.coverage import CoveragePlan
 
@@ -47,6 +48,68 @@ def _profile_time(length_m: float, v_max: float, a_max: float, j_max: float
             t_a = t_j
             v = length_m / t_a
     return v, t_a, t_a + length_m / v     # 2 ramps of T_a/2 * V each + cruise
+
+
+@njit(cache=True)
+def path_sample(t_s, t0, seg, ends, lane, out):
+    """Write the path's (x, y, z, vx, vy, vz, ax, ay, az) at ``t_s`` into ``out`` [m, s; ENU].
+
+    ``t0``: segment start times; ``seg`` rows (p0 (3), u (3), L, V, T_a, T); ``ends``: start
+    (3), end (3), duration, 2.0; held before 0 and after the duration.  The square of the
+    ramp's sine is libm's ``pow(x, 2.0)`` (as Python's ``x ** 2`` computes it, which is not
+    always ``x * x``): the exponent is read from ``ends[7]`` so that the compiler cannot turn
+    it into a product, and the path stays the one it always was.
+    """
+    n = seg.shape[0]
+    for k in range(9):
+        out[k] = 0.0
+    if t_s <= 0.0 or n == 0 or t_s >= ends[6]:
+        e = 0 if (t_s <= 0.0 or n == 0) else 3
+        for k in range(3):
+            out[k] = ends[e + k]
+        return
+    k = np.searchsorted(t0, t_s, side="right") - 1
+    px, py, pz = seg[k, 0], seg[k, 1], seg[k, 2]
+    ux, uy, uz = seg[k, 3], seg[k, 4], seg[k, 5]
+    length, v, t_a, dur = seg[k, 6], seg[k, 7], seg[k, 8], seg[k, 9]
+    tau = t_s - t0[k]
+    if v == 0.0:
+        out[0] = px
+        out[1] = py
+        out[2] = pz
+        return
+    amp = 2.0 * v / t_a
+    w = 2.0 * math.pi / t_a
+    if tau < t_a:
+        s = amp * (0.25 * tau * tau + (math.cos(w * tau) - 1.0) / (2.0 * w * w))
+        sd = amp * (0.5 * tau - math.sin(w * tau) / (2.0 * w))
+        sdd = amp * math.sin(0.5 * w * tau) ** ends[7]
+    elif tau <= dur - t_a:
+        s = 0.5 * v * t_a + v * (tau - t_a)
+        sd = v
+        sdd = 0.0
+    else:
+        r = dur - tau
+        s = length - amp * (0.25 * r * r + (math.cos(w * r) - 1.0) / (2.0 * w * w))
+        sd = amp * (0.5 * r - math.sin(w * r) / (2.0 * w))
+        sdd = -amp * math.sin(0.5 * w * r) ** ends[7]
+    out[0] = px + s * ux
+    out[1] = py + s * uy
+    out[2] = pz + s * uz
+    out[3] = sd * ux
+    out[4] = sd * uy
+    out[5] = sd * uz
+    out[6] = sdd * ux
+    out[7] = sdd * uy
+    out[8] = sdd * uz
+
+
+@njit(cache=True)
+def path_on_lane(t_s, t0, seg, ends, lane):
+    """Tell whether ``t_s`` falls in a segment tagged "lane" (arrays as `path_sample`)."""
+    if t_s < 0.0 or t_s >= ends[6] or seg.shape[0] == 0:
+        return False
+    return lane[np.searchsorted(t0, t_s, side="right") - 1]
 
 
 class PathReference:
@@ -124,6 +187,12 @@ class PathReference:
             else:
                 ph.append(Phase(seg[6], t0, t0 + seg[5]))
         self.phases: tuple[Phase, ...] = tuple(ph)
+        seg = np.array([(*p0, *u, length, v, t_a, dur) for p0, u, length, v, t_a, dur, _
+                        in self._seg], dtype=np.float64).reshape(-1, 10)
+        self._arrays = (np.array(self._t0, dtype=np.float64), seg,
+                        np.array([*self._start, *self._end, self.duration_s, 2.0]),
+                        np.array([tag == "lane" for tag in self._tags], dtype=np.bool_))
+        self._out = np.zeros(9)
 
     def phase(self, name: str) -> Phase:
         """Return the (first) phase called ``name``; KeyError if absent."""
@@ -150,36 +219,19 @@ class PathReference:
     def sample_tuple(self, t_s: float) -> tuple[float, ...]:
         """Return (x, y, z, vx, vy, vz, ax, ay, az) at ``t_s`` as plain floats [m, s; ENU].
 
-        The state is held before 0 and after ``duration_s``.
+        The state is held before 0 and after ``duration_s`` (`path_sample`).
         """
-        if t_s <= 0.0 or not self._seg:
-            x, y, z = self._start if t_s <= 0.0 or not self._seg else self._end
-            return (x, y, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        if t_s >= self.duration_s:
-            x, y, z = self._end
-            return (x, y, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        k = bisect.bisect_right(self._t0, t_s) - 1
-        (px, py, pz), (ux, uy, uz), length, v, t_a, dur, _ = self._seg[k]
-        tau = t_s - self._t0[k]
-        if v == 0.0:
-            return (px, py, pz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        amp = 2.0 * v / t_a
-        w = 2.0 * math.pi / t_a
-        if tau < t_a:
-            s = amp * (0.25 * tau * tau + (math.cos(w * tau) - 1.0) / (2.0 * w * w))
-            sd = amp * (0.5 * tau - math.sin(w * tau) / (2.0 * w))
-            sdd = amp * math.sin(0.5 * w * tau) ** 2
-        elif tau <= dur - t_a:
-            s = 0.5 * v * t_a + v * (tau - t_a)
-            sd = v
-            sdd = 0.0
-        else:
-            r = dur - tau
-            s = length - amp * (0.25 * r * r + (math.cos(w * r) - 1.0) / (2.0 * w * w))
-            sd = amp * (0.5 * r - math.sin(w * r) / (2.0 * w))
-            sdd = -amp * math.sin(0.5 * w * r) ** 2
-        return (px + s * ux, py + s * uy, pz + s * uz, sd * ux, sd * uy, sd * uz,
-                sdd * ux, sdd * uy, sdd * uz)
+        out = self._out
+        path_sample(float(t_s), *self.kernel_arrays(), out)
+        return tuple(out.tolist())
+
+    def kernel_arrays(self) -> tuple:
+        """The path as `path_sample` and `path_on_lane` read it (t0, segments, ends, lane)."""
+        return self._arrays
+
+    def on_lane(self, t_s: float) -> bool:
+        """Tell whether ``t_s`` falls in a segment tagged "lane" (`path_on_lane`)."""
+        return bool(path_on_lane(float(t_s), *self._arrays))
 
     def sample(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(pos_enu_m, vel_enu_m_s, acc_enu_m_s2) at ``t_s``, each (3,)."""
