@@ -22,38 +22,57 @@ def _median_runs(fn, repeats: int) -> list[float]:
 
 
 def bench_sim(mission_path: Path, repeats: int) -> None:
-    """Print `companion sim`'s simulated seconds per wall second and vehicle-steps per second."""
-    from companion.sim.runner import run_sim
+    """Print `companion sim`'s simulated seconds per wall second and vehicle-steps per second.
+
+    For the mission as it is and with the paper's attitude AIFTSMC as the inner loop (the
+    full paper law the speed target of issue 9 was set on), each with and without the log.
+    """
+    import dataclasses
+
 
     mission = load_mission(mission_path)
-    for record in (True, False):
-        results: list[tuple[float, float]] = []
+    ap = mission.autopilot
+    variants = [(f"inner loop {ap.inner_loop}", mission)]
+    if ap.inner_loop != "aiftsmc":
+        variants.append(("inner loop aiftsmc (the paper's law)", dataclasses.replace(
+            mission, autopilot=dataclasses.replace(ap, inner_loop="aiftsmc"))))
+    for name, m in variants:
+        for record in (True, False):
+            _bench_sim_one(m, name, record, repeats)
 
-        def one(record=record, results=results):
-            run = run_sim(mission, record=record)
-            n = len(mission.vehicles)
-            w = run.wall_time_s
-            results.append((run.sim_time_s / w, run.physics_steps * n / w,
-                            run.physics_wall_s / w, run.control_wall_s / w,
-                            run.logging_wall_s / w,
-                            1.0 - (run.physics_wall_s + run.control_wall_s
-                                   + run.logging_wall_s) / w))
-            return results[-1][0]
 
-        _median_runs(one, repeats)
-        results = results[1:]
-        speed = statistics.median(r[0] for r in results)
-        steps = statistics.median(r[1] for r in results)
-        label = "with per-tick log" if record else "control+physics only (no log)"
-        print(f"sim {mission.name} [{label}]: {speed:6.1f}x real time, "
-              f"{steps / 1e3:7.1f} k vehicle-steps/s (median of {repeats}; "
-              f"1 kHz physics, {mission.control.rate_hz:g} Hz control, "
-              f"{len(mission.vehicles)} vehicles)")
-        phys, ctrl, logs, rest = (statistics.median(r[k] for r in results)
-                                  for k in (2, 3, 4, 5))
+def _bench_sim_one(mission, name: str, record: bool, repeats: int) -> None:
+    from companion.sim.runner import run_sim
+
+    results: list[tuple[float, ...]] = []
+
+    def one() -> float:
+        run = run_sim(mission, record=record)
+        n = len(mission.vehicles)
+        w = run.wall_time_s
+        results.append((run.sim_time_s / w, run.physics_steps * n / w,
+                        run.physics_wall_s / w, run.control_wall_s / w,
+                        run.logging_wall_s / w,
+                        1.0 - (run.physics_wall_s + run.control_wall_s
+                               + run.logging_wall_s) / w))
+        return results[-1][0]
+
+    _median_runs(one, repeats)
+    results = results[1:]
+    speed = statistics.median(r[0] for r in results)
+    steps = statistics.median(r[1] for r in results)
+    label = "with per-tick log" if record else "control+physics only (no log)"
+    print(f"sim {mission.name}, {name} [{label}]: {speed:6.1f}x real time, "
+          f"{steps / 1e3:7.1f} k vehicle-steps/s (median of {repeats}; "
+          f"{mission.autopilot.physics_rate_hz:g} Hz physics, {mission.control.rate_hz:g} Hz "
+          f"control, {len(mission.vehicles)} vehicles)")
+    phys, ctrl, logs, rest = (statistics.median(r[k] for r in results) for k in (2, 3, 4, 5))
+    if phys + ctrl + logs > 0.0:
         print(f"    share of each tick's wall time (medians): physics {100 * phys:4.1f} %, "
               f"control {100 * ctrl:4.1f} %, logging {100 * logs:4.1f} %, "
               f"loop/other {100 * rest:4.1f} %")
+    else:
+        print("    share of each tick's wall time: not measured (no cycle counter on this CPU)")
 
 
 def bench_scaling(mission_path: Path, repeats: int, counts=(3, 10, 30, 100),

@@ -608,6 +608,24 @@ class FormationPilot:
                                                    tuple(r[13:16]), tuple(r[16:19]))
         self._fast_live = False
 
+    def schedule_arrays(self) -> tuple:
+        """Return `schedule_kernel`'s arrays, changed in place, for a compiled caller.
+
+        (parameters, boot yaws, join start offsets, yaw setpoints, join offsets, state).
+        """
+        return (self.schedule_prm, self._boot_yaw, self._join_from, self.yaw_d_rad, self.join,
+                self.schedule_state)
+
+    def step_rows_prepare(self) -> dict[str, Any]:
+        """Hand the laws' state to the compiled path's arrays and return them.
+
+        `step_rows` does it by itself; a compiled caller that runs `_pilot_tick_kernel` on
+        ``["args"]`` calls it first and `sync` after.
+        """
+        if not self._fast_live:
+            self._load_fast()
+        return self._arrays()
+
     def step_rows(self, t_s: float, rows: np.ndarray) -> np.ndarray:
         """`step` for array callers (the in-process sim): the same laws, compiled, one call.
 

@@ -122,6 +122,21 @@ class TickRecorder:
         self._spray = np.zeros(len(self.vehicle_ids))
         self._no_lag = np.zeros(len(self.vehicle_ids))
 
+    def kernel_state(self) -> tuple:
+        """Return the constant arguments of `_record_kernel`, for a compiled caller.
+
+        (state columns, pilot-row sources and targets, formation-error sources and targets,
+        leader index, full collective thrust, obstacles, plant columns, zero lags, the time
+        column).
+        """
+        return (_STATE_COLS, _ROW_SRC, _ROW_DST, _FORM_SRC, _FORM_DST, self._leader_index,
+                self._thrust_full, self._obs_arr, _PLANT_COLS, self._no_lag, COL["t_s"])
+
+    @property
+    def spray_scratch(self) -> np.ndarray:
+        """(N,) boom states of the tick being recorded (1.0 on), written before each row."""
+        return self._spray
+
     def record(self, t_s: float, phase: str, spraying, states: np.ndarray,
                outputs: Mapping[str, PilotOutput], plant: np.ndarray | None = None) -> None:
         """Record one tick at ``t_s`` [s] of every vehicle.

@@ -98,6 +98,14 @@ class SprayGate:
         self._all_on = np.ones(self._n, dtype=np.bool_)
         self._all_off = np.zeros(self._n, dtype=np.bool_)
 
+    def kernel_state(self) -> tuple:
+        """Return what `_gate_kernel` reads, for a compiled caller.
+
+        (gated, ring vertices, ring starts, slot offsets, min speed^2, detour^2, output).
+        """
+        return (self.gated, self._ring_xy, self._ring_start, self.offsets_xy, self.min_speed2,
+                self.detour2, self._out)
+
     def decide(self, t_s: float, pos_xy, vel_xy, ref_xy) -> np.ndarray:
         """Return (N,) bool: each vehicle's boom on at ``t_s``.
 

@@ -97,6 +97,15 @@ class VelocityBlend:
         """The current correction ``b`` per row [m/s] (a copy)."""
         return self._b.copy()
 
+    def kernel_state(self) -> tuple:
+        """Return what `_blend_rows_kernel` reads and updates, for a compiled caller.
+
+        (omega, t scratch, p, b, output, last times, 2 damping omega, omega^2); the arrays
+        are the filter's own, changed in place.
+        """
+        return (self.omega, self._t_now, self._p, self._b, self._out, self._t,
+                2.0 * self.damping * self.omega, self.omega * self.omega)
+
     def update(self, t_s, pos: np.ndarray, vel: np.ndarray) -> np.ndarray:
         """Feed the position and velocity measured at ``t_s`` (scalar or one time per row)."""
         # one array layout for every caller: the kernel compiles once (before arming)

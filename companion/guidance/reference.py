@@ -15,6 +15,7 @@ from __future__ import annotations
 import bisect
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -187,9 +188,9 @@ class PathReference:
             else:
                 ph.append(Phase(seg[6], t0, t0 + seg[5]))
         self.phases: tuple[Phase, ...] = tuple(ph)
-        seg = np.array([(*p0, *u, length, v, t_a, dur) for p0, u, length, v, t_a, dur, _
-                        in self._seg], dtype=np.float64).reshape(-1, 10)
-        self._arrays = (np.array(self._t0, dtype=np.float64), seg,
+        seg_rows = np.array([(*p0, *u, length, v, t_a, dur) for p0, u, length, v, t_a, dur, _
+                             in self._seg], dtype=np.float64).reshape(-1, 10)
+        self._arrays: Any = (np.array(self._t0, dtype=np.float64), seg_rows,
                         np.array([*self._start, *self._end, self.duration_s, 2.0]),
                         np.array([tag == "lane" for tag in self._tags], dtype=np.bool_))
         self._out = np.zeros(9)
@@ -222,16 +223,18 @@ class PathReference:
         The state is held before 0 and after ``duration_s`` (`path_sample`).
         """
         out = self._out
-        path_sample(float(t_s), *self.kernel_arrays(), out)
+        t0, seg, ends, lane = self._arrays
+        path_sample(float(t_s), t0, seg, ends, lane, out)
         return tuple(out.tolist())
 
-    def kernel_arrays(self) -> tuple:
-        """The path as `path_sample` and `path_on_lane` read it (t0, segments, ends, lane)."""
+    def kernel_arrays(self) -> Any:
+        """Return the arrays `path_sample` and `path_on_lane` read (t0, segments, ends, lane)."""
         return self._arrays
 
     def on_lane(self, t_s: float) -> bool:
         """Tell whether ``t_s`` falls in a segment tagged "lane" (`path_on_lane`)."""
-        return bool(path_on_lane(float(t_s), *self._arrays))
+        t0, seg, ends, lane = self._arrays
+        return bool(path_on_lane(float(t_s), t0, seg, ends, lane))
 
     def sample(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(pos_enu_m, vel_enu_m_s, acc_enu_m_s2) at ``t_s``, each (3,)."""

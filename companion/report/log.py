@@ -244,6 +244,19 @@ class TickLog:
         self._n = n + nv
         return blk
 
+    def reserve_ticks(self, n_ticks: int) -> tuple[np.ndarray, int]:
+        """Make room for ``n_ticks`` more ticks; return the buffer and the next free row.
+
+        For a compiled writer: it fills whole ticks (``t_s``, its columns; the vehicle column
+        is preset, the rest NaN) from that row on and then calls `commit_ticks`.
+        """
+        self._reserve(int(n_ticks) * self.n_vehicles)
+        return self._buf, self._n
+
+    def commit_ticks(self, n_ticks: int) -> None:
+        """Count ``n_ticks`` ticks written after `reserve_ticks` as recorded."""
+        self._n += int(n_ticks) * self.n_vehicles
+
     def append_tick(self, t_s: float, phase: str | int | Sequence[int], **groups) -> None:
         """Record one tick from per-group arrays, e.g. ``pos_enu_m=(N,3)``, ``thrust_cmd_n=(N,)``.
 

@@ -148,7 +148,7 @@ class EstimateErrors:
         return self._rng.standard_normal((int(n_steps), self.n, 18))
 
     def kernel_arrays(self) -> tuple:
-        """The arrays `advance_errors` works on in place (bound once by compiled callers)."""
+        """Return the arrays `advance_errors` works on in place (bound once by compiled callers)."""
         return (self._x1, self._slow, self._fast_x, self._phi, self._q, self._q_f,
                 self._phi_sf, self.rows)
 

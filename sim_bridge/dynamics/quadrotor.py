@@ -530,13 +530,18 @@ class Fleet:
         self._est_rows = self._states.copy()
         self._est_ro = self._est_rows.view()
         self._est_ro.flags.writeable = False
-        self._kernel_args: tuple | None = None     # bound on the first step
+        self._kernel_args: Any = None     # bound on the first step (step_args)
 
     # --- time and state -------------------------------------------------------------------
     @property
     def t_s(self) -> float:
         """Simulation time [s] (step count times dt, so it does not drift)."""
         return self._k * self.dt_s
+
+    @property
+    def step_count(self) -> int:
+        """Physics steps taken since the start."""
+        return self._k
 
     @property
     def states(self) -> np.ndarray:
@@ -641,15 +646,15 @@ class Fleet:
             raise ValueError(f"n_steps: must be >= 0 (got {n_steps})")
         if n == 0:
             return
-        args = self.step_args()
+        px4, args_px4, args_paper, est = self.step_args()
         z = _NO_DEVIATES
         if self._est is not None:
             self._est.prepare(n * self.dt_s)
             z = self._est.draw(1)[0]
-        fleet_step(*args, self._k, self.dt_s, n, z)
+        fleet_step(px4, args_px4, args_paper, est, self._k, self.dt_s, n, z)
         self._k += n
 
-    def step_args(self) -> tuple:
+    def step_args(self) -> Any:
         """Return the arrays `fleet_step` works on, bound once (changed only in place).
 
         A compiled caller (`companion sim`'s loop) passes them to `fleet_step` itself, with
@@ -669,8 +674,17 @@ class Fleet:
                 self._estimator_arrays())
         return args
 
+    def wind_arrays(self) -> tuple:
+        """Return the wind as the plant evaluates it (`wind_eval`'s kind, parameters, table)."""
+        return (self._wind_kind, self._wind_par, self._wind_table)
+
+    @property
+    def thrust_max_n(self) -> float:
+        """Largest collective thrust a setpoint may ask for [N] (4 motors at full thrust)."""
+        return self._thrust_max_n
+
     def draw_deviates(self, n_calls: int, n_steps: int) -> np.ndarray:
-        """The estimator's deviates for ``n_calls`` `fleet_step` calls of ``n_steps`` each.
+        """Draw the estimator's deviates for ``n_calls`` `fleet_step` calls of ``n_steps`` each.
 
         (n_calls, N, 18); an empty (n_calls, 0, 18) when the estimate is ideal.
         """
