@@ -82,7 +82,8 @@ def test_that_no_module_imports_the_other_side(importer, imported):
 #: benchmarks); no other companion module may import sim_bridge.
 PLANT_DRIVERS = {"companion.plant", "companion.sitl", "companion.fly", "companion.cli",
                  "companion.bench", "companion.sim.setpoint_paths", "companion.campaign.flight",
-                 "companion.campaign.conditions", "companion.distributed.launcher"}
+                 "companion.campaign.conditions", "companion.distributed.launcher",
+                 "companion.sim.tick_loop"}
 
 
 def test_that_only_the_plant_drivers_of_the_companion_import_sim_bridge():

@@ -15,6 +15,7 @@ elsewhere the shares read 0): the bench reports the shares, not absolute times.
 from __future__ import annotations
 
 import platform
+from typing import Any
 
 from llvmlite import ir
 from numba import njit, types
@@ -48,7 +49,7 @@ _REF_X = ROW_REF_POS.start
 
 
 @intrinsic
-def _read_cycles(typingctx):
+def _cycle_counter(typingctx):
     """Read the CPU's cycle counter (x86 TSC); 0 where reading it could trap."""
     sig = types.uint64()
 
@@ -59,6 +60,9 @@ def _read_cycles(typingctx):
         fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.readcyclecounter")
         return builder.call(fn, [])
     return sig, codegen
+
+
+_read_cycles: Any = _cycle_counter      # an intrinsic: callable from compiled code only
 
 
 @njit(cache=True)
