@@ -16,6 +16,10 @@ from companion.mission.schema import Mission
 from companion.options import FlyOptions, MissionOverrides, SimOptions, SitlConfigOptions
 from companion.report.outputs import write_outputs
 
+#: `companion sim`'s one-time compile with an empty cache: every kernel of the loop (measured
+#: on an idle 2-core machine, see the README's speed section).
+SIM_FIRST_COMPILE_ESTIMATE_S = 60
+
 
 def _out_dir(out: Path | None, mission: Mission, kind: str) -> Path:
     out = out if out is not None else Path("runs") / f"{mission.name}-{kind}"
@@ -108,6 +112,12 @@ def sim_command(opts: SimOptions) -> int:
     out = _out_dir(opts.out, mission, "sim")
     from companion.plan import build_flight_plan
     total = build_flight_plan(mission).end_s
+    from companion.kernels import cache_dir, is_cached
+    from companion.sim.tick_loop import run_ticks
+
+    if not opts.quiet and not is_cached(run_ticks):
+        print(f"compiling the sim loop, first run only, ~{SIM_FIRST_COMPILE_ESTIMATE_S} s or "
+              f"more (cache: {cache_dir()})", file=sys.stderr, flush=True)
     if opts.quiet:
         run = run_sim(mission, control_rate_hz=opts.control_rate_hz)
     else:

@@ -33,6 +33,16 @@ def cache_is_warm() -> bool:
     return (Path(cache_dir()) / WARM_MARKER).exists()
 
 
+def is_cached(dispatcher) -> bool:
+    """Tell whether a numba kernel has an on-disk cache index (its first call loads it).
+
+    False: the first call compiles it.
+    """
+    cache = getattr(dispatcher, "_cache", None)
+    index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
+    return index is not None and Path(index).exists()
+
+
 def cache_dir() -> str:
     """Where numba keeps the compiled kernels of this source version (flightcore.kernel_cache)."""
     import numba
