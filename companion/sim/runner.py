@@ -146,18 +146,22 @@ def _compiled_loop(run: _Run, progress) -> SimRun:
     disarmed = np.zeros(n, dtype=np.bool_)
     log = rec.log
     log_row = np.zeros(1, dtype=np.int64)
+    def batch(n_ticks: int) -> int:
+        buf, log_row[0] = log.reserve_ticks(n_ticks)
+        z = fleet.draw_deviates(n_ticks, run.n_sub)
+        return tick_loop.run_ticks(
+            n_ticks, run.dt, run.n_sub, run.t_limit, loop, cycles, fleet_args,
+            fleet.dt_s, k_fleet, z, f["args"], pilot_out, sched, plan.path.kernel_arrays(),
+            blend_t, plan_t, phase_codes, delay, fleet.thrust_max_n, active, disarmed,
+            run.record, buf, log_row, rec_t, gate_t, wind, plant, rec.spray_scratch, work)
+
+    batch(0)       # compiles or loads the loop outside the wall time (runs no tick)
     clock = time.perf_counter
     cyc0 = tick_loop.cycles_now()
     wall0 = clock()
     while loop[tick_loop.L_STATUS] == tick_loop.RUNNING:
-        buf, log_row[0] = log.reserve_ticks(_BATCH_TICKS)
-        z = fleet.draw_deviates(_BATCH_TICKS, run.n_sub)
         k_before = k_fleet[0]
-        ran = tick_loop.run_ticks(
-            _BATCH_TICKS, run.dt, run.n_sub, run.t_limit, loop, cycles, fleet_args,
-            fleet.dt_s, k_fleet, z, f["args"], pilot_out, sched, plan.path.kernel_arrays(),
-            blend_t, plan_t, phase_codes, delay, fleet.thrust_max_n, active, disarmed,
-            run.record, buf, log_row, rec_t, gate_t, wind, plant, rec.spray_scratch, work)
+        ran = batch(_BATCH_TICKS)
         fleet.count_steps(int(k_fleet[0] - k_before))
         if run.record:
             log.commit_ticks(ran)
