@@ -96,3 +96,18 @@ def test_that_a_pilot_error_in_the_compiled_loop_raises_as_in_the_python_loop():
             run_sim(mission, fleet=fleet, **run_args)
         errors.append(str(err.value))
     assert errors[0] == errors[1]
+
+
+def test_that_an_empty_cache_reads_as_a_loop_still_to_compile(tmp_path):
+    """`companion sim` prints its compile notice from this (companion.kernels.is_cached)."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("from companion.kernels import is_cached\n"
+            "from companion.sim.tick_loop import run_ticks\n"
+            "print(is_cached(run_ticks))")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,
+                         text=True, timeout=120, check=True).stdout
+    assert out.strip() == "False"
