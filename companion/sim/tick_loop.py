@@ -1,12 +1,14 @@
 """`run_sim`'s control loop as one compiled call per batch of control ticks.
 
-Per tick, in this order (the order of the Python loop it replaced, `python_loop`): the
+Per tick, in this order (the order of the Python loop it replaced, `runner._python_loop`): the
 autopilot's estimates, the velocity blend, the pilot's schedule, the leader's nominal point and
 the pilot tick (`companion.pilot`'s kernels); at touchdown in the landed phase the vehicle is
 disarmed; the setpoints go to the plant (through the optional delay line); the log row (plant
 internals, spray gate, `companion.recording`'s row kernel); then the plant's physics steps
 (`sim_bridge.dynamics.quadrotor.fleet_step`).  Every step is a kernel the Python objects call
-too, so the two loops fly the same floats (tests/companion/test_tick_loop.py).
+too, so the two loops fly the same floats (tests/companion/test_tick_loop.py); only the phase
+comparisons (`FlightPlan.phase`, `.spraying`) and the delay line (`SetpointDelay`) are
+written again here, and those tests cover them.
 
 Where the tick's time goes is counted in CPU cycles (``llvm.readcyclecounter``, x86-64 only;
 elsewhere the shares read 0): the bench reports the shares, not absolute times.
