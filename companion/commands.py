@@ -17,8 +17,8 @@ from companion.options import FlyOptions, MissionOverrides, SimOptions, SitlConf
 from companion.report.outputs import write_outputs
 
 #: `companion sim`'s one-time compile with an empty cache: every kernel of the loop (measured
-#: on an idle 2-core machine, see the README's speed section).
-SIM_FIRST_COMPILE_ESTIMATE_S = 60
+#: 86 s for field160 on this project's shared 2-core machine, 2026-12-17).
+SIM_FIRST_COMPILE_ESTIMATE_S = 90
 
 
 def _out_dir(out: Path | None, mission: Mission, kind: str) -> Path:

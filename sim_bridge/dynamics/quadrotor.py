@@ -389,7 +389,6 @@ def _set_setpoints_kernel(setpoints, thrust, euler, active, thrust_max):
 AIRBORNE_RAMP_S = 2.0   # estimate errors fade in over this long after lift-off [s]
 _NO_ESTIMATOR = (np.zeros((0, 9)), np.zeros((0, 9)), np.zeros((0, 9)), np.ones(9), np.zeros(9),
                  np.zeros(9), np.ones(2), np.zeros((0, 16)))
-_NO_DEVIATES = np.zeros((0, 18))
 
 
 @njit(cache=True)
@@ -647,10 +646,7 @@ class Fleet:
         if n == 0:
             return
         px4, args_px4, args_paper, est = self.step_args()
-        z = _NO_DEVIATES
-        if self._est is not None:
-            self._est.prepare(n * self.dt_s)
-            z = self._est.draw(1)[0]
+        z = self.draw_deviates(1, n)[0]
         fleet_step(px4, args_px4, args_paper, est, self._k, self.dt_s, n, z)
         self._k += n
 
