@@ -61,7 +61,9 @@ X_DGYRO_FC = 23    # IMU_DGYRO_CUTOFF [Hz]
 X_YAW_TQ_FC = 24   # MC_YAW_TQ_CUTOFF [Hz]
 X_RATE_HZ = 25     # controller rate [Hz]
 X_AIRMODE = 26     # MC_AIRMODE
-N_PX = 28
+X_GB = 28          # (5) gyro biquad coefficients b0, b1, b2, a1, a2 (derived: rate, cutoff)
+X_DB = 33          # (5) D-term biquad coefficients (derived)
+N_PX = 38
 
 # --- memory row ------------------------------------------------------------------------------
 Y_GF = 0           # (6) gyro biquad delay elements, 2 per axis
@@ -110,6 +112,9 @@ def px4_param_array(get: Callable[[str], float], rate_hz: float = PX4_RATE_HZ) -
     a[X_YAW_TQ_FC] = float(get("MC_YAW_TQ_CUTOFF"))
     a[X_RATE_HZ] = float(rate_hz)
     a[X_AIRMODE] = float(int(get("MC_AIRMODE")))
+    # the filters' coefficients change only with these parameters, not per cycle
+    a[X_GB:X_GB + 5] = biquad_coeffs(a[X_RATE_HZ], a[X_GYRO_FC])
+    a[X_DB:X_DB + 5] = biquad_coeffs(a[X_RATE_HZ], a[X_DGYRO_FC])
     return a
 
 
@@ -121,6 +126,9 @@ def default_px4_param_array() -> np.ndarray:
 
 
 # --- small helpers ---------------------------------------------------------------------------
+# Every helper of the controller cycle takes and returns scalars or tuples: an array argument
+# or a row view costs two atomic reference-count updates per call in numba, and those were a
+# third of the plant's time (issue 9).
 
 @njit(cache=True, fastmath=_FASTMATH)
 def biquad_coeffs(fs: float, fc: float):
@@ -139,23 +147,11 @@ def biquad_coeffs(fs: float, fc: float):
 
 
 @njit(cache=True, fastmath=_FASTMATH)
-def biquad_step(mem: np.ndarray, j: int, x: float, b0: float, b1: float, b2: float,
-                a1: float, a2: float) -> float:
-    """Direct form II; delay elements mem[j], mem[j+1]."""
-    d1 = mem[j]
-    d2 = mem[j + 1]
+def _biquad(x: float, d1: float, d2: float, b0: float, b1: float, b2: float, a1: float,
+            a2: float):
+    """Direct form II: return (output, new first delay element); the second becomes ``d1``."""
     d0 = x - d1 * a1 - d2 * a2
-    mem[j + 1] = d1
-    mem[j] = d0
-    return b0 * d0 + b1 * d1 + b2 * d2
-
-
-@njit(cache=True, fastmath=_FASTMATH)
-def biquad_reset(mem: np.ndarray, j: int, value: float, a1: float, a2: float) -> None:
-    """Delay elements of the steady state at ``value`` (unit DC gain)."""
-    d = value / (1.0 + a1 + a2)
-    mem[j] = d
-    mem[j + 1] = d
+    return b0 * d0 + b1 * d1 + b2 * d2, d0
 
 
 @njit(cache=True, fastmath=_FASTMATH)
@@ -198,23 +194,13 @@ def euler_rates_to_body(phi: float, theta: float, dphi: float, dtheta: float, dp
 
 
 @njit(cache=True, fastmath=_FASTMATH)
-def body_to_euler_rates(phi: float, theta: float, p: float, q: float, r: float):
-    """Z-Y-X Euler rates of body rates (singular at theta = +-90 deg)."""
-    sp, cp = math.sin(phi), math.cos(phi)
-    ct = math.cos(theta)
-    tt = math.sin(theta) / ct
-    a = q * sp + r * cp
-    return p + a * tt, q * cp - r * sp, a / ct
+def attitude_rate_setpoint(q0, q1, q2, q3, d0, d1, d2, d3, gains):
+    """Run PX4 AttitudeControl::update: return the clamped body-rate setpoint (3 floats).
 
-
-@njit(cache=True, fastmath=_FASTMATH)
-def attitude_rate_setpoint(q0, q1, q2, q3, d0, d1, d2, d3, pxp: np.ndarray,
-                           out: np.ndarray) -> None:
-    """Run PX4 AttitudeControl::update: write the clamped body-rate setpoint to ``out``.
-
-    From the current q and desired qd (body -> world).
+    From the current q and desired qd (body -> world); ``gains`` = (MC_ROLL_P, MC_PITCH_P,
+    MC_YAW_P, MC_YAW_WEIGHT, the three MC_*RATE_MAX [rad/s]).
     """
-    yaw_w = pxp[X_YAW_W]
+    yaw_w = gains[3]
     ez0, ez1, ez2 = _dcm_z(q0, q1, q2, q3)
     dz0, dz1, dz2 = _dcm_z(d0, d1, d2, d3)
     # shortest rotation taking e_z to e_z_d (world frame)
@@ -243,19 +229,20 @@ def attitude_rate_setpoint(q0, q1, q2, q3, d0, d1, d2, d3, pxp: np.ndarray,
     # error quaternion qe = q^-1 * qd, canonical
     f0, f1, f2, f3 = qmul(q0, -q1, -q2, -q3, e0, e1, e2, e3)
     s = 2.0 if f0 >= 0.0 else -2.0
-    err0, err1, err2 = s * f1, s * f2, s * f3
-    for k in range(3):
-        g = pxp[X_ATT_P + k]
-        if k == 2 and yaw_w > 1e-4:
-            g = g / yaw_w
-        e = err0 if k == 0 else (err1 if k == 1 else err2)
-        v = g * e
-        lim = pxp[X_RMAX + k]
-        out[k] = min(max(v, -lim), lim)
+    g_yaw = gains[2]
+    if yaw_w > 1e-4:
+        g_yaw = g_yaw / yaw_w
+    return (_clamp(gains[0] * (s * f1), gains[4]), _clamp(gains[1] * (s * f2), gains[5]),
+            _clamp(g_yaw * (s * f3), gains[6]))
 
 
 @njit(cache=True, fastmath=_FASTMATH)
-def _desat_gain(u: np.ndarray, vec: np.ndarray, umin: float, umax: float) -> float:
+def _clamp(v: float, lim: float) -> float:
+    return min(max(v, -lim), lim)
+
+
+@njit(cache=True, fastmath=_FASTMATH)
+def _desat_gain(u, vec, umin: float, umax: float) -> float:
     k_min = 0.0
     k_max = 0.0
     for i in range(4):
@@ -274,73 +261,65 @@ def _desat_gain(u: np.ndarray, vec: np.ndarray, umin: float, umax: float) -> flo
 
 
 @njit(cache=True, fastmath=_FASTMATH)
-def _desaturate(u: np.ndarray, vec: np.ndarray, umin: float, umax: float,
-                increase_only: bool) -> None:
-    g = _desat_gain(u, vec, umin, umax)
-    if increase_only and g < 0.0:
-        return
-    for i in range(4):
-        u[i] += g * vec[i]
-    g = 0.5 * _desat_gain(u, vec, umin, umax)
-    for i in range(4):
-        u[i] += g * vec[i]
-
-
-# Motor order and torque signs of the plant (eq. (2)): roll = l(-T1+T2+T3-T4),
-# pitch = l(T1-T2+T3-T4), yaw = kappa(-T1-T2+T3+T4) (body FLU).
-_SR = (-1.0, 1.0, 1.0, -1.0)
-_SP = (1.0, -1.0, 1.0, -1.0)
-_SY = (-1.0, -1.0, 1.0, 1.0)
+def _add(u, g: float, vec):
+    return (u[0] + g * vec[0], u[1] + g * vec[1], u[2] + g * vec[2], u[3] + g * vec[3])
 
 
 @njit(cache=True, fastmath=_FASTMATH)
-def allocate_px4(thrust: float, tq: np.ndarray, airmode: int, u: np.ndarray,
-                 work: np.ndarray, unalloc: np.ndarray) -> None:
-    """Allocate normalised collective ``thrust`` and torque ``tq`` (3) to actuators ``u`` (4).
+def _desaturate(u, vec, umin: float, umax: float, increase_only: bool):
+    """Return ``u`` (4-tuple) moved along ``vec`` out of [umin, umax] (half a second pass)."""
+    g = _desat_gain(u, vec, umin, umax)
+    if increase_only and g < 0.0:
+        return u
+    u = _add(u, g, vec)
+    return _add(u, 0.5 * _desat_gain(u, vec, umin, umax), vec)
 
-    ``u`` is in [0, 1]; ``unalloc`` (3) = demanded minus achieved normalised torque.  ``work``
-    >= 16.
+
+# Motor order and torque signs of the plant (eq. (2)): roll = l(-T1+T2+T3-T4),
+# pitch = l(T1-T2+T3-T4), yaw = kappa(-T1-T2+T3+T4) (body FLU); per unit normalised torque.
+_VR = (-_SQRT1_2, _SQRT1_2, _SQRT1_2, -_SQRT1_2)
+_VP = (_SQRT1_2, -_SQRT1_2, _SQRT1_2, -_SQRT1_2)
+_VY = (-1.0, -1.0, 1.0, 1.0)
+_VT = (-1.0, -1.0, -1.0, -1.0)    # d u / d thrust_z (thrust_z = -collective)
+
+
+@njit(cache=True, fastmath=_FASTMATH)
+def allocate_px4(thrust: float, tq0: float, tq1: float, tq2: float, airmode: int):
+    """Allocate normalised collective ``thrust`` and torque (tq0, tq1, tq2) to 4 actuators.
+
+    Returns ``(u, unalloc)``: ``u`` the 4 actuators in [0, 1], ``unalloc`` the demanded minus
+    achieved normalised torque (3).
     """
-    vr = work[0:4]
-    vp = work[4:8]
-    vy = work[8:12]
-    vt = work[12:16]
-    for i in range(4):
-        vr[i] = _SQRT1_2 * _SR[i]
-        vp[i] = _SQRT1_2 * _SP[i]
-        vy[i] = _SY[i]
-        vt[i] = -1.0                      # d u / d thrust_z (thrust_z = -collective)
     if airmode == 2:
-        for i in range(4):
-            u[i] = thrust + vr[i] * tq[0] + vp[i] * tq[1] + vy[i] * tq[2]
-        _desaturate(u, vt, 0.0, 1.0, False)
-        _desaturate(u, vy, 0.0, 1.0, False)
+        u = (thrust + _VR[0] * tq0 + _VP[0] * tq1 + _VY[0] * tq2,
+             thrust + _VR[1] * tq0 + _VP[1] * tq1 + _VY[1] * tq2,
+             thrust + _VR[2] * tq0 + _VP[2] * tq1 + _VY[2] * tq2,
+             thrust + _VR[3] * tq0 + _VP[3] * tq1 + _VY[3] * tq2)
+        u = _desaturate(u, _VT, 0.0, 1.0, False)
+        u = _desaturate(u, _VY, 0.0, 1.0, False)
     else:
-        for i in range(4):
-            u[i] = thrust + vr[i] * tq[0] + vp[i] * tq[1]
+        u = (thrust + _VR[0] * tq0 + _VP[0] * tq1, thrust + _VR[1] * tq0 + _VP[1] * tq1,
+             thrust + _VR[2] * tq0 + _VP[2] * tq1, thrust + _VR[3] * tq0 + _VP[3] * tq1)
         if airmode == 1:
-            _desaturate(u, vt, 0.0, 1.0, False)
+            u = _desaturate(u, _VT, 0.0, 1.0, False)
         else:
-            _desaturate(u, vt, 0.0, 1.0, True)     # only reduce thrust
-            _desaturate(u, vr, 0.0, 1.0, False)
-            _desaturate(u, vp, 0.0, 1.0, False)
+            u = _desaturate(u, _VT, 0.0, 1.0, True)     # only reduce thrust
+            u = _desaturate(u, _VR, 0.0, 1.0, False)
+            u = _desaturate(u, _VP, 0.0, 1.0, False)
         # yaw: added, desaturated against a 15 % raised upper limit, then thrust reduced
-        for i in range(4):
-            u[i] += vy[i] * tq[2]
-        _desaturate(u, vy, 0.0, 1.15, False)
-        _desaturate(u, vt, 0.0, 1.0, True)
-    for i in range(4):
-        u[i] = min(max(u[i], 0.0), 1.0)
+        u = _add(u, tq2, _VY)
+        u = _desaturate(u, _VY, 0.0, 1.15, False)
+        u = _desaturate(u, _VT, 0.0, 1.0, True)
+    u = (min(max(u[0], 0.0), 1.0), min(max(u[1], 0.0), 1.0), min(max(u[2], 0.0), 1.0),
+         min(max(u[3], 0.0), 1.0))
     ar = 0.0
     ap = 0.0
     ay = 0.0
-    for i in range(4):
-        ar += vr[i] * u[i]
-        ap += vp[i] * u[i]
-        ay += vy[i] * u[i]
-    unalloc[0] = tq[0] - 0.5 * ar
-    unalloc[1] = tq[1] - 0.5 * ap
-    unalloc[2] = tq[2] - 0.25 * ay
+    for k in range(4):
+        ar += _VR[k] * u[k]
+        ap += _VP[k] * u[k]
+        ay += _VY[k] * u[k]
+    return u, (tq0 - 0.5 * ar, tq1 - 0.5 * ap, tq2 - 0.25 * ay)
 
 
 @njit(cache=True, fastmath=_FASTMATH)
@@ -348,106 +327,121 @@ def px4_reset(pxm: np.ndarray, x: np.ndarray, pxp: np.ndarray) -> None:
     """Memory of a vehicle at rest in plant state ``x`` (filters at the current rate)."""
     for j in range(Y_EERR):
         pxm[j] = 0.0
-    fs = pxp[X_RATE_HZ]
-    _, _, _, a1, a2 = biquad_coeffs(fs, pxp[X_GYRO_FC])
-    _, _, _, c1, c2 = biquad_coeffs(fs, pxp[X_DGYRO_FC])
+    a1, a2 = pxp[X_GB + 3], pxp[X_GB + 4]
     w0, w1, w2 = euler_rates_to_body(x[6], x[7], x[9], x[10], x[11])
     for k in range(3):
         w = w0 if k == 0 else (w1 if k == 1 else w2)
-        biquad_reset(pxm, Y_GF + 2 * k, w, a1, a2)
-        biquad_reset(pxm, Y_DF + 2 * k, 0.0, c1, c2)
+        d = w / (1.0 + a1 + a2)          # the delay elements of the steady state at w
+        pxm[Y_GF + 2 * k] = d
+        pxm[Y_GF + 2 * k + 1] = d
+        pxm[Y_DF + 2 * k] = 0.0
+        pxm[Y_DF + 2 * k + 1] = 0.0
         pxm[Y_WPREV + k] = w
         pxm[Y_WF + k] = w
-    pxm[Y_ACC] = 1.0 / fs           # the first step updates at once
+    pxm[Y_ACC] = 1.0 / pxp[X_RATE_HZ]     # the first step updates at once
     pxm[Y_MODE] = -1.0
 
 
 @njit(cache=True, fastmath=_FASTMATH)
-def px4_update(mode: int, sp: np.ndarray, x: np.ndarray, landed: bool, tmax: float,
-               pxp: np.ndarray, pxm: np.ndarray, scratch: np.ndarray) -> None:
-    """Run one controller cycle (1 / X_RATE_HZ): set the held motor commands [N].
-
-    Plant row ``x`` (Euler rates in [9:12]), setpoint row ``[mode, thrust_n, a0, a1, a2]``
-    (Euler angles for ATTITUDE, body rates FLU for RATES) -> held motor commands
-    ``pxm[Y_CMD:Y_CMD+4]`` [N].  ``scratch`` >= 32.
-    """
-    fs = pxp[X_RATE_HZ]
-    dt = 1.0 / fs
-    gb0, gb1, gb2, ga1, ga2 = biquad_coeffs(fs, pxp[X_GYRO_FC])
-    db0, db1, db2, da1, da2 = biquad_coeffs(fs, pxp[X_DGYRO_FC])
-    rsp = scratch[0:3]
-    tq = scratch[3:6]
-    u = scratch[6:10]
-    unal = scratch[10:13]
-    work = scratch[16:32]
-    w0, w1, w2 = euler_rates_to_body(x[6], x[7], x[9], x[10], x[11])
-    for k in range(3):
-        w = w0 if k == 0 else (w1 if k == 1 else w2)
-        wf = biquad_step(pxm, Y_GF + 2 * k, w, gb0, gb1, gb2, ga1, ga2)
-        acc = (wf - pxm[Y_WPREV + k]) * fs
-        pxm[Y_WPREV + k] = wf
-        af = biquad_step(pxm, Y_DF + 2 * k, acc, db0, db1, db2, da1, da2)
-        pxm[Y_WF + k] = wf
-        pxm[Y_AF + k] = af
-    if mode == 1:      # MODE_ATTITUDE
-        # PX4 controls on its EKF estimate: the true attitude plus the estimate error
-        q0, q1, q2, q3 = euler_to_quat(x[6] + pxm[Y_EERR], x[7] + pxm[Y_EERR + 1],
-                                       x[8] + pxm[Y_EERR + 2])
-        d0, d1, d2, d3 = euler_to_quat(sp[2], sp[3], sp[4])
-        attitude_rate_setpoint(q0, q1, q2, q3, d0, d1, d2, d3, pxp, rsp)
-    else:              # MODE_RATES: body rates as sent
-        for k in range(3):
-            rsp[k] = sp[2 + k]
-    # rate controller
-    for k in range(3):
-        e = rsp[k] - pxm[Y_WF + k]
-        tq[k] = (pxp[X_RP + k] * e + pxm[Y_INT + k] - pxp[X_RD + k] * pxm[Y_AF + k]
-                 + pxp[X_RFF + k] * rsp[k])
-        if not landed:
-            if pxm[Y_SATP + k] > 0.5:
-                e = min(e, 0.0)
-            if pxm[Y_SATN + k] > 0.5:
-                e = max(e, 0.0)
-            f = e / (400.0 * _DEG)
-            f = max(0.0, 1.0 - f * f)
-            i_new = pxm[Y_INT + k] + f * pxp[X_RI + k] * e * dt
-            lim = pxp[X_ILIM + k]
-            if math.isfinite(i_new):
-                pxm[Y_INT + k] = min(max(i_new, -lim), lim)
-    fc = pxp[X_YAW_TQ_FC]
-    if fc > 0.0:
-        alpha = dt / (dt + 1.0 / (2.0 * math.pi * fc))
-        pxm[Y_YTQ] += alpha * (tq[2] - pxm[Y_YTQ])
-        tq[2] = pxm[Y_YTQ]
-    thrust = sp[1] / (4.0 * tmax)
-    thrust = min(max(thrust, 0.0), 1.0)
-    allocate_px4(thrust, tq, int(pxp[X_AIRMODE]), u, work, unal)
-    for k in range(3):
-        pxm[Y_SATP + k] = 1.0 if unal[k] > 1e-6 else 0.0
-        pxm[Y_SATN + k] = 1.0 if unal[k] < -1e-6 else 0.0
-        pxm[Y_RSP + k] = rsp[k]
-        pxm[Y_TQ + k] = tq[k]
-    for i in range(4):
-        pxm[Y_CMD + i] = u[i] * tmax
-    pxm[Y_MODE] = mode
+def px4_cycle_due(since_s: float, period_s: float, dt: float):
+    """Advance a controller clock one physics step: (a cycle is due, new time since the last)."""
+    acc = since_s + dt
+    due = acc >= period_s - 1e-9
+    if due:
+        acc -= period_s
+        if acc > period_s:
+            acc = 0.0
+    return due, acc
 
 
 @njit(cache=True, fastmath=_FASTMATH)
-def px4_inner_step(mode: int, sp: np.ndarray, x: np.ndarray, landed: bool, tmax: float,
-                   pxp: np.ndarray, pxm: np.ndarray, dt: float, scratch: np.ndarray,
-                   motor_cmd_out: np.ndarray) -> None:
-    """Per physics step: run a controller cycle when one is due, output the held commands."""
-    if mode == 0:      # MODE_DISARMED
-        px4_reset(pxm, x, pxp)
-        for i in range(4):
-            motor_cmd_out[i] = 0.0
-        return
-    period = 1.0 / pxp[X_RATE_HZ]
-    pxm[Y_ACC] += dt
-    if pxm[Y_ACC] >= period - 1e-9:
-        pxm[Y_ACC] -= period
-        if pxm[Y_ACC] > period:
-            pxm[Y_ACC] = 0.0
-        px4_update(mode, sp, x, landed, tmax, pxp, pxm, scratch)
-    for i in range(4):
-        motor_cmd_out[i] = pxm[Y_CMD + i]
+def _rate_axis(rsp: float, wf: float, af: float, integ: float, kp: float, ki: float,
+               kd: float, kff: float, lim: float, sat_pos: bool, sat_neg: bool, landed: bool,
+               dt: float):
+    """Return RateControl's (torque, new integrator) on one axis; it integrates after output."""
+    e = rsp - wf
+    tq = kp * e + integ - kd * af + kff * rsp
+    if not landed:
+        if sat_pos:
+            e = min(e, 0.0)
+        if sat_neg:
+            e = max(e, 0.0)
+        f = e / (400.0 * _DEG)
+        f = max(0.0, 1.0 - f * f)
+        i_new = integ + f * ki * e * dt
+        if math.isfinite(i_new):
+            integ = min(max(i_new, -lim), lim)
+    return tq, integ
+
+
+@njit(cache=True, fastmath=_FASTMATH)
+def px4_update(i: int, mode: int, sp: np.ndarray, roll: float, pitch: float, yaw: float,
+               w0: float, w1: float, w2: float, landed: bool, tmax: float,
+               pxp: np.ndarray, pxm: np.ndarray) -> None:
+    """Run one controller cycle (1 / X_RATE_HZ) of vehicle ``i``: set its held motor commands.
+
+    True attitude (roll, pitch, yaw) [rad] and body rates (w0, w1, w2) [rad/s; FLU], setpoint
+    row ``sp[i] = [mode, thrust_n, a0, a1, a2]`` (Euler angles for ATTITUDE, body rates FLU for
+    RATES) -> held motor commands ``pxm[i, Y_CMD:Y_CMD+4]`` [N].
+    """
+    fs = pxp[i, X_RATE_HZ]
+    dt = 1.0 / fs
+    # sensor path: gyro biquad, then the D-term biquad on the filtered rate's derivative
+    for k in range(3):
+        w = w0 if k == 0 else (w1 if k == 1 else w2)
+        j = Y_GF + 2 * k
+        d1 = pxm[i, j]
+        wf, pxm[i, j] = _biquad(w, d1, pxm[i, j + 1], pxp[i, X_GB], pxp[i, X_GB + 1],
+                                pxp[i, X_GB + 2], pxp[i, X_GB + 3], pxp[i, X_GB + 4])
+        pxm[i, j + 1] = d1
+        acc = (wf - pxm[i, Y_WPREV + k]) * fs
+        j = Y_DF + 2 * k
+        d1 = pxm[i, j]
+        pxm[i, Y_AF + k], pxm[i, j] = _biquad(acc, d1, pxm[i, j + 1], pxp[i, X_DB],
+                                              pxp[i, X_DB + 1], pxp[i, X_DB + 2],
+                                              pxp[i, X_DB + 3], pxp[i, X_DB + 4])
+        pxm[i, j + 1] = d1
+        pxm[i, Y_WPREV + k] = wf
+        pxm[i, Y_WF + k] = wf
+    wf0, wf1, wf2 = pxm[i, Y_WF], pxm[i, Y_WF + 1], pxm[i, Y_WF + 2]
+    af0, af1, af2 = pxm[i, Y_AF], pxm[i, Y_AF + 1], pxm[i, Y_AF + 2]
+    if mode == 1:      # MODE_ATTITUDE
+        # PX4 controls on its EKF estimate: the true attitude plus the estimate error
+        q0, q1, q2, q3 = euler_to_quat(roll + pxm[i, Y_EERR], pitch + pxm[i, Y_EERR + 1],
+                                       yaw + pxm[i, Y_EERR + 2])
+        d0, d1, d2, d3 = euler_to_quat(sp[i, 2], sp[i, 3], sp[i, 4])
+        gains = (pxp[i, X_ATT_P], pxp[i, X_ATT_P + 1], pxp[i, X_ATT_P + 2], pxp[i, X_YAW_W],
+                 pxp[i, X_RMAX], pxp[i, X_RMAX + 1], pxp[i, X_RMAX + 2])
+        r0, r1, r2 = attitude_rate_setpoint(q0, q1, q2, q3, d0, d1, d2, d3, gains)
+    else:              # MODE_RATES: body rates as sent
+        r0, r1, r2 = sp[i, 2], sp[i, 3], sp[i, 4]
+    # rate controller
+    tq0, pxm[i, Y_INT] = _rate_axis(
+        r0, wf0, af0, pxm[i, Y_INT], pxp[i, X_RP], pxp[i, X_RI], pxp[i, X_RD], pxp[i, X_RFF],
+        pxp[i, X_ILIM], pxm[i, Y_SATP] > 0.5, pxm[i, Y_SATN] > 0.5, landed, dt)
+    tq1, pxm[i, Y_INT + 1] = _rate_axis(
+        r1, wf1, af1, pxm[i, Y_INT + 1], pxp[i, X_RP + 1], pxp[i, X_RI + 1], pxp[i, X_RD + 1],
+        pxp[i, X_RFF + 1], pxp[i, X_ILIM + 1], pxm[i, Y_SATP + 1] > 0.5,
+        pxm[i, Y_SATN + 1] > 0.5, landed, dt)
+    tq2, pxm[i, Y_INT + 2] = _rate_axis(
+        r2, wf2, af2, pxm[i, Y_INT + 2], pxp[i, X_RP + 2], pxp[i, X_RI + 2], pxp[i, X_RD + 2],
+        pxp[i, X_RFF + 2], pxp[i, X_ILIM + 2], pxm[i, Y_SATP + 2] > 0.5,
+        pxm[i, Y_SATN + 2] > 0.5, landed, dt)
+    fc = pxp[i, X_YAW_TQ_FC]
+    if fc > 0.0:
+        alpha = dt / (dt + 1.0 / (2.0 * math.pi * fc))
+        pxm[i, Y_YTQ] += alpha * (tq2 - pxm[i, Y_YTQ])
+        tq2 = pxm[i, Y_YTQ]
+    thrust = sp[i, 1] / (4.0 * tmax)
+    thrust = min(max(thrust, 0.0), 1.0)
+    u, unal = allocate_px4(thrust, tq0, tq1, tq2, int(pxp[i, X_AIRMODE]))
+    rsp = (r0, r1, r2)
+    tqs = (tq0, tq1, tq2)
+    for k in range(3):
+        pxm[i, Y_SATP + k] = 1.0 if unal[k] > 1e-6 else 0.0
+        pxm[i, Y_SATN + k] = 1.0 if unal[k] < -1e-6 else 0.0
+        pxm[i, Y_RSP + k] = rsp[k]
+        pxm[i, Y_TQ + k] = tqs[k]
+    for k in range(4):
+        pxm[i, Y_CMD + k] = u[k] * tmax
+    pxm[i, Y_MODE] = mode

@@ -7,6 +7,10 @@ evaluated at t, t + dt/2 and t + dt.  Then ground contact: the vehicle cannot si
 z = 0; on the ground with net upward force <= 0 it is ``landed`` (velocity, roll, pitch and
 rates are held at zero: no sliding, no tipping; yaw keeps its value).
 
+The ``px4`` inner loop's kernel (``_fleet_kernel_px4``) integrates the rigid body on body rates
+with a unit quaternion (`rigid_deriv`, no trigonometry in the RK4 stages) and its wind samples
+come from `wind_samples`; the row keeps Euler angles and Euler rates for its readers.
+
 Eq. (1) is integrated as printed except for the rotational drag, which acts on
 ``rate*|rate|`` (the printed ``-k rate^2`` would push the vehicle faster when the rate is
 negative) -- see docs/notes/dynamics.md.
@@ -60,23 +64,26 @@ from sim_bridge.autopilot.inner_loop import (
 from sim_bridge.autopilot.px4_control import (
     N_PXM,
     X_RATE_HZ,
+    Y_ACC,
+    Y_CMD,
     Y_EERR,
     Y_RSP,
     Y_TQ,
-    body_to_euler_rates,
     default_px4_param_array,
     euler_rates_to_body,
-    px4_inner_step,
+    euler_to_quat,
+    px4_cycle_due,
     px4_param_array,
     px4_reset,
+    px4_update,
 )
 from sim_bridge.dynamics.state import STATE_WIDTH, VehicleState, pack, unpack
-from sim_bridge.dynamics.wind import WindModel, no_wind, wind_eval
+from sim_bridge.dynamics.wind import WindModel, no_wind, wind_eval, wind_samples
 
 # LLVM fast-math subset without nnan/ninf (the paper variant uses k_max = inf).
 _FASTMATH = {"contract", "nsz", "arcp", "reassoc", "afn"}
 
-__all__ = ["Fleet", "SetpointMode", "ATTITUDE", "RATES", "DISARMED", "eq1_rhs", "rigid_rhs",
+__all__ = ["Fleet", "SetpointMode", "ATTITUDE", "RATES", "DISARMED", "eq1_rhs", "rigid_deriv",
            "bench_fleet"]
 
 
@@ -212,148 +219,228 @@ def _fleet_kernel(states, mem, setpoints, landed, accel, motor_cmd, motor_eff, p
 
 
 @njit(cache=True, fastmath=_FASTMATH)
-def rigid_rhs(x: np.ndarray, motor_cmd: np.ndarray, w: np.ndarray, par: np.ndarray,
-              dx: np.ndarray) -> None:
-    """Return the rigid-body time derivative for the ``px4`` inner loop.
+def rigid_constants(par: np.ndarray):
+    """Return the constants `rigid_deriv` reads, as a tuple (a register copy of ``par``).
 
-    Like ``eq1_rhs`` but with ``x[9:12]`` the *body* rates (p, q, r; FLU), Euler kinematics
-    ``eta' = T(eta) omega`` and Euler's equation ``J omega' = tau - omega x J omega - drag``
-    (quadratic ``drag_rot`` and linear ``drag_rot_lin``, SIH's ``SIH_KDW``) -- no
-    Euler-rate-as-body-rate simplification.
+    Slot 7 is 1 / sqrt(k_f) (a rotor's speed is sqrt(thrust) times it).
     """
-    m = par[P_MASS]
-    jx, jy, jz = par[P_JX], par[P_JY], par[P_JZ]
-    l = par[P_ARM]
-    t1, t2, t3, t4 = x[12], x[13], x[14], x[15]
+    return (par[P_MASS], par[P_JX], par[P_JY], par[P_JZ], par[P_ARM], par[P_KAPPA], par[P_JR],
+            1.0 / math.sqrt(par[P_KF]), par[P_KX], par[P_KY], par[P_KZ], par[P_KPHI],
+            par[P_KTHETA], par[P_KPSI], par[P_KWX], par[P_KWY], par[P_KWZ], par[P_G],
+            1.0 / par[P_TAU_M])
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always")
+def rigid_deriv(s, cmd, w, c):
+    """Return the time derivative of the rigid-body state ``s`` for the ``px4`` inner loop.
+
+    ``s`` = (pos 3 [m; ENU], vel 3 [m/s], unit quaternion w, x, y, z (body FLU -> ENU), body
+    rates p, q, r [rad/s; FLU], rotor thrusts 4 [N]); ``cmd`` the 4 commanded thrusts [N],
+    ``w`` = d_ext (F_enu 3 [N], tau_body 3 [N m]), ``c`` = `rigid_constants`.  Eq. (1)'s
+    forces with Euler's equation ``J omega' = tau - omega x J omega - drag`` (quadratic
+    ``drag_rot`` and linear ``drag_rot_lin``, SIH's ``SIH_KDW``), quaternion kinematics
+    ``q' = q (0, omega) / 2`` and first-order rotor lag.  All scalars: no trigonometry, and no
+    array for numba to reference-count.
+    """
+    m, jx, jy, jz, l, kap, jr, inv_sqrt_kf, kx, ky, kz, kphi, kth, kpsi, kwx, kwy, kwz, g, \
+        inv_tau = c
+    t1, t2, t3, t4 = s[13], s[14], s[15], s[16]
     uz = t1 + t2 + t3 + t4
     u_phi = l * (-t1 + t2 + t3 - t4)
     u_theta = l * (t1 - t2 + t3 - t4)
-    u_psi = par[P_KAPPA] * (-t1 - t2 + t3 + t4)
-    jr = par[P_JR]
-    wb = 0.0
-    if jr != 0.0:
-        kf = par[P_KF]
-        if t1 > 0.0:
-            wb += math.sqrt(t1 / kf)
-        if t2 > 0.0:
-            wb += math.sqrt(t2 / kf)
-        if t3 > 0.0:
-            wb -= math.sqrt(t3 / kf)
-        if t4 > 0.0:
-            wb -= math.sqrt(t4 / kf)
-    phi, theta, psi = x[6], x[7], x[8]
-    p, q, r = x[9], x[10], x[11]
-    cph, sph = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cps, sps = math.cos(psi), math.sin(psi)
-    dx[0] = x[3]
-    dx[1] = x[4]
-    dx[2] = x[5]
-    dx[3] = ((cph * sth * cps + sph * sps) * uz - par[P_KX] * x[3] + w[0]) / m
-    dx[4] = ((cph * sth * sps - sph * cps) * uz - par[P_KY] * x[4] + w[1]) / m
-    dx[5] = ((cph * cth) * uz - par[P_KZ] * x[5] + w[2]) / m - par[P_G]
+    u_psi = kap * (-t1 - t2 + t3 + t4)
+    # net rotor speed about body +z (Omega_bar)
+    wb = inv_sqrt_kf * (math.sqrt(max(t1, 0.0)) + math.sqrt(max(t2, 0.0)) - math.sqrt(max(t3, 0.0))
+               - math.sqrt(max(t4, 0.0)))
+    vx, vy, vz = s[3], s[4], s[5]
+    qw, qx, qy, qz = s[6], s[7], s[8], s[9]
+    p, q, r = s[10], s[11], s[12]
+    # body z axis in the world frame (third column of R)
+    zx = 2.0 * (qx * qz + qw * qy)
+    zy = 2.0 * (qy * qz - qw * qx)
+    zz = qw * qw - qx * qx - qy * qy + qz * qz
+    return (vx, vy, vz,
+            (zx * uz - kx * vx + w[0]) / m,
+            (zy * uz - ky * vy + w[1]) / m,
+            (zz * uz - kz * vz + w[2]) / m - g,
+            0.5 * (-qx * p - qy * q - qz * r),
+            0.5 * (qw * p + qy * r - qz * q),
+            0.5 * (qw * q + qz * p - qx * r),
+            0.5 * (qw * r + qx * q - qy * p),
+            ((jy - jz) * q * r - jr * q * wb - kphi * p * abs(p) - kwx * p + u_phi + w[3]) / jx,
+            ((jz - jx) * p * r + jr * p * wb - kth * q * abs(q) - kwy * q + u_theta + w[4]) / jy,
+            ((jx - jy) * p * q - kpsi * r * abs(r) - kwz * r + u_psi + w[5]) / jz,
+            (cmd[0] - t1) * inv_tau, (cmd[1] - t2) * inv_tau, (cmd[2] - t3) * inv_tau,
+            (cmd[3] - t4) * inv_tau)
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always")
+def _axpy(s, h, d):
+    """Return s + h d for 17-tuples (an RK4 stage's state)."""
+    return (s[0] + h * d[0], s[1] + h * d[1], s[2] + h * d[2], s[3] + h * d[3],
+            s[4] + h * d[4], s[5] + h * d[5], s[6] + h * d[6], s[7] + h * d[7],
+            s[8] + h * d[8], s[9] + h * d[9], s[10] + h * d[10], s[11] + h * d[11],
+            s[12] + h * d[12], s[13] + h * d[13], s[14] + h * d[14], s[15] + h * d[15],
+            s[16] + h * d[16])
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always")
+def _rk4_sum(a, b, c, d):
+    """Return (a + 2 b + 2 c + d) / 6 for 17-tuples (RK4's mean slope)."""
+    return ((a[0] + 2.0 * b[0] + 2.0 * c[0] + d[0]) / 6.0,
+            (a[1] + 2.0 * b[1] + 2.0 * c[1] + d[1]) / 6.0,
+            (a[2] + 2.0 * b[2] + 2.0 * c[2] + d[2]) / 6.0,
+            (a[3] + 2.0 * b[3] + 2.0 * c[3] + d[3]) / 6.0,
+            (a[4] + 2.0 * b[4] + 2.0 * c[4] + d[4]) / 6.0,
+            (a[5] + 2.0 * b[5] + 2.0 * c[5] + d[5]) / 6.0,
+            (a[6] + 2.0 * b[6] + 2.0 * c[6] + d[6]) / 6.0,
+            (a[7] + 2.0 * b[7] + 2.0 * c[7] + d[7]) / 6.0,
+            (a[8] + 2.0 * b[8] + 2.0 * c[8] + d[8]) / 6.0,
+            (a[9] + 2.0 * b[9] + 2.0 * c[9] + d[9]) / 6.0,
+            (a[10] + 2.0 * b[10] + 2.0 * c[10] + d[10]) / 6.0,
+            (a[11] + 2.0 * b[11] + 2.0 * c[11] + d[11]) / 6.0,
+            (a[12] + 2.0 * b[12] + 2.0 * c[12] + d[12]) / 6.0,
+            (a[13] + 2.0 * b[13] + 2.0 * c[13] + d[13]) / 6.0,
+            (a[14] + 2.0 * b[14] + 2.0 * c[14] + d[14]) / 6.0,
+            (a[15] + 2.0 * b[15] + 2.0 * c[15] + d[15]) / 6.0,
+            (a[16] + 2.0 * b[16] + 2.0 * c[16] + d[16]) / 6.0)
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always")
+def rk4_rigid(s, cmd, w0, wh, w1, c, dt):
+    """Return (state after one RK4 step of `rigid_deriv`, mean slope); wind at t, t+dt/2, t+dt."""
+    d1 = rigid_deriv(s, cmd, w0, c)
+    d2 = rigid_deriv(_axpy(s, 0.5 * dt, d1), cmd, wh, c)
+    d3 = rigid_deriv(_axpy(s, 0.5 * dt, d2), cmd, wh, c)
+    d4 = rigid_deriv(_axpy(s, dt, d3), cmd, w1, c)
+    mean = _rk4_sum(d1, d2, d3, d4)
+    return _axpy(s, dt, mean), mean
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always")
+def euler_of(qw, qx, qy, qz, p, q, r):
+    """Return Z-Y-X Euler angles and Euler rates of a quaternion and body rates, and the unit q.
+
+    (phi, theta, psi, phi', theta', psi', qw, qx, qy, qz): the row's attitude and rates.  The
+    rates come from the rotation matrix (no sine or cosine); singular at theta = +-90 deg.
+    """
+    nq = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    qw, qx, qy, qz = qw * nq, qx * nq, qy * nq, qz * nq
+    # rotation matrix entries: R[2,1] = sin(phi) cos(theta), R[2,2] = cos(phi) cos(theta)
+    r21 = 2.0 * (qy * qz + qw * qx)
+    r22 = qw * qw - qx * qx - qy * qy + qz * qz
+    s_th = min(1.0, max(-1.0, 2.0 * (qw * qy - qx * qz)))
+    c_th = math.sqrt(r21 * r21 + r22 * r22)
+    sph, cph = r21 / c_th, r22 / c_th
     a = q * sph + r * cph
-    dx[6] = p + a * sth / cth
-    dx[7] = q * cph - r * sph
-    dx[8] = a / cth
-    dx[9] = ((jy - jz) * q * r - jr * q * wb - par[P_KPHI] * p * abs(p) - par[P_KWX] * p
-             + u_phi + w[3]) / jx
-    dx[10] = ((jz - jx) * p * r + jr * p * wb - par[P_KTHETA] * q * abs(q) - par[P_KWY] * q
-              + u_theta + w[4]) / jy
-    dx[11] = ((jx - jy) * p * q - par[P_KPSI] * r * abs(r) - par[P_KWZ] * r + u_psi + w[5]) / jz
-    inv_tau = 1.0 / par[P_TAU_M]
-    for i in range(4):
-        dx[12 + i] = (motor_cmd[i] - x[12 + i]) * inv_tau
+    return (math.atan2(r21, r22), math.asin(s_th),
+            wrap_pi(math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))),
+            p + a * s_th / c_th, q * cph - r * sph, a / c_th, qw, qx, qy, qz)
+
+
+_WIND_CHUNK = 64        # physics steps per wind_samples call (its buffer: 2 x 64 + 1 rows)
+QMEM_WIDTH = 13         # quaternion (4), body rates (3), the Euler angles and rates last written
 
 
 @njit(cache=True, fastmath=_FASTMATH)
 def _fleet_kernel_px4(states, mem, setpoints, landed, accel, motor_cmd, motor_eff, par, pxp,
-                      pxm, wind_kind, wind_par, wind_table, k0, dt, n_steps):
+                      pxm, qmem, wind_kind, wind_par, wind_table, k0, dt, n_steps):
     """Step the fleet with the ``px4`` inner loop (``_fleet_kernel``'s counterpart).
 
-    PX4 controller cycles run at their own rate, rigid-body RK4 on body rates (the row keeps
-    Euler rates in [9:12] for its readers).
+    PX4 controller cycles run at their own rate; the rigid body is integrated by RK4 on body
+    rates with a unit quaternion (`rigid_deriv`); the row keeps Euler angles and Euler rates in
+    [6:12] for its readers, derived from the quaternion after each step (`euler_of`).
+    ``qmem[i]`` holds vehicle i's quaternion and body rates and the row's angles and rates as
+    the kernel wrote them: a row written from outside (`Fleet.set_state`, the constructor,
+    ground contact) differs from them, and the quaternion is rebuilt from the row.  The body
+    of the vehicle loop calls only functions of scalars: an array argument costs numba two
+    atomic reference-count updates per call, which were a third of the plant's time.
     """
     n_veh = states.shape[0]
-    k1 = np.empty(16)
-    k2 = np.empty(16)
-    k3 = np.empty(16)
-    k4 = np.empty(16)
-    xb = np.empty(16)
-    xt = np.empty(16)
-    w0 = np.empty(6)
-    wh = np.empty(6)
-    w1 = np.empty(6)
-    cmd = np.empty(4)
-    scratch = np.empty(32)
-    m = par[P_MASS]
-    g = par[P_G]
+    wbuf = np.empty((2 * _WIND_CHUNK + 1, 6))
+    c = rigid_constants(par)
+    weight = par[P_MASS] * par[P_G]
     tmax = par[P_TMAX]
-    kap = par[P_KAPPA]
-    l = par[P_ARM]
-    for step in range(n_steps):
-        t = (k0 + step) * dt
-        wind_eval(wind_kind, wind_par, wind_table, t, w0)
-        wind_eval(wind_kind, wind_par, wind_table, t + 0.5 * dt, wh)
-        wind_eval(wind_kind, wind_par, wind_table, t + dt, w1)
-        for i in range(n_veh):
-            x = states[i]
-            px4_inner_step(int(setpoints[i, 0]), setpoints[i], x, landed[i] > 0.5, tmax,
-                           pxp[i], pxm[i], dt, scratch, cmd)
-            for j in range(4):
-                cmd[j] *= motor_eff[i, j]
-                motor_cmd[i, j] = cmd[j]
-            # torque demand [N m] for the logs (normalised torque x full-authority scale)
-            mem[i, 24] = pxm[i, Y_TQ] * 4.0 * 0.7071067811865476 * l * tmax
-            mem[i, 25] = pxm[i, Y_TQ + 1] * 4.0 * 0.7071067811865476 * l * tmax
-            mem[i, 26] = pxm[i, Y_TQ + 2] * 4.0 * kap * tmax
-            for j in range(16):
-                xb[j] = x[j]
-            bp, bq, br = euler_rates_to_body(x[6], x[7], x[9], x[10], x[11])
-            xb[9] = bp
-            xb[10] = bq
-            xb[11] = br
-            rigid_rhs(xb, cmd, w0, par, k1)
-            for j in range(16):
-                xt[j] = xb[j] + 0.5 * dt * k1[j]
-            rigid_rhs(xt, cmd, wh, par, k2)
-            for j in range(16):
-                xt[j] = xb[j] + 0.5 * dt * k2[j]
-            rigid_rhs(xt, cmd, wh, par, k3)
-            for j in range(16):
-                xt[j] = xb[j] + dt * k3[j]
-            rigid_rhs(xt, cmd, w1, par, k4)
-            for j in range(16):
-                xb[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-            for j in range(3):
-                accel[i, j] = (k1[3 + j] + 2.0 * k2[3 + j] + 2.0 * k3[3 + j] + k4[3 + j]) / 6.0
-            for j in range(16):
-                x[j] = xb[j]
-            e0, e1, e2 = body_to_euler_rates(xb[6], xb[7], xb[9], xb[10], xb[11])
-            x[9] = e0
-            x[10] = e1
-            x[11] = e2
-            x[8] = wrap_pi(x[8])
-            # ground contact (as _fleet_kernel)
-            if x[2] <= _LANDED_EPS_M:
-                uz = x[12] + x[13] + x[14] + x[15]
-                f_up = uz * math.cos(x[6]) * math.cos(x[7]) + w1[2] - m * g
+    tq_scale = (4.0 * 0.7071067811865476 * par[P_ARM] * tmax,
+                4.0 * 0.7071067811865476 * par[P_ARM] * tmax, 4.0 * par[P_KAPPA] * tmax)
+    for c0 in range(0, n_steps, _WIND_CHUNK):
+        n_chunk = min(_WIND_CHUNK, n_steps - c0)
+        wind_samples(wind_kind, wind_par, wind_table, (k0 + c0) * dt, 0.5 * dt,
+                     wbuf[:2 * n_chunk + 1])
+        for step in range(n_chunk):
+            j0 = 2 * step
+            w0 = (wbuf[j0, 0], wbuf[j0, 1], wbuf[j0, 2], wbuf[j0, 3], wbuf[j0, 4], wbuf[j0, 5])
+            j0 += 1
+            wh = (wbuf[j0, 0], wbuf[j0, 1], wbuf[j0, 2], wbuf[j0, 3], wbuf[j0, 4], wbuf[j0, 5])
+            j0 += 1
+            w1 = (wbuf[j0, 0], wbuf[j0, 1], wbuf[j0, 2], wbuf[j0, 3], wbuf[j0, 4], wbuf[j0, 5])
+            for i in range(n_veh):
+                written = False
+                for j in range(6):
+                    if states[i, 6 + j] != qmem[i, 7 + j]:
+                        written = True
+                if written:
+                    q0, q1, q2, q3 = euler_to_quat(states[i, 6], states[i, 7], states[i, 8])
+                    bp, bq, br = euler_rates_to_body(states[i, 6], states[i, 7], states[i, 9],
+                                                     states[i, 10], states[i, 11])
+                    qmem[i, 0], qmem[i, 1], qmem[i, 2], qmem[i, 3] = q0, q1, q2, q3
+                    qmem[i, 4], qmem[i, 5], qmem[i, 6] = bp, bq, br
+                mode = int(setpoints[i, 0])
+                if mode == MODE_DISARMED:
+                    px4_reset(pxm[i], states[i], pxp[i])
+                    cmd = (0.0, 0.0, 0.0, 0.0)
+                else:
+                    due, pxm[i, Y_ACC] = px4_cycle_due(pxm[i, Y_ACC], 1.0 / pxp[i, X_RATE_HZ], dt)
+                    if due:
+                        px4_update(i, mode, setpoints, states[i, 6], states[i, 7],
+                                   states[i, 8], qmem[i, 4], qmem[i, 5], qmem[i, 6],
+                                   landed[i] > 0.5, tmax, pxp, pxm)
+                    cmd = (pxm[i, Y_CMD] * motor_eff[i, 0], pxm[i, Y_CMD + 1] * motor_eff[i, 1],
+                           pxm[i, Y_CMD + 2] * motor_eff[i, 2],
+                           pxm[i, Y_CMD + 3] * motor_eff[i, 3])
+                for j in range(4):
+                    motor_cmd[i, j] = cmd[j]
+                # torque demand [N m] for the logs (normalised torque x full-authority scale)
+                for j in range(3):
+                    mem[i, 24 + j] = pxm[i, Y_TQ + j] * tq_scale[j]
+                s = (states[i, 0], states[i, 1], states[i, 2], states[i, 3], states[i, 4],
+                     states[i, 5], qmem[i, 0], qmem[i, 1], qmem[i, 2], qmem[i, 3], qmem[i, 4],
+                     qmem[i, 5], qmem[i, 6], states[i, 12], states[i, 13], states[i, 14],
+                     states[i, 15])
+                s, slope = rk4_rigid(s, cmd, w0, wh, w1, c, dt)
+                eu = euler_of(s[6], s[7], s[8], s[9], s[10], s[11], s[12])
+                for j in range(6):
+                    states[i, j] = s[j]
+                    states[i, 6 + j] = eu[j]
+                    qmem[i, 7 + j] = eu[j]
+                for j in range(4):
+                    states[i, 12 + j] = s[13 + j]
+                    qmem[i, j] = eu[6 + j]
+                qmem[i, 4], qmem[i, 5], qmem[i, 6] = s[10], s[11], s[12]
+                accel[i, 0] = slope[3]
+                accel[i, 1] = slope[4]
+                accel[i, 2] = slope[5]
+                # ground contact: no sinking below z = 0; landed with net upward force <= 0
+                # (velocity, roll, pitch and rates held at zero: no sliding, no tipping)
+                if states[i, 2] > _LANDED_EPS_M:
+                    landed[i] = 0.0
+                    continue
+                uz = states[i, 12] + states[i, 13] + states[i, 14] + states[i, 15]
+                f_up = uz * math.cos(states[i, 6]) * math.cos(states[i, 7]) + w1[2] - weight
                 if f_up <= 0.0:
                     landed[i] = 1.0
-                    x[2] = 0.0
+                    states[i, 2] = 0.0
                     for j in (3, 4, 5, 6, 7, 9, 10, 11):
-                        x[j] = 0.0
+                        states[i, j] = 0.0
                     accel[i, 0] = 0.0
                     accel[i, 1] = 0.0
                     accel[i, 2] = 0.0
                 else:
                     landed[i] = 0.0
-                    if x[2] < 0.0:
-                        x[2] = 0.0
-                        if x[5] < 0.0:
-                            x[5] = 0.0
-            else:
-                landed[i] = 0.0
+                    if states[i, 2] < 0.0:
+                        states[i, 2] = 0.0
+                        if states[i, 5] < 0.0:
+                            states[i, 5] = 0.0
 
 
 @njit(cache=True)
@@ -521,6 +608,8 @@ class Fleet:
         self._pxm = np.zeros((n, N_PXM))
         for i in range(n):
             px4_reset(self._pxm[i], self._states[i], self._pxp[i])
+        # the px4 plant's quaternion and body rates; NaN: rebuilt from the row on the first step
+        self._qmem = np.full((n, QMEM_WIDTH), np.nan)
         # estimate errors: scaled by an airborne gain (0 on the ground, where SIH adds no IMU
         # noise with the motors off, ramping to 1 over AIRBORNE_RAMP_S after lift-off)
         self.estimator = estimator if estimator is not None else EstimatorConfig(kind="ideal")
@@ -663,7 +752,7 @@ class Fleet:
                 self._px4,
                 (self._states, self._mem, self._setpoints, self._landed, self._accel,
                  self._motor_cmd, self._motor_eff, self._par, self._pxp, self._pxm,
-                 self._wind_kind, self._wind_par, self._wind_table),
+                 self._qmem, self._wind_kind, self._wind_par, self._wind_table),
                 (self._states, self._mem, self._setpoints, self._landed, self._accel,
                  self._motor_cmd, self._motor_eff, self._par, self._cfg, self._wind_kind,
                  self._wind_par, self._wind_table),

@@ -73,6 +73,50 @@ def wind_eval(kind: int, params: np.ndarray, table: np.ndarray, t_s: float,
             out[k] = 0.0
 
 
+@njit(cache=True)
+def wind_samples(kind: int, params: np.ndarray, table: np.ndarray, t0_s: float, h_s: float,
+                 out: np.ndarray) -> None:
+    """Write d_ext at t0 + j h into ``out[j]`` for every row j of ``out`` (as `wind_eval`).
+
+    The plant's RK4 needs three samples a step; for the paper's sinusoids they are rotated
+    from the first (angle addition) instead of evaluated, so a step costs 6 multiply-adds in
+    place of 24 sines and cosines.  Re-anchored every ``_ANCHOR`` samples: the rotated values
+    are within a few ulp of `wind_eval` (tested).
+    """
+    n = out.shape[0]
+    if kind != WIND_PAPER:
+        for j in range(n):
+            wind_eval(kind, params, table, t0_s + j * h_s, out[j])
+        return
+    # (cos, sin) of the four angular rates 0.5, 0.2, 0.4, 1 rad/s, and their per-sample turns
+    r0c, r0s = math.cos(0.5 * h_s), math.sin(0.5 * h_s)
+    r1c, r1s = math.cos(0.2 * h_s), math.sin(0.2 * h_s)
+    r2c, r2s = math.cos(0.4 * h_s), math.sin(0.4 * h_s)
+    r3c, r3s = math.cos(h_s), math.sin(h_s)
+    c0 = s0 = c1 = s1 = c2 = s2 = c3 = s3 = 0.0
+    for j in range(n):
+        if j % _ANCHOR == 0:
+            t = t0_s + j * h_s
+            c0, s0 = math.cos(0.5 * t), math.sin(0.5 * t)
+            c1, s1 = math.cos(0.2 * t), math.sin(0.2 * t)
+            c2, s2 = math.cos(0.4 * t), math.sin(0.4 * t)
+            c3, s3 = math.cos(t), math.sin(t)
+        else:
+            c0, s0 = c0 * r0c - s0 * r0s, s0 * r0c + c0 * r0s
+            c1, s1 = c1 * r1c - s1 * r1s, s1 * r1c + c1 * r1s
+            c2, s2 = c2 * r2c - s2 * r2s, s2 * r2c + c2 * r2s
+            c3, s3 = c3 * r3c - s3 * r3s, s3 * r3c + c3 * r3s
+        out[j, 0] = params[0] * (0.5 * c0 + 0.5 * s0)
+        out[j, 1] = params[1] * (0.6 * s1 + 0.4 * c2)
+        out[j, 2] = params[2] * (0.5 * c0)
+        out[j, 3] = params[3] * (0.1 * c3)
+        out[j, 4] = params[4] * (0.1 * s3)
+        out[j, 5] = params[5] * (0.5 * c0)
+
+
+_ANCHOR = 64
+
+
 class WindModel(Protocol):
     """What the Fleet needs from a disturbance model."""
 

@@ -1,4 +1,4 @@
-"""`companion sim` is bit-identical to the build the speed work started from (issue 9).
+"""`companion sim` is bit-identical to recorded runs (issue 9's speed work must not change floats).
 
 The digest (`companion.sim.digest`) covers every cell of the field160 per-tick log, the run's
 summary and the plant's final rows.  It was recorded before the per-tick Python overhead of
@@ -26,9 +26,11 @@ from companion.mission import load_mission
 from companion.sim.digest import FIELD160, run_digest, variants
 
 ROOT = Path(__file__).resolve().parents[2]
-# recorded at 8c174d1 (before the speed work), fresh numba cache
+# recorded at 8c174d1 (before the speed work), fresh numba cache; "mission" (the px4 inner
+# loop) re-recorded when the px4 plant moved to a quaternion RK4 (same plant to 4e-10 m over an
+# 8 s flight; tests/sim_bridge/test_dynamics.py checks its derivative against NumPy)
 RECORDED = {
-    "mission": "29facbe6738d95e28deba2f42e17d7368b2833c7b626dd9c3de4a4e736ea3269",
+    "mission": "519cb24d54e68dd97ed57ad247755b1aac0cfd459f41a1ce69a5c6dc7242a47d",
     "inner_loop_aiftsmc": "81b8d2fd2daafc956bc583cef0114e079e4f1907b48e3e247b2c1953f82473c8",
 }
 RECORDED_AIFTSMC = RECORDED["inner_loop_aiftsmc"]

@@ -250,3 +250,74 @@ def test_that_set_setpoint_rejects_bad_input_and_clamps_thrust():
     fleet.set_setpoint(0, 1e6, np.zeros(3))
     fleet.step(1)
     assert np.all(fleet.motor_command_n(0) == PARAMS.max_thrust_per_motor_n)
+
+
+def _rigid_numpy(s, cmd, wind6, params):
+    """The ``px4`` plant's rigid body, written independently: rotation matrix, q' = q (0, w) / 2."""
+    from flightcore import frames
+
+    q = np.asarray(s[6:10])
+    w = np.asarray(s[10:13])
+    t = np.asarray(s[13:17])
+    rot = frames.quat_to_rotmat(q)
+    u = mixer_matrix(params) @ t
+    acc = (rot[:, 2] * u[0] - np.array(params.drag_trans_n_s_m) * s[3:6] + wind6[:3])
+    acc = acc / params.mass_kg - [0.0, 0.0, params.gravity_m_s2]
+    qdot = 0.5 * frames.quat_mul(q, np.concatenate([[0.0], w]))
+    j = np.array(params.inertia_kg_m2)
+    spin = omega_bar(t, params.to_array())
+    gyro = -np.cross(w, j * w) - np.cross(w, [0.0, 0.0, params.rotor_inertia_kg_m2 * spin])
+    drag = (np.array(params.drag_rot_n_m_s2) * w * np.abs(w)
+            + np.array(params.drag_rot_lin_n_m_s) * w)
+    wdot = (gyro - drag + u[1:] + wind6[3:]) / j
+    tdot = (np.asarray(cmd) - t) / params.motor_time_constant_s
+    return np.concatenate([s[3:6], acc, qdot, wdot, tdot])
+
+
+def test_that_the_px4_plant_s_rigid_deriv_equals_an_independent_numpy_implementation():
+    from flightcore import frames
+    from sim_bridge.dynamics.quadrotor import rigid_constants, rigid_deriv
+
+    rng = np.random.default_rng(5)
+    params = QuadrotorParams(drag_rot_lin_n_m_s=(0.01, 0.02, 0.03))
+    c = rigid_constants(params.to_array())
+    for _ in range(10):
+        q = frames.euler_zyx_to_quat(*rng.uniform(-0.7, 0.7, 2), rng.uniform(-3, 3))
+        s = np.concatenate([rng.normal(size=3), rng.normal(size=3) * 3, q,
+                            rng.normal(size=3) * 2, rng.uniform(0.0, 8.0, 4)])
+        s[13] = 0.0                                    # a stopped rotor
+        wind6 = rng.normal(size=6) * [0.5, 0.5, 0.5, 0.1, 0.1, 0.3]
+        cmd = rng.uniform(0, 8, 4)
+        got = rigid_deriv(tuple(s), tuple(cmd), tuple(wind6), c)
+        np.testing.assert_allclose(got, _rigid_numpy(s, cmd, wind6, params), rtol=1e-12,
+                                   atol=1e-12)
+
+
+def test_that_euler_of_inverts_the_quaternion_and_rate_conversions():
+    from flightcore import frames
+    from sim_bridge.dynamics.quadrotor import euler_of
+
+    rng = np.random.default_rng(6)
+    for _ in range(20):
+        eul = np.array([*rng.uniform(-1.2, 1.2, 2), rng.uniform(-3.1, 3.1)])
+        rates = rng.normal(size=3)
+        q = frames.euler_zyx_to_quat(*eul) * 1.001     # euler_of normalises
+        body = frames.euler_rates_to_body_rates(eul, rates)
+        out = euler_of(*q, *body)
+        np.testing.assert_allclose(out[:3], eul, atol=1e-12)
+        np.testing.assert_allclose(out[3:6], rates, atol=1e-11)
+        np.testing.assert_allclose(np.linalg.norm(out[6:]), 1.0, atol=1e-15)
+
+
+def test_that_the_px4_plant_sees_a_row_written_between_steps():
+    """`set_state` mid-flight is flown from: the kernel rebuilds its quaternion from the row."""
+    fleet = _hovering_fleet(inner_loop=InnerLoopConfig(kind="px4"))
+    fleet.step(200)
+    st = fleet.state(0)
+    fleet.set_state(0, VehicleState(0.0, st.pos_enu_m, st.vel_enu_m_s,
+                                    np.array([0.3, -0.2, 1.0]), np.array([0.0, 0.0, 0.5]),
+                                    st.motor_thrust_n))
+    fleet.step(1)
+    x = fleet.states[0]
+    np.testing.assert_allclose(x[6:9], [0.3, -0.2, 1.0], atol=2e-3)
+    np.testing.assert_allclose(x[11], 0.5, atol=0.05)

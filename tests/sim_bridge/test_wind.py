@@ -115,3 +115,27 @@ def test_that_the_paper_yaw_torque_saturates_the_f450_rotors_and_yaw_is_lost():
     yaw, motor_min, _, _ = _hover_under(paper_wind(torque_scale=[1.0, 1.0, 0.3]), 12.0)
     assert np.abs(yaw).max() < 5.0
     assert motor_min.min() > 0.0
+
+
+@pytest.mark.parametrize("wind", [paper_wind(torque_scale=[1.0, 1.0, 0.3]),
+                                  gust_wind(seed=3, horizon_s=60.0),
+                                  dryden_like_wind(seed=4, horizon_s=60.0)],
+                         ids=["paper", "gusts", "dryden_like"])
+def test_that_the_plant_s_wind_samples_are_the_wind_model_s_values(wind):
+    """`wind_samples` (the plant's three samples a step) agrees with `wind_eval` sample by sample.
+
+    The paper's sinusoids are rotated from an anchor, not evaluated: 200 samples (three anchors)
+    20 minutes into a flight stay within 2e-13 N of the direct values, whose own time argument
+    t0 + j h is rounded to 2.3e-13 s there; tabulated models are evaluated (to 1e-14 N: the
+    compiled t0 + j h may be fused into one rounding).
+    """
+    from sim_bridge.dynamics.wind import wind_eval, wind_samples
+
+    t0, h = 1234.5678 if wind.name == "paper" else 1.0, 0.0005
+    got = np.empty((200, 6))
+    wind_samples(wind.kind_code, wind.params, wind.table, t0, h, got)
+    want = np.empty((200, 6))
+    for j in range(200):
+        wind_eval(wind.kind_code, wind.params, wind.table, t0 + j * h, want[j])
+    assert np.abs(want).max() > 0.05
+    np.testing.assert_allclose(got, want, rtol=0, atol=2e-13 if wind.name == "paper" else 1e-14)
