@@ -21,10 +21,11 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+
+from flightcore.jit import kernel
 
 
-@njit(cache=True)
+@kernel
 def cylinder_distance(px: float, py: float, pz: float, cx: float, cy: float, r: float,
                       h: float) -> tuple[float, float, float, float]:
     """Signed distance to a solid vertical cylinder [0, h] x disc(r) and its unit gradient.
@@ -55,7 +56,7 @@ def cylinder_distance(px: float, py: float, pz: float, cx: float, cy: float, r: 
     return d, ux * radial / d, uy * radial / d, vertical / d
 
 
-@njit(cache=True)
+@kernel
 def nearest_distance(px: float, py: float, pz: float, xyrh: np.ndarray) -> float:
     """Return the smallest :func:`cylinder_distance` from a point to ``xyrh``.
 
@@ -69,7 +70,7 @@ def nearest_distance(px: float, py: float, pz: float, xyrh: np.ndarray) -> float
     return best
 
 
-@njit(cache=True)
+@kernel
 def _nearest_distances(points: np.ndarray, xyrh: np.ndarray, out: np.ndarray) -> None:
     for i in range(points.shape[0]):
         out[i] = nearest_distance(points[i, 0], points[i, 1], points[i, 2], xyrh)

@@ -20,7 +20,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from companion.formation.agent import (
     AgentReference,
@@ -51,6 +50,7 @@ from companion.formation.position_law import (
 from companion.guidance.apf import ApfShaper, ShapedReference, ShaperState, _shaper_kernel
 from companion.mission.schema import Mission
 from companion.plan import FlightPlan, apf_params_for, build_flight_plan, position_params_for
+from flightcore.jit import kernel
 
 # Row layout of `FormationPilot.step_rows` (one row per vehicle, in vehicle_ids order):
 # the shaped reference, then the agent law's output (`companion.formation.position_law.OUT_*`).
@@ -75,7 +75,7 @@ _MSG_COLS = 19
 _ERR_TIME, _ERR_STALE, _ERR_EQ4 = 1, 2, 3
 
 
-@njit(cache=True)
+@kernel
 def separation_shift(i, t_s, own_row, msgs, prm, out):
     """Compute follower ``i``'s vehicle-vehicle repulsion: its slot shift and the shift's rate.
 
@@ -120,7 +120,7 @@ def separation_shift(i, t_s, own_row, msgs, prm, out):
             out[k] = out[k] * sc
 
 
-@njit(cache=True)
+@kernel
 def _pilot_tick_kernel(t_s, rows, nominal, order, leader, offsets, yaw_d, join, sep_prm, sep,
                        sh_x, sh_t, sh_signs, sh_obs, sh_prm, sh_side,
                        nb_idx, nb_w, nb_n, extrap, max_age,
@@ -217,13 +217,13 @@ def _pilot_tick_kernel(t_s, rows, nominal, order, leader, offsets, yaw_d, join, 
     return 0
 
 
-@njit(cache=True)
+@kernel
 def _wrap(a: float) -> float:
     """Angle to [-pi, pi)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@njit(cache=True)
+@kernel
 def _minjerk(tau: float) -> tuple[float, float, float]:
     """Return the minimum-jerk blend q(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 and 2 derivatives.
 
@@ -243,7 +243,7 @@ S_YAW_TARGET, S_TURN, S_T0, S_CLEAR, S_MAX_ERR, S_JOIN_DUR = range(6)
 S_STARTED, S_START_ERR = 0, 1       # NaN: the join has not started
 
 
-@njit(cache=True)
+@kernel
 def schedule_kernel(t_s, yaws, have_yaws, prm, boot_yaw, join_from, yaw_d, join, st):
     """Set the tick's yaw setpoints ``yaw_d`` and join offsets ``join`` in place.
 

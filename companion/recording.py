@@ -6,12 +6,12 @@ import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from numba import njit
 
 from companion import pilot as _pl
 from companion.obstacle import nearest_distance
 from companion.pilot import PilotOutput
 from companion.report.log import COL, PHASE_CODE, TickLog
+from flightcore.jit import kernel
 
 # Column indices written from the pilot's output, in the order of _pilot_values().
 _PILOT_COLS = np.array([COL[c] for c in (
@@ -57,7 +57,7 @@ _I_SPRAY = COL["spraying"]
 _I_LAG = COL["state_lag_s"]
 
 
-@njit(cache=True)
+@kernel
 def _record_kernel(blk, phase_code, spraying, states, state_cols, prow, row_src, row_dst,
                    form_src, form_dst, leader, thrust_full, obs, plant, plant_cols, has_plant,
                    state_lag):

@@ -20,10 +20,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from companion.mission.schema import Mission, SprayConfig
 from companion.transport import mavlink_codec as codec
+from flightcore.jit import kernel
 
 __all__ = ["SprayGate", "spray_command", "spray_value"]
 
@@ -51,7 +51,7 @@ def spray_command_id(spray: SprayConfig) -> int:
                else codec.MavCmd.DO_SET_SERVO)
 
 
-@njit(cache=True)
+@kernel
 def _gate_kernel(pos, vel, ref, nx, ny, offsets, ring_xy, ring_start, min_speed2, detour2,
                  out):
     """Set out[i] to whether vehicle i may spray.

@@ -19,14 +19,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from flightcore.jit import kernel
 
 DAMPING = 0.8
 # a gap longer than this (telemetry lost, vehicle rebooted) restarts the filter
 MAX_GAP_S = 0.5
 
 
-@njit(cache=True)
+@kernel
 def _blend_kernel(t, pos, vel, p, b, out, t_last, gain_e, omega2):
     """One update of every row in place (``gain_e = 2 damping omega``, ``omega2 = omega^2``).
 
@@ -57,7 +58,7 @@ def _blend_kernel(t, pos, vel, p, b, out, t_last, gain_e, omega2):
             t_last[i] = t[i]
 
 
-@njit(cache=True)
+@kernel
 def _blend_rows_kernel(t_s, rows, out, t_now, p, b, blended, t_last, gain_e, omega2):
     """Run `VelocityBlend.update_rows` in one compiled call.
 

@@ -6,10 +6,10 @@ All functions are scalar, pure and compiled with numba so that they can run insi
 
 from __future__ import annotations
 
-from numba import njit
+from flightcore.jit import kernel
 
 
-@njit(cache=True)
+@kernel
 def sig(x: float, power: float) -> float:
     """Return ``|x|**power * sign(x)``, the paper's ``|e|^alpha sgn(e)``.
 
@@ -22,7 +22,7 @@ def sig(x: float, power: float) -> float:
     return 0.0
 
 
-@njit(cache=True)
+@kernel
 def sig_smooth(x: float, power: float, eps: float) -> float:
     """C1 replacement for :func:`sig`: ``x * (x^2 + eps^2)^((power-1)/2)``.
 
@@ -35,7 +35,7 @@ def sig_smooth(x: float, power: float, eps: float) -> float:
     return x * (x * x + eps * eps) ** ((power - 1.0) / 2.0)
 
 
-@njit(cache=True)
+@kernel
 def adapt_gain(k_hat: float, growth: float, rho: float, dt_s: float, leak_per_s: float,
                k_nominal: float, k_min: float, k_max: float) -> float:
     """Return the adaptive gain advanced one explicit-Euler step.
@@ -55,7 +55,7 @@ def adapt_gain(k_hat: float, growth: float, rho: float, dt_s: float, leak_per_s:
     return k_new
 
 
-@njit(cache=True)
+@kernel
 def dead_zone(a: float, width: float) -> float:
     """``max(a - width, 0)`` for ``a >= 0``: the part of ``|s|`` above the noise level."""
     d = a - width

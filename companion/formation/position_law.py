@@ -16,8 +16,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
-
+from flightcore.jit import kernel
 from flightcore.sliding import adapt_gain, dead_zone, sig, sig_smooth
 
 # parameter vector layout (PositionSmcParams.kernel_array)
@@ -39,7 +38,7 @@ LAW_N_OUT = 32
 TERM_COLS = 19
 
 
-@njit(cache=True)
+@kernel
 def consensus_kernel(pos, vel, own_off, terms, n_terms):
     """Return the errors (11)/(12) and the feedforward of (15): ``(e, e_dot, a_ff, D)``.
 
@@ -80,7 +79,7 @@ def consensus_kernel(pos, vel, own_off, terms, n_terms):
     return e, ed, ff, d
 
 
-@njit(cache=True)
+@kernel
 def law_axis(e, ed, integral, k1, k2, drag_over_m, vel, acc_ff, c1, c2, c3, inv_c1d,
              smooth, alpha, sig_eps, tanh_sign, lam, sign_eps):
     """One axis of (13), (16), (19): ``(f_unsat, s, sig(e))``."""
@@ -96,7 +95,7 @@ def law_axis(e, ed, integral, k1, k2, drag_over_m, vel, acc_ff, c1, c2, c3, inv_
     return drag_over_m * vel + acc_ff - (c2 * ed + c3 * sg + reach) * inv_c1d, s, sg
 
 
-@njit(cache=True)
+@kernel
 def saturate_kernel(fx, fy, fz, g, acc_min, acc_max, tan_tilt):
     """Limit f like an autopilot: return ``(fx, fy, f_z + g, saturated)``.
 
@@ -123,7 +122,7 @@ def saturate_kernel(fx, fy, fz, g, acc_min, acc_max, tan_tilt):
     return fx, fy, az, saturated
 
 
-@njit(cache=True)
+@kernel
 def advance_axis(dt_s, s, sg, f_unsat, f_sat, saturated, anti_windup, bounded, dead_zone_m_s,
                  integral, k1, k2, rho1, rho2, lam1, leak, k1_init, k1_max, k2_init, k2_max):
     """Explicit-Euler step of one axis' integral (13) and gains (17): ``(I, k1, k2)``."""
@@ -144,7 +143,7 @@ def advance_axis(dt_s, s, sg, f_unsat, f_sat, saturated, anti_windup, bounded, d
     return integral, k1, k2
 
 
-@njit(cache=True)
+@kernel
 def eq4_kernel(fx, fy, az, yaw_d, mass):
     """Return eq. (4)'s ``(thrust_n, roll, pitch)`` [N, rad] from f and ``az = f_z + g > 0``.
 
@@ -161,7 +160,7 @@ def eq4_kernel(fx, fy, az, yaw_d, mass):
     return mass * norm, math.asin(sin_roll), math.atan((fx * c + fy * sn) / az)
 
 
-@njit(cache=True)
+@kernel
 def position_law_kernel(e, ed, ff, vel, d, dt_s, mem, prm):
     """Evaluate (13), (16)-(19) and the saturation for one agent.
 
@@ -215,7 +214,7 @@ def position_law_kernel(e, ed, ff, vel, d, dt_s, mem, prm):
     return (fx, fy, fz), az, saturated, (s0, s1, s2), (f0, f1, f2), mem
 
 
-@njit(cache=True)
+@kernel
 def agent_law_kernel(pos, vel, own_off, terms, n_terms, r, yaw_d, dt_s, mem, prm, out):
     """Run one agent's tick of (11)-(19) + eq. (4) in place.
 

@@ -35,9 +35,9 @@ from dataclasses import dataclass
 from typing import Iterable
 
 import numpy as np
-from numba import njit
 
 from companion.obstacle import Obstacle, cylinder_distance
+from flightcore.jit import kernel
 
 OBS_CX, OBS_CY, OBS_R, OBS_H, OBS_RHO0, OBS_RHO_CAP = range(6)
 OBS_COLS = 6
@@ -134,7 +134,7 @@ def pack_obstacles(obstacles: Iterable[Obstacle], params: ApfParams,
 # --------------------------------------------------------------------------- kernels
 
 
-@njit(cache=True)
+@kernel
 def repulsive_magnitude(rho: float, k_r: float, rho0: float, rho_cap: float
                         ) -> tuple[float, float]:
     """(potential, force magnitude = -dU/drho) of eq. (8) with the linear cap below rho_cap."""
@@ -148,7 +148,7 @@ def repulsive_magnitude(rho: float, k_r: float, rho0: float, rho_cap: float
     return 0.5 * k_r * ac * ac + fc * (rho_cap - rho), fc
 
 
-@njit(cache=True)
+@kernel
 def _field_kernel(px: float, py: float, pz: float, obs: np.ndarray, k_r: float,
                   k_v: float, signs: np.ndarray, hx: float, hy: float, use_gate: bool,
                   out: np.ndarray) -> float:
@@ -258,7 +258,7 @@ def vortex_sign(travel_xy: np.ndarray, side_xy: np.ndarray) -> float:
 _P_KA, _P_KR, _P_KV, _P_DAMP, _P_AMAX, _P_VMAX, _P_LOOK, _P_MARGIN, _P_PRED = range(9)
 
 
-@njit(cache=True)
+@kernel
 def _shaper_kernel(x: np.ndarray, signs: np.ndarray, dt: float, nom: np.ndarray,
                    obs: np.ndarray, prm: np.ndarray, side_x: float, side_y: float,
                    out: np.ndarray) -> None:

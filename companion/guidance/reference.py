@@ -18,9 +18,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from companion.guidance.coverage import CoveragePlan
+from flightcore.jit import kernel
 
 __all__ = ["Phase", "PathReference", "mission_path"]
 
@@ -51,7 +51,7 @@ def _profile_time(length_m: float, v_max: float, a_max: float, j_max: float
     return v, t_a, t_a + length_m / v     # 2 ramps of T_a/2 * V each + cruise
 
 
-@njit(cache=True)
+@kernel
 def path_sample(t_s, t0, seg, ends, lane, out):
     """Write the path's (x, y, z, vx, vy, vz, ax, ay, az) at ``t_s`` into ``out`` [m, s; ENU].
 
@@ -105,7 +105,7 @@ def path_sample(t_s, t0, seg, ends, lane, out):
     out[8] = sdd * uz
 
 
-@njit(cache=True)
+@kernel
 def path_on_lane(t_s, t0, seg, ends, lane):
     """Tell whether ``t_s`` falls in a segment tagged "lane" (arrays as `path_sample`)."""
     if t_s < 0.0 or t_s >= ends[6] or seg.shape[0] == 0:

@@ -20,7 +20,7 @@ import platform
 from typing import Any
 
 from llvmlite import ir
-from numba import njit, types
+from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
@@ -35,6 +35,7 @@ from companion.pilot import (
 from companion.recording import _record_kernel
 from companion.spray import _gate_kernel
 from companion.velocity_blend import _blend_rows_kernel
+from flightcore.jit import kernel
 from sim_bridge.dynamics.quadrotor import _set_setpoints_kernel, fleet_step
 from sim_bridge.dynamics.wind import wind_eval
 
@@ -67,13 +68,13 @@ def _cycle_counter(typingctx):
 _read_cycles: Any = _cycle_counter      # an intrinsic: callable from compiled code only
 
 
-@njit(cache=True)
+@kernel
 def cycles_now() -> float:
     """Return the cycle counter `run_ticks` counts in (0.0 where it is not read)."""
     return float(_read_cycles())
 
 
-@njit(cache=True)
+@kernel
 def run_ticks(n_ticks, dt, n_sub, t_limit, loop, cycles, fleet_args, fleet_dt, k_fleet, z,
               pilot_args, pilot_out, sched, path, blend, plan_t, phase_codes, delay,
               thrust_max, active, disarmed, record, log_buf, log_row, rec, gate, wind, plant,
@@ -191,7 +192,7 @@ def run_ticks(n_ticks, dt, n_sub, t_limit, loop, cycles, fleet_args, fleet_dt, k
     return ran
 
 
-@njit(cache=True)
+@kernel
 def fill_internals(out, torque, motors, surface, force, moment):
     """Copy the plant internals the log keeps into ``out`` (N, 16).
 
@@ -208,7 +209,7 @@ def fill_internals(out, torque, motors, surface, force, moment):
             out[i, 13 + k] = moment[k]
 
 
-@njit(cache=True)
+@kernel
 def _delay_push(out, active, buf, head, length, thr, eul):
     """Queue every active vehicle's setpoint; ``thr``, ``eul`` get the one ``L - 1`` ticks older.
 
@@ -234,7 +235,7 @@ def _delay_push(out, active, buf, head, length, thr, eul):
             eul[i, c] = buf[i, h, 1 + c]
 
 
-@njit(cache=True)
+@kernel
 def _spray(t, phase, plan_t, gated, rows, out, nominal, ring_xy, ring_start, offsets_xy,
            min_speed2, detour2, gate_out, path, spray):
     """`companion.spray.SprayGate.decide` into ``spray`` (1.0 on)."""

@@ -33,7 +33,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
+
+from flightcore.jit import kernel
 
 _DEG = math.pi / 180.0
 
@@ -78,7 +79,7 @@ class EstimatorConfig:
         return dataclasses.replace(self, **kw)
 
 
-@njit(cache=True)
+@kernel
 def advance_errors(z, x1, slow, fast_x, phi, q, q_f, phi_sf, rows):
     """One step of every process from the deviates ``z`` (N, 18); ``rows[:, 0:9]`` the errors.
 

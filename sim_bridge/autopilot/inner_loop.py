@@ -23,8 +23,8 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from numba import njit
 
+from flightcore.jit import kernel
 from flightcore.sliding import adapt_gain, sig_smooth
 from flightcore.vehicle import (
     P_ARM,
@@ -189,7 +189,7 @@ class InnerLoopConfig:
 
 # --- kernel functions ------------------------------------------------------------------------
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def wrap_pi(a: float) -> float:
     """Wrap to [-pi, pi) (fast path for angles already inside)."""
     if -math.pi <= a < math.pi:
@@ -197,7 +197,7 @@ def wrap_pi(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def reset_memory(mem: np.ndarray, x: np.ndarray, cfg: np.ndarray) -> None:
     """Reset the controller memory to a vehicle at rest in plant state ``x``."""
     for k in range(3):
@@ -213,7 +213,7 @@ def reset_memory(mem: np.ndarray, x: np.ndarray, cfg: np.ndarray) -> None:
     mem[M_MODE] = MODE_DISARMED
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def command_filter_step(mem: np.ndarray, ref: np.ndarray, omega: float, dt: float,
                         dd_out: np.ndarray) -> None:
     """Critically damped 2nd-order filter ``f'' = w^2 (r - f) - 2 w f'`` (semi-implicit Euler).
@@ -236,7 +236,7 @@ def command_filter_step(mem: np.ndarray, ref: np.ndarray, omega: float, dt: floa
         dd_out[k] = w2 * e - 2.0 * omega * mem[M_FILTD + k]
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def rotor_omega_bar(x: np.ndarray, par: np.ndarray) -> float:
     """Omega_bar = Omega1 + Omega2 - Omega3 - Omega4 from the rotor thrusts in row ``x``."""
     kf = par[P_KF]
@@ -248,7 +248,7 @@ def rotor_omega_bar(x: np.ndarray, par: np.ndarray) -> float:
     return w
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def aiftsmc_torque(x: np.ndarray, eta_d: np.ndarray, deta_d: np.ndarray, ddeta_d: np.ndarray,
                    par: np.ndarray, cfg: np.ndarray, mem: np.ndarray, dt: float, adapt: bool,
                    tau_out: np.ndarray) -> None:
@@ -307,7 +307,7 @@ def aiftsmc_torque(x: np.ndarray, eta_d: np.ndarray, deta_d: np.ndarray, ddeta_d
                                        cfg[C_K2I + k], 0.0, cfg[C_K2MAX])
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def rate_pid_torque(x: np.ndarray, rate_sp: np.ndarray, cfg: np.ndarray, mem: np.ndarray,
                     dt: float, integrate: bool, tau_out: np.ndarray) -> None:
     """Run a PX4 mc_rate_control-style PID on the rates: D on the measurement, integrator clamped.
@@ -327,7 +327,7 @@ def rate_pid_torque(x: np.ndarray, rate_sp: np.ndarray, cfg: np.ndarray, mem: np
             mem[M_PIDI + k] = min(max(i_new, -lim), lim)
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def allocate(thrust_n: float, tau: np.ndarray, par: np.ndarray, out: np.ndarray) -> None:
     """Invert eq. (2) with PX4-like (airmode-off) desaturation to per-motor [0, T_max].
 
@@ -380,7 +380,7 @@ def allocate(thrust_n: float, tau: np.ndarray, par: np.ndarray, out: np.ndarray)
     out[3] = min(max(b3 + sy * y, 0.0), tmax)
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def inner_loop_step(mode: int, setpoint: np.ndarray, x: np.ndarray, landed: bool,
                     par: np.ndarray, cfg: np.ndarray, mem: np.ndarray, dt: float,
                     scratch: np.ndarray, motor_cmd_out: np.ndarray) -> None:

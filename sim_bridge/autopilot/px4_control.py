@@ -41,7 +41,8 @@ import math
 from typing import Callable
 
 import numpy as np
-from numba import njit
+
+from flightcore.jit import kernel
 
 _FASTMATH = {"contract", "nsz", "arcp", "reassoc", "afn"}
 _DEG = math.pi / 180.0
@@ -130,7 +131,7 @@ def default_px4_param_array() -> np.ndarray:
 # or a row view costs two atomic reference-count updates per call in numba, and those were a
 # third of the plant's time (issue 9).
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def biquad_coeffs(fs: float, fc: float):
     """Return the 2nd-order Butterworth low-pass (bilinear, pre-warped): (b0, b1, b2, a1, a2).
 
@@ -146,7 +147,7 @@ def biquad_coeffs(fs: float, fc: float):
     return b0, 2.0 * b0, b0, a1, a2
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def _biquad(x: float, d1: float, d2: float, b0: float, b1: float, b2: float, a1: float,
             a2: float):
     """Direct form II: return (output, new first delay element); the second becomes ``d1``."""
@@ -154,7 +155,7 @@ def _biquad(x: float, d1: float, d2: float, b0: float, b1: float, b2: float, a1:
     return b0 * d0 + b1 * d1 + b2 * d2, d0
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def euler_to_quat(phi: float, theta: float, psi: float):
     """Hamilton (w, x, y, z) of R = Rz(psi) Ry(theta) Rx(phi) (body -> world)."""
     cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
@@ -164,7 +165,7 @@ def euler_to_quat(phi: float, theta: float, psi: float):
             cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def qmul(a0, a1, a2, a3, b0, b1, b2, b3):
     """Return the Hamilton product a * b of two quaternions given as (w, x, y, z) scalars."""
     return (a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
@@ -173,19 +174,19 @@ def qmul(a0, a1, a2, a3, b0, b1, b2, b3):
             a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0)
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def _qnorm(w, x, y, z):
     n = math.sqrt(w * w + x * x + y * y + z * z)
     return w / n, x / n, y / n, z / n
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def _dcm_z(w, x, y, z):
     """Third column of the rotation matrix (body z axis in the world frame)."""
     return 2.0 * (x * z + w * y), 2.0 * (y * z - w * x), w * w - x * x - y * y + z * z
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def euler_rates_to_body(phi: float, theta: float, dphi: float, dtheta: float, dpsi: float):
     """Body rates (p, q, r) of Z-Y-X Euler rates."""
     sp, cp = math.sin(phi), math.cos(phi)
@@ -193,7 +194,7 @@ def euler_rates_to_body(phi: float, theta: float, dphi: float, dtheta: float, dp
     return dphi - st * dpsi, cp * dtheta + sp * ct * dpsi, -sp * dtheta + cp * ct * dpsi
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def attitude_rate_setpoint(q0, q1, q2, q3, d0, d1, d2, d3, gains):
     """Run PX4 AttitudeControl::update: return the clamped body-rate setpoint (3 floats).
 
@@ -236,12 +237,12 @@ def attitude_rate_setpoint(q0, q1, q2, q3, d0, d1, d2, d3, gains):
             _clamp(g_yaw * (s * f3), gains[6]))
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def _clamp(v: float, lim: float) -> float:
     return min(max(v, -lim), lim)
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def _desat_gain(u, vec, umin: float, umax: float) -> float:
     k_min = 0.0
     k_max = 0.0
@@ -260,12 +261,12 @@ def _desat_gain(u, vec, umin: float, umax: float) -> float:
     return k_min + k_max
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def _add(u, g: float, vec):
     return (u[0] + g * vec[0], u[1] + g * vec[1], u[2] + g * vec[2], u[3] + g * vec[3])
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def _desaturate(u, vec, umin: float, umax: float, increase_only: bool):
     """Return ``u`` (4-tuple) moved along ``vec`` out of [umin, umax] (half a second pass)."""
     g = _desat_gain(u, vec, umin, umax)
@@ -283,7 +284,7 @@ _VY = (-1.0, -1.0, 1.0, 1.0)
 _VT = (-1.0, -1.0, -1.0, -1.0)    # d u / d thrust_z (thrust_z = -collective)
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def allocate_px4(thrust: float, tq0: float, tq1: float, tq2: float, airmode: int):
     """Allocate normalised collective ``thrust`` and torque (tq0, tq1, tq2) to 4 actuators.
 
@@ -322,7 +323,7 @@ def allocate_px4(thrust: float, tq0: float, tq1: float, tq2: float, airmode: int
     return u, (tq0 - 0.5 * ar, tq1 - 0.5 * ap, tq2 - 0.25 * ay)
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def px4_reset(pxm: np.ndarray, x: np.ndarray, pxp: np.ndarray) -> None:
     """Memory of a vehicle at rest in plant state ``x`` (filters at the current rate)."""
     for j in range(Y_EERR):
@@ -342,7 +343,7 @@ def px4_reset(pxm: np.ndarray, x: np.ndarray, pxp: np.ndarray) -> None:
     pxm[Y_MODE] = -1.0
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def px4_cycle_due(since_s: float, period_s: float, dt: float):
     """Advance a controller clock one physics step: (a cycle is due, new time since the last)."""
     acc = since_s + dt
@@ -354,7 +355,7 @@ def px4_cycle_due(since_s: float, period_s: float, dt: float):
     return due, acc
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def _rate_axis(rsp: float, wf: float, af: float, integ: float, kp: float, ki: float,
                kd: float, kff: float, lim: float, sat_pos: bool, sat_neg: bool, landed: bool,
                dt: float):
@@ -374,7 +375,7 @@ def _rate_axis(rsp: float, wf: float, af: float, integ: float, kp: float, ki: fl
     return tq, integ
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def px4_update(i: int, mode: int, sp: np.ndarray, roll: float, pitch: float, yaw: float,
                w0: float, w1: float, w2: float, landed: bool, tmax: float,
                pxp: np.ndarray, pxm: np.ndarray) -> None:

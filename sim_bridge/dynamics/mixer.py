@@ -25,8 +25,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from flightcore.jit import kernel
 from flightcore.vehicle import P_ARM, P_KAPPA, P_KF, QuadrotorParams
 
 SIGN_ROLL = np.array([-1.0, 1.0, 1.0, -1.0])
@@ -47,7 +47,7 @@ def inverse_mixer_matrix(params: QuadrotorParams) -> np.ndarray:
     return mixer_matrix(params).T @ np.diag([0.25, 0.25 / l**2, 0.25 / l**2, 0.25 / k**2])
 
 
-@njit(cache=True)
+@kernel
 def mix(thrust_n: np.ndarray, par: np.ndarray, out: np.ndarray) -> None:
     """Rotor thrusts (4,) -> [u_z (N), u_phi, u_theta, u_psi (N m)] into ``out`` (eq. 2)."""
     t1, t2, t3, t4 = thrust_n[0], thrust_n[1], thrust_n[2], thrust_n[3]
@@ -58,7 +58,7 @@ def mix(thrust_n: np.ndarray, par: np.ndarray, out: np.ndarray) -> None:
     out[3] = par[P_KAPPA] * (-t1 - t2 + t3 + t4)
 
 
-@njit(cache=True)
+@kernel
 def unmix(u: np.ndarray, par: np.ndarray, out: np.ndarray) -> None:
     """Exact inverse of :func:`mix` (no saturation): [u_z, tau (3)] -> rotor thrusts (4,)."""
     a = 0.25 * u[0]
@@ -71,7 +71,7 @@ def unmix(u: np.ndarray, par: np.ndarray, out: np.ndarray) -> None:
     out[3] = a - r - p + y
 
 
-@njit(cache=True)
+@kernel
 def omega_bar(thrust_n: np.ndarray, par: np.ndarray) -> float:
     """Net rotor speed about body +z [rad/s]: Omega1 + Omega2 - Omega3 - Omega4."""
     kf = par[P_KF]

@@ -24,8 +24,8 @@ from enum import IntEnum
 from typing import Any
 
 import numpy as np
-from numba import njit
 
+from flightcore.jit import kernel
 from flightcore.vehicle import (
     P_ARM,
     P_G,
@@ -104,7 +104,7 @@ SP_WIDTH = 8          # setpoint row: [mode, thrust_n, a0, a1, a2, 0, 0, 0]
 _LANDED_EPS_M = 1e-9
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def eq1_rhs(x: np.ndarray, motor_cmd: np.ndarray, w: np.ndarray, par: np.ndarray,
             dx: np.ndarray) -> None:
     """Time derivative of the 16-state row: eq. (1) with eq. (2) inputs + motor lag.
@@ -152,21 +152,24 @@ def eq1_rhs(x: np.ndarray, motor_cmd: np.ndarray, w: np.ndarray, par: np.ndarray
         dx[12 + i] = (motor_cmd[i] - x[12 + i]) * inv_tau
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def _fleet_kernel(states, mem, setpoints, landed, accel, motor_cmd, motor_eff, par, cfg,
-                  wind_kind, wind_par, wind_table, k0, dt, n_steps):
-    """Advance every vehicle ``n_steps`` physics steps (see module docstring)."""
+                  wind_kind, wind_par, wind_table, work, k0, dt, n_steps):
+    """Advance every vehicle ``n_steps`` physics steps (see module docstring).
+
+    ``work``: scratch of at least ``WORK_WIDTH`` floats (a kernel allocates nothing).
+    """
     n_veh = states.shape[0]
-    k1 = np.empty(16)
-    k2 = np.empty(16)
-    k3 = np.empty(16)
-    k4 = np.empty(16)
-    xt = np.empty(16)
-    w0 = np.empty(6)
-    wh = np.empty(6)
-    w1 = np.empty(6)
-    cmd = np.empty(4)
-    scratch = np.empty(16)
+    k1 = work[0:16]
+    k2 = work[16:32]
+    k3 = work[32:48]
+    k4 = work[48:64]
+    xt = work[64:80]
+    w0 = work[80:86]
+    wh = work[86:92]
+    w1 = work[92:98]
+    cmd = work[98:102]
+    scratch = work[102:118]
     m = par[P_MASS]
     g = par[P_G]
     for step in range(n_steps):
@@ -218,7 +221,7 @@ def _fleet_kernel(states, mem, setpoints, landed, accel, motor_cmd, motor_eff, p
                 landed[i] = 0.0
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def rigid_constants(par: np.ndarray):
     """Return the constants `rigid_deriv` reads, as a tuple (a register copy of ``par``).
 
@@ -230,7 +233,7 @@ def rigid_constants(par: np.ndarray):
             1.0 / par[P_TAU_M])
 
 
-@njit(cache=True, fastmath=_FASTMATH, inline="always")
+@kernel(fastmath=_FASTMATH, inline="always")
 def rigid_deriv(s, cmd, w, c):
     """Return the time derivative of the rigid-body state ``s`` for the ``px4`` inner loop.
 
@@ -274,7 +277,7 @@ def rigid_deriv(s, cmd, w, c):
             (cmd[3] - t4) * inv_tau)
 
 
-@njit(cache=True, fastmath=_FASTMATH, inline="always")
+@kernel(fastmath=_FASTMATH, inline="always")
 def _axpy(s, h, d):
     """Return s + h d for 17-tuples (an RK4 stage's state)."""
     return (s[0] + h * d[0], s[1] + h * d[1], s[2] + h * d[2], s[3] + h * d[3],
@@ -284,7 +287,7 @@ def _axpy(s, h, d):
             s[16] + h * d[16])
 
 
-@njit(cache=True, fastmath=_FASTMATH, inline="always")
+@kernel(fastmath=_FASTMATH, inline="always")
 def _rk4_sum(a, b, c, d):
     """Return (a + 2 b + 2 c + d) / 6 for 17-tuples (RK4's mean slope)."""
     return ((a[0] + 2.0 * b[0] + 2.0 * c[0] + d[0]) / 6.0,
@@ -306,7 +309,7 @@ def _rk4_sum(a, b, c, d):
             (a[16] + 2.0 * b[16] + 2.0 * c[16] + d[16]) / 6.0)
 
 
-@njit(cache=True, fastmath=_FASTMATH, inline="always")
+@kernel(fastmath=_FASTMATH, inline="always")
 def rk4_rigid(s, cmd, w0, wh, w1, c, dt):
     """Return (state after one RK4 step of `rigid_deriv`, mean slope); wind at t, t+dt/2, t+dt."""
     d1 = rigid_deriv(s, cmd, w0, c)
@@ -317,7 +320,7 @@ def rk4_rigid(s, cmd, w0, wh, w1, c, dt):
     return _axpy(s, dt, mean), mean
 
 
-@njit(cache=True, fastmath=_FASTMATH, inline="always")
+@kernel(fastmath=_FASTMATH, inline="always")
 def euler_of(qw, qx, qy, qz, p, q, r):
     """Return Z-Y-X Euler angles and Euler rates of a quaternion and body rates, and the unit q.
 
@@ -340,11 +343,12 @@ def euler_of(qw, qx, qy, qz, p, q, r):
 
 _WIND_CHUNK = 64        # physics steps per wind_samples call (its buffer: 2 x 64 + 1 rows)
 QMEM_WIDTH = 13         # quaternion (4), body rates (3), the Euler angles and rates last written
+WORK_WIDTH = 6 * (2 * _WIND_CHUNK + 1)     # the kernels' scratch (>= the paper kernel's 118)
 
 
-@njit(cache=True, fastmath=_FASTMATH)
+@kernel(fastmath=_FASTMATH)
 def _fleet_kernel_px4(states, mem, setpoints, landed, accel, motor_cmd, motor_eff, par, pxp,
-                      pxm, qmem, wind_kind, wind_par, wind_table, k0, dt, n_steps):
+                      pxm, qmem, wind_kind, wind_par, wind_table, work, k0, dt, n_steps):
     """Step the fleet with the ``px4`` inner loop (``_fleet_kernel``'s counterpart).
 
     PX4 controller cycles run at their own rate; the rigid body is integrated by RK4 on body
@@ -355,9 +359,10 @@ def _fleet_kernel_px4(states, mem, setpoints, landed, accel, motor_cmd, motor_ef
     ground contact) differs from them, and the quaternion is rebuilt from the row.  The body
     of the vehicle loop calls only functions of scalars: an array argument costs numba two
     atomic reference-count updates per call, which were a third of the plant's time.
+    ``work``: scratch of at least ``WORK_WIDTH`` floats (the wind samples of a chunk).
     """
     n_veh = states.shape[0]
-    wbuf = np.empty((2 * _WIND_CHUNK + 1, 6))
+    wbuf = work[:6 * (2 * _WIND_CHUNK + 1)].reshape((2 * _WIND_CHUNK + 1, 6))
     c = rigid_constants(par)
     weight = par[P_MASS] * par[P_G]
     tmax = par[P_TMAX]
@@ -443,7 +448,7 @@ def _fleet_kernel_px4(states, mem, setpoints, landed, accel, motor_cmd, motor_ef
                             states[i, 5] = 0.0
 
 
-@njit(cache=True)
+@kernel
 def _set_setpoints_kernel(setpoints, thrust, euler, active, thrust_max):
     """Run `Fleet.set_setpoint` (ATTITUDE) for every ``active`` vehicle in one call.
 
@@ -478,7 +483,7 @@ _NO_ESTIMATOR = (np.zeros((0, 9)), np.zeros((0, 9)), np.zeros((0, 9)), np.ones(9
                  np.zeros(9), np.ones(2), np.zeros((0, 16)))
 
 
-@njit(cache=True)
+@kernel
 def _update_estimates(states, landed, pxm, px4, z, ramp, x1, slow, fast_x, phi, q, q_f,
                       phi_sf, err, gain, est_rows):
     """Advance the estimate errors one step and write the estimated rows.
@@ -503,7 +508,7 @@ def _update_estimates(states, landed, pxm, px4, z, ramp, x1, slow, fast_x, phi, 
         est_rows[i, 8] = wrap_pi(est_rows[i, 8])
 
 
-@njit(cache=True)
+@kernel
 def fleet_step(px4, args_px4, args_paper, est, k0, dt, n_steps, z):
     """Advance the fleet ``n_steps`` physics steps, then its estimate (`Fleet.step`).
 
@@ -610,6 +615,7 @@ class Fleet:
             px4_reset(self._pxm[i], self._states[i], self._pxp[i])
         # the px4 plant's quaternion and body rates; NaN: rebuilt from the row on the first step
         self._qmem = np.full((n, QMEM_WIDTH), np.nan)
+        self._work = np.zeros(WORK_WIDTH)
         # estimate errors: scaled by an airborne gain (0 on the ground, where SIH adds no IMU
         # noise with the motors off, ramping to 1 over AIRBORNE_RAMP_S after lift-off)
         self.estimator = estimator if estimator is not None else EstimatorConfig(kind="ideal")
@@ -752,10 +758,10 @@ class Fleet:
                 self._px4,
                 (self._states, self._mem, self._setpoints, self._landed, self._accel,
                  self._motor_cmd, self._motor_eff, self._par, self._pxp, self._pxm,
-                 self._qmem, self._wind_kind, self._wind_par, self._wind_table),
+                 self._qmem, self._wind_kind, self._wind_par, self._wind_table, self._work),
                 (self._states, self._mem, self._setpoints, self._landed, self._accel,
                  self._motor_cmd, self._motor_eff, self._par, self._cfg, self._wind_kind,
-                 self._wind_par, self._wind_table),
+                 self._wind_par, self._wind_table, self._work),
                 self._estimator_arrays())
         return args
 

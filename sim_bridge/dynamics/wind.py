@@ -26,9 +26,9 @@ import math
 from typing import Any, Protocol
 
 import numpy as np
-from numba import njit
 
 from flightcore.errors import ConfigError
+from flightcore.jit import kernel
 
 WIND_NONE = 0
 WIND_PAPER = 1
@@ -40,7 +40,7 @@ KIND_CODES = {"none": WIND_NONE, "paper": WIND_PAPER, "constant": WIND_CONSTANT,
 _EMPTY_TABLE = np.zeros((0, 6))
 
 
-@njit(cache=True)
+@kernel
 def wind_eval(kind: int, params: np.ndarray, table: np.ndarray, t_s: float,
               out: np.ndarray) -> None:
     """Write [F_x, F_y, F_z (N, ENU), tau_phi, tau_theta, tau_psi (N m, body)] into ``out``.
@@ -73,7 +73,7 @@ def wind_eval(kind: int, params: np.ndarray, table: np.ndarray, t_s: float,
             out[k] = 0.0
 
 
-@njit(cache=True)
+@kernel
 def wind_samples(kind: int, params: np.ndarray, table: np.ndarray, t0_s: float, h_s: float,
                  out: np.ndarray) -> None:
     """Write d_ext at t0 + j h into ``out[j]`` for every row j of ``out`` (as `wind_eval`).
