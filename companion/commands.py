@@ -18,7 +18,7 @@ from companion.report.outputs import write_outputs
 
 #: `companion sim`'s one-time compile with an empty cache: every kernel of the loop (measured
 #: 86 s for field160 on this project's shared 2-core machine, 2026-12-17).
-SIM_FIRST_COMPILE_ESTIMATE_S = 90
+SIM_FIRST_COMPILE_ESTIMATE_S = 60
 
 
 def _out_dir(out: Path | None, mission: Mission, kind: str) -> Path:

@@ -321,14 +321,19 @@ def rk4_rigid(s, cmd, w0, wh, w1, c, dt):
 
 
 @kernel(fastmath=_FASTMATH, inline="always")
-def euler_of(qw, qx, qy, qz, p, q, r):
-    """Return Z-Y-X Euler angles and Euler rates of a quaternion and body rates, and the unit q.
-
-    (phi, theta, psi, phi', theta', psi', qw, qx, qy, qz): the row's attitude and rates.  The
-    rates come from the rotation matrix (no sine or cosine); singular at theta = +-90 deg.
-    """
+def unit_quat(qw, qx, qy, qz):
+    """Return the quaternion scaled to unit norm."""
     nq = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-    qw, qx, qy, qz = qw * nq, qx * nq, qy * nq, qz * nq
+    return qw * nq, qx * nq, qy * nq, qz * nq
+
+
+@kernel(fastmath=_FASTMATH, inline="always")
+def euler_of(qw, qx, qy, qz, p, q, r):
+    """Return Z-Y-X Euler angles and Euler rates of a unit quaternion and body rates.
+
+    (phi, theta, psi, phi', theta', psi'): the row's attitude and rates.  The rates come from
+    the rotation matrix (no sine or cosine); singular at theta = +-90 deg.
+    """
     # rotation matrix entries: R[2,1] = sin(phi) cos(theta), R[2,2] = cos(phi) cos(theta)
     r21 = 2.0 * (qy * qz + qw * qx)
     r22 = qw * qw - qx * qx - qy * qy + qz * qz
@@ -338,11 +343,32 @@ def euler_of(qw, qx, qy, qz, p, q, r):
     a = q * sph + r * cph
     return (math.atan2(r21, r22), math.asin(s_th),
             wrap_pi(math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))),
-            p + a * s_th / c_th, q * cph - r * sph, a / c_th, qw, qx, qy, qz)
+            p + a * s_th / c_th, q * cph - r * sph, a / c_th)
+
+
+@kernel(fastmath=_FASTMATH)
+def _refresh_row(states, qmem, i) -> None:
+    """Write vehicle ``i``'s Euler angles and rates into its row if the quaternion moved on.
+
+    The kernel integrates the quaternion every step but derives the row's Euler angles (two
+    atan2 and an asin, a tenth of the tick) only when something reads them: a PX4 controller
+    cycle, a disarmed reset, ground contact, the end of the call.
+    """
+    if qmem[i, Q_STALE] == 0.0:
+        return
+    eu = euler_of(qmem[i, 0], qmem[i, 1], qmem[i, 2], qmem[i, 3], qmem[i, 4], qmem[i, 5],
+                  qmem[i, 6])
+    for j in range(6):
+        states[i, 6 + j] = eu[j]
+        qmem[i, 7 + j] = eu[j]
+    qmem[i, Q_STALE] = 0.0
 
 
 _WIND_CHUNK = 64        # physics steps per wind_samples call (its buffer: 2 x 64 + 1 rows)
-QMEM_WIDTH = 13         # quaternion (4), body rates (3), the Euler angles and rates last written
+# qmem row: unit quaternion (4), body rates (3), the Euler angles and rates last written to the
+# row (6), 1 while the row's attitude is older than the quaternion
+Q_STALE = 13
+QMEM_WIDTH = 14
 WORK_WIDTH = 6 * (2 * _WIND_CHUNK + 1)     # the kernels' scratch (>= the paper kernel's 118)
 
 
@@ -353,7 +379,7 @@ def _fleet_kernel_px4(states, mem, setpoints, landed, accel, motor_cmd, motor_ef
 
     PX4 controller cycles run at their own rate; the rigid body is integrated by RK4 on body
     rates with a unit quaternion (`rigid_deriv`); the row keeps Euler angles and Euler rates in
-    [6:12] for its readers, derived from the quaternion after each step (`euler_of`).
+    [6:12] for its readers, derived from the quaternion when read (`_refresh_row`).
     ``qmem[i]`` holds vehicle i's quaternion and body rates and the row's angles and rates as
     the kernel wrote them: a row written from outside (`Fleet.set_state`, the constructor,
     ground contact) differs from them, and the quaternion is rebuilt from the row.  The body
@@ -390,13 +416,18 @@ def _fleet_kernel_px4(states, mem, setpoints, landed, accel, motor_cmd, motor_ef
                                                      states[i, 10], states[i, 11])
                     qmem[i, 0], qmem[i, 1], qmem[i, 2], qmem[i, 3] = q0, q1, q2, q3
                     qmem[i, 4], qmem[i, 5], qmem[i, 6] = bp, bq, br
+                    for j in range(6):
+                        qmem[i, 7 + j] = states[i, 6 + j]
+                    qmem[i, Q_STALE] = 0.0
                 mode = int(setpoints[i, 0])
                 if mode == MODE_DISARMED:
+                    _refresh_row(states, qmem, i)
                     px4_reset(pxm[i], states[i], pxp[i])
                     cmd = (0.0, 0.0, 0.0, 0.0)
                 else:
                     due, pxm[i, Y_ACC] = px4_cycle_due(pxm[i, Y_ACC], 1.0 / pxp[i, X_RATE_HZ], dt)
                     if due:
+                        _refresh_row(states, qmem, i)
                         px4_update(i, mode, setpoints, states[i, 6], states[i, 7],
                                    states[i, 8], qmem[i, 4], qmem[i, 5], qmem[i, 6],
                                    landed[i] > 0.5, tmax, pxp, pxm)
@@ -413,15 +444,14 @@ def _fleet_kernel_px4(states, mem, setpoints, landed, accel, motor_cmd, motor_ef
                      qmem[i, 5], qmem[i, 6], states[i, 12], states[i, 13], states[i, 14],
                      states[i, 15])
                 s, slope = rk4_rigid(s, cmd, w0, wh, w1, c, dt)
-                eu = euler_of(s[6], s[7], s[8], s[9], s[10], s[11], s[12])
                 for j in range(6):
                     states[i, j] = s[j]
-                    states[i, 6 + j] = eu[j]
-                    qmem[i, 7 + j] = eu[j]
                 for j in range(4):
                     states[i, 12 + j] = s[13 + j]
-                    qmem[i, j] = eu[6 + j]
+                qmem[i, 0], qmem[i, 1], qmem[i, 2], qmem[i, 3] = unit_quat(s[6], s[7], s[8],
+                                                                           s[9])
                 qmem[i, 4], qmem[i, 5], qmem[i, 6] = s[10], s[11], s[12]
+                qmem[i, Q_STALE] = 1.0
                 accel[i, 0] = slope[3]
                 accel[i, 1] = slope[4]
                 accel[i, 2] = slope[5]
@@ -430,6 +460,7 @@ def _fleet_kernel_px4(states, mem, setpoints, landed, accel, motor_cmd, motor_ef
                 if states[i, 2] > _LANDED_EPS_M:
                     landed[i] = 0.0
                     continue
+                _refresh_row(states, qmem, i)
                 uz = states[i, 12] + states[i, 13] + states[i, 14] + states[i, 15]
                 f_up = uz * math.cos(states[i, 6]) * math.cos(states[i, 7]) + w1[2] - weight
                 if f_up <= 0.0:
@@ -446,6 +477,8 @@ def _fleet_kernel_px4(states, mem, setpoints, landed, accel, motor_cmd, motor_ef
                         states[i, 2] = 0.0
                         if states[i, 5] < 0.0:
                             states[i, 5] = 0.0
+    for i in range(n_veh):
+        _refresh_row(states, qmem, i)
 
 
 @kernel

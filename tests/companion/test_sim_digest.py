@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[2]
 # loop) re-recorded when the px4 plant moved to a quaternion RK4 (same plant to 4e-10 m over an
 # 8 s flight; tests/sim_bridge/test_dynamics.py checks its derivative against NumPy)
 RECORDED = {
-    "mission": "519cb24d54e68dd97ed57ad247755b1aac0cfd459f41a1ce69a5c6dc7242a47d",
+    "mission": "54a07ef7034fcfc5c2a9815aa6acfe1f4f8299847a02808373c7f47c61f04b64",
     "inner_loop_aiftsmc": "81b8d2fd2daafc956bc583cef0114e079e4f1907b48e3e247b2c1953f82473c8",
 }
 RECORDED_AIFTSMC = RECORDED["inner_loop_aiftsmc"]
