@@ -17,7 +17,8 @@ from companion.options import FlyOptions, MissionOverrides, SimOptions, SitlConf
 from companion.report.outputs import write_outputs
 
 #: `companion sim`'s one-time compile with an empty cache: every kernel of the loop (measured
-#: 86 s for field160 on this project's shared 2-core machine, 2026-12-17).
+#: ~60 s for field160 on this project's shared 2-core machine, 2026-12-17; 86 s before the
+#: plant's rewrite and the kernels without reference counting).
 SIM_FIRST_COMPILE_ESTIMATE_S = 60
 
 
