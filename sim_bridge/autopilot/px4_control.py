@@ -127,9 +127,9 @@ def default_px4_param_array() -> np.ndarray:
 
 
 # --- small helpers ---------------------------------------------------------------------------
-# Every helper of the controller cycle takes and returns scalars or tuples: an array argument
-# or a row view costs two atomic reference-count updates per call in numba, and those were a
-# third of the plant's time (issue 9).
+# The controller cycle's helpers take and return scalars and tuples (registers); written that
+# way when array arguments still cost numba two atomic reference-count updates per call, before
+# flightcore.jit turned reference counting off.
 
 @kernel(fastmath=_FASTMATH)
 def biquad_coeffs(fs: float, fc: float):

@@ -382,9 +382,8 @@ def _fleet_kernel_px4(states, mem, setpoints, landed, accel, motor_cmd, motor_ef
     [6:12] for its readers, derived from the quaternion when read (`_refresh_row`).
     ``qmem[i]`` holds vehicle i's quaternion and body rates and the row's angles and rates as
     the kernel wrote them: a row written from outside (`Fleet.set_state`, the constructor,
-    ground contact) differs from them, and the quaternion is rebuilt from the row.  The body
-    of the vehicle loop calls only functions of scalars: an array argument costs numba two
-    atomic reference-count updates per call, which were a third of the plant's time.
+    ground contact) differs from them, and the quaternion is rebuilt from the row.  The RK4
+    works on tuples of scalars (registers, no stores between the stages).
     ``work``: scratch of at least ``WORK_WIDTH`` floats (the wind samples of a chunk).
     """
     n_veh = states.shape[0]
