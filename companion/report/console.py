@@ -45,6 +45,9 @@ class SimProgress:
         ``plain_interval_s`` wall seconds plus a final line.
     force_plain
         Plain text even on a terminal.
+
+    The wall time shown counts from ``__enter__``; the speed factor counts simulated and wall
+    time from the first ``update``, as the final line of ``companion sim`` does.
     """
 
     def __init__(self, total_sim_s: float, *, label: str = "sim", file: IO[str] | None = None,
@@ -57,6 +60,9 @@ class SimProgress:
         self.sim_t_s = 0.0
         self._t0_sim: float | None = None
         self._wall0 = 0.0
+        # wall clock at the first update: the speed counts from there, so the time before
+        # the loop's first tick (compiling its kernels on a cold cache) does not dilute it
+        self._wall_first: float | None = None
         self._next_render = 0.0
         self._progress: Progress | None = None
         self._task: TaskID | None = None
@@ -93,17 +99,20 @@ class SimProgress:
 
     @property
     def speed_factor(self) -> float:
-        """Simulated seconds per wall second since the first update."""
-        w = self.wall_s
+        """Simulated seconds per wall second, both counted from the first update."""
+        if self._wall_first is None:
+            return math.nan
+        w = time.perf_counter() - self._wall_first
         sim = self.sim_t_s - (self._t0_sim or 0.0)
         return sim / w if w > 0 else math.nan
 
     def update(self, sim_t_s: float) -> None:
         """Report the current simulation time [s]."""
+        now = time.perf_counter()
         if self._t0_sim is None:
             self._t0_sim = float(sim_t_s)
+            self._wall_first = now
         self.sim_t_s = float(sim_t_s)
-        now = time.perf_counter()
         if now >= self._next_render:
             self._next_render = now + (self.plain_interval_s if self.plain else 0.1)
             self._render()

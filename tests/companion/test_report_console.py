@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import time
 
 from companion.report.console import SimProgress, print_metrics_table
 from companion.report.metrics import check_requirements, compute_metrics
@@ -30,3 +31,17 @@ def test_that_progress_prints_a_final_plain_line_with_the_speed_factor():
     last = buf.getvalue().strip().splitlines()[-1]
     assert last.startswith("unit: sim 10.0/10.0 s") and "real time done" in last
     assert prog.speed_factor > 1.0
+
+
+def test_that_the_speed_factor_does_not_count_the_wall_time_before_the_first_update():
+    """A cold `companion sim` compiles its loop after entering the progress display; that
+    time is not simulation and must not dilute the speed (it did: x1.5 slower than the
+    final line)."""
+    wait_s = 0.25
+    with SimProgress(10.0, label="unit", file=io.StringIO()) as prog:
+        time.sleep(wait_s)
+        for k in range(101):
+            prog.update(0.1 * k)
+    # counted from __enter__ the factor could be at most 10 s / 0.25 s
+    assert prog.speed_factor > 10.0 / wait_s
+    assert prog.wall_s >= wait_s
