@@ -4,9 +4,16 @@ from __future__ import annotations
 
 import copy
 
+# room left between the formation's sprayed width and the field edge when the field is widened
+_FIELD_MARGIN_M = 1.0
+
 
 def n_vehicle_mission(base: dict, n: int, duration_s: float) -> dict:
-    """Return the n-vehicle base mission in a line (1 m apart, chain graph), cut at duration_s."""
+    """Return the n-vehicle base mission in a line (1 m apart, chain graph), cut at duration_s.
+
+    A field narrower than the line's sprayed width is widened about its centre (the loader
+    rejects a field the formation cannot fit in); a field that fits is left as it is.
+    """
     d = copy.deepcopy(base)
     leader = d["vehicles"][0]
     vehicles, offsets, receive = [], {}, {}
@@ -26,6 +33,20 @@ def n_vehicle_mission(base: dict, n: int, duration_s: float) -> dict:
     d["vehicles"] = vehicles
     d["formation"] = {"offsets_enu_m": offsets, "receive_from": receive}
     d["obstacles"] = []
+    _widen_field(d["field"], span_m=float(n - 1))
     d.setdefault("sim", {})["duration_limit_s"] = duration_s
     d.setdefault("safety", {})["geofence_margin_m"] = float(n)
     return d
+
+
+def _widen_field(field: dict, span_m: float) -> None:
+    """Grow the field's boundary box about its centre to fit a line of ``span_m`` plus swath."""
+    need = span_m + float(field.get("swath_width_m", 0.0)) + _FIELD_MARGIN_M
+    xs = [p[0] for p in field["boundary_enu_m"]]
+    ys = [p[1] for p in field["boundary_enu_m"]]
+    if min(max(xs) - min(xs), max(ys) - min(ys)) >= need:
+        return
+    cx, cy = (max(xs) + min(xs)) / 2.0, (max(ys) + min(ys)) / 2.0
+    hx, hy = max(max(xs) - min(xs), need) / 2.0, max(max(ys) - min(ys), need) / 2.0
+    field["boundary_enu_m"] = [[cx - hx, cy - hy], [cx + hx, cy - hy], [cx + hx, cy + hy],
+                               [cx - hx, cy + hy]]
