@@ -54,13 +54,6 @@ class WallClock:
                 time.sleep(0)
 
 
-# share of a sample's lateness against its predicted arrival that moves the clock's stamp
-_LATE_READ_BELIEF = 0.2
-# a read later than this is a read stall, believed whole: its burst brings the newest vehicle
-# time, which is where the vehicles are
-_LATE_READ_MAX_S = 0.05
-
-
 class VehicleClock:
     """Time that follows the vehicles' own time (``time_boot_ms``), at whatever rate they run.
 
@@ -200,15 +193,6 @@ class VehicleClock:
             if v > self._last_now + self.lead_s and not self._in_burst:
                 self._in_burst = True       # vehicle time moved on past what we last showed
                 self.bursts += 1
-            # A sample read later than the previous one predicts sat in the socket (the loop
-            # was busy); its read time is only partly believed, so one late read does not set
-            # the clock back.  Believing it whole made the ticks slip a period and catch up
-            # (0-20 ms apart at the plant, p99 20 ms, `companion bench --only fly` in real
-            # time).  The stamp follows the reads within a few samples, so a slower plant
-            # still slows the clock; an early read, and a read stall's burst, are believed whole.
-            predicted = newest[0] + (v - newest[1]) / max(self._rate, 1e-3)
-            if not self._stalled and newest[0] <= predicted < w < predicted + _LATE_READ_MAX_S:
-                w = predicted + _LATE_READ_BELIEF * (w - predicted)
             newest[0], newest[1] = w, v
         else:
             return
@@ -269,11 +253,9 @@ class VehicleClock:
         Sleeps down to the last ~0.15 ms (Linux oversleeps by ~0.05-0.1 ms) and spins only
         for that: at sim_bridge's --speed 10 a 10 ms period is 1 ms of wall time, and a loop
         that spun through it ran as a CPU hog, which the scheduler preempts for whole time
-        slices (several periods) when the plant and other processes share the cores.  With a
-        pump attached the coarse part of the wait is spent on the links, not asleep, so the
-        samples are read as they arrive: a sample left in the socket until the next tick was
-        stamped up to a period late (see ``_advance`` for the rest of that defence).  When the
-        clock stands at its lead limit, it waits on the links for newer vehicle time.
+        slices (several periods) when the plant and other processes share the cores.  When the
+        clock stands at its lead limit, it waits on the links (the attached pump) for newer
+        vehicle time instead.
         """
         while True:
             now = self.now_s()
@@ -286,8 +268,6 @@ class VehicleClock:
             dw = dt / max(self._rate, 1e-3)
             if waiting_for_news and self._pump is not None:
                 self._pump(min(max(dw, 0.0005), 0.005))
-            elif dw > 0.002 and self._pump is not None:
-                self._pump(min(dw - 0.001, 0.05))       # returns when telemetry arrives
             elif dw > 0.002:
                 self._sleep(min(dw - 0.001, 0.05))
             elif dw > 0.0003:

@@ -2,10 +2,6 @@
 
 from __future__ import annotations
 
-import math
-import random
-
-import numpy as np
 import pytest
 
 from companion.errors import LinkTimeoutError
@@ -194,22 +190,6 @@ def test_that_a_telemetry_burst_after_a_read_stall_neither_speeds_nor_slows_the_
     assert clock.staleness_s() < 1e-9
 
 
-def test_that_a_short_read_stall_leaves_the_clock_at_the_vehicles_time():
-    """0.2 s without a read (shorter than a stall), then the buffered samples at once: the
-    burst is believed whole, so the clock is at the newest vehicle time, not ahead of it."""
-    wall = [10.0]
-    clock = VehicleClock(wall=lambda: wall[0], max_rate=1.0)
-    tb = _feed(clock, wall, 1000, 300, 0.01, 10)
-    wall[0] += 0.2
-    for _ in range(20):
-        tb += 10
-        clock.observe_boot_ms(1, tb)
-    newest = tb * 1e-3 - clock.boot_offset_s
-    assert clock.stalls == 0 and abs(clock.now_s() - newest) < 0.005
-    tb = _feed(clock, wall, tb, 10, 0.01, 10)
-    assert abs(clock.now_s() - (tb * 1e-3 - clock.boot_offset_s)) < 0.005
-
-
 @pytest.mark.parametrize("speed", [1.0, 10.0])
 def test_that_a_paused_vehicle_stops_the_clock_then_it_runs_on_then_follows_again(speed):
     """The plant stops for 4 s of wall time (its time stands still), then resumes."""
@@ -276,48 +256,3 @@ def test_that_a_waiting_vehicle_clock_pumps_the_links_for_news():
     target = clock.now_s() + 0.05
     clock.sleep_until(target)
     assert clock.now_s() >= target and 3 <= len(calls) <= 6
-
-
-def test_that_telemetry_read_late_does_not_make_the_ticks_slip_a_period():
-    """The flight loop reads the links at each tick and waits in ``sleep_until`` between.
-
-    Telemetry comes at 50 Hz on the vehicles' clock and reaches the companion 0-12 ms later
-    (the plant's tick, the network, the loop busy with the other vehicles).  The clock stamped
-    each sample with the wall time it was read, so one read late set the clock back by that
-    much and the next tick came a period late, then one at once: ticks 0-20 ms apart (p99 20 ms
-    at the plant, `companion bench --only fly` in real time).  Now it waits on the links and
-    believes a read later than predicted only in part: the ticks stay near 10 ms apart.
-    """
-    wall = [0.0]
-    rng = random.Random(3)
-    boot_ms = [20 * k for k in range(400)]
-    arrivals = [b * 1e-3 + rng.uniform(0.0, 0.012) for b in boot_ms]
-    read = [0]
-
-    def read_arrived():
-        while read[0] < len(arrivals) and arrivals[read[0]] <= wall[0]:
-            clock.observe_boot_ms(1, boot_ms[read[0]])
-            read[0] += 1
-
-    def sleep(dt):
-        wall[0] += max(dt, 1e-5)
-
-    def pump(timeout_s):                    # the runner's: wait on the links, then dispatch
-        nxt = arrivals[read[0]] if read[0] < len(arrivals) else math.inf
-        wall[0] = min(wall[0] + max(timeout_s, 1e-5), max(nxt, wall[0]))
-        read_arrived()
-
-    clock = VehicleClock(wall=lambda: wall[0], max_rate=1.0, sleep=sleep)
-    clock.attach_pump(pump)
-    ticks = []
-    t_next = 0.0
-    while wall[0] < 7.0:
-        read_arrived()                      # the tick's own read
-        ticks.append(wall[0])
-        t_next += 0.01
-        clock.sleep_until(t_next)
-    periods = np.diff(ticks[100:]) * 1e3    # after the rate fit settled
-    assert len(periods) > 500
-    # before: p1 0 ms, p99 20.1 ms (waiting on the links alone: 3.6 / 18.4 ms)
-    assert np.percentile(periods, 1) > 5.0 and np.percentile(periods, 99) < 15.0
-    assert abs(np.mean(periods) - 10.0) < 0.1
