@@ -40,12 +40,20 @@ def n_vehicle_mission(base: dict, n: int, duration_s: float) -> dict:
 
 
 def _widen_field(field: dict, span_m: float) -> None:
-    """Grow the field's boundary box about its centre to fit a line of ``span_m`` plus swath."""
-    need = span_m + float(field.get("swath_width_m", 0.0)) + _FIELD_MARGIN_M
+    """Grow the field's boundary box about its centre to fit a line of ``span_m`` plus swath.
+
+    "Fits" is the loader's own measure (the widest circle inside the field and outside its
+    holes), so a field left as it is always loads.
+    """
+    from companion.fields.import_field import widest_inscribed_circle_m
+
+    swath_m = float(field.get("swath_width_m", 0.0))
+    if widest_inscribed_circle_m(field["boundary_enu_m"],
+                                 field.get("holes_enu_m", [])) >= span_m + swath_m:
+        return
+    need = span_m + swath_m + _FIELD_MARGIN_M
     xs = [p[0] for p in field["boundary_enu_m"]]
     ys = [p[1] for p in field["boundary_enu_m"]]
-    if min(max(xs) - min(xs), max(ys) - min(ys)) >= need:
-        return
     cx, cy = (max(xs) + min(xs)) / 2.0, (max(ys) + min(ys)) / 2.0
     hx, hy = max(max(xs) - min(xs), need) / 2.0, max(max(ys) - min(ys), need) / 2.0
     field["boundary_enu_m"] = [[cx - hx, cy - hy], [cx + hx, cy - hy], [cx + hx, cy + hy],
